@@ -1,0 +1,381 @@
+"""Read Acclaim ASF skeleton files.
+
+Tolerant of what real files do (any line ending, tabs, blank lines, ``#`` comments anywhere,
+keywords in any case, ``:units`` and ``:root`` keys in any order, limits on one line or many,
+Latin-1 text) and strict about what would give a wrong figure (unknown dofs, bad numbers,
+broken hierarchies), which raise :class:`~mocap2usd.errors.ParseError` with file and line.
+
+``axis a b c ORDER`` angles are read in the order of the letters: ``axis 10 20 30 ZYX`` is
+10° about Z, then 20° about Y, then 30° about X, about fixed (world) axes, i.e. the matrix
+``C = Rx(30) · Ry(20) · Rz(10)`` for column vectors.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+
+import numpy as np
+
+from .errors import ParseError, decode_text
+from .model import DOF_NAMES, ROTATION_DOFS, Bone, Skeleton
+
+_LIMIT_PAIR = re.compile(r"\(\s*([^\s()]+)\s*,?\s*([^\s()]+)\s*\)")
+_ANGLE_WORDS = {"deg": False, "degree": False, "degrees": False,
+                "rad": True, "radian": True, "radians": True}
+_BONE_KEYS = {"id", "name", "direction", "length", "axis", "dof", "limits", "bodymass", "cofmass"}
+
+
+def _lines(text):
+    """Yield (line_number, tokens) for every line that has tokens once comments are cut."""
+    for n, raw in enumerate(text.splitlines(), start=1):
+        cut = raw.find("#")
+        if cut >= 0:
+            raw = raw[:cut]
+        toks = raw.split()
+        if toks:
+            yield n, toks
+
+
+class _Reader:
+    def __init__(self, path):
+        self.path = os.fspath(path)
+        self.warnings = []
+
+    def error(self, line, msg, token=None):
+        return ParseError(self.path, line, msg, token)
+
+    def warn(self, line, msg):
+        where = self.path if line is None else f"{self.path}:{line}"
+        self.warnings.append(f"{where}: warning: {msg}")
+
+    def number(self, line, tok, what, allow_inf=False):
+        try:
+            v = float(tok)
+        except ValueError:
+            raise self.error(line, f"{what}: '{tok}' is not a number", tok) from None
+        if math.isnan(v) or (math.isinf(v) and not allow_inf):
+            raise self.error(line, f"{what}: '{tok}' is not a finite number", tok)
+        return v
+
+    def numbers(self, line, toks, count, what):
+        if len(toks) != count:
+            got = " ".join(toks) if toks else "nothing"
+            raise self.error(line, f"{what} needs {count} numbers, got '{got}'",
+                             toks[count] if len(toks) > count else None)
+        return [self.number(line, t, what) for t in toks]
+
+    def axis_order(self, line, tok, what):
+        order = tok.upper()
+        if sorted(order) != ["X", "Y", "Z"]:
+            raise self.error(line, f"{what}: '{tok}' is not an axis order like XYZ", tok)
+        return order
+
+    def dof(self, line, tok, allowed=DOF_NAMES):
+        d = tok.lower()
+        if d not in allowed:
+            raise self.error(line, f"unknown degree of freedom '{tok}' "
+                                   f"(expected one of {' '.join(allowed)})", tok)
+        return d
+
+
+def read_asf(path) -> Skeleton:
+    """Read an ASF file into a :class:`~mocap2usd.model.Skeleton` (angles in radians)."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    return parse_asf(data, path)
+
+
+def parse_asf(data: bytes, path="<asf>") -> Skeleton:
+    """Parse ASF bytes; ``path`` is only used in messages."""
+    r = _Reader(path)
+    text = decode_text(data)
+    header = {}
+    units = {}
+    doc = []
+    root = {"order": ("tx", "ty", "tz", "rx", "ry", "rz"), "axis": "XYZ",
+            "position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0], "line": None}
+    bones = []          # dicts, in declaration order
+    edges = []          # (line, parent, child)
+    section = None
+    bone = None
+    in_limits = False
+    seen_sections = set()
+
+    for n, toks in _lines(text):
+        head = toks[0]
+        if head.startswith(":"):
+            key = head.lower()
+            rest = toks[1:]
+            if bone is not None:
+                raise r.error(bone["line"], f"bone block opened here has no 'end' before {head}")
+            in_limits = False
+            if key in seen_sections and key in (":root", ":bonedata", ":hierarchy", ":units"):
+                raise r.error(n, f"section {head} appears twice", head)
+            seen_sections.add(key)
+            if key in (":version", ":name"):
+                header[key[1:]] = " ".join(rest)
+                section = None
+                continue
+            elif key == ":units":
+                section = "units"
+                toks = rest
+            elif key == ":documentation":
+                section = "documentation"
+                if rest:
+                    doc.append(" ".join(rest))
+                continue
+            elif key == ":root":
+                section = "root"
+                root["line"] = n
+                toks = rest
+            elif key == ":bonedata":
+                section = "bonedata"
+                toks = rest
+            elif key == ":hierarchy":
+                section = "hierarchy"
+                toks = rest
+            else:
+                r.warn(n, f"unknown section {head} ignored")
+                section = "unknown"
+                continue
+            if not toks:
+                continue
+
+        if section == "units":
+            if len(toks) % 2:
+                raise r.error(n, f"units entry '{' '.join(toks)}' needs a key and a value",
+                              toks[-1])
+            for k, v in zip(toks[0::2], toks[1::2]):
+                units[k.lower()] = v
+        elif section == "documentation":
+            doc.append(" ".join(toks))
+        elif section == "root":
+            key = toks[0].lower()
+            if key == "order":
+                order = tuple(r.dof(n, t, allowed=DOF_NAMES[:6]) for t in toks[1:])
+                if len(set(order)) != len(order):
+                    raise r.error(n, "root order names a dof twice", " ".join(toks[1:]))
+                root["order"] = order
+            elif key == "axis":
+                if len(toks) != 2:
+                    raise r.error(n, "root axis needs one axis order like XYZ")
+                root["axis"] = r.axis_order(n, toks[1], "root axis")
+            elif key == "position":
+                root["position"] = r.numbers(n, toks[1:], 3, "root position")
+            elif key == "orientation":
+                root["orientation"] = r.numbers(n, toks[1:], 3, "root orientation")
+            else:
+                r.warn(n, f"unknown root key '{toks[0]}' ignored")
+        elif section == "bonedata":
+            key = toks[0].lower()
+            if bone is None:
+                if key != "begin":
+                    raise r.error(n, f"expected 'begin' to open a bone, got '{toks[0]}'", toks[0])
+                bone = {"line": n, "dofs": (), "limits_text": [], "axis": [0.0, 0.0, 0.0],
+                        "axis_order": "XYZ", "direction": None, "length": None}
+                in_limits = False
+                continue
+            if in_limits and toks[0].startswith("("):
+                bone["limits_text"].append((n, " ".join(toks)))
+                continue
+            in_limits = False
+            if key == "end":
+                bones.append(_finish_bone(r, bone))
+                bone = None
+            elif key == "begin":
+                raise r.error(n, f"'begin' inside the bone opened at line {bone['line']}", "begin")
+            elif key == "id":
+                bone["id"] = toks[1] if len(toks) > 1 else None
+            elif key == "name":
+                if len(toks) != 2:
+                    raise r.error(n, "bone name must be one token")
+                bone["name"] = toks[1]
+                bone["name_line"] = n
+            elif key == "direction":
+                bone["direction"] = r.numbers(n, toks[1:], 3, "direction")
+                bone["dir_line"] = n
+            elif key == "length":
+                bone["length"] = r.numbers(n, toks[1:], 1, "length")[0]
+                if bone["length"] < 0:
+                    raise r.error(n, f"negative bone length {toks[1]}", toks[1])
+            elif key == "axis":
+                if len(toks) not in (4, 5):
+                    raise r.error(n, "axis needs three angles and an optional order like XYZ")
+                bone["axis"] = r.numbers(n, toks[1:4], 3, "axis")
+                if len(toks) == 5:
+                    bone["axis_order"] = r.axis_order(n, toks[4], "axis")
+            elif key == "dof":
+                dofs = tuple(r.dof(n, t) for t in toks[1:])
+                if len(set(dofs)) != len(dofs):
+                    raise r.error(n, "dof line names a dof twice", " ".join(toks[1:]))
+                bone["dofs"] = dofs
+                bone["dof_line"] = n
+            elif key == "limits":
+                rest = " ".join(toks[1:])
+                bone["limits_text"] = [(n, rest)] if rest else []
+                in_limits = True
+            elif key in ("bodymass", "cofmass"):
+                bone[key] = r.numbers(n, toks[1:2], 1, key)[0]
+            else:
+                r.warn(n, f"unknown bone key '{toks[0]}' ignored")
+        elif section == "hierarchy":
+            key = toks[0].lower()
+            if key in ("begin", "end") and len(toks) == 1:
+                continue
+            for child in toks[1:]:
+                edges.append((n, toks[0], child))
+        elif section == "unknown":
+            continue
+        else:
+            raise r.error(n, f"'{toks[0]}' outside any section", toks[0])
+
+    if bone is not None:
+        raise r.error(bone["line"], "bone block has no 'end' (file truncated?)")
+    if not bones and not edges:
+        raise r.error(None, "no :bonedata found; is this an ASF file?")
+
+    radians = _angle_unit(r, units)
+    to_rad = (lambda a: np.asarray(a, dtype=np.float64)) if radians else np.radians
+
+    # --- bones, with the root as bone 0 --------------------------------------------------
+    by_name = {"root": None}
+    for b in bones:
+        if b["name"] in by_name:
+            first = "the :root section" if b["name"] == "root" else \
+                f"line {by_name[b['name']]['name_line']}"
+            raise r.error(b["name_line"], f"duplicate bone name '{b['name']}' "
+                                         f"(already defined at {first})", b["name"])
+        by_name[b["name"]] = b
+
+    parent_of = {}
+    children = {}
+    for n, p, c in edges:
+        for name in (p, c):
+            if name not in by_name:
+                raise r.error(n, f"hierarchy names bone '{name}', which :bonedata never defines",
+                              name)
+        if c == "root":
+            raise r.error(n, f"hierarchy gives the root a parent ('{p}')", c)
+        if c == p:
+            raise r.error(n, f"hierarchy makes '{c}' its own parent (a cycle)", c)
+        if c in parent_of:
+            raise r.error(n, f"bone '{c}' has two parents: '{parent_of[c][0]}' "
+                             f"(line {parent_of[c][1]}) and '{p}'", c)
+        parent_of[c] = (p, n)
+        children.setdefault(p, []).append(c)
+
+    # a cycle never reaches the root: walk up from each bone
+    for start in parent_of:
+        seen = {start}
+        cur = start
+        while cur in parent_of:
+            cur = parent_of[cur][0]
+            if cur in seen:
+                raise r.error(parent_of[cur][1],
+                              f"hierarchy has a cycle through '{cur}'", cur)
+            seen.add(cur)
+
+    order = []
+    stack = ["root"]
+    while stack:
+        name = stack.pop()
+        order.append(name)
+        stack.extend(reversed(children.get(name, [])))
+    reached = set(order)
+    for b in bones:
+        if b["name"] not in reached:
+            raise r.error(b["name_line"], f"bone '{b['name']}' is not reachable from root "
+                                         f"in :hierarchy", b["name"])
+
+    index = {name: i for i, name in enumerate(order)}
+    out = [Bone(name="root", parent=-1, dofs=tuple(root["order"]),
+                direction=np.zeros(3), length=0.0, axis=to_rad(root["orientation"]),
+                axis_order=root["axis"], limits=[(-math.inf, math.inf)] * len(root["order"]),
+                line=root["line"])]
+    bad_norm = None
+    for name in order[1:]:
+        b = by_name[name]
+        d = np.asarray(b["direction"], dtype=np.float64)
+        norm = float(np.linalg.norm(d))
+        if norm == 0.0:
+            if b["length"] > 0:
+                raise r.error(b["line"], f"bone '{name}' has length {b['length']:g} "
+                                         f"but a zero direction")
+        else:
+            if abs(norm - 1.0) > 1e-3 and bad_norm is None:
+                bad_norm = (b["dir_line"], name, norm)
+            d = d / norm
+        limits = _limits(r, b, radians)
+        out.append(Bone(name=name, parent=index[parent_of[name][0]], dofs=b["dofs"],
+                        direction=d, length=float(b["length"]), axis=to_rad(b["axis"]),
+                        axis_order=b["axis_order"], limits=limits,
+                        id=_int_or_none(b.get("id")), bodymass=b.get("bodymass"),
+                        cofmass=b.get("cofmass"), line=b["line"]))
+    if bad_norm is not None:
+        r.warn(bad_norm[0], f"bone '{bad_norm[1]}' direction has length {bad_norm[2]:.6g}, "
+                            f"not 1; directions are normalised (said once per file)")
+
+    skel = Skeleton(path=r.path, bones=out, name=header.get("name", ""),
+                    version=header.get("version", ""), units=units,
+                    documentation="\n".join(doc), root_position=np.asarray(
+                        root["position"], dtype=np.float64), radians=radians,
+                    header=header, warnings=r.warnings)
+    try:
+        skel.meters_per_unit
+    except (ValueError, ZeroDivisionError):
+        raise r.error(None, f"':units length {units.get('length')}' is neither a positive "
+                            f"number nor a unit word (m, cm, mm, in)", units.get("length"))
+    if skel.meters_per_unit <= 0:
+        raise r.error(None, f"':units length {units.get('length')}' must be positive")
+    return skel
+
+
+def _finish_bone(r, b):
+    line = b["line"]
+    if "name" not in b:
+        raise r.error(line, "bone block has no 'name'")
+    if b["direction"] is None:
+        raise r.error(line, f"bone '{b['name']}' has no 'direction'")
+    if b["length"] is None:
+        raise r.error(line, f"bone '{b['name']}' has no 'length'")
+    return b
+
+
+def _limits(r, b, radians):
+    pairs = []
+    for n, text in b["limits_text"]:
+        found = _LIMIT_PAIR.findall(text)
+        leftover = _LIMIT_PAIR.sub("", text).strip()
+        if leftover:
+            raise r.error(n, f"cannot read limits '{text}'", leftover.split()[0])
+        for lo, hi in found:
+            pairs.append((n, lo, hi))
+    if pairs and len(pairs) != len(b["dofs"]):
+        r.warn(pairs[0][0], f"bone '{b['name']}' gives {len(pairs)} limit ranges for "
+                            f"{len(b['dofs'])} dofs")
+    out = []
+    for i, (n, lo, hi) in enumerate(pairs):
+        lo_v = r.number(n, lo, "limits", allow_inf=True)
+        hi_v = r.number(n, hi, "limits", allow_inf=True)
+        dof = b["dofs"][i] if i < len(b["dofs"]) else None
+        if dof in ROTATION_DOFS and not radians:
+            lo_v, hi_v = math.radians(lo_v), math.radians(hi_v)
+        out.append((lo_v, hi_v))
+    return out
+
+
+def _angle_unit(r, units):
+    raw = units.get("angle", "deg")
+    try:
+        return _ANGLE_WORDS[raw.lower()]
+    except KeyError:
+        raise r.error(None, f"':units angle {raw}' is neither deg nor rad", raw) from None
+
+
+def _int_or_none(tok):
+    try:
+        return int(tok)
+    except (TypeError, ValueError):
+        return None

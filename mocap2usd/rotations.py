@@ -1,0 +1,130 @@
+"""Vectorised rotation helpers (numpy, batch-first).
+
+Conventions: column vectors (``v' = R @ v``); angles in radians; quaternions stored
+**(x, y, z, w)**, scalar last, like ``scipy.spatial.transform`` and the memory layout of
+``Vt.QuatfArray.FromNumpy`` (``Gf.Quatf`` and usda text put w first).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_AXIS = {"x": 0, "y": 1, "z": 2}
+
+
+def axis_matrix(axis: str, angle) -> np.ndarray:
+    """Rotation by ``angle`` (shape S) about ``axis`` ('x', 'y' or 'z'): shape S + (3, 3)."""
+    angle = np.asarray(angle, dtype=np.float64)
+    i = _AXIS[axis.lower()]
+    j, k = (i + 1) % 3, (i + 2) % 3
+    c, s = np.cos(angle), np.sin(angle)
+    m = np.zeros(angle.shape + (3, 3))
+    m[..., i, i] = 1.0
+    m[..., j, j] = c
+    m[..., k, k] = c
+    m[..., k, j] = s
+    m[..., j, k] = -s
+    return m
+
+
+def euler_matrix(angles, order: str) -> np.ndarray:
+    """Fixed-axis rotations applied in the order of ``order`` (e.g. "XYZ": X first).
+
+    ``angles`` has shape S + (len(order),); the result S + (3, 3) is ``R_last ... R_first``.
+    """
+    angles = np.asarray(angles, dtype=np.float64)
+    m = np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
+    for n, ax in enumerate(order):
+        m = axis_matrix(ax, angles[..., n]) @ m
+    return m
+
+
+def axis_quat(axis: str, angle) -> np.ndarray:
+    """Quaternion (x, y, z, w) of a rotation by ``angle`` (shape S) about an axis: S + (4,)."""
+    angle = np.asarray(angle, dtype=np.float64)
+    q = np.zeros(angle.shape + (4,))
+    q[..., _AXIS[axis.lower()]] = np.sin(0.5 * angle)
+    q[..., 3] = np.cos(0.5 * angle)
+    return q
+
+
+def quat_multiply(a, b) -> np.ndarray:
+    """Hamilton product ``a * b`` (apply b, then a), broadcasting over leading axes."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ], axis=-1)
+
+
+def quat_conjugate(q) -> np.ndarray:
+    q = np.array(q, dtype=np.float64, copy=True)
+    q[..., :3] *= -1.0
+    return q
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    """Rotation matrices S + (3, 3) of (unit) quaternions S + (4,)."""
+    q = np.asarray(q, dtype=np.float64)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    m[..., 0, 1] = 2 * (x * y - z * w)
+    m[..., 0, 2] = 2 * (x * z + y * w)
+    m[..., 1, 0] = 2 * (x * y + z * w)
+    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    m[..., 1, 2] = 2 * (y * z - x * w)
+    m[..., 2, 0] = 2 * (x * z - y * w)
+    m[..., 2, 1] = 2 * (y * z + x * w)
+    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return m
+
+
+def matrix_to_quat(m) -> np.ndarray:
+    """Unit quaternions S + (4,) of rotation matrices S + (3, 3) (Shepperd's method)."""
+    m = np.asarray(m, dtype=np.float64)
+    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    diag = np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2], tr], axis=-1)
+    best = np.argmax(diag, axis=-1)
+    q = np.empty(m.shape[:-2] + (4,))
+    # case w largest
+    cases = [
+        (m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1],
+         1 + tr),
+        (1 + 2 * m[..., 0, 0] - tr, m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0],
+         m[..., 2, 1] - m[..., 1, 2]),
+        (m[..., 0, 1] + m[..., 1, 0], 1 + 2 * m[..., 1, 1] - tr, m[..., 1, 2] + m[..., 2, 1],
+         m[..., 0, 2] - m[..., 2, 0]),
+        (m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1 + 2 * m[..., 2, 2] - tr,
+         m[..., 1, 0] - m[..., 0, 1]),
+    ]
+    for case, which in ((cases[0], 3), (cases[1], 0), (cases[2], 1), (cases[3], 2)):
+        sel = best == which
+        if np.any(sel):
+            q[sel] = np.stack([c[sel] for c in case], axis=-1)
+    return normalize(q)
+
+
+def normalize(q) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def sign_continuous(q, axis: int = 0) -> np.ndarray:
+    """Flip signs along ``axis`` (time) so consecutive quaternions never have a negative dot.
+
+    ``q`` has shape (..., 4); the first sample keeps its sign (made w >= 0 is *not* forced,
+    so a single frame is left as given).
+    """
+    q = np.moveaxis(np.asarray(q, dtype=np.float64), axis, 0)
+    if q.shape[0] < 2:
+        return np.moveaxis(q.copy(), 0, axis)
+    dots = np.sum(q[1:] * q[:-1], axis=-1)
+    step = np.where(dots < 0, -1.0, 1.0)
+    sign = np.concatenate([np.ones((1,) + step.shape[1:]), np.cumprod(step, axis=0)], axis=0)
+    return np.moveaxis(q * sign[..., None], 0, axis)

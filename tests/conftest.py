@@ -1,0 +1,51 @@
+"""Shared fixtures: the real takes in ../shared/data (tests skip when it is absent)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+DATA = SHARED / "data"
+REFERENCE = SHARED / "reference"
+
+#: (asf, amc, frames) for every take in ../shared/data, as its README lists them.
+PAIRS = [
+    ("cmu-fairmotion/01.asf", "cmu-fairmotion/01_01.amc", 2751),
+    ("cmu-fairmotion/11.asf", "cmu-fairmotion/11_01.amc", 597),
+    ("cmu-usc-csci520/07-walk.asf", "cmu-usc-csci520/07_05-walk.amc", 517),
+    ("cmu-usc-csci520/09-run.asf", "cmu-usc-csci520/09_06-run.amc", 141),
+    ("cmu-usc-csci520/131-dance.asf", "cmu-usc-csci520/131_04-dance.amc", 1086),
+    ("cmu-usc-csci520/135-martialArts.asf", "cmu-usc-csci520/135_06-martialArts.amc", 3261),
+    ("cmu-roboschool/12.asf", "cmu-roboschool/02_01.amc", 343),
+    ("nctu-case/Skeleton.asf", "nctu-case/punch_kick.amc", 450),
+    ("nctu-case/Skeleton.asf", "nctu-case/running.amc", 148),
+    ("nctu-case/Skeleton.asf", "nctu-case/IK.amc", 1),
+    ("cmu-usc-csci520/07-walk.asf", "dm-control/zeros.amc", 7),
+    ("hdm05/HDM_dg.asf", "hdm05/HDM_dg_06-03_03_120.amc", 202),
+]
+
+needs_data = pytest.mark.skipif(not DATA.is_dir(),
+                                reason=f"shared test data not found at {DATA}")
+
+
+def data_path(rel: str) -> Path:
+    if not DATA.is_dir():
+        pytest.skip(f"shared test data not found at {DATA}")
+    return DATA / rel
+
+
+def reference_for(asf: str, amc: str):
+    """The reference FK figures for a pair, or None."""
+    name = f"{Path(amc).stem}.{Path(asf).stem}.json"
+    p = REFERENCE / name
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+@pytest.fixture(params=PAIRS, ids=[Path(p[1]).stem for p in PAIRS])
+def pair(request):
+    asf, amc, frames = request.param
+    return data_path(asf), data_path(amc), frames
