@@ -17,6 +17,7 @@ import re
 import warnings
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from .errors import ParseError, decode_text
 from .model import ROTATION_DOFS, Motion, Skeleton
@@ -114,92 +115,86 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
         radians = skeleton.radians
     force_3dof = ":FORCE-ALL-JOINTS-BE-3DOF" in flags
 
-    body = data[body_start:]
-    if b"#" in body:
-        body = re.sub(rb"#[^\n]*", b"", body)
-    bb = np.frombuffer(body, dtype=np.uint8)
+    dofs, compose = _channels_for(skeleton, force_3dof)
+    width = np.array([len(d) for d in dofs], dtype=np.int64)
+    names = _NameTable(skeleton)
+    lines_text = _LineLookup(data)
 
-    # --- tokens: start/end byte offsets and the line each one is on ----------------------
-    ws = np.empty(len(bb) + 2, dtype=bool)
-    ws[0] = ws[-1] = True
-    np.less_equal(bb, 32, out=ws[1:-1])
-    edges = np.flatnonzero(ws[1:] != ws[:-1])
-    tok_start, tok_end = edges[0::2], edges[1::2]
-    newlines = np.flatnonzero(bb == 10)
-    tok_line = np.searchsorted(newlines, tok_start)
-    counts = np.bincount(tok_line, minlength=len(newlines) + 1)
-    lines = np.flatnonzero(counts)                 # body-relative indices of non-empty lines
-    ntok = counts[lines]
-    first = np.cumsum(ntok) - ntok                 # index of each line's first token
+    def tokens_of(line):
+        return lines_text.tokens(line)
 
-    def line_of(i):
-        """File line number of non-empty body line i."""
-        return int(lines[i]) + first_body_line
-
-    def token(t):
-        return decode_text(body[tok_start[t]:tok_end[t]])
-
-    single = np.flatnonzero(ntok == 1)
-    is_marker = np.zeros(len(lines), dtype=bool)
-    marker_tok = [body[tok_start[first[i]]:tok_end[first[i]]] for i in single.tolist()]
-    is_marker[single] = [bool(_FRAME_NUMBER.fullmatch(t)) for t in marker_tok]
+    # --- scan the body in chunks cut at frame markers (bounded temporaries) --------------
+    parts = []
+    value_offset = 0
+    line_offset = first_body_line
+    for lo, hi in _chunks(data, body_start):
+        chunk = data[lo:hi]
+        scan = _scan(chunk, names)
+        scan["line"] = scan.pop("line_index") + line_offset
+        scan["vstart"] += value_offset
+        if scan["values"] is None:
+            _raise_bad_number(error, scan, tokens_of, skeleton)
+        value_offset += len(scan["values"])
+        line_offset += chunk.count(b"\n")
+        parts.append(scan)
+    lines = np.concatenate([p["line"] for p in parts])             # file line numbers
+    is_marker = np.concatenate([p["is_marker"] for p in parts])
+    frame_numbers = np.concatenate([p["frame_numbers"] for p in parts])
+    bone_of = np.concatenate([p["bone_of"] for p in parts])
+    nvals = np.concatenate([p["nvals"] for p in parts])
+    vstart = np.concatenate([p["vstart"] for p in parts])
+    values = np.concatenate([p["values"] for p in parts])
+    del parts
     markers = np.flatnonzero(is_marker)
-    frame_numbers = np.array([int(t) for t, m in zip(marker_tok, is_marker[single]) if m],
-                             dtype=np.int64)
+    bone_lines = np.flatnonzero(~is_marker)
+
     gaps = np.flatnonzero(np.diff(frame_numbers) != 1)
     if len(gaps):
         g = int(gaps[0])
         a, b = int(frame_numbers[g]), int(frame_numbers[g + 1])
         what = "repeats" if b == a else ("goes back to" if b < a else "skips to")
-        raise error(line_of(markers[g + 1]), f"frame number {b} after frame {a}: the take "
-                                             f"{what} {b} (frames must increase by one)", str(b))
+        raise error(int(lines[markers[g + 1]]), f"frame number {b} after frame {a}: the take "
+                                                f"{what} {b} (frames must increase by one)",
+                    str(b))
     nframes = len(markers)
-
-    # --- bone lines: which bone, which frame --------------------------------------------
-    bone_lines = np.flatnonzero(~is_marker)
     frame_of = np.cumsum(is_marker)[bone_lines] - 1
-    bone_of = _match_names(body, bb, tok_start[first[bone_lines]], tok_end[first[bone_lines]],
-                           skeleton)
+
     unknown = np.flatnonzero(bone_of < 0)
     if len(unknown):
         lower = {}
         for i, name in enumerate(skeleton.names):
             lower.setdefault(name.lower(), []).append(i)
         for u in unknown.tolist():
-            name = token(first[bone_lines[u]])
+            name = tokens_of(int(lines[bone_lines[u]]))[0]
             hit = lower.get(name.lower(), [])
             if len(hit) != 1:
-                raise error(line_of(bone_lines[u]), f"unknown bone '{name}' (not in "
-                                                    f"{os.path.basename(skeleton.path)})", name)
+                raise error(int(lines[bone_lines[u]]),
+                            f"unknown bone '{name}' (not in {os.path.basename(skeleton.path)})",
+                            name)
             bone_of[u] = hit[0]
 
-    dofs, compose = _channels_for(skeleton, force_3dof)
-    width = np.array([len(d) for d in dofs], dtype=np.int64)
-    nvals = ntok[bone_lines] - 1
     bad = np.flatnonzero(nvals != width[bone_of])
     if len(bad):
         i = int(bad[0])
         b = int(bone_of[i])
-        li = bone_lines[i]
+        line = int(lines[bone_lines[i]])
         got, want = int(nvals[i]), int(width[b])
         tail = ""
-        if li == len(lines) - 1 and got < want:
+        if bone_lines[i] == len(lines) - 1 and got < want:
             tail = " (the last frame is truncated)"
         listed = " ".join(dofs[b]) if dofs[b] else "no dofs"
-        extra = token(first[li] + 1 + want) if got > want else None
-        raise error(line_of(li), f"bone '{skeleton.bones[b].name}' has {got} value"
-                                 f"{'s' if got != 1 else ''}, its dofs need {want} "
-                                 f"({listed}){tail}", extra)
-
-    # --- numbers: blank the names out and let numpy parse the rest in C ----------------
-    values = _parse_numbers(body, bb, tok_start, tok_end, first[bone_lines],
-                            len(tok_start) - len(bone_lines))
-    if values is None or not np.isfinite(values).all():
-        _raise_bad_number(error, values, body, tok_start, tok_end, first, lines, bone_lines,
-                          bone_of, skeleton, line_of, decode_text)
-    # value index of each bone line's first value
-    names_before = np.cumsum(~is_marker)[bone_lines]           # inclusive
-    vstart = first[bone_lines] + 1 - names_before
+        extra = tokens_of(line)[1 + want] if got > want else None
+        raise error(line, f"bone '{skeleton.bones[b].name}' has {got} value"
+                          f"{'s' if got != 1 else ''}, its dofs need {want} ({listed}){tail}",
+                    extra)
+    finite = np.isfinite(values)
+    if not finite.all():
+        v = int(np.flatnonzero(~finite)[0])
+        i = int(np.searchsorted(vstart, v, side="right")) - 1
+        line = int(lines[bone_lines[i]])
+        tok = tokens_of(line)[1 + v - int(vstart[i])]
+        raise error(line, f"bone '{skeleton.bones[int(bone_of[i])].name}': '{tok}' is not a "
+                          f"finite number", tok)
 
     # --- assemble (F, C) ------------------------------------------------------------------
     nb = len(skeleton)
@@ -207,11 +202,10 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
     dup = np.argwhere(occupied > 1)
     if len(dup):
         f, b = (int(x) for x in dup[0])
-        where = bone_lines[(frame_of == f) & (bone_of == b)]
-        raise error(line_of(where[1]), f"bone '{skeleton.bones[b].name}' appears twice in "
-                                       f"frame {int(frame_numbers[f])} (lines "
-                                       f"{line_of(where[0])} and {line_of(where[1])})",
-                    skeleton.bones[b].name)
+        where = lines[bone_lines[(frame_of == f) & (bone_of == b)]]
+        raise error(int(where[1]), f"bone '{skeleton.bones[b].name}' appears twice in "
+                                   f"frame {int(frame_numbers[f])} (lines {int(where[0])} and "
+                                   f"{int(where[1])})", skeleton.bones[b].name)
     needs = width > 0
     absent = (occupied == 0) & needs[None, :]
     missing_counts = {}
@@ -223,7 +217,7 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
                    f"bone '{skeleton.bones[b].name}'" if last_only else
                    f"frame {int(frame_numbers[f])} has no line for bone "
                    f"'{skeleton.bones[b].name}'")
-            raise error(line_of(markers[f]), msg + " (use missing='hold' or 'rest' to fill)",
+            raise error(int(lines[markers[f]]), msg + " (use missing='hold' or 'rest' to fill)",
                         skeleton.bones[b].name)
         for b in np.flatnonzero(absent.any(axis=0)).tolist():
             missing_counts[skeleton.bones[b].name] = int(absent[:, b].sum())
@@ -260,40 +254,123 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
                   missing=missing_counts, warnings=warn_list)
 
 
-def _match_names(body, bb, starts, ends, skeleton):
-    """Bone index of each name token (-1 if unknown), compared as fixed-width byte keys."""
-    names = [n.encode("utf-8") for n in skeleton.names]
-    # Each name is its bytes zero-padded to a multiple of 8, read as uint64 words: exact,
-    # since tokens never hold a zero byte. A token longer than every name is unknown.
-    width = -(-(max(len(n) for n in names) + 1) // 8) * 8
+CHUNK_BYTES = 8 << 20
+_MARKER_LINE = re.compile(rb"\n[ \t]*\d+[ \t\r]*(?=\n|$)")
+
+
+def _chunks(data: bytes, start: int):
+    """(lo, hi) byte ranges of the body, each starting at a frame-number line."""
+    lo = start
+    while lo < len(data):
+        hi = len(data)
+        if hi - lo > CHUNK_BYTES:
+            m = _MARKER_LINE.search(data, lo + CHUNK_BYTES)
+            if m:
+                hi = m.start() + 1
+        yield lo, hi
+        lo = hi
+
+
+class _LineLookup:
+    """Tokens of one file line, for error messages only (splits the file on first use)."""
+
+    def __init__(self, data):
+        self.data = data
+        self.lines = None
+
+    def tokens(self, line):
+        if self.lines is None:
+            self.lines = self.data.split(b"\n")
+        raw = self.lines[line - 1].split(b"#", 1)[0]
+        return decode_text(raw).split()
+
+
+class _NameTable:
+    """Bone names as zero-padded uint64 words, for exact vectorised matching."""
+
+    def __init__(self, skeleton):
+        names = [n.encode("utf-8") for n in skeleton.names]
+        self.width = -(-(max(len(n) for n in names) + 1) // 8) * 8
+        table = np.zeros((len(names), self.width), dtype=np.uint8)
+        for i, n in enumerate(names):
+            table[i, :len(n)] = np.frombuffer(n, dtype=np.uint8)
+        self.words = table.view(np.uint64)
+        self.mix = np.array([0x9E3779B97F4A7C15 ** k % 2**64
+                             for k in range(1, self.words.shape[1] + 1)], dtype=np.uint64)
+        keys = (self.words * self.mix).sum(axis=1, dtype=np.uint64)
+        self.order = np.argsort(keys)
+        self.sorted_keys = keys[self.order]
+        masks = np.zeros((self.width + 1, self.width), dtype=np.uint8)
+        for k in range(self.width + 1):
+            masks[k, :k] = 0xFF
+        self.masks = masks.view(np.uint64)
+
+    def match(self, bb, starts, ends):
+        """Bone index of each token [start, end) of ``bb`` (-1 if it names no bone)."""
+        width = self.width
+        lengths = ends - starts
+        padded = np.concatenate([bb, np.zeros(width, dtype=np.uint8)])
+        # every byte offset as the start of a width-byte row: gathering rows copies each
+        # name's window in one go; a per-length mask then zeroes the bytes past the name
+        rows = as_strided(padded, shape=(len(padded) - width + 1, width), strides=(1, 1))
+        words = rows[starts].view(np.uint64) & self.masks[np.minimum(lengths, width)]
+        keys = (words * self.mix).sum(axis=1, dtype=np.uint64)      # wrapping hash
+        pos = np.minimum(np.searchsorted(self.sorted_keys, keys), len(self.order) - 1)
+        cand = self.order[pos]
+        ok = (self.words[cand] == words).all(axis=1) & (lengths < width)
+        return np.where(ok, cand, -1).astype(np.int64)
+
+
+def _scan(chunk: bytes, names: _NameTable) -> dict:
+    """Tokenise one chunk of AMC body (starting at a frame-number line) with numpy.
+
+    Whitespace is any byte <= 32. Returns, per non-empty line: ``line_index`` (0-based in
+    the chunk), ``is_marker``; per marker: ``frame_numbers``; per bone line: ``bone_of``
+    (-1 unknown), ``nvals`` and ``vstart`` (its first value in ``values``); ``values``: every
+    non-name token as float64, or None if some token is not a number.
+    """
+    if b"#" in chunk:
+        chunk = re.sub(rb"#[^\n]*", b"", chunk)
+    bb = np.frombuffer(chunk, dtype=np.uint8)
+    ws = np.empty(len(bb) + 2, dtype=bool)
+    ws[0] = ws[-1] = True
+    np.less_equal(bb, 32, out=ws[1:-1])
+    edges = np.flatnonzero(ws[1:] != ws[:-1])
+    del ws
+    tok_start, tok_end = edges[0::2], edges[1::2]
+    newlines = np.flatnonzero(bb == 10)
+    # tokens before each newline -> tokens per line (fewer searches than token -> line)
+    before = np.searchsorted(tok_start, newlines)
+    counts = np.diff(np.concatenate([[0], before, [len(tok_start)]]))
+    line_index = np.flatnonzero(counts)
+    ntok = counts[line_index]
+    first = np.cumsum(ntok) - ntok
+
+    single = np.flatnonzero(ntok == 1)
+    single_tok = [chunk[tok_start[t]:tok_end[t]] for t in first[single].tolist()]
+    is_marker = np.zeros(len(line_index), dtype=bool)
+    is_marker[single] = [t.isdigit() for t in single_tok]
+    frame_numbers = np.array([int(t) for t in single_tok if t.isdigit()], dtype=np.int64)
+    bone_lines = np.flatnonzero(~is_marker)
+    name_tok = first[bone_lines]
+    bone_of = names.match(bb, tok_start[name_tok], tok_end[name_tok])
+    names_before = np.cumsum(~is_marker)[bone_lines]                  # inclusive
+    values = _numbers(bb, tok_start[name_tok], tok_end[name_tok],
+                      len(tok_start) - len(bone_lines))
+    return {"line_index": line_index, "is_marker": is_marker, "frame_numbers": frame_numbers,
+            "bone_of": bone_of, "nvals": ntok[bone_lines] - 1,
+            "vstart": name_tok + 1 - names_before, "values": values}
+
+
+def _numbers(bb, starts, ends, expected):
+    """Every token but the names, as float64 (numpy parses them in C); None on a bad one."""
     lengths = ends - starts
-    padded = np.concatenate([bb, np.zeros(width, dtype=np.uint8)])
-    window = padded[starts[:, None] + np.arange(width)]
-    window[np.arange(width)[None, :] >= lengths[:, None]] = 0
-    words = window.view(np.uint64)                       # (N, width // 8)
-    table = np.zeros((len(names), width), dtype=np.uint8)
-    for i, n in enumerate(names):
-        table[i, :len(n)] = np.frombuffer(n, dtype=np.uint8)
-    twords = table.view(np.uint64)
-    mix = np.array([0x9E3779B97F4A7C15 ** k % 2**64 for k in range(1, twords.shape[1] + 1)],
-                   dtype=np.uint64)
-    keys = (words * mix).sum(axis=1, dtype=np.uint64)    # wrapping hash, verified below
-    tkeys = (twords * mix).sum(axis=1, dtype=np.uint64)
-    order = np.argsort(tkeys)
-    pos = np.minimum(np.searchsorted(tkeys[order], keys), len(names) - 1)
-    cand = order[pos]
-    ok = (twords[cand] == words).all(axis=1) & (lengths < width)
-    return np.where(ok, cand, -1).astype(np.int64)
-
-
-def _parse_numbers(body, bb, tok_start, tok_end, name_tokens, expected):
-    """All tokens but the names, as float64; None if any token is not a number."""
-    starts, ends = tok_start[name_tokens], tok_end[name_tokens]
-    mark = np.zeros(len(bb) + 1, dtype=np.int8)
-    mark[starts] = 1
-    mark[ends] = -1
+    # byte offsets of every name character, without a pass over the whole buffer
+    offsets = np.repeat(starts - (np.cumsum(lengths) - lengths), lengths) + \
+        np.arange(int(lengths.sum()))
     buf = bb.copy()
-    buf[np.cumsum(mark[:-1], dtype=np.int8).view(bool)] = 32
+    buf[offsets] = 32
+    del offsets
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         try:
@@ -303,19 +380,20 @@ def _parse_numbers(body, bb, tok_start, tok_end, name_tokens, expected):
     return values if len(values) == expected else None
 
 
-def _raise_bad_number(error, values, body, tok_start, tok_end, first, lines, bone_lines,
-                      bone_of, skeleton, line_of, decode):
-    """Slow path, only on bad input: find the first token that is not a finite number."""
+def _raise_bad_number(error, scan, tokens_of, skeleton):
+    """Slow path, only on bad input: find the first token that is not a number."""
+    bone_lines = np.flatnonzero(~scan["is_marker"])
     for i, li in enumerate(bone_lines.tolist()):
-        f0 = int(first[li])
-        n = int(tok_start.shape[0] if li + 1 >= len(first) else first[li + 1]) - f0
-        for t in range(f0 + 1, f0 + n):
-            tok = decode(body[tok_start[t]:tok_end[t]])
+        line = int(scan["line"][li])
+        toks = tokens_of(line)
+        for tok in toks[1:]:
             try:
-                v = float(tok)
+                float(tok)
+                ok = "_" not in tok
             except ValueError:
-                v = None
-            if v is None or v != v or v in (float("inf"), float("-inf")):
-                name = skeleton.bones[int(bone_of[i])].name
-                raise error(line_of(li), f"bone '{name}': '{tok}' is not a finite number", tok)
+                ok = False
+            if not ok:
+                b = int(scan["bone_of"][i])
+                name = skeleton.bones[b].name if b >= 0 else toks[0]
+                raise error(line, f"bone '{name}': '{tok}' is not a finite number", tok)
     raise error(None, "could not read the numbers (unexpected token)")

@@ -22,7 +22,14 @@ class ParseError(ValueError):
 
 
 class ConversionError(ValueError):
-    """A request that cannot be carried out (bad option, refused overwrite, invalid take)."""
+    """A request that cannot be carried out (invalid result, unusable input layer...)."""
+
+
+class UsageError(ConversionError):
+    """The arguments themselves are unusable (bad option value, refused overwrite).
+
+    The command line reports these with exit code 2, like argparse's own errors.
+    """
 
 
 def decode_text(data: bytes) -> str:

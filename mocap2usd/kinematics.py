@@ -8,10 +8,15 @@ Column vectors. For bone ``b`` with parent ``p``:
   root ``orientation`` in the root ``axis`` order);
 * ``start_b = end_p`` (root: the AMC root translation, or the ASF ``position`` when the root
   has no translation dofs), ``end_b = start_b + (length_b + l) · G_b · direction_b``;
-* the bone's own axis frame in the world is ``G_b · C_b``.
+* the bone's own axis frame in the world is ``W_b = G_b · C_b``.
+
+The joint frames of the USD take are the ``W_b``, so the computation runs on them directly:
+``W_b = W_p · L_b`` with the local rotation ``L_b = C_p⁻¹ · C_b · M_b`` (root:
+``L_r = C_r · M_r``), and the bone vector is ``W_b · (C_b⁻¹ · direction_b)``. This is the
+same composition UsdSkel performs, and it avoids 3×3 products per frame.
 
 Non-root translation dofs (rare) move the bone's start by ``G_p · C_b · (tx, ty, tz)``.
-Everything is in ASF units and the ASF world frame.
+Everything is in ASF units and the ASF world frame; quaternions are (x, y, z, w).
 """
 
 from __future__ import annotations
@@ -21,31 +26,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import Motion, Skeleton
-from .rotations import axis_matrix, axis_quat, euler_matrix, matrix_to_quat, quat_multiply
-
-
-@dataclass
-class Pose:
-    """FK result for F frames and B bones (ASF units, world frame).
-
-    ``starts``/``ends``: (F, B, 3); ``world``: (F, B, 3, 3) the ``G_b``;
-    ``axes``: (F, B, 3, 3) the bone axis frames ``G_b · C_b`` (columns x, y, z).
-    """
-
-    starts: np.ndarray
-    ends: np.ndarray
-    world: np.ndarray
-    axes: np.ndarray
+from .rotations import (euler_matrix, matrix_to_quat, quat_conjugate, quat_multiply,
+                        quat_multiply_cf, quat_rotate_cf, quat_to_matrix)
 
 
 def axis_matrices(skeleton: Skeleton) -> np.ndarray:
-    """(B, 3, 3) ``C_b`` for every bone (the root's from its orientation)."""
-    return np.stack([euler_matrix(b.axis, b.axis_order) for b in skeleton.bones])
+    """(B, 3, 3) ``C_b`` for every bone (the root's from its orientation); read-only.
 
-
-def axis_quats(skeleton: Skeleton) -> np.ndarray:
-    """(B, 4) ``C_b`` as quaternions (x, y, z, w)."""
-    return matrix_to_quat(axis_matrices(skeleton))
+    Memoised on the skeleton (keyed on the axis values, so an edited bone is recomputed).
+    """
+    key = tuple((tuple(np.asarray(b.axis).tolist()), b.axis_order) for b in skeleton.bones)
+    cached = skeleton.__dict__.get("_axis_matrices")
+    if cached is None or cached[0] != key:
+        c = np.stack([euler_matrix(b.axis, b.axis_order) for b in skeleton.bones])
+        c.flags.writeable = False
+        cached = (key, c)
+        skeleton.__dict__["_axis_matrices"] = cached
+    return cached[1]
 
 
 def _bone_dof(motion: Motion, b: int, dof: str):
@@ -56,30 +53,57 @@ def _bone_dof(motion: Motion, b: int, dof: str):
     return None
 
 
-def motion_matrices(motion: Motion) -> list:
-    """Per bone, ``M_b`` as an (F, 3, 3) array, or None for a bone that never rotates."""
-    out = []
-    for b in range(len(motion.skeleton)):
-        m = None
+def _motion_quats_cf(motion: Motion) -> np.ndarray:
+    """(B, 4, F) ``M_b`` as component-first quaternions."""
+    nf, nb = len(motion), len(motion.skeleton)
+    half = 0.5 * motion.values.T                  # (C, F), one pass for every channel
+    sin, cos = np.sin(half), np.cos(half)
+    column = {ch: c for c, ch in enumerate(motion.channels)}
+    q = np.zeros((nb, 4, nf))
+    q[:, 3] = 1.0
+    for b in range(nb):
+        acc = None
         for dof in motion.compose[b]:
-            r = axis_matrix(dof[1], _bone_dof(motion, b, dof))
-            m = r if m is None else r @ m
-        out.append(m)
-    return out
+            c = column[(b, dof)]
+            r = np.zeros((4, nf))
+            r["xyz".index(dof[1])] = sin[c]
+            r[3] = cos[c]
+            acc = r if acc is None else quat_multiply_cf(r, acc)
+        if acc is not None:
+            q[b] = acc
+    return q
+
+
+def _local_quats_cf(motion: Motion) -> np.ndarray:
+    """(B, 4, F) joint-local rotations, component-first."""
+    pre = rest_local_quats(motion.skeleton)                       # (B, 4): C_p⁻¹ · C_b
+    return quat_multiply_cf(pre.T[:, :, None], np.moveaxis(_motion_quats_cf(motion), 1, 0)
+                 ).transpose(1, 0, 2)
 
 
 def motion_quats(motion: Motion) -> np.ndarray:
-    """(F, B, 4) ``M_b`` as quaternions (x, y, z, w); identity for bones without rotation."""
-    q = np.zeros((len(motion), len(motion.skeleton), 4))
-    q[..., 3] = 1.0
-    for b in range(len(motion.skeleton)):
-        acc = None
-        for dof in motion.compose[b]:
-            r = axis_quat(dof[1], _bone_dof(motion, b, dof))
-            acc = r if acc is None else quat_multiply(r, acc)
-        if acc is not None:
-            q[:, b] = acc
-    return q
+    """(F, B, 4) ``M_b`` as quaternions; identity for bones that carry no rotation."""
+    return _motion_quats_cf(motion).transpose(2, 0, 1)
+
+
+def local_quats(motion: Motion) -> np.ndarray:
+    """(F, B, 4) joint-local rotations ``L_b = C_p⁻¹ · C_b · M_b`` (root: ``C_r · M_r``)."""
+    return _local_quats_cf(motion).transpose(2, 0, 1)
+
+
+def rest_local_quats(skeleton: Skeleton) -> np.ndarray:
+    """(B, 4) local rotations of the zero pose (``M_b = I``)."""
+    cq = matrix_to_quat(axis_matrices(skeleton))
+    parents = skeleton.parents
+    inv_parent = np.where(parents[:, None] >= 0, quat_conjugate(cq[np.maximum(parents, 0)]),
+                          np.array([0.0, 0.0, 0.0, 1.0]))
+    return quat_multiply(inv_parent, cq)
+
+
+def local_directions(skeleton: Skeleton) -> np.ndarray:
+    """(B, 3) bone directions in the bone's own axis frame: ``C_b⁻¹ · direction_b``."""
+    c = axis_matrices(skeleton)
+    return np.einsum("bji,bj->bi", c, skeleton.directions)
 
 
 def root_translation(motion: Motion) -> np.ndarray:
@@ -92,8 +116,17 @@ def root_translation(motion: Motion) -> np.ndarray:
     return pos
 
 
+def bone_lengths(motion: Motion) -> list:
+    """Per bone, its length: a float, or (F,) when the bone has an ``l`` dof."""
+    out = []
+    for b, length in enumerate(motion.skeleton.lengths):
+        stretch = _bone_dof(motion, b, "l")
+        out.append(float(length) if stretch is None else length + stretch)
+    return out
+
+
 def bone_offsets(motion: Motion) -> list:
-    """Per bone, (F, 3) translation-dof values (tx, ty, tz) or None; the root is excluded."""
+    """Per bone, (F, 3) tx/ty/tz dof values in the bone's axis frame, or None (root: None)."""
     out = [None]
     for b in range(1, len(motion.skeleton)):
         cols = [_bone_dof(motion, b, d) for d in ("tx", "ty", "tz")]
@@ -104,38 +137,61 @@ def bone_offsets(motion: Motion) -> list:
     return out
 
 
+@dataclass
+class Pose:
+    """FK result for F frames and B bones (ASF units, ASF world frame).
+
+    ``starts``/``ends``: (F, B, 3). ``joint_world``: (F, B, 4) quaternions (x, y, z, w) of
+    the bone axis frames ``W_b = G_b · C_b``. ``axes`` gives them as (F, B, 3, 3) matrices
+    (columns are the frame's x, y, z), ``world`` the ``G_b``. ``local`` is the (F, B, 4)
+    joint-local rotations the frames were composed from. The arrays are views of
+    component-first storage, so they are not C-contiguous.
+    """
+
+    starts: np.ndarray
+    ends: np.ndarray
+    joint_world: np.ndarray
+    local: np.ndarray
+    skeleton: Skeleton
+
+    @property
+    def axes(self) -> np.ndarray:
+        return quat_to_matrix(self.joint_world)
+
+    @property
+    def world(self) -> np.ndarray:
+        return self.axes @ np.swapaxes(axis_matrices(self.skeleton), -1, -2)[None]
+
+
 def forward_kinematics(motion: Motion) -> Pose:
     """Run FK over every frame of ``motion`` (its skeleton is ``motion.skeleton``)."""
     skel = motion.skeleton
     nf, nb = len(motion), len(skel)
-    C = axis_matrices(skel)
-    M = motion_matrices(motion)
+    local = _local_quats_cf(motion)                      # (B, 4, F)
+    dirs = local_directions(skel)
+    lengths = bone_lengths(motion)
     offsets = bone_offsets(motion)
-    dirs = skel.directions
-    lengths = skel.lengths
-    world = np.empty((nf, nb, 3, 3))
-    starts = np.empty((nf, nb, 3))
-    ends = np.empty((nf, nb, 3))
-    eye = np.broadcast_to(np.eye(3), (nf, 3, 3))
+    pre = rest_local_quats(skel)
+    world = np.empty((nb, 4, nf))
+    starts = np.empty((nb, 3, nf))
+    ends = np.empty((nb, 3, nf))
     for b, bone in enumerate(skel.bones):
         p = bone.parent
-        g_parent = eye if p < 0 else world[:, p]
-        if M[b] is None:
-            world[:, b] = g_parent
-        else:
-            world[:, b] = g_parent @ (C[b] @ M[b] @ C[b].T)
         if p < 0:
-            starts[:, b] = root_translation(motion)
+            world[b] = local[b]
+            starts[b] = root_translation(motion).T
         else:
-            starts[:, b] = ends[:, p]
+            world[b] = quat_multiply_cf(world[p], local[b])
+            starts[b] = ends[p]
             if offsets[b] is not None:
-                starts[:, b] += np.einsum("fij,fj->fi", g_parent @ C[b], offsets[b])
+                # G_p · C_b = W_p · (C_p⁻¹ · C_b)
+                starts[b] += quat_rotate_cf(quat_multiply_cf(world[p], pre[b][:, None]), offsets[b].T)
         length = lengths[b]
-        stretch = _bone_dof(motion, b, "l")
-        bone_vec = world[:, b] @ dirs[b]
-        if stretch is None:
-            ends[:, b] = starts[:, b] + length * bone_vec
+        if np.ndim(length) == 0 and length == 0.0:
+            ends[b] = starts[b]
         else:
-            ends[:, b] = starts[:, b] + (length + stretch)[:, None] * bone_vec
-    axes = world @ C[None]
-    return Pose(starts=starts, ends=ends, world=world, axes=axes)
+            vec = quat_rotate_cf(world[b], np.broadcast_to(dirs[b][:, None], (3, nf)))
+            ends[b] = starts[b] + np.reshape(length, (1, -1)) * vec
+    return Pose(starts=starts.transpose(2, 0, 1), ends=ends.transpose(2, 0, 1),
+                joint_world=world.transpose(2, 0, 1), local=local.transpose(2, 0, 1),
+                skeleton=skel)

@@ -10,7 +10,7 @@ Conventions (the same everywhere in mocap2usd):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -151,6 +151,18 @@ class Motion:
     @property
     def first_frame(self) -> int:
         return int(self.frames[0]) if len(self.frames) else 0
+
+    def slice(self, start: int, stop: int) -> "Motion":
+        """The frames ``start:stop`` (by position) as a Motion sharing this one's arrays."""
+        return replace(self, frames=self.frames[start:stop], values=self.values[start:stop])
+
+    def zero_pose(self) -> "Motion":
+        """One frame of the ASF zero pose: no rotation, the root at the ASF position."""
+        values = np.zeros((1, self.values.shape[1]))
+        for c, (b, dof) in enumerate(self.channels):
+            if b == 0 and dof in ("tx", "ty", "tz"):
+                values[0, c] = self.skeleton.root_position["xyz".index(dof[1])]
+        return replace(self, frames=self.frames[:1].copy(), values=values)
 
     def bone_values(self, bone) -> np.ndarray:
         """(F, k) values of one bone (by name or index), in its AMC column order."""

@@ -1,5 +1,8 @@
 """Vectorised rotation helpers (numpy, batch-first).
 
+The ``_cf`` functions take component-first arrays, shaped (4, ...) or (3, ...), so that each
+component is contiguous over frames: several times faster on long takes.
+
 Conventions: column vectors (``v' = R @ v``); angles in radians; quaternions stored
 **(x, y, z, w)**, scalar last, like ``scipy.spatial.transform`` and the memory layout of
 ``Vt.QuatfArray.FromNumpy`` (``Gf.Quatf`` and usda text put w first).
@@ -62,6 +65,28 @@ def quat_multiply(a, b) -> np.ndarray:
     ], axis=-1)
 
 
+def quat_multiply_cf(a, b):
+    """Hamilton product of component-first quaternions: a, b shaped (4, ...)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz])
+
+
+def quat_rotate_cf(q, v):
+    """Rotate component-first vectors v (3, ...) by quaternions q (4, ...)."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return np.stack([vx + w * tx + (y * tz - z * ty),
+                     vy + w * ty + (z * tx - x * tz),
+                     vz + w * tz + (x * ty - y * tx)])
+
+
 def quat_conjugate(q) -> np.ndarray:
     q = np.array(q, dtype=np.float64, copy=True)
     q[..., :3] *= -1.0
@@ -113,6 +138,17 @@ def matrix_to_quat(m) -> np.ndarray:
 def normalize(q) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def sign_continuous_cf(q) -> np.ndarray:
+    """:func:`sign_continuous` for component-first quaternions (..., 4, F), time last."""
+    q = np.asarray(q)
+    if q.shape[-1] < 2:
+        return q.copy()
+    dots = np.einsum("...ct,...ct->...t", q[..., 1:], q[..., :-1])
+    sign = np.ones(q.shape[:-2] + (q.shape[-1],), dtype=q.dtype)
+    sign[..., 1:] = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=-1)
+    return q * sign[..., None, :]
 
 
 def sign_continuous(q, axis: int = 0) -> np.ndarray:

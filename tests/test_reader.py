@@ -284,3 +284,22 @@ def test_real_file_with_a_bad_token_names_file_line_and_token(tmp_path):
         read_amc(p, skel)
     assert e.value.line == 501 and e.value.token == "12.5x"
     assert str(e.value).startswith(f"{p}:501:")
+
+
+def test_chunked_scanning_gives_the_same_arrays_and_error_lines(monkeypatch):
+    import mocap2usd.amc as amc_mod
+    skel = read_asf(data_path("cmu-usc-csci520/09-run.asf"))
+    data = data_path("cmu-usc-csci520/09_06-run.amc").read_bytes()
+    whole = parse_amc(data, skel)
+    monkeypatch.setattr(amc_mod, "CHUNK_BYTES", 5000)      # dozens of chunks
+    assert len(list(amc_mod._chunks(data, 0))) > 20
+    chunked = parse_amc(data, skel)
+    np.testing.assert_array_equal(chunked.values, whole.values)
+    np.testing.assert_array_equal(chunked.frames, whole.frames)
+    lines = data.decode().split("\n")
+    for n, bad in ((3001, "lfemur 1 2 x"), (2500, "lfemur 1 2"), (3500, "rfoot nan 1")):
+        edited = list(lines)
+        edited[n - 1] = bad
+        with pytest.raises(ParseError) as e:
+            parse_amc("\n".join(edited).encode(), skel, "c.amc")
+        assert e.value.line == n, str(e.value)

@@ -1,0 +1,165 @@
+"""mocap2usd benchmarks: throughput and ratios against the targets in the issues.
+
+    python benchmarks/bench.py              # every section
+    python benchmarks/bench.py read fk      # some sections
+
+Sections: read (AMC reader vs a plain line-by-line Python reader), fk, convert (end to end,
+split by stage), memory (peak RSS converting a 100,000-frame take in a child process),
+retime (bake resampling and writing). Timings are best-of-N on one core; nothing here is
+an assertion, the numbers are printed beside their targets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+DATA = HERE.parent.parent / "shared" / "data"
+LONG_ASF = DATA / "cmu-usc-csci520" / "135-martialArts.asf"
+LONG_AMC = DATA / "cmu-usc-csci520" / "135_06-martialArts.amc"
+sys.path.insert(0, str(HERE.parent))
+
+import mocap2usd  # noqa: E402
+from mocap2usd.amc import parse_amc  # noqa: E402
+
+
+def best_of(fn, n=7):
+    best = float("inf")
+    for _ in range(n):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def line(label, value, unit, target=None, higher_is_better=True):
+    mark = ""
+    if target is not None:
+        ok = value >= target if higher_is_better else value <= target
+        mark = f"   target {'>=' if higher_is_better else '<='} {target:,.0f} {unit}: " + \
+               ("met" if ok else "NOT MET")
+    print(f"  {label:44s} {value:14,.0f} {unit}{mark}")
+
+
+def naive_read(data: bytes, skeleton):
+    """What a plain Python reader does: split each line, floats into per-frame dicts."""
+    frames = []
+    cur = None
+    for raw in data.decode("latin-1").splitlines():
+        toks = raw.split()
+        if not toks or toks[0].startswith((":", "#")):
+            continue
+        if len(toks) == 1 and toks[0].isdigit():
+            cur = {}
+            frames.append(cur)
+        else:
+            cur[toks[0]] = [float(x) for x in toks[1:]]
+    names = [b.name for b in skeleton.bones if b.dofs]
+    return np.array([[v for n in names for v in f[n]] for f in frames])
+
+
+def repeated_amc(path: Path, frames: int, out: Path):
+    """Write an AMC of ``frames`` frames by repeating the frames of ``path``."""
+    text = path.read_text(encoding="latin-1").split("\n")
+    head_end = next(i for i, ln in enumerate(text) if ln.strip().isdigit())
+    header = text[:head_end]
+    blocks, cur = [], None
+    for ln in text[head_end:]:
+        if ln.strip().isdigit():
+            cur = []
+            blocks.append(cur)
+        elif ln.strip():
+            cur.append(ln)
+    with open(out, "w", encoding="latin-1") as fh:
+        fh.write("\n".join(header) + "\n")
+        for f in range(frames):
+            fh.write(f"{f + 1}\n")
+            fh.write("\n".join(blocks[f % len(blocks)]) + "\n")
+
+
+def section_read():
+    print("read: AMC 135_06 (3261 frames), one core")
+    skel = mocap2usd.read_asf(LONG_ASF)
+    data = LONG_AMC.read_bytes()
+    n = len(parse_amc(data, skel))
+    ours = n / best_of(lambda: parse_amc(data, skel))
+    plain = n / best_of(lambda: naive_read(data, skel), n=3)
+    line("mocap2usd reader", ours, "frames/s", 50_000)
+    line("plain line-by-line Python reader", plain, "frames/s")
+    print(f"  {'ratio':44s} {ours / plain:14.1f} x")
+
+
+def section_fk():
+    print("fk: forward kinematics of 135_06 (3261 frames, 31 bones)")
+    skel = mocap2usd.read_asf(LONG_ASF)
+    motion = mocap2usd.read_amc(LONG_AMC, skel)
+    line("forward_kinematics", len(motion) / best_of(lambda: mocap2usd.forward_kinematics(motion)),
+         "frames/s", 200_000)
+
+
+def section_convert():
+    print("convert: 135_06 to .usdc in process (read + FK + author + save), one core")
+    from mocap2usd.convert import convert
+    with tempfile.TemporaryDirectory() as d:
+        results = []
+        for validate in (False, True):
+            runs = []
+            for i in range(5):
+                out = Path(d) / f"t{validate}{i}.usdc"
+                runs.append(convert(LONG_ASF, LONG_AMC, out, validate=validate))
+            results.append(min(runs, key=lambda r: r.seconds))
+        fast, checked = results
+        line("end to end, without validation", fast.frames / fast.seconds, "frames/s", 40_000)
+        line("end to end, with validation (the default)", checked.frames / checked.seconds,
+             "frames/s")
+        for stage, secs in checked.timings.items():
+            line(f"  stage {stage}", checked.frames / secs, "frames/s",
+                 200_000 if stage == "kinematics" else None)
+
+
+def section_memory():
+    print("memory: peak RSS converting a 100,000-frame take (135_06 repeated), child process")
+    with tempfile.TemporaryDirectory() as d:
+        amc = Path(d) / "long.amc"
+        repeated_amc(LONG_AMC, 100_000, amc)
+        code = ("import sys, resource, time; sys.path.insert(0, %r); import mocap2usd; "
+                "t=time.perf_counter(); r = mocap2usd.convert(%r, %r, %r); "
+                "print(r.frames, time.perf_counter()-t, "
+                "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+                % (str(HERE.parent), str(LONG_ASF), str(amc), str(Path(d) / "long.usdc")))
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True).stdout.split()
+        frames, secs, rss_kb = int(out[0]), float(out[1]), int(out[2])
+        line("frames converted", frames, "frames")
+        line("throughput", frames / secs, "frames/s")
+        line("peak RSS", rss_kb / 1024, "MiB", 1024, higher_is_better=False)
+
+
+SECTIONS = {"read": section_read, "fk": section_fk, "convert": section_convert,
+            "memory": section_memory}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("sections", nargs="*", choices=[[]] + list(SECTIONS),
+                        help="sections to run (default: all)")
+    args = parser.parse_args()
+    if not DATA.is_dir():
+        sys.exit(f"benchmarks need the shared takes at {DATA}")
+    for name in args.sections or SECTIONS:
+        SECTIONS[name]()
+        print()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,147 @@
+"""The ``mocap2usd`` command line: parses arguments, calls the API, reports.
+
+Exit codes: 0 success, 1 bad input or a failed result (file:line errors, validation
+errors), 2 unusable arguments (argparse's own convention).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from . import __version__
+from .errors import ConversionError, ParseError, UsageError
+
+EXIT_OK, EXIT_INPUT, EXIT_USAGE = 0, 1, 2
+
+
+def _positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"'{text}' must be a positive number")
+    return v
+
+
+def _add_convert_options(p):
+    """Options shared by convert and batch."""
+    from .convert import DEFAULT_FPS, UNITS
+    from .amc import MISSING_POLICIES
+    p.add_argument("--fps", type=_positive_float, default=DEFAULT_FPS,
+                   help=f"capture rate; sets timeCodesPerSecond and framesPerSecond "
+                        f"(default {DEFAULT_FPS:g}, the CMU rate: AMC files do not state one)")
+    p.add_argument("--units", choices=list(UNITS), default="cm",
+                   help="output length unit; metersPerUnit is written to match "
+                        "(default cm; 'source' keeps the ASF unit)")
+    p.add_argument("--meters-per-unit", type=_positive_float, default=None, metavar="M",
+                   help="metres per ASF length unit, overriding ':units length' (default: "
+                        "0.0254 / length, the CMU/Vicon meaning: 0.45 gives 0.0564444)")
+    p.add_argument("--no-proxy", dest="proxy", action="store_false",
+                   help="leave out the proxy mesh (usdview then shows only the guide bones)")
+    p.add_argument("--missing", choices=list(MISSING_POLICIES), default="error",
+                   help="a bone absent from a frame: error (default), hold the previous "
+                        "frame's value, or rest (zero)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mocap2usd",
+        description="Convert Acclaim motion capture (ASF skeleton + AMC motion) to OpenUSD "
+                    "UsdSkel takes, and retime takes as new layers over the original.")
+    parser.add_argument("--version", action="version", version=f"mocap2usd {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("convert", help="ASF + AMC -> one UsdSkel take",
+                       description="Read an ASF/AMC pair, run forward kinematics and write a "
+                                   "UsdSkel take (SkelRoot, Skeleton, SkelAnimation, proxy "
+                                   "mesh). The output format follows the extension: .usda, "
+                                   ".usdc, .usd (crate) or .usdz. The file appears only once "
+                                   "written and validated.")
+    p.add_argument("asf", help="skeleton (.asf)")
+    p.add_argument("amc", help="motion (.amc)")
+    p.add_argument("-o", "--output", required=True, help="output take (.usda/.usdc/.usd/.usdz)")
+    _add_convert_options(p)
+    p.add_argument("--no-validate", dest="validate", action="store_false",
+                   help="skip validation of the written file before it is put in place")
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("validate", help="check a take with UsdValidation and our validators",
+                       description="Run pxr.UsdValidation's validators and mocap2usd's own "
+                                   "(joint order and paths, array lengths at every sample, "
+                                   "unit and sign-continuous quaternions, bind = rest "
+                                   "composed, stage metadata). Exit 1 on any error.")
+    p.add_argument("file", help="a USD file (any layer whose stage holds a take)")
+    p.add_argument("--ours-only", action="store_true",
+                   help="run only the mocap2usd validators")
+    p.add_argument("--json", action="store_true", help="print findings as JSON")
+    p.set_defaults(func=cmd_validate)
+    return parser
+
+
+def _emit_warnings(warnings):
+    for w in warnings:
+        print(w, file=sys.stderr)
+
+
+def cmd_convert(args) -> int:
+    from .convert import convert
+    result = convert(args.asf, args.amc, args.output, fps=args.fps, units=args.units,
+                     meters_per_unit=args.meters_per_unit, proxy=args.proxy,
+                     missing=args.missing, force=args.force, validate=args.validate)
+    _emit_warnings(result.warnings)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    else:
+        print(f"wrote {result.output}: {result.frames} frames, {result.joints} joints, "
+              f"{result.fps:g} fps, {result.units} (metersPerUnit {result.meters_per_unit:g}), "
+              f"figure {result.height_m:.2f} m, {result.seconds:.2f} s")
+    return EXIT_OK
+
+
+def cmd_validate(args) -> int:
+    from pathlib import Path
+    from .validate import validate_file
+    if not Path(args.file).is_file():
+        raise FileNotFoundError(args.file)
+    findings = validate_file(args.file, ours_only=args.ours_only)
+    errors = [f for f in findings if f.is_error]
+    if args.json:
+        print(json.dumps({"file": args.file, "errors": len(errors),
+                          "findings": [f.__dict__ for f in findings]}, indent=2))
+    else:
+        for f in findings:
+            print(f)
+        print(f"{args.file}: {len(errors)} error{'s' if len(errors) != 1 else ''}, "
+              f"{len(findings) - len(errors)} other finding"
+              f"{'s' if len(findings) - len(errors) != 1 else ''}")
+    return EXIT_INPUT if errors else EXIT_OK
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as e:
+        print(f"mocap2usd {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except ParseError as e:
+        print(f"{e}", file=sys.stderr)
+        return EXIT_INPUT
+    except ConversionError as e:
+        print(f"mocap2usd {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
+        name = e.filename if getattr(e, "filename", None) else str(e)
+        print(f"mocap2usd {args.command}: error: cannot read {name}: "
+              f"{e.strerror or type(e).__name__}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("mocap2usd: interrupted", file=sys.stderr)
+        return 130

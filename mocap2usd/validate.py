@@ -1,0 +1,282 @@
+"""Validation: ``pxr.UsdValidation``'s validators plus ours (keyword ``mocap2usd``).
+
+Ours catch the UsdSkel traps that USD itself reports silently or not at all: joint order
+and path validity, array lengths at every sample, missing scales, non-unit or sign-flipping
+quaternions, bind transforms that are not the rest pose composed, missing stage metadata.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pxr import Sdf, Usd, UsdSkel, UsdValidation
+
+KEYWORD = "mocap2usd"
+_SEVERITY = {UsdValidation.ValidationErrorType.Error: "error",
+             UsdValidation.ValidationErrorType.Warn: "warning",
+             UsdValidation.ValidationErrorType.Info: "info"}
+UNIT_TOLERANCE = 1e-4
+BIND_TOLERANCE = 1e-5
+STAGE_FIELDS = ("upAxis", "metersPerUnit", "timeCodesPerSecond", "framesPerSecond",
+                "startTimeCode", "endTimeCode", "defaultPrim")
+
+
+@dataclass
+class Finding:
+    severity: str          # "error", "warning" or "info"
+    validator: str         # e.g. "mocap2usd:ArrayLengths.RotationsLength"
+    site: str              # prim path, or "/" for the stage
+    message: str
+
+    @property
+    def is_error(self) -> bool:
+        return self.severity == "error"
+
+    def __str__(self):
+        return f"{self.severity}: {self.site}: {self.message} [{self.validator}]"
+
+
+def _error(name, obj, message, kind=UsdValidation.ValidationErrorType.Error):
+    if isinstance(obj, Usd.Stage):
+        site = UsdValidation.ValidationErrorSite(obj, Sdf.Path.absoluteRootPath)
+    else:
+        site = UsdValidation.ValidationErrorSite(obj.GetStage(), obj.GetPath())
+    return UsdValidation.ValidationError(name, kind, [site], message)
+
+
+def _samples(attr):
+    """(times, values) of an attribute: its time samples, else its default as one sample."""
+    times = attr.GetTimeSamples()
+    if times:
+        return times, [attr.Get(t) for t in times]
+    value = attr.Get()
+    return ([Usd.TimeCode.Default()], [value]) if value is not None else ([], [])
+
+
+# --- the validators ------------------------------------------------------------------------
+
+def check_joint_order(prim, _range=None):
+    if not prim.IsA(UsdSkel.Skeleton):
+        return []
+    joints = UsdSkel.Skeleton(prim).GetJointsAttr().Get()
+    if not joints:
+        return [_error("NoJoints", prim, "Skeleton has no joints")]
+    out, seen = [], set()
+    for i, tok in enumerate(joints):
+        parts = str(tok).split("/")
+        bad = [p for p in parts if not Sdf.Path.IsValidIdentifier(p)]
+        if bad:
+            out.append(_error("InvalidJointPath", prim,
+                              f"joint {i} '{tok}' is not a valid path ('{bad[0]}' is not an "
+                              f"identifier); UsdSkel would silently make it a root"))
+            continue
+        if tok in seen:
+            out.append(_error("DuplicateJoint", prim, f"joint {i} '{tok}' is listed twice"))
+        parent = "/".join(parts[:-1])
+        if parent and parent not in seen:
+            out.append(_error("ParentNotBeforeChild", prim,
+                              f"joint {i} '{tok}' comes before its parent '{parent}' "
+                              f"(or the parent is missing): the skeleton cannot be evaluated"))
+        seen.add(tok)
+    return out
+
+
+def check_array_lengths(prim, _range=None):
+    out = []
+    if prim.IsA(UsdSkel.Skeleton):
+        skel = UsdSkel.Skeleton(prim)
+        n = len(skel.GetJointsAttr().Get() or [])
+        for label, attr in (("jointNames", skel.GetJointNamesAttr()),
+                            ("restTransforms", skel.GetRestTransformsAttr()),
+                            ("bindTransforms", skel.GetBindTransformsAttr())):
+            value = attr.Get()
+            if value is None:
+                out.append(_error(f"Missing_{label}", prim,
+                                  f"{label} is not authored (UsdSkel needs it for all "
+                                  f"{n} joints)"))
+            elif len(value) != n:
+                out.append(_error(f"Length_{label}", prim,
+                                  f"{label} has {len(value)} entries for {n} joints"))
+    elif prim.IsA(UsdSkel.Animation):
+        anim = UsdSkel.Animation(prim)
+        n = len(anim.GetJointsAttr().Get() or [])
+        for label, attr in (("translations", anim.GetTranslationsAttr()),
+                            ("rotations", anim.GetRotationsAttr()),
+                            ("scales", anim.GetScalesAttr())):
+            times, values = _samples(attr)
+            if not values:
+                out.append(_error(f"Missing_{label}", prim,
+                                  f"{label} is not authored: without translations, rotations "
+                                  f"and scales the animation is silently ignored"))
+                continue
+            for t, v in zip(times, values):
+                if v is None or len(v) != n:
+                    when = "default" if t == Usd.TimeCode.Default() else f"time {t:g}"
+                    out.append(_error(f"Length_{label}", prim,
+                                      f"{label} at {when} has "
+                                      f"{0 if v is None else len(v)} entries for {n} joints"))
+                    break
+    return out
+
+
+def check_quaternions(prim, _range=None):
+    if not prim.IsA(UsdSkel.Animation):
+        return []
+    times, values = _samples(UsdSkel.Animation(prim).GetRotationsAttr())
+    if not values or any(v is None for v in values) or len({len(v) for v in values}) != 1:
+        return []          # reported by check_array_lengths
+    q = np.stack([np.asarray(v, dtype=np.float64) for v in values])   # (S, J, 4) x y z w
+    out = []
+    norm = np.linalg.norm(q, axis=-1)
+    bad = np.argwhere(np.abs(norm - 1.0) > UNIT_TOLERANCE)
+    if len(bad):
+        s, j = (int(x) for x in bad[0])
+        out.append(_error("NonUnitQuaternion", prim,
+                          f"rotation of joint {j} at time {times[s]:g} has length "
+                          f"{norm[s, j]:.6g} ({len(bad)} non-unit in all): it would shear"))
+    if len(q) > 1:
+        dots = np.sum(q[1:] * q[:-1], axis=-1)
+        flips = np.argwhere(dots < 0)
+        if len(flips):
+            s, j = (int(x) for x in flips[0])
+            out.append(_error("SignFlip", prim,
+                              f"rotation of joint {j} flips sign between times {times[s]:g} "
+                              f"and {times[s + 1]:g} ({len(flips)} flips in all); consumers "
+                              f"that do not slerp will spin the joint"))
+    return out
+
+
+def check_bind_is_rest_composed(prim, _range=None):
+    if not prim.IsA(UsdSkel.Skeleton):
+        return []
+    skel = UsdSkel.Skeleton(prim)
+    joints = skel.GetJointsAttr().Get()
+    rest, bind = skel.GetRestTransformsAttr().Get(), skel.GetBindTransformsAttr().Get()
+    if not joints or rest is None or bind is None or not len(rest) == len(bind) == len(joints):
+        return []
+    topo = UsdSkel.Topology(joints)
+    ok, _why = topo.Validate()
+    if not ok:
+        return []
+    composed = np.array(UsdSkel.ConcatJointTransforms(topo, rest))
+    bind = np.array(bind)
+    scale = max(1.0, float(np.abs(bind[:, 3, :3]).max()))
+    err = np.abs(composed - bind).max() / scale
+    if err > BIND_TOLERANCE:
+        j = int(np.argmax(np.abs(composed - bind).reshape(len(joints), -1).max(axis=1)))
+        return [_error("BindNotRestComposed", prim,
+                       f"bindTransforms differ from restTransforms composed down the "
+                       f"hierarchy (worst joint {j} '{joints[j]}', {err:.3g} relative)")]
+    return []
+
+
+def check_binding(prim, _range=None):
+    if not prim.IsA(UsdSkel.Skeleton):
+        return []
+    out = []
+    if not prim.HasAPI(UsdSkel.BindingAPI):
+        out.append(_error("NoBindingAPI", prim, "SkelBindingAPI is not applied, so "
+                                                "skel:animationSource is ignored"))
+    targets = prim.GetRelationship("skel:animationSource").GetTargets() \
+        if prim.HasRelationship("skel:animationSource") else []
+    if not targets:
+        out.append(_error("NoAnimationSource", prim, "no skel:animationSource: the skeleton "
+                                                     "only shows its rest pose",
+                          UsdValidation.ValidationErrorType.Warn))
+        return out
+    anim = prim.GetStage().GetPrimAtPath(targets[0])
+    if not anim or not anim.IsA(UsdSkel.Animation):
+        out.append(_error("BadAnimationSource", prim,
+                          f"skel:animationSource {targets[0]} is not a SkelAnimation"))
+        return out
+    skel_joints = set(UsdSkel.Skeleton(prim).GetJointsAttr().Get() or [])
+    anim_joints = UsdSkel.Animation(anim).GetJointsAttr().Get() or []
+    unknown = [j for j in anim_joints if j not in skel_joints]
+    if unknown:
+        out.append(_error("AnimationJointsUnknown", prim,
+                          f"{len(unknown)} animation joints are not skeleton joints "
+                          f"(first '{unknown[0]}')"))
+    return out
+
+
+def check_stage_metadata(stage, _range=None):
+    root = stage.GetRootLayer()
+    out = []
+    for key in STAGE_FIELDS:
+        if key == "defaultPrim":
+            present = bool(root.defaultPrim) and bool(stage.GetDefaultPrim())
+        else:
+            present = root.pseudoRoot.HasInfo(key)
+        if not present:
+            out.append(_error(f"Missing_{key}", stage,
+                              f"root layer {root.identifier} does not author {key} (stage "
+                              f"metadata comes only from the root layer)"))
+    if root.pseudoRoot.HasInfo("timeCodesPerSecond") and root.pseudoRoot.HasInfo(
+            "framesPerSecond") and root.timeCodesPerSecond != root.framesPerSecond:
+        out.append(_error("TimeCodesNotFrames", stage,
+                          f"timeCodesPerSecond {root.timeCodesPerSecond:g} differs from "
+                          f"framesPerSecond {root.framesPerSecond:g}; a time code is one "
+                          f"captured frame", UsdValidation.ValidationErrorType.Warn))
+    return out
+
+
+_PRIM_VALIDATORS = {
+    "JointOrder": (check_joint_order, "Skeleton joints are valid paths, parents first."),
+    "ArrayLengths": (check_array_lengths, "Joint arrays match the joint count at every "
+                                          "sample; all three animation attributes exist."),
+    "Quaternions": (check_quaternions, "Rotations are unit and sign-continuous in time."),
+    "BindIsRestComposed": (check_bind_is_rest_composed, "bindTransforms equal "
+                                                        "restTransforms composed."),
+    "AnimationBinding": (check_binding, "SkelBindingAPI and skel:animationSource are set."),
+}
+_registered = False
+
+
+def register() -> None:
+    """Register our validators with the UsdValidation registry (idempotent)."""
+    global _registered
+    if _registered:
+        return
+    reg = UsdValidation.ValidationRegistry()
+    for name, (fn, doc) in _PRIM_VALIDATORS.items():
+        full = f"{KEYWORD}:{name}"
+        if not reg.HasValidator(full):
+            reg.RegisterPrimValidator(UsdValidation.ValidatorMetadata(
+                name=full, doc=doc, keywords=[KEYWORD], schemaTypes=[],
+                isTimeDependent=False, isSuite=False), fn)
+    full = f"{KEYWORD}:StageMetadata"
+    if not reg.HasValidator(full):
+        reg.RegisterStageValidator(UsdValidation.ValidatorMetadata(
+            name=full, doc="Stage metadata a take needs is authored on the root layer.",
+            keywords=[KEYWORD], schemaTypes=[], isTimeDependent=False, isSuite=False),
+            check_stage_metadata)
+    _registered = True
+
+
+def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
+    """All findings for ``stage``: USD's own validators and ours (``ours_only``: just ours)."""
+    register()
+    reg = UsdValidation.ValidationRegistry()
+    if ours_only:
+        names = [m.name for m in reg.GetValidatorMetadataForKeyword(KEYWORD)]
+        validators = reg.GetOrLoadValidatorsByName(names)
+    else:
+        validators = reg.GetOrLoadAllValidators()
+    errors = UsdValidation.ValidationContext(validators).Validate(stage)
+    out = []
+    for e in errors:
+        sites = [str(s.GetPrim().GetPath()) if s.IsPrim() else "/" for s in e.GetSites()]
+        out.append(Finding(severity=_SEVERITY.get(e.GetType(), "info"),
+                           validator=e.GetIdentifier(), site=sites[0] if sites else "/",
+                           message=e.GetMessage()))
+    out.sort(key=lambda f: (f.severity != "error", f.site, f.validator))
+    return out
+
+
+def validate_file(path, ours_only: bool = False) -> list:
+    """Open ``path`` as a stage and validate it (see :func:`validate_stage`)."""
+    stage = Usd.Stage.Open(str(path))
+    if stage is None:
+        return [Finding("error", f"{KEYWORD}:Open", "/", f"{path}: cannot be opened as USD")]
+    return validate_stage(stage, ours_only=ours_only)

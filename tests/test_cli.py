@@ -1,0 +1,123 @@
+"""The command line: exit codes, messages, --json, overwrite rules, odd paths."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mocap2usd.cli import build_parser, main
+
+from conftest import ROOT, data_path
+
+SAMPLE_ASF = ROOT / "samples" / "walk.asf"
+SAMPLE_AMC = ROOT / "samples" / "walk.amc"
+
+
+def test_python_dash_m_runs_the_sample(tmp_path):
+    out = tmp_path / "walk.usdc"
+    proc = subprocess.run([sys.executable, "-m", "mocap2usd", "convert", str(SAMPLE_ASF),
+                           str(SAMPLE_AMC), "-o", str(out), "--json"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["frames"] == 240 and summary["joints"] == 38
+    assert summary["fps"] == 120 and summary["units"] == "cm"
+    assert summary["output"] == str(out) and out.is_file()
+    assert set(summary) >= {"warnings", "seconds", "meters_per_unit"}
+
+
+def _option_strings(parser):
+    return [s for a in parser._actions for s in a.option_strings if s not in ("-h", "--help")]
+
+
+def test_every_option_is_documented_in_help():
+    parser = build_parser()
+    subs = parser._subparsers._group_actions[0].choices
+    for name, sub in subs.items():
+        text = sub.format_help()
+        for action in sub._actions:
+            if action.option_strings and action.help in (None, ""):
+                pytest.fail(f"{name} {action.option_strings} has no help")
+        for opt in _option_strings(sub):
+            assert opt in text, (name, opt)
+    assert "120" in subs["convert"].format_help()      # the default fps is stated
+
+
+def test_overwrite_needs_force(tmp_path, capsys):
+    out = tmp_path / "a.usda"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(out)]) == 0
+    before = out.read_bytes()
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert out.read_bytes() == before
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(out), "--force",
+                 "--fps", "60"]) == 0
+    assert out.read_bytes() != before
+
+
+def test_never_writes_over_a_source(tmp_path, capsys):
+    asf = tmp_path / "s.usda"
+    asf.write_bytes(SAMPLE_ASF.read_bytes())
+    assert main(["convert", str(asf), str(SAMPLE_AMC), "-o", str(asf), "--force"]) == 2
+    assert "source" in capsys.readouterr().err
+    assert asf.read_bytes() == SAMPLE_ASF.read_bytes()
+
+
+def test_bad_input_exits_1_with_file_line_token(tmp_path, capsys):
+    bad = tmp_path / "bad.amc"
+    text = SAMPLE_AMC.read_text().split("\n")
+    text[10] = text[10].split()[0] + " oops" + " 0" * (len(text[10].split()) - 2)
+    bad.write_text("\n".join(text))
+    out = tmp_path / "x.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(bad), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert f"{bad}:11:" in err and "'oops'" in err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["bad.amc"]
+
+
+@pytest.mark.parametrize("argv,code,words", [
+    (["convert", "nope.asf", "nope.amc", "-o", "x.usda"], 1, "cannot read nope.asf"),
+    (["convert", "a.asf", "b.amc", "-o", "x.fbx"], 2, "unknown output extension"),
+    (["convert", "a.asf", "b.amc", "-o", "x.usda", "--fps", "0"], 2, "--fps"),
+    (["convert", "a.asf", "b.amc", "-o", "x.usda", "--units", "ft"], 2, "--units"),
+    (["convert", "a.asf", "b.amc"], 2, "-o"),
+    (["validate", "missing.usda"], 1, "cannot read missing.usda"),
+])
+def test_unusable_arguments_and_inputs(tmp_path, monkeypatch, capsys, argv, code, words):
+    monkeypatch.chdir(tmp_path)
+    try:
+        got = main(argv)
+    except SystemExit as e:        # argparse's own errors
+        got = e.code
+    assert got == code
+    assert words in capsys.readouterr().err
+
+
+def test_paths_with_spaces_and_non_ascii(tmp_path):
+    folder = tmp_path / "Aufnahmen März" / "take one"
+    folder.mkdir(parents=True)
+    out = folder / "Gang über.usda"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(out)]) == 0
+    assert main(["validate", str(out)]) == 0
+
+
+def test_missing_policy_from_the_command_line(tmp_path, capsys):
+    text = SAMPLE_AMC.read_text().split("\n")
+    amc = tmp_path / "gap.amc"
+    amc.write_text("\n".join(ln for i, ln in enumerate(text) if i != 40))
+    assert main(["convert", str(SAMPLE_ASF), str(amc), "-o", str(tmp_path / "a.usdc")]) == 1
+    assert "has no line for bone" in capsys.readouterr().err
+    assert main(["convert", str(SAMPLE_ASF), str(amc), "-o", str(tmp_path / "a.usdc"),
+                 "--missing", "hold", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "filled 1 missing bone line" in captured.err
+
+
+def test_shared_take_converts_from_the_command_line(tmp_path):
+    out = tmp_path / "hdm.usdz"
+    assert main(["convert", str(data_path("hdm05/HDM_dg.asf")),
+                 str(data_path("hdm05/HDM_dg_06-03_03_120.amc")), "-o", str(out)]) == 0
+    assert out.stat().st_size > 0

@@ -1,0 +1,250 @@
+"""convert: the written take, evaluated by UsdSkel, matches the reference figures."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd, UsdGeom
+
+import mocap2usd
+from mocap2usd.convert import convert
+
+from conftest import PAIRS, data_path, reference_for
+from usdeval import joint_names, joint_world
+
+CM_PER_UNIT = 0.0254 / 0.45 * 100       # CMU units in centimetres
+
+
+def _compare_with_reference(stage, ref, first_frame, scale):
+    names = joint_names(stage)
+    idx = sorted(int(i) for i in ref["frames"])
+    world = joint_world(stage, [first_frame + i for i in idx])
+    pos = world[:, :, 3, :3]
+    height = None
+    worst_pos = worst_rot = 0.0
+    for k, i in enumerate(idx):
+        bones = ref["frames"][str(i)]
+        pts = np.array([b["end"] for b in bones.values()] + [b["start"] for b in bones.values()])
+        height = height or float(np.ptp(pts[:, 1])) * scale
+        for name, b in bones.items():
+            j = names.index(name)
+            worst_pos = max(worst_pos, np.abs(pos[k, j] - np.array(b["start"]) * scale).max())
+            # row-vector matrix: its upper 3x3 is the transpose of the column-vector rotation
+            worst_rot = max(worst_rot, np.abs(world[k, j, :3, :3].T - np.array(b["axes"])).max())
+            tip = name + "_end"
+            if tip in names:
+                worst_pos = max(worst_pos, np.abs(pos[k, names.index(tip)] -
+                                                  np.array(b["end"]) * scale).max())
+    return worst_pos / height, worst_rot
+
+
+@pytest.mark.parametrize("asf,amc,frames", PAIRS, ids=[p[1].split("/")[1][:-4] for p in PAIRS])
+def test_usdskel_evaluation_matches_reference(tmp_path, asf, amc, frames):
+    ref = reference_for(asf, amc)
+    assert ref is not None, "every shared take has a reference"
+    out = tmp_path / "take.usdc"
+    result = convert(data_path(asf), data_path(amc), out)
+    assert result.frames == frames == ref["frame_count"]
+    stage = Usd.Stage.Open(str(out))
+    rel_pos, rot = _compare_with_reference(stage, ref, result.first_frame, CM_PER_UNIT)
+    assert rel_pos <= 1e-5, rel_pos
+    assert rot <= 1e-5, rot
+
+
+@pytest.fixture(scope="module")
+def walk(tmp_path_factory):
+    out = tmp_path_factory.mktemp("walk") / "walk.usda"
+    result = convert(data_path("cmu-usc-csci520/07-walk.asf"),
+                     data_path("cmu-usc-csci520/07_05-walk.amc"), out)
+    return out, result
+
+
+def test_stage_metadata_and_time(walk):
+    out, result = walk
+    stage = Usd.Stage.Open(str(out))
+    assert UsdGeom.GetStageUpAxis(stage) == "Y"
+    assert UsdGeom.GetStageMetersPerUnit(stage) == pytest.approx(0.01)
+    assert stage.GetTimeCodesPerSecond() == 120 and stage.GetFramesPerSecond() == 120
+    assert stage.GetStartTimeCode() == 1 and stage.GetEndTimeCode() == 517
+    root = stage.GetDefaultPrim()
+    assert root.GetTypeName() == "SkelRoot" and root.GetName() == "take_07_05_walk"
+    assert Usd.ModelAPI(root).GetKind() == "component"
+
+
+def test_animation_has_all_three_attributes_and_binding(walk):
+    out, _ = walk
+    stage = Usd.Stage.Open(str(out))
+    from pxr import UsdSkel
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/take_07_05_walk/Skeleton"))
+    assert skel.GetPrim().HasAPI(UsdSkel.BindingAPI)
+    anim_path = UsdSkel.BindingAPI(skel).GetAnimationSourceRel().GetTargets()[0]
+    anim = UsdSkel.Animation(stage.GetPrimAtPath(anim_path))
+    n = len(skel.GetJointsAttr().Get())
+    assert n == 31 + 7            # 31 bones and 7 leaf tips
+    assert len(anim.GetRotationsAttr().GetTimeSamples()) == 517
+    assert len(anim.GetTranslationsAttr().GetTimeSamples()) == 517
+    assert len(anim.GetScalesAttr().Get()) == n
+    q = np.array(anim.GetRotationsAttr().Get(200))
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1, atol=1e-6)
+
+
+def test_joint_rotation_is_the_bone_dofs_in_its_own_axes(walk):
+    """A joint's local rotation is C_parent⁻¹ · C_b · M_b: with a parent of the same axis
+    frame (ltibia under lfemur, both axis 0 0 20) it is exactly the captured rx."""
+    out, _ = walk
+    stage = Usd.Stage.Open(str(out))
+    from pxr import UsdSkel, Gf
+    anim = UsdSkel.Animation(stage.GetPrimAtPath("/take_07_05_walk/Animation"))
+    joints = list(anim.GetJointsAttr().Get())
+    j = [i for i, p in enumerate(joints) if p.endswith("/ltibia")][0]
+    q = anim.GetRotationsAttr().Get(1)[j]
+    # 07_05 frame 1: ltibia 43.9106
+    angle = Gf.Rotation(Gf.Quatd(q.GetReal(), Gf.Vec3d(q.GetImaginary()))).Decompose(
+        Gf.Vec3d.XAxis(), Gf.Vec3d.YAxis(), Gf.Vec3d.ZAxis())
+    np.testing.assert_allclose(angle, [43.9106, 0, 0], atol=1e-4)
+
+
+def test_extent_bounds_every_joint_at_every_frame(walk):
+    out, _ = walk
+    stage = Usd.Stage.Open(str(out))
+    times = list(range(1, 518, 37))
+    pos = joint_world(stage, times)[:, :, 3, :3]
+    root = stage.GetDefaultPrim()
+    skel = stage.GetPrimAtPath(root.GetPath().AppendChild("Skeleton"))
+    for k, t in enumerate(times):
+        for prim in (root, skel):
+            lo, hi = np.array(prim.GetAttribute("extent").Get(t))
+            assert (pos[k] >= lo - 1e-3).all() and (pos[k] <= hi + 1e-3).all()
+
+
+def test_provenance_records_sources_and_units(walk):
+    out, _ = walk
+    data = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]
+    src = data_path("cmu-usc-csci520/07_05-walk.amc")
+    assert data["amc"] == "07_05-walk.amc"
+    assert data["amc_sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
+    assert data["fps"] == 120 and data["units"] == "cm"
+    assert data["source_meters_per_unit"] == pytest.approx(0.0254 / 0.45)
+    assert data["amc_first_frame"] == 1 and data["missing_policy"] == "error"
+    assert data["version"] == mocap2usd.__version__
+
+
+@pytest.mark.parametrize("ext", [".usda", ".usdc", ".usd", ".usdz"])
+def test_every_format_evaluates_the_same(tmp_path, ext):
+    asf, amc = data_path("cmu-usc-csci520/09-run.asf"), data_path("cmu-usc-csci520/09_06-run.amc")
+    base = tmp_path / "base.usdc"
+    convert(asf, amc, base)
+    other = tmp_path / f"run{ext}"
+    convert(asf, amc, other)
+    times = [1, 50, 141]
+    a = joint_world(Usd.Stage.Open(str(base)), times)
+    b = joint_world(Usd.Stage.Open(str(other)), times)
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    if ext == ".usdz":
+        assert other.read_bytes()[:2] == b"PK"
+    if ext == ".usd":
+        assert other.read_bytes()[:8] == b"PXR-USDC"
+
+
+def test_units_and_meters_per_unit_override(tmp_path):
+    asf, amc = data_path("cmu-usc-csci520/09-run.asf"), data_path("cmu-usc-csci520/09_06-run.amc")
+    cm = convert(asf, amc, tmp_path / "cm.usdc")
+    m = convert(asf, amc, tmp_path / "m.usdc", units="m")
+    src = convert(asf, amc, tmp_path / "src.usdc", units="source")
+    over = convert(asf, amc, tmp_path / "over.usdc", units="m", meters_per_unit=0.01)
+    pa = joint_world(Usd.Stage.Open(str(tmp_path / "cm.usdc")), [20])[0, :, 3, :3]
+    pm = joint_world(Usd.Stage.Open(str(tmp_path / "m.usdc")), [20])[0, :, 3, :3]
+    ps = joint_world(Usd.Stage.Open(str(tmp_path / "src.usdc")), [20])[0, :, 3, :3]
+    po = joint_world(Usd.Stage.Open(str(tmp_path / "over.usdc")), [20])[0, :, 3, :3]
+    np.testing.assert_allclose(pa / 100, pm, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(ps * CM_PER_UNIT, pa, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(po, ps * 0.01, rtol=1e-6, atol=1e-7)
+    assert src.meters_per_unit == pytest.approx(0.0254 / 0.45)
+    assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "m.usdc"))) == 1.0
+    assert any("tall" in w for w in over.warnings)     # 0.28 m figure: suspicious
+    assert not cm.warnings and not m.warnings
+
+
+def test_fps_sets_time_codes_per_second(tmp_path):
+    out = tmp_path / "a.usda"
+    convert(data_path("cmu-usc-csci520/07-walk.asf"), data_path("dm-control/zeros.amc"), out,
+            fps=30)
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetTimeCodesPerSecond() == 30 and stage.GetFramesPerSecond() == 30
+
+
+def test_refuses_to_overwrite_without_force(tmp_path):
+    from mocap2usd import ConversionError
+    asf, amc = data_path("cmu-usc-csci520/07-walk.asf"), data_path("dm-control/zeros.amc")
+    out = tmp_path / "z.usda"
+    out.write_text("keep me")
+    with pytest.raises(ConversionError, match="--force"):
+        convert(asf, amc, out)
+    assert out.read_text() == "keep me"
+    convert(asf, amc, out, force=True)
+    assert out.read_text().startswith("#usda")
+
+
+def test_bad_input_leaves_no_output(tmp_path):
+    src = data_path("cmu-usc-csci520/09_06-run.amc").read_text().split("\n")
+    src[300] = "lfemur 1 2"
+    bad = tmp_path / "bad.amc"
+    bad.write_text("\n".join(src))
+    with pytest.raises(mocap2usd.ParseError) as e:
+        convert(data_path("cmu-usc-csci520/09-run.asf"), bad, tmp_path / "x.usdc")
+    assert e.value.line == 301
+    assert list(tmp_path.iterdir()) == [bad]
+
+
+def test_odd_names_become_valid_unique_joint_paths(tmp_path):
+    from variants import TINY_AMC, TINY_ASF
+    asf_text = TINY_ASF.replace("name head", "name 1head").replace(
+        "spine head", "spine 1head").replace("name marker", "name l-hip.L")
+    asf_text = asf_text.replace("root spine marker", "root spine l-hip.L")
+    asf = tmp_path / "odd.asf"
+    asf.write_text(asf_text)
+    amc = tmp_path / "odd.amc"
+    amc.write_text(TINY_AMC.replace("head", "1head"))
+    out = tmp_path / "odd take ü.usda"
+    convert(asf, amc, out, meters_per_unit=0.5)
+    stage = Usd.Stage.Open(str(out))
+    names = joint_names(stage)
+    assert "1head" in names and "l-hip.L" in names and "1head_end" in names
+    from mocap2usd.validate import validate_file
+    assert not [f for f in validate_file(out) if f.is_error]
+    world = joint_world(stage, [1, 2])
+    assert np.isfinite(world).all()
+
+
+def test_proxy_mesh_is_skinned_rigidly_to_the_bones(walk):
+    """Skinning the proxy's bind-pose points with UsdSkel's own skinning transforms puts
+    each bone shape's first vertex on its joint at every frame."""
+    from pxr import UsdSkel
+    out, _ = walk
+    stage = Usd.Stage.Open(str(out))
+    mesh = stage.GetPrimAtPath("/take_07_05_walk/Proxy")
+    assert mesh.IsA(UsdGeom.Mesh)
+    assert UsdGeom.Imageable(mesh).GetPurposeAttr().Get() == "proxy"
+    binding = UsdSkel.BindingAPI(mesh)
+    assert binding.GetSkeletonRel().GetTargets() == [Sdf.Path("/take_07_05_walk/Skeleton")]
+    idx = np.array(binding.GetJointIndicesPrimvar().Get())
+    pts = np.array(UsdGeom.Mesh(mesh).GetPointsAttr().Get())
+    from usdeval import skeleton_query
+    query = skeleton_query(stage)
+    for t in (1, 260, 517):
+        skin = np.array(query.ComputeSkinningTransforms(Usd.TimeCode(t)))
+        world = joint_world(stage, [t])[0]
+        homo = np.c_[pts, np.ones(len(pts))]
+        skinned = np.einsum("vi,vij->vj", homo, skin[idx])[:, :3]
+        firsts = np.arange(0, len(pts), 6)         # each bone shape starts at its joint
+        np.testing.assert_allclose(skinned[firsts], world[idx[firsts], 3, :3], atol=1e-3)
+
+
+def test_no_proxy_leaves_the_mesh_out(tmp_path):
+    out = tmp_path / "np.usda"
+    convert(data_path("cmu-usc-csci520/07-walk.asf"), data_path("dm-control/zeros.amc"), out,
+            proxy=False)
+    stage = Usd.Stage.Open(str(out))
+    assert not [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
