@@ -144,8 +144,28 @@ def section_memory():
         line("peak RSS", rss_kb / 1024, "MiB", 1024, higher_is_better=False)
 
 
+def section_retime():
+    print("retime: bake a 10,000-frame take (135_06 repeated), key 2000:2300")
+    from mocap2usd.convert import convert
+    from mocap2usd.retime import retime
+    with tempfile.TemporaryDirectory() as d:
+        amc = Path(d) / "long.amc"
+        repeated_amc(LONG_AMC, 10_000, amc)
+        take = Path(d) / "long.usdc"
+        convert(LONG_ASF, amc, take)
+        runs = [retime(take, Path(d) / f"r{i}.usdc", keys=[(2000, 2300)]) for i in range(3)]
+        best = min(runs, key=lambda r: r.seconds)
+        for stage, secs in best.timings.items():
+            line(f"stage {stage}", best.frames / secs, "frames/s",
+                 100_000 if stage == "resample" else None)
+        line("resample + write", best.frames / (best.timings["resample"] +
+                                                best.timings["write"]), "frames/s", 50_000)
+        line("end to end (open, analyse, bake, save, validate)", best.frames / best.seconds,
+             "frames/s")
+
+
 SECTIONS = {"read": section_read, "fk": section_fk, "convert": section_convert,
-            "memory": section_memory}
+            "memory": section_memory, "retime": section_retime}
 
 
 def main():

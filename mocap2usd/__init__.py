@@ -16,8 +16,9 @@ from .errors import ConversionError, ParseError, UsageError
 from .kinematics import forward_kinematics
 from .model import Bone, Motion, Skeleton
 from .convert import ConvertResult, convert
+from .retime import RetimeResult, retime
 from .validate import validate_file, validate_stage
 
-__all__ = ["read_asf", "read_amc", "forward_kinematics", "convert", "ConvertResult",
+__all__ = ["read_asf", "read_amc", "forward_kinematics", "convert", "ConvertResult", "retime", "RetimeResult",
            "validate_file", "validate_stage", "ParseError", "ConversionError", "UsageError",
            "Skeleton", "Motion", "Bone", "__version__"]

@@ -81,7 +81,76 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run only the mocap2usd validators")
     p.add_argument("--json", action="store_true", help="print findings as JSON")
     p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("retime", help="warp a take's timing into a new layer over it",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Write a new layer that sublayers TAKE (by a relative "
+                                   "path) and plays it with new timing. TAKE is never "
+                                   "modified.",
+                       epilog="example (the ball catch of punch_kick at frame 150 moves to "
+                              "160,\nfirst and last frames pinned):\n"
+                              "  mocap2usd retime punch_kick.usdc -o punch_kick.late.usda "
+                              "--key 150:160\n"
+                              "a negative frame needs the = form: --key=-10:0")
+    p.add_argument("take", help="a take, or any layer whose stage holds one (a retime "
+                                "layer stacks)")
+    p.add_argument("-o", "--output", required=True, help="the new layer (.usda/.usdc/.usd)")
+    p.add_argument("--key", action="append", default=[], metavar="SRC:DST", type=_key,
+                   help="the pose at source frame SRC plays at output frame DST; repeat for "
+                        "more keys, increasing in both")
+    p.add_argument("--keep-ends", action=argparse.BooleanOptionalAction, default=True,
+                   help="with --key, keep the first and last frames where they are so the "
+                        "clip keeps its length (default: keep)")
+    p.add_argument("--speed", type=_positive_float, default=None, metavar="F",
+                   help="play F times as fast (2 = twice as fast, 0.5 = half speed)")
+    p.add_argument("--offset", type=float, default=None, metavar="N",
+                   help="shift the output by N frames")
+    p.add_argument("--range", type=_range, default=None, metavar="A:B",
+                   help="trim the source to frames A..B first")
+    p.add_argument("--curve", choices=["linear", "smooth"], default="linear",
+                   help="time map between keys: linear (piecewise, speed jumps at keys) or "
+                        "smooth (monotone C1 cubic, PCHIP); both hit every key (default "
+                        "linear)")
+    p.add_argument("--mode", choices=["bake", "clips", "offset"], default="bake",
+                   help="bake: resampled over opinions at every output frame (default); "
+                        "clips: value clips pointing at the source (linear maps only); "
+                        "offset: a sublayer LayerOffset (pure --speed/--offset)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.set_defaults(func=cmd_retime)
     return parser
+
+
+def _key(text):
+    try:
+        src, dst = text.split(":")
+        return float(src), float(dst)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not SRC:DST (two frame numbers, "
+                                         f"like 150:160)") from None
+
+
+def _range(text):
+    try:
+        a, b = text.split(":")
+        return float(a), float(b)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not A:B (two frame numbers)") from None
+
+
+def cmd_retime(args) -> int:
+    from .retime import retime
+    result = retime(args.take, args.output, keys=args.key, speed=args.speed,
+                    offset=args.offset, range=args.range, keep_ends=args.keep_ends,
+                    curve=args.curve, mode=args.mode, force=args.force)
+    _emit_warnings(result.warnings)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    else:
+        print(f"wrote {result.output}: {result.mode} ({result.curve}) over {result.source}, "
+              f"frames {result.start:g}-{result.end:g} ({result.frames}), "
+              f"{result.seconds:.2f} s")
+    return EXIT_OK
 
 
 def _emit_warnings(warnings):

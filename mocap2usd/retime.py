@@ -1,0 +1,367 @@
+"""retime: write a new layer over a take that plays it with new timing.
+
+The source is never modified: the new layer sublayers it by a relative path and adds, by mode,
+
+* ``bake``: ``over`` time samples at every output frame for every time-varying attribute
+  under the take (rotations slerped the short way, everything else linear), since for one
+  attribute the strongest layer with any samples supplies all of them;
+* ``clips``: value clips on the SkelRoot pointing back at the source (piecewise-linear maps
+  only; exact, tiny);
+* ``offset``: a sublayer ``LayerOffset`` (uniform speed/shift only).
+
+Stage metadata is re-authored (it is read only from the root layer). Time codes are frames.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+from . import __version__
+from .errors import ConversionError, UsageError
+from .files import atomic_output, check_target, output_format, sha256
+from .rotations import sign_continuous
+from .timewarp import CURVES, TimeMap, build_time_map
+
+MODES = ("bake", "clips", "offset")
+
+
+@dataclass
+class RetimeResult:
+    output: str
+    source: str
+    mode: str
+    curve: str
+    start: float
+    end: float
+    frames: int
+    knots: list = field(default_factory=list)      # [(output time, source time), ...]
+    attributes: int = 0
+    warnings: list = field(default_factory=list)
+    seconds: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# --- reading the source ----------------------------------------------------------------------
+
+def find_take(stage: Usd.Stage):
+    """(SkelRoot prim, Skeleton prim, SkelAnimation prim or None) of the stage's take."""
+    root = stage.GetDefaultPrim()
+    if not root or not root.IsA(UsdSkel.Root):
+        root = next((p for p in stage.Traverse() if p.IsA(UsdSkel.Root)), None)
+    if root is None:
+        raise ConversionError(f"{stage.GetRootLayer().identifier}: no SkelRoot on the stage; "
+                              f"is this a take?")
+    skel = next((p for p in Usd.PrimRange(root) if p.IsA(UsdSkel.Skeleton)), None)
+    if skel is None:
+        raise ConversionError(f"{root.GetPath()}: the SkelRoot holds no Skeleton")
+    anim = UsdSkel.BindingAPI(skel).GetInheritedAnimationSource()
+    return root, skel, (anim.GetPrim() if anim else None)
+
+
+def animated_attributes(root: Usd.Prim) -> list:
+    """Every attribute under ``root`` that has time samples (the ones a bake must cover)."""
+    out = []
+    for prim in Usd.PrimRange(root):
+        for attr in prim.GetAttributes():
+            if attr.GetNumTimeSamples() > 0:
+                out.append(attr)
+    return out
+
+
+def read_samples(attr: Usd.Attribute):
+    """(times (S,), values (S, ...) array) of a composed attribute's time samples."""
+    times = np.array(attr.GetTimeSamples(), dtype=np.float64)
+    query = Usd.AttributeQuery(attr)       # resolves once, not once per sample
+    vals = [np.asarray(query.Get(t)) for t in times.tolist()]
+    shapes = {v.shape for v in vals}
+    if len(shapes) != 1:
+        raise ConversionError(f"{attr.GetPath()}: time samples have different array lengths "
+                              f"({sorted(s[0] if s else 0 for s in shapes)}); cannot resample")
+    return times, np.stack(vals)
+
+
+# --- resampling ------------------------------------------------------------------------------
+
+def _bracket(times: np.ndarray, s: np.ndarray):
+    """Indices i and weights u so that s lies between times[i] and times[i+1]."""
+    if len(times) == 1:
+        return np.zeros(len(s), dtype=np.int64), np.zeros(len(s))
+    i = np.clip(np.searchsorted(times, s, side="right") - 1, 0, len(times) - 2)
+    u = np.clip((s - times[i]) / (times[i + 1] - times[i]), 0.0, 1.0)
+    return i, u
+
+
+#: Below this 1 - cos(angle), USD blends two quaternion samples linearly (GfSlerp).
+LINEAR_BLEND = 1e-5
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of (N, ..., 4) quaternions the short way; ``u`` is (N,).
+
+    It reproduces USD's own interpolation of quaternion samples (GfSlerp on GfQuatf): the
+    cosine, angle and weights in single precision, a linear blend when the samples are
+    within ``LINEAR_BLEND``, no renormalisation; a bake then equals ``attr.Get(t)`` on the
+    source to float precision. Returns float32.
+    """
+    single = np.float32
+    q0 = q0.astype(single, copy=False)
+    q1 = q1.astype(single, copy=False)
+    # float32, summed as GfQuatf does: the imaginary dot (x, y, z), then the real product
+    p = q0 * q1
+    cos = ((p[..., 0] + p[..., 1]) + p[..., 2]) + p[..., 3]
+    sign = np.where(cos < 0, single(-1), single(1))
+    cos = np.abs(cos)
+    theta = np.arccos(np.minimum(cos, single(1)))
+    sin = np.sin(theta)
+    u = u.reshape((-1,) + (1,) * (cos.ndim - 1))
+    theta64 = theta.astype(np.float64)
+    curved = (1.0 - cos.astype(np.float64)) > LINEAR_BLEND
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w0 = np.where(curved, np.sin((1.0 - u) * theta64) / sin, 1.0 - u).astype(single)
+        w1 = (np.where(curved, np.sin(u * theta64) / sin, u) * sign).astype(single)
+    return w0[..., None] * q0 + w1[..., None] * q1
+
+
+def resample(times: np.ndarray, values: np.ndarray, s: np.ndarray, kind: str) -> np.ndarray:
+    """Values at source times ``s``: ``kind`` is "quat" (slerp), "linear" or "held"."""
+    i, u = _bracket(times, s)
+    if len(times) == 1:
+        return np.repeat(values[:1], len(s), axis=0)
+    a, b = values[i], values[i + 1]
+    if kind == "quat":
+        out = slerp(a, b, u)
+        exact = u == 0.0                 # on a source sample: the sample itself, bit for bit
+        out[exact] = a[exact]
+        # a source whose samples flip sign would flip the output too; a sign-continuous
+        # source is left exactly as it is
+        return sign_continuous(out, axis=0)
+    if kind == "linear":
+        shape = (-1,) + (1,) * (values.ndim - 1)
+        out = a + (b - a) * u.reshape(shape)
+        out[u == 0.0] = a[u == 0.0]
+        return out
+    return np.where((u < 1.0).reshape((-1,) + (1,) * (values.ndim - 1)), a, b)
+
+
+def _kind(type_name: Sdf.ValueTypeName) -> str:
+    t = str(type_name.scalarType if type_name.isArray else type_name)
+    if t.startswith("quat"):
+        return "quat"
+    if t.startswith(("float", "double", "half", "point", "vector", "normal", "color",
+                     "texCoord", "matrix", "int")):
+        return "linear"
+    return "held"
+
+
+# --- the new layer ---------------------------------------------------------------------------
+
+def _relative_asset(target: Path, anchor_dir: Path) -> str:
+    rel = os.path.relpath(target.resolve(), anchor_dir.resolve()).replace(os.sep, "/")
+    return rel if rel.startswith("../") else "./" + rel
+
+
+def _stack_paths(stage: Usd.Stage) -> set:
+    """Real paths of every layer the source's stage uses (its stack and clip assets)."""
+    paths = set()
+    for layer in stage.GetUsedLayers():
+        if layer.realPath:
+            paths.add(Path(layer.realPath).resolve())
+    return paths
+
+
+def _metadata(layer: Sdf.Layer, src: Usd.Stage, root_name: str, start: float, end: float):
+    layer.defaultPrim = root_name
+    layer.timeCodesPerSecond = src.GetTimeCodesPerSecond()
+    layer.framesPerSecond = src.GetFramesPerSecond()
+    layer.startTimeCode = start
+    layer.endTimeCode = end
+    layer.pseudoRoot.SetInfo("upAxis", UsdGeom.GetStageUpAxis(src))
+    layer.pseudoRoot.SetInfo("metersPerUnit", UsdGeom.GetStageMetersPerUnit(src))
+
+
+def retime(source, out, keys=(), *, speed: float | None = None, offset: float | None = None,
+           range=None, keep_ends: bool = True, curve: str = "linear", mode: str = "bake",
+           force: bool = False) -> RetimeResult:
+    """Write ``out``: a layer over ``source`` that plays its take with new timing.
+
+    ``keys`` [(src, dst), ...]: the pose at source frame src plays at output frame dst;
+    ``keep_ends`` pins the first and last frames; ``speed`` F plays F times as fast;
+    ``offset`` N shifts; ``range`` (A, B) trims the source first. ``curve``: "linear" or
+    "smooth" (monotone C1 cubic). ``mode``: "bake", "clips" or "offset". The source and
+    every layer in its stack are never written; ``out`` is replaced only with ``force``.
+    """
+    t0 = time.perf_counter()
+    timings = {}
+    if mode not in MODES:
+        raise UsageError(f"mode must be one of {', '.join(MODES)}, not {mode!r}")
+    if curve not in CURVES:
+        raise UsageError(f"curve must be one of {', '.join(CURVES)}, not {curve!r}")
+    if mode == "clips" and curve == "smooth":
+        raise UsageError("--mode clips expresses only piecewise-linear time maps (value clips "
+                         "interpolate linearly between their times); use --mode bake for "
+                         "--curve smooth")
+    source = Path(source)
+    if not source.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(source))
+    if output_format(out) == "usdz":
+        raise UsageError(f"{out}: a retime layer refers to its source by a relative path, "
+                         f"which a .usdz package cannot carry; write .usda, .usdc or .usd")
+    out = Path(out)
+    src = Usd.Stage.Open(str(source))
+    if src is None:
+        raise ConversionError(f"{source}: cannot be opened as USD")
+    if out.resolve() == source.resolve() or out.resolve() in _stack_paths(src):
+        raise UsageError(f"{out}: refusing to write over the source or a layer of its stack "
+                         f"(even with --force)")
+    check_target(out, sources=[source], force=force)
+
+    t = time.perf_counter()
+    root, skel, anim = find_take(src)
+    if anim is None:
+        raise ConversionError(f"{skel.GetPath()}: the Skeleton has no animation to retime")
+    attrs = animated_attributes(root)
+    sampled = [a for a in attrs if a.GetNumTimeSamples() > 0]
+    all_times = sorted({t for a in sampled for t in a.GetTimeSamples()})
+    if not all_times:
+        raise ConversionError(f"{root.GetPath()}: the take has no time samples")
+    first, last = all_times[0], all_times[-1]
+    tmap = build_time_map(first, last, keys, speed=speed, offset=offset, trim=range,
+                          keep_ends=keep_ends, curve=curve)
+    timings["analyse"] = time.perf_counter() - t
+    start = math.ceil(tmap.start - 1e-9)
+    end = math.floor(tmap.end + 1e-9)
+    if end < start:
+        raise UsageError(f"the retimed take would hold no whole frame ({tmap.start:g}-"
+                         f"{tmap.end:g})")
+    warnings = []
+
+    if mode == "offset":
+        if range is not None or not tmap.is_uniform:
+            raise UsageError("--mode offset writes a sublayer LayerOffset, which can only "
+                             "speed up, slow down or shift a whole take; use --mode bake or "
+                             "clips for keys or --range")
+    if mode == "clips":
+        root_layer = src.GetRootLayer()
+        for a in sampled:
+            specs = [s for s in a.GetPropertyStack(Usd.TimeCode.Default())
+                     if s.layer.GetNumTimeSamplesForPath(s.path)]
+            if not specs or specs[0].layer != root_layer:
+                raise UsageError(f"{a.GetPath()}: its samples do not live in {source.name} "
+                                 f"itself (value clips read only the clip file's own "
+                                 f"samples); use --mode bake")
+
+    record = {"source": _relative_asset(source, out.parent), "source_sha256": sha256(source),
+              "keys": Vt.Vec2dArray([tuple(map(float, k)) for k in keys]),
+              "knots": Vt.Vec2dArray(list(zip(tmap.dst.tolist(), tmap.src.tolist()))),
+              "curve": curve, "mode": mode, "keep_ends": bool(keep_ends),
+              "start": float(start), "end": float(end), "version": __version__}
+    if speed is not None:
+        record["speed"] = float(speed)
+    if offset is not None:
+        record["offset"] = float(offset)
+    if range is not None:
+        record["range"] = Vt.Vec2dArray([tuple(map(float, range))])
+    provenance = dict(src.GetRootLayer().customLayerData.get("mocap2usd", {}))
+    if "retime" in provenance:
+        record["previous"] = provenance.pop("retime")
+    provenance["retime"] = record
+
+    rel = record["source"]
+    out_frames = np.arange(start, end + 1, dtype=np.float64)
+    with atomic_output(out) as tmp:
+        layer = Sdf.Layer.CreateNew(str(tmp), {"format": "usdc"}
+                                    if output_format(out) == "usdc" else {})
+        if layer is None:
+            raise ConversionError(f"{out}: could not create a layer there")
+        layer.subLayerPaths.append(rel)
+        _metadata(layer, src, root.GetName(), float(start), float(end))
+        layer.customLayerData = {"mocap2usd": provenance}
+        layer.documentation = f"Retimed by mocap2usd {__version__} ({mode}, {curve}) over {rel}"
+        if mode == "bake":
+            t = time.perf_counter()
+            source_samples = [(a, *read_samples(a)) for a in sampled]
+            timings["read"] = time.perf_counter() - t
+            t = time.perf_counter()
+            s_times = tmap(out_frames)
+            baked = [(a, resample(times, values, s_times, _kind(a.GetTypeName())))
+                     for a, times, values in source_samples]
+            del source_samples
+            timings["resample"] = time.perf_counter() - t
+            t = time.perf_counter()
+            _write_bake(layer, baked, out_frames)
+            timings["write"] = time.perf_counter() - t
+        elif mode == "clips":
+            _write_clips(layer, root, rel, tmap)
+        else:
+            scale = float((tmap.dst[-1] - tmap.dst[0]) / (tmap.src[-1] - tmap.src[0]))
+            shift = float(tmap.dst[0] - scale * tmap.src[0])
+            layer.subLayerOffsets[0] = Sdf.LayerOffset(shift, scale)
+        if not layer.Save():
+            raise ConversionError(f"{out}: could not save the layer")
+        del layer
+        from .validate import validate_file
+        errors = [f for f in validate_file(tmp) if f.is_error]
+        if errors:
+            raise ConversionError(f"{out}: the retimed take does not validate:\n" +
+                                  "\n".join(f"  {f}" for f in errors))
+    return RetimeResult(output=str(out), source=str(source), mode=mode, curve=curve,
+                        start=float(start), end=float(end), frames=len(out_frames),
+                        knots=list(zip(tmap.dst.tolist(), tmap.src.tolist())),
+                        attributes=len(sampled), warnings=warnings,
+                        seconds=time.perf_counter() - t0, timings=timings)
+
+
+def _write_bake(layer: Sdf.Layer, baked, frames: np.ndarray):
+    """``over`` specs with the resampled time samples, written inside one ChangeBlock."""
+    specs = []
+    for attr, values in baked:
+        prim_spec = Sdf.CreatePrimInLayer(layer, attr.GetPrim().GetPath())
+        spec = Sdf.AttributeSpec(prim_spec, attr.GetName(), attr.GetTypeName(),
+                                 attr.GetVariability())
+        specs.append((spec.path, _converter(attr.GetTypeName()), values))
+    times = frames.tolist()
+    with Sdf.ChangeBlock():
+        for path, convert, values in specs:
+            for f, t in enumerate(times):
+                layer.SetTimeSample(path, t, convert(values[f]))
+
+
+def _numpy_dtype(scalar: str):
+    """numpy dtype of one component of a USD value type (quatf -> float32, matrix4d ->
+    float64, half3 -> float16, int -> int32, ...)."""
+    for prefix, dtype in (("float", np.float32), ("double", np.float64), ("half", np.float16),
+                          ("int", np.int32), ("uint", np.uint32)):
+        if scalar.startswith(prefix):
+            return dtype
+    return {"f": np.float32, "d": np.float64, "h": np.float16}.get(scalar[-1], np.float64)
+
+
+def _converter(type_name):
+    """A function turning one numpy sample into the Vt/Gf value of ``type_name``."""
+    py = type_name.type.pythonClass
+    if type_name.isArray:
+        dtype = _numpy_dtype(str(type_name.scalarType))
+        return lambda v: py.FromNumpy(np.ascontiguousarray(v, dtype=dtype))
+    if py in (float, int, bool):
+        return lambda v: py(v.item())
+    return lambda v: py(v.tolist())
+
+
+def _write_clips(layer: Sdf.Layer, root: Usd.Prim, rel: str, tmap: TimeMap):
+    stage = Usd.Stage.Open(layer)
+    prim = stage.OverridePrim(root.GetPath())
+    clips = Usd.ClipsAPI(prim)
+    clips.SetClipAssetPaths(Sdf.AssetPathArray([Sdf.AssetPath(rel)]))
+    clips.SetClipPrimPath(str(root.GetPath()))
+    clips.SetClipActive(Vt.Vec2dArray([(float(tmap.dst[0]), 0.0)]))
+    clips.SetClipTimes(Vt.Vec2dArray(list(zip(tmap.dst.tolist(), tmap.src.tolist()))))

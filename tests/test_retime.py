@@ -1,0 +1,286 @@
+"""retime: warped takes as new layers over the original."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd, Vt
+
+from mocap2usd import UsageError
+from mocap2usd.cli import main
+from mocap2usd.convert import convert
+from mocap2usd.retime import retime
+from mocap2usd.timewarp import build_time_map
+from mocap2usd.validate import validate_file
+
+from conftest import data_path
+from usdeval import joint_world
+
+PK_ASF, PK_AMC = "nctu-case/Skeleton.asf", "nctu-case/punch_kick.amc"
+
+
+def sha(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def punch(tmp_path_factory):
+    d = tmp_path_factory.mktemp("punch")
+    out = d / "punch_kick.usdc"
+    convert(data_path(PK_ASF), data_path(PK_AMC), out)
+    return out
+
+
+def _anim(stage):
+    root = stage.GetDefaultPrim()
+    return stage.GetPrimAtPath(root.GetPath().AppendChild("Animation"))
+
+
+def _same_quats(a, b, atol):
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    d = np.minimum(np.abs(a - b).max(axis=-1), np.abs(a + b).max(axis=-1))
+    return float(d.max()) <= atol, float(d.max())
+
+
+def test_bake_matches_usd_interpolation_of_the_source_at_every_frame(punch, tmp_path):
+    before = sha(punch)
+    out = tmp_path / "late.usda"
+    result = retime(punch, out, keys=[(150, 160)])
+    assert (result.start, result.end, result.frames) == (1, 450, 450)
+    src, warped = Usd.Stage.Open(str(punch)), Usd.Stage.Open(str(out))
+    tmap = build_time_map(1, 450, [(150, 160)])
+    s_rot = _anim(src).GetAttribute("rotations")
+    s_tr = _anim(src).GetAttribute("translations")
+    w_rot = _anim(warped).GetAttribute("rotations")
+    w_tr = _anim(warped).GetAttribute("translations")
+    assert len(w_rot.GetTimeSamples()) == 450
+    for t in range(1, 451):
+        s = float(tmap(t))
+        ok, err = _same_quats(w_rot.Get(t), s_rot.Get(s), 1e-6)
+        assert ok, (t, s, err)
+        np.testing.assert_allclose(np.array(w_tr.Get(t)), np.array(s_tr.Get(s)),
+                                   rtol=1e-6, atol=1e-5)
+        for prim in (warped.GetDefaultPrim(), warped.GetPrimAtPath(
+                warped.GetDefaultPrim().GetPath().AppendChild("Skeleton"))):
+            src_prim = src.GetPrimAtPath(prim.GetPath())
+            np.testing.assert_allclose(np.array(prim.GetAttribute("extent").Get(t)),
+                                       np.array(src_prim.GetAttribute("extent").Get(s)),
+                                       rtol=1e-6, atol=1e-5)
+    # the key: the pose at output 160 is the source pose at 150, exactly
+    assert np.array_equal(np.array(w_rot.Get(160)), np.array(s_rot.Get(150)))
+    assert np.array_equal(np.array(w_tr.Get(160)), np.array(s_tr.Get(150)))
+    assert sha(punch) == before
+    assert not [f for f in validate_file(out) if f.is_error]
+
+
+def test_the_catch_moves_in_usdskel_world_positions(punch, tmp_path):
+    out = tmp_path / "early.usdc"
+    retime(punch, out, keys=[(150, 140)])
+    src = joint_world(Usd.Stage.Open(str(punch)), [150])
+    warped = joint_world(Usd.Stage.Open(str(out)), [140, 150])
+    np.testing.assert_array_equal(warped[0], src[0])
+    assert np.abs(warped[1] - src[0]).max() > 1e-3
+
+
+def test_new_layer_sublayers_the_source_relatively_and_reauthors_metadata(punch, tmp_path):
+    shutil.copy(punch, tmp_path / "punch_kick.usdc")
+    punch = tmp_path / "punch_kick.usdc"
+    other = tmp_path / "shots" / "sh010"
+    other.mkdir(parents=True)
+    out = other / "warped.usda"
+    retime(punch, out, speed=2, mode="bake")
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    rel = layer.subLayerPaths[0]
+    assert rel == "../../punch_kick.usdc"
+    assert layer.timeCodesPerSecond == 120 and layer.framesPerSecond == 120
+    assert layer.pseudoRoot.GetInfo("upAxis") == "Y"
+    assert layer.pseudoRoot.GetInfo("metersPerUnit") == pytest.approx(0.01)
+    assert layer.defaultPrim == "punch_kick"
+    assert (layer.startTimeCode, layer.endTimeCode) == (1, 225)
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetTimeCodesPerSecond() == 120      # no silent 24 fps fallback
+    # twice as fast: output 101 shows source 201
+    np.testing.assert_allclose(joint_world(stage, [101]),
+                               joint_world(Usd.Stage.Open(str(punch)), [201]), atol=1e-9)
+    # the folders move together: copy both, the relative path still resolves
+    moved = tmp_path / "moved"
+    (moved / "shots" / "sh010").mkdir(parents=True)
+    shutil.copy(punch, moved / "punch_kick.usdc")
+    shutil.copy(out, moved / "shots" / "sh010" / "warped.usda")
+    assert not [f for f in validate_file(moved / "shots" / "sh010" / "warped.usda")
+                if f.is_error]
+
+
+def test_provenance_records_the_retime(punch, tmp_path):
+    out = tmp_path / "r.usda"
+    retime(punch, out, keys=[(150, 160)], curve="smooth")
+    data = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]
+    rec = data["retime"]
+    assert rec["source_sha256"] == sha(punch)
+    assert rec["curve"] == "smooth" and rec["mode"] == "bake" and rec["keep_ends"]
+    assert list(rec["keys"]) == [(150, 160)]
+    assert data["amc"] == "punch_kick.amc"        # the original's provenance carries over
+
+
+def test_clips_evaluate_like_bake_at_every_frame(punch, tmp_path):
+    keys = [(100, 90), (150, 160), (300, 320)]
+    bake, clips = tmp_path / "bake.usda", tmp_path / "clips.usda"
+    before = sha(punch)
+    retime(punch, bake, keys=keys, mode="bake")
+    retime(punch, clips, keys=keys, mode="clips")
+    assert clips.stat().st_size < 10_000
+    frames = list(range(1, 451))
+    a = joint_world(Usd.Stage.Open(str(bake)), frames)
+    b = joint_world(Usd.Stage.Open(str(clips)), frames)
+    np.testing.assert_allclose(a[:, :, 3, :3], b[:, :, 3, :3], atol=1e-4)
+    assert sha(punch) == before
+    assert not [f for f in validate_file(clips) if f.is_error]
+
+
+def test_offset_mode_is_a_layer_offset(punch, tmp_path):
+    out = tmp_path / "off.usda"
+    before = sha(punch)
+    retime(punch, out, speed=0.5, offset=10, mode="offset")
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    off = layer.subLayerOffsets[0]
+    assert off.scale == pytest.approx(2.0)
+    assert (layer.startTimeCode, layer.endTimeCode) == (11, 909)
+    stage = Usd.Stage.Open(str(out))
+    # output 11 + 2k shows source 1 + k
+    np.testing.assert_allclose(joint_world(stage, [11, 211]),
+                               joint_world(Usd.Stage.Open(str(punch)), [1, 101]), atol=1e-6)
+    assert sha(punch) == before
+    assert not [f for f in validate_file(out) if f.is_error]
+
+
+def test_retime_of_a_retime_stacks(punch, tmp_path):
+    first = tmp_path / "first.usda"
+    second = tmp_path / "second.usda"
+    retime(punch, first, keys=[(150, 160)])
+    retime(first, second, offset=100)
+    stage = Usd.Stage.Open(str(second))
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (101, 550)
+    np.testing.assert_allclose(joint_world(stage, [260]),
+                               joint_world(Usd.Stage.Open(str(punch)), [150]), atol=1e-9)
+    rec = Sdf.Layer.FindOrOpen(str(second)).customLayerData["mocap2usd"]["retime"]
+    assert rec["previous"]["keys"] == Vt.Vec2dArray([(150, 160)])
+
+
+def test_sign_flipping_source_still_warps_smoothly(tmp_path):
+    src = tmp_path / "flip.usda"
+    convert(data_path("cmu-usc-csci520/09-run.asf"), data_path("cmu-usc-csci520/09_06-run.amc"),
+            src)
+    layer = Sdf.Layer.FindOrOpen(str(src))
+    path = Sdf.Path("/take_09_06_run/Animation.rotations")
+    for t in layer.ListTimeSamplesForPath(path):
+        if int(t) % 2:
+            q = -np.array(layer.QueryTimeSample(path, t))
+            layer.SetTimeSample(path, t, Vt.QuatfArray.FromNumpy(q.astype(np.float32)))
+    layer.Save()
+    assert any(f.validator.endswith("SignFlip") for f in validate_file(src))
+    out = tmp_path / "slow.usda"
+    retime(src, out, speed=0.37)
+    stage = Usd.Stage.Open(str(out))
+    rot = stage.GetPrimAtPath("/take_09_06_run/Animation").GetAttribute("rotations")
+    q = np.stack([np.array(rot.Get(t)) for t in rot.GetTimeSamples()])
+    assert (np.sum(q[1:] * q[:-1], axis=-1) >= 0).all()
+    # and it is the same motion as a warp of the unflipped original
+    clean = tmp_path / "clean.usda"
+    convert(data_path("cmu-usc-csci520/09-run.asf"), data_path("cmu-usc-csci520/09_06-run.amc"),
+            clean)
+    ref = tmp_path / "ref.usda"
+    retime(clean, ref, speed=0.37)
+    times = list(range(1, 300, 7))
+    np.testing.assert_allclose(joint_world(stage, times), joint_world(Usd.Stage.Open(str(ref)),
+                                                                      times), atol=1e-4)
+
+
+def test_smooth_curve_is_monotone_c1_and_hits_keys():
+    keys = [(100, 90), (150, 160), (300, 320)]
+    lin = build_time_map(1, 450, keys, curve="linear")
+    smooth = build_time_map(1, 450, keys, curve="smooth")
+    for s, d in keys:
+        assert smooth(d) == s and lin(d) == s
+    t = np.linspace(1, 450, 100_001)
+    w = smooth(t)
+    v = np.diff(w) / np.diff(t)
+    assert (v > 0).all()                                 # never reverses
+    # C1: the speed is continuous across every key (finite differences either side)
+    for _, d in keys:
+        h = 1e-4
+        left = (smooth(d) - smooth(d - h)) / h
+        right = (smooth(d + h) - smooth(d)) / h
+        assert abs(left - right) < 1e-3, (d, left, right)
+        lv = (lin(d) - lin(d - h)) / h
+        rv = (lin(d + h) - lin(d)) / h
+        assert abs(lv - rv) > 0.05                       # linear does jump there
+    # uniform keys: smooth equals linear
+    uni = [(1, 1), (101, 51), (201, 101), (401, 201)]
+    a = build_time_map(1, 401, uni, curve="smooth")
+    b = build_time_map(1, 401, uni, curve="linear")
+    u = np.linspace(1, 201, 10_001)
+    np.testing.assert_allclose(a(u), b(u), atol=1e-9)
+
+
+@pytest.mark.parametrize("kwargs,words", [
+    (dict(keys=[(150, 160), (140, 200)]), "--key 140:200 after 150:160"),
+    (dict(keys=[(150, 160), (200, 150)]), "--key 200:150 after 150:160"),
+    (dict(keys=[(500, 160)]), "source frame 500 is outside the take"),
+    (dict(keys=[(150, 460)]), "ends kept"),
+    (dict(keys=[(150, 160)], curve="smooth", mode="clips"), "--mode bake"),
+    (dict(keys=[(150, 160)], mode="offset"), "LayerOffset"),
+    (dict(range=(300, 100)), "--range"),
+    (dict(range=(0, 100)), "outside the take"),
+])
+def test_bad_timing_is_refused_with_a_message(punch, tmp_path, kwargs, words):
+    out = tmp_path / "x.usda"
+    with pytest.raises(UsageError, match=None) as e:
+        retime(punch, out, **kwargs)
+    assert words in str(e.value), str(e.value)
+    assert not out.exists()
+
+
+def test_refuses_to_write_over_the_source_or_its_stack(punch, tmp_path):
+    first = tmp_path / "first.usda"
+    retime(punch, first, speed=2)
+    with pytest.raises(UsageError, match="source"):
+        retime(first, first, speed=2, force=True)
+    copy = tmp_path / "p.usdc"
+    shutil.copy(punch, copy)
+    layered = tmp_path / "layered.usda"
+    retime(copy, layered, speed=2)
+    with pytest.raises(UsageError, match="stack"):
+        retime(layered, copy, speed=2, force=True)
+    with pytest.raises(UsageError, match="--force"):
+        retime(punch, first, speed=3)
+
+
+def test_range_trims_the_source(punch, tmp_path):
+    out = tmp_path / "trim.usda"
+    r = retime(punch, out, range=(100, 200), offset=-99)
+    assert (r.start, r.end, r.frames) == (1, 101, 101)
+    np.testing.assert_allclose(joint_world(Usd.Stage.Open(str(out)), [1, 101]),
+                               joint_world(Usd.Stage.Open(str(punch)), [100, 200]), atol=1e-9)
+
+
+def test_cli_retime_ball_catch_from_the_readme(tmp_path, capsys):
+    """The README's example, end to end: convert punch_kick, move the catch 150 -> 160."""
+    take = tmp_path / "punch_kick.usdc"
+    assert main(["convert", str(data_path(PK_ASF)), str(data_path(PK_AMC)), "-o",
+                 str(take)]) == 0
+    before = sha(take)
+    late = tmp_path / "punch_kick.late.usda"
+    assert main(["retime", str(take), "-o", str(late), "--key", "150:160"]) == 0
+    assert main(["validate", str(late)]) == 0
+    assert sha(take) == before
+    np.testing.assert_array_equal(joint_world(Usd.Stage.Open(str(late)), [160]),
+                                  joint_world(Usd.Stage.Open(str(take)), [150]))
+    capsys.readouterr()
+    assert main(["retime", str(take), "-o", str(late), "--key", "150:160"]) == 2
+    assert "--force" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["retime", str(take), "-o", str(tmp_path / "b.usda"), "--key", "15O:160"])
+    assert e.value.code == 2
