@@ -47,7 +47,8 @@ def line(label, value, unit, target=None, higher_is_better=True):
         ok = value >= target if higher_is_better else value <= target
         mark = f"   target {'>=' if higher_is_better else '<='} {target:,.0f} {unit}: " + \
                ("met" if ok else "NOT MET")
-    print(f"  {label:44s} {value:14,.0f} {unit}{mark}")
+    shown = f"{value:14,.0f}" if abs(value) >= 100 else f"{value:14.2f}"
+    print(f"  {label:44s} {shown} {unit}{mark}")
 
 
 def naive_read(data: bytes, skeleton):
@@ -164,8 +165,52 @@ def section_retime():
              "frames/s")
 
 
+def _library(root: Path, copies: int, only=None):
+    """A synthetic library: every shared take (or only ``only``) copied ``copies`` times."""
+    import shutil
+    n = 0
+    for i in range(copies):
+        for folder in sorted(p for p in DATA.iterdir() if p.is_dir()):
+            amcs = [a for a in folder.glob("*.amc") if only is None or a.name == only]
+            if not amcs:
+                continue
+            dest = root / f"{folder.name}-{i:03d}"
+            dest.mkdir(parents=True)
+            for f in folder.iterdir():
+                if f.suffix.lower() in (".asf",) or f in amcs:
+                    shutil.copy(f, dest / f.name)
+            if not list(folder.glob("*.asf")):
+                shutil.copy(DATA / "cmu-usc-csci520" / "07-walk.asf", dest / "07.asf")
+            n += len(amcs)
+    return n
+
+
+def section_batch():
+    print("batch: a synthetic library (every shared take copied 17 times), --jobs 1 and 2")
+    from mocap2usd.batch import batch
+    with tempfile.TemporaryDirectory() as d:
+        lib = Path(d) / "lib"
+        takes = _library(lib, 17)
+        rates = {}
+        for jobs in (1, 2):
+            r = batch(lib, Path(d) / f"out{jobs}", jobs=jobs, quiet=True)
+            assert r.ok, [t.error for t in r.takes if t.error]
+            rates[jobs] = r.frames / r.seconds
+            line(f"--jobs {jobs}: {takes} takes, {r.frames:,} frames", r.frames / r.seconds,
+                 "frames/s")
+            line(f"--jobs {jobs}: takes", r.count("converted") / r.seconds, "takes/s")
+        print(f"  {'scaling, 2 jobs over 1':44s} {rates[2] / rates[1]:14.2f} x   target >= 1.8 x"
+              f": {'met' if rates[2] / rates[1] >= 1.8 else 'NOT MET'}")
+        tiny = Path(d) / "tiny"
+        n = _library(tiny, 200, only="IK.amc")
+        r = batch(tiny, Path(d) / "tiny-out", jobs=1, quiet=True)
+        line(f"per-take overhead ({n} one-frame takes, --jobs 1)", r.seconds / n * 1000, "ms",
+             50, higher_is_better=False)
+
+
 SECTIONS = {"read": section_read, "fk": section_fk, "convert": section_convert,
-            "memory": section_memory, "retime": section_retime}
+            "memory": section_memory, "retime": section_retime,
+            "batch": section_batch}
 
 
 def main():

@@ -16,9 +16,11 @@ from .errors import ConversionError, ParseError, UsageError
 from .kinematics import forward_kinematics
 from .model import Bone, Motion, Skeleton
 from .convert import ConvertResult, convert
+from .batch import BatchReport, batch
 from .retime import RetimeResult, retime
 from .validate import validate_file, validate_stage
 
-__all__ = ["read_asf", "read_amc", "forward_kinematics", "convert", "ConvertResult", "retime", "RetimeResult",
+__all__ = ["read_asf", "read_amc", "forward_kinematics", "convert", "ConvertResult", "retime", "RetimeResult", "batch",
+           "BatchReport",
            "validate_file", "validate_stage", "ParseError", "ConversionError", "UsageError",
            "Skeleton", "Motion", "Bone", "__version__"]

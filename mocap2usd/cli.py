@@ -118,6 +118,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     p.set_defaults(func=cmd_retime)
+
+    p = sub.add_parser("batch", help="convert every AMC below a folder",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Convert every .amc below INPUT_DIR into OUTPUT_DIR, "
+                                   "mirroring the tree, in parallel. Takes whose output "
+                                   "records the same source sha256 and options are skipped; "
+                                   "a bad take is reported and does not stop the others. "
+                                   "Writes OUTPUT_DIR/report.json and report.md.",
+                       epilog="pairing, first rule that applies:\n"
+                              "  1. the ASF of the same stem (walk.amc -> walk.asf)\n"
+                              "  2. CMU naming: 07_05-walk.amc -> 07.asf or 07-walk.asf\n"
+                              "  3. the only ASF in the AMC's folder\n"
+                              "  4. --asf PATH\n"
+                              "a take none of these pairs is reported as unpaired.\n"
+                              "exit 1 if any take failed or stayed unpaired.")
+    p.add_argument("input_dir", help="folder searched recursively for .amc files")
+    p.add_argument("-o", "--output", required=True, help="output folder (created if needed)")
+    p.add_argument("--asf", default=None, metavar="PATH",
+                   help="skeleton for takes that no other rule pairs")
+    p.add_argument("--format", choices=["usdc", "usda", "usd", "usdz"], default="usdc",
+                   help="output format (default usdc)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="worker processes (default: all local cores)")
+    p.add_argument("--dask-scheduler", default=None, metavar="ADDRESS",
+                   help="send the work to this Dask scheduler (tcp://host:8786) instead of "
+                        "local processes; inputs and outputs must be on shared storage "
+                        "(needs mocap2usd[dask])")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the pairs and outputs, convert nothing")
+    p.add_argument("--index", default=None, metavar="LIBRARY.usda",
+                   help="also write a layer with a 'take' variant set on /Library, one "
+                        "variant referencing each converted take")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    _add_convert_options(p)
+    p.set_defaults(func=cmd_batch)
     return parser
 
 
@@ -190,6 +225,28 @@ def cmd_validate(args) -> int:
               f"{len(findings) - len(errors)} other finding"
               f"{'s' if len(findings) - len(errors) != 1 else ''}")
     return EXIT_INPUT if errors else EXIT_OK
+
+
+def cmd_batch(args) -> int:
+    from .batch import batch
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, not {args.jobs}")
+    report = batch(args.input_dir, args.output, asf=args.asf, jobs=args.jobs,
+                   fmt=args.format, force=args.force, dry_run=args.dry_run,
+                   dask_scheduler=args.dask_scheduler, index=args.index, quiet=args.quiet,
+                   fps=args.fps, units=args.units, meters_per_unit=args.meters_per_unit,
+                   proxy=args.proxy, missing=args.missing)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    elif args.dry_run:
+        for t in report.takes:
+            print(f"{t.name}\t{t.asf or '-'}\t{t.output if t.asf else 'unpaired: ' + t.error}")
+    else:
+        for t in report.takes:
+            if t.status in ("failed", "unpaired"):
+                print(f"{t.status}: {t.name}: {t.error}", file=sys.stderr)
+        print(report.summary_line())
+    return EXIT_OK if report.ok else EXIT_INPUT
 
 
 def main(argv=None) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -58,6 +59,15 @@ def _check_options(fps, units, meters_per_unit, missing):
     if missing not in MISSING_POLICIES:
         raise UsageError(f"missing must be one of {', '.join(MISSING_POLICIES)}, "
                               f"not {missing!r}")
+
+
+def options_signature(fps=DEFAULT_FPS, units="cm", meters_per_unit=None, proxy=True,
+                      missing="error") -> str:
+    """The options that shape a take, as the stable string its provenance records."""
+    return json.dumps({"fps": float(fps), "units": units,
+                       "meters_per_unit": None if meters_per_unit is None
+                       else float(meters_per_unit), "proxy": bool(proxy),
+                       "missing": missing}, sort_keys=True)
 
 
 def take_name(amc) -> str:
@@ -121,6 +131,7 @@ def convert(asf, amc, out, *, fps: float = DEFAULT_FPS, units: str = "cm",
         "missing_counts": {k: int(v) for k, v in motion.missing.items()},
         "proxy": bool(proxy),
         "force_3dof": bool(motion.force_3dof),
+        "options": options_signature(fps, units, meters_per_unit, proxy, missing),
     }}
     take.documentation = (f"Converted by mocap2usd {__version__} from {Path(asf).name} + "
                           f"{Path(amc).name} at {fps:g} fps")

@@ -1,0 +1,395 @@
+"""batch: convert every AMC below a folder, in parallel, incrementally, with a report.
+
+Pairing (first rule that applies; a take none pairs is reported, never guessed):
+
+1. the ASF of the same stem in the AMC's folder (``walk.amc`` -> ``walk.asf``);
+2. the CMU naming: ``07_05-walk.amc`` -> the ASF whose stem is the subject number ``07``,
+   alone or followed by a non-digit (``07.asf``, ``07-walk.asf``), if exactly one does;
+3. the only ASF in the AMC's folder;
+4. ``asf=PATH`` given by the caller.
+
+Local runs use the standard library's process pool; ``dask_scheduler`` sends the same
+function to a Dask cluster (``mocap2usd[dask]``). Outputs mirror the input tree.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .errors import UsageError
+from .files import FORMATS, atomic_output, sha256
+
+_SUBJECT = re.compile(r"^(\d+)_")
+
+
+@dataclass
+class Job:
+    """One take to convert; paths are absolute, ``name`` is the AMC relative to the input."""
+
+    name: str
+    amc: str
+    asf: str | None
+    output: str
+    rule: str = ""
+
+
+@dataclass
+class TakeReport:
+    name: str
+    status: str                    # converted, skipped, failed, unpaired, planned
+    asf: str | None = None
+    output: str | None = None
+    frames: int = 0
+    joints: int = 0
+    seconds: float = 0.0
+    bytes: int = 0
+    warnings: list = field(default_factory=list)
+    error: str | None = None
+
+
+@dataclass
+class BatchReport:
+    input: str
+    output: str
+    takes: list
+    seconds: float = 0.0
+    jobs: int = 1
+
+    def count(self, status) -> int:
+        return sum(1 for t in self.takes if t.status == status)
+
+    @property
+    def frames(self) -> int:
+        """Frames converted in this run (skipped takes do not count)."""
+        return sum(t.frames for t in self.takes if t.status == "converted")
+
+    @property
+    def ok(self) -> bool:
+        return not any(t.status in ("failed", "unpaired") for t in self.takes)
+
+    def summary(self) -> dict:
+        return {"takes": len(self.takes), "converted": self.count("converted"),
+                "skipped": self.count("skipped"), "failed": self.count("failed"),
+                "unpaired": self.count("unpaired"), "frames": self.frames,
+                "seconds": round(self.seconds, 3), "jobs": self.jobs,
+                "takes_per_second": round(self.count("converted") / self.seconds, 2)
+                if self.seconds else 0.0,
+                "frames_per_second": round(self.frames / self.seconds, 1)
+                if self.seconds else 0.0}
+
+    def summary_line(self) -> str:
+        s = self.summary()
+        return (f"{s['takes']} takes: {s['converted']} converted, {s['skipped']} skipped, "
+                f"{s['failed']} failed, {s['unpaired']} unpaired; {s['frames']:,} frames in "
+                f"{s['seconds']:.1f} s ({s['frames_per_second']:,.0f} frames/s, "
+                f"{s['takes_per_second']:.1f} takes/s, {s['jobs']} jobs)")
+
+    def to_dict(self) -> dict:
+        return {"input": self.input, "output": self.output, "summary": self.summary(),
+                "takes": [asdict(t) for t in self.takes]}
+
+
+# --- pairing -----------------------------------------------------------------------------
+
+def _by_suffix(folder: Path, suffix: str) -> list:
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() == suffix)
+
+
+def pair_asf(amc: Path, fallback: Path | None = None):
+    """(asf path or None, rule name) for one AMC, by the rules in the module docstring."""
+    asfs = _by_suffix(amc.parent, ".asf")
+    same = [a for a in asfs if a.stem == amc.stem]
+    if same:
+        return same[0], "same stem"
+    m = _SUBJECT.match(amc.stem)
+    if m:
+        subject = m.group(1)
+        hits = [a for a in asfs if re.fullmatch(re.escape(subject) + r"(\D.*)?", a.stem)]
+        exact = [a for a in hits if a.stem == subject]
+        if len(exact) == 1:
+            return exact[0], "subject number"
+        if len(hits) == 1:
+            return hits[0], "subject number"
+    if len(asfs) == 1:
+        return asfs[0], "only ASF in folder"
+    if fallback is not None:
+        return fallback, "--asf"
+    return None, ("several ASF files in the folder, none by stem or subject number"
+                  if asfs else "no ASF in the folder")
+
+
+def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc") -> list:
+    """Jobs for every AMC below ``input_dir`` (sorted), outputs mirroring the tree."""
+    input_dir, output_dir = Path(input_dir), Path(output_dir)
+    if not input_dir.is_dir():
+        raise UsageError(f"{input_dir}: not a folder")
+    ext = "." + fmt.lstrip(".")
+    if ext not in FORMATS:
+        raise UsageError(f"format must be one of {', '.join(e[1:] for e in FORMATS)}")
+    fallback = Path(asf).resolve() if asf else None
+    if fallback is not None and not fallback.is_file():
+        raise UsageError(f"--asf {asf}: no such file")
+    jobs = []
+    for amc in sorted(p for p in input_dir.rglob("*") if p.is_file()
+                      and p.suffix.lower() == ".amc"):
+        rel = amc.relative_to(input_dir)
+        skel, rule = pair_asf(amc, fallback)
+        out = (output_dir / rel).with_suffix(ext)
+        jobs.append(Job(name=rel.as_posix(), amc=str(amc.resolve()),
+                        asf=str(skel.resolve()) if skel else None,
+                        output=str(out.resolve()), rule=rule))
+    return jobs
+
+
+# --- one take ------------------------------------------------------------------------------
+
+def up_to_date(job: Job, options: dict) -> dict | None:
+    """The provenance of ``job.output`` if it records the same sources and options."""
+    from .convert import options_signature
+    out = Path(job.output)
+    if not out.is_file():
+        return None
+    try:
+        from pxr import Sdf
+        layer = Sdf.Layer.OpenAsAnonymous(str(out))
+        data = dict(layer.customLayerData.get("mocap2usd", {})) if layer else {}
+    except Exception:
+        return None
+    same = (data.get("options") == options_signature(**options)
+            and data.get("amc_sha256") == sha256(job.amc)
+            and data.get("asf_sha256") == sha256(job.asf))
+    return data if same else None
+
+
+def run_job(job: Job, options: dict, force: bool = False) -> TakeReport:
+    """Convert one take; never raises for a bad take (the error goes in the report)."""
+    from .convert import convert
+    t0 = time.perf_counter()
+    if job.asf is None:
+        return TakeReport(name=job.name, status="unpaired", error=job.rule)
+    try:
+        done = None if force else up_to_date(job, options)
+        if done is not None:
+            return TakeReport(name=job.name, status="skipped", asf=job.asf, output=job.output,
+                              frames=int(done.get("frames", 0)),
+                              joints=int(done.get("joints", 0)),
+                              bytes=Path(job.output).stat().st_size,
+                              seconds=time.perf_counter() - t0)
+        Path(job.output).parent.mkdir(parents=True, exist_ok=True)
+        r = convert(job.asf, job.amc, job.output, force=True, **options)
+        return TakeReport(name=job.name, status="converted", asf=job.asf, output=r.output,
+                          frames=r.frames, joints=r.joints, seconds=time.perf_counter() - t0,
+                          bytes=Path(r.output).stat().st_size, warnings=list(r.warnings))
+    except KeyboardInterrupt:
+        raise
+    except Exception as e:              # isolate: one bad take never stops the others
+        return TakeReport(name=job.name, status="failed", asf=job.asf, output=job.output,
+                          seconds=time.perf_counter() - t0, error=str(e))
+
+
+def _run_job_tuple(args):
+    return run_job(*args)
+
+
+# --- the run ---------------------------------------------------------------------------------
+
+class _Progress:
+    """A one-line bar on a terminal, a log line per take otherwise."""
+
+    def __init__(self, total, stream, quiet=False):
+        self.total, self.stream, self.quiet = total, stream, quiet
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.done = self.frames = 0
+        self.t0 = time.perf_counter()
+
+    def update(self, rep: TakeReport):
+        self.done += 1
+        self.frames += rep.frames
+        if self.quiet:
+            return
+        dt = max(time.perf_counter() - self.t0, 1e-9)
+        if self.tty:
+            rate = self.done / dt
+            eta = (self.total - self.done) / rate if rate else 0
+            filled = int(30 * self.done / max(self.total, 1))
+            self.stream.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {self.done}/"
+                              f"{self.total} takes, {self.frames / dt:,.0f} frames/s, "
+                              f"{rate:.1f} takes/s, ETA {int(eta) // 60}:{int(eta) % 60:02d} ")
+            if rep.status in ("failed", "unpaired"):
+                self.stream.write(f"\n{rep.status}: {rep.name}: {rep.error}\n")
+        else:
+            detail = f"{rep.frames} frames, {rep.seconds:.2f} s" if rep.status == "converted" \
+                else (rep.error or "")
+            self.stream.write(f"[{self.done}/{self.total}] {rep.status} {rep.name}"
+                              f"{': ' + detail if detail else ''}\n")
+        self.stream.flush()
+
+    def close(self):
+        if self.tty and not self.quiet:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _sweep_temporaries(output_dir: Path):
+    """Remove temporary files an interrupted worker may have left (``.name.*.tmp.usd*``)."""
+    for p in output_dir.rglob(".*.tmp.usd*"):
+        try:
+            p.unlink()
+        except OSError:
+            pass
+
+
+def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str = "usdc",
+          force: bool = False, dry_run: bool = False, dask_scheduler: str | None = None,
+          index: str | None = None, progress=None, quiet: bool = False,
+          **options) -> BatchReport:
+    """Convert every AMC below ``input_dir`` into ``output_dir`` (see the module docstring).
+
+    ``options`` are :func:`mocap2usd.convert` options (fps, units, meters_per_unit, proxy,
+    missing). Writes ``report.json`` and ``report.md`` in ``output_dir`` (not on a dry run)
+    and, with ``index``, a layer with a ``take`` variant per converted take.
+    """
+    from .convert import _check_options, DEFAULT_FPS
+    t0 = time.perf_counter()
+    options = {"fps": DEFAULT_FPS, "units": "cm", "meters_per_unit": None, "proxy": True,
+               "missing": "error", **options}
+    _check_options(options["fps"], options["units"], options["meters_per_unit"],
+                   options["missing"])
+    output_dir = Path(output_dir)
+    job_list = plan(input_dir, output_dir, asf=asf, fmt=fmt)
+    n_jobs = jobs or os.cpu_count() or 1
+    if n_jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, not {n_jobs}")
+    stream = progress if progress is not None else sys.stderr
+    if dry_run:
+        reps = [TakeReport(name=j.name, status="planned" if j.asf else "unpaired", asf=j.asf,
+                           output=j.output, error=None if j.asf else j.rule)
+                for j in job_list]
+        return BatchReport(input=str(input_dir), output=str(output_dir), takes=reps,
+                           seconds=time.perf_counter() - t0, jobs=n_jobs)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    bar = _Progress(len(job_list), stream, quiet=quiet)
+    results = {}
+    work = [(j, options, force) for j in job_list]
+    try:
+        if dask_scheduler:
+            _run_dask(dask_scheduler, work, results, bar)
+        elif n_jobs == 1:
+            for w in work:
+                rep = run_job(*w)
+                results[rep.name] = rep
+                bar.update(rep)
+        else:
+            _run_pool(n_jobs, work, results, bar)
+    finally:
+        bar.close()
+        _sweep_temporaries(output_dir)
+    reps = [results[j.name] for j in job_list]
+    report = BatchReport(input=str(input_dir), output=str(output_dir), takes=reps,
+                         seconds=time.perf_counter() - t0,
+                         jobs=1 if dask_scheduler is None and n_jobs == 1 else n_jobs)
+    write_reports(report, output_dir)
+    if index:
+        write_index(report, Path(index), fps=options["fps"])
+    return report
+
+
+def _run_pool(n_jobs, work, results, bar):
+    import multiprocessing as mp
+    # forkserver: workers start from a clean process (no USD state forked from this one)
+    ctx = mp.get_context("forkserver" if sys.platform != "win32" else "spawn")
+    if sys.platform != "win32":
+        ctx.set_forkserver_preload(["mocap2usd.convert"])
+    pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx)
+    try:
+        futures = {pool.submit(run_job, *w): w[0] for w in work}
+        for fut in as_completed(futures):
+            rep = fut.result()
+            results[rep.name] = rep
+            bar.update(rep)
+    except KeyboardInterrupt:
+        # stop handing out takes; running ones finish (their files appear whole or not at all)
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_dask(address, work, results, bar):
+    try:
+        from dask.distributed import Client, as_completed as dask_completed
+    except ImportError:
+        raise UsageError("--dask-scheduler needs Dask: pip install 'mocap2usd[dask]'") from None
+    with Client(address) as client:
+        futures = client.map(_run_job_tuple, work, pure=False)
+        for fut in dask_completed(futures):
+            rep = fut.result()
+            results[rep.name] = rep
+            bar.update(rep)
+
+
+# --- outputs -----------------------------------------------------------------------------
+
+def write_reports(report: BatchReport, output_dir: Path):
+    """``report.json`` and ``report.md`` in ``output_dir`` (each written atomically)."""
+    with atomic_output(output_dir / "report.json") as tmp:
+        tmp.write_text(json.dumps(report.to_dict(), indent=2))
+    rows = ["| take | status | frames | joints | seconds | output size | warnings | error |",
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for t in report.takes:
+        err = (t.error or "").replace("|", "\\|").replace("\n", " ")
+        rows.append(f"| {t.name} | {t.status} | {t.frames} | {t.joints} | {t.seconds:.2f} | "
+                    f"{t.bytes:,} | {len(t.warnings)} | {err} |")
+    text = f"# mocap2usd batch report\n\n{report.summary_line()}\n\n" + "\n".join(rows) + "\n"
+    with atomic_output(output_dir / "report.md") as tmp:
+        tmp.write_text(text)
+
+
+def write_index(report: BatchReport, index: Path, fps: float):
+    """One layer with a ``take`` variant set on ``/Library``: one variant per take."""
+    from pxr import Sdf, Usd, UsdGeom
+    from .usdskel import make_identifier
+    takes = [t for t in report.takes if t.status in ("converted", "skipped") and t.output]
+    if not takes:
+        return
+    names, used = [], set()
+    for t in takes:
+        n = make_identifier(Path(t.name).with_suffix("").as_posix(), prefix="take_")
+        base, k = n, 1
+        while n in used:
+            k += 1
+            n = f"{base}_{k}"
+        used.add(n)
+        names.append(n)
+    starts, ends, mpus = [], [], []
+    for t in takes:
+        layer = Sdf.Layer.OpenAsAnonymous(t.output)
+        starts.append(layer.startTimeCode)
+        ends.append(layer.endTimeCode)
+        mpus.append(layer.pseudoRoot.GetInfo("metersPerUnit"))
+    with atomic_output(index) as tmp:
+        layer = Sdf.Layer.CreateNew(str(tmp))
+        layer.defaultPrim = "Library"
+        layer.timeCodesPerSecond = layer.framesPerSecond = float(fps)
+        layer.startTimeCode, layer.endTimeCode = min(starts), max(ends)
+        layer.pseudoRoot.SetInfo("upAxis", "Y")
+        layer.pseudoRoot.SetInfo("metersPerUnit", mpus[0])
+        stage = Usd.Stage.Open(layer)
+        prim = stage.DefinePrim("/Library")
+        vset = prim.GetVariantSets().AddVariantSet("take")
+        for name, t in zip(names, takes):
+            vset.AddVariant(name)
+            vset.SetVariantSelection(name)
+            with vset.GetVariantEditContext():
+                rel = os.path.relpath(t.output, index.parent.resolve()).replace(os.sep, "/")
+                prim.GetReferences().AddReference(rel if rel.startswith("../") else "./" + rel)
+        vset.SetVariantSelection(names[0])
+        UsdGeom.SetStageUpAxis(stage, "Y")
+        layer.Save()
