@@ -153,6 +153,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     _add_convert_options(p)
     p.set_defaults(func=cmd_batch)
+
+    p = sub.add_parser("inspect", help="what a take or retime layer holds",
+                       description="Print the layer stack (and which layer supplies the "
+                                   "animation samples), frame range, fps, units and figure "
+                                   "height, time samples per attribute, the joint tree, "
+                                   "provenance and retime records, and a validation summary.")
+    p.add_argument("file", help="a take, or a retime layer over one")
+    p.add_argument("--json", action="store_true", help="print it all as JSON")
+    p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("preview", help="draw a take as a PNG contact sheet or a GIF",
+                       description="Render the figure from the USD itself (joint positions "
+                                   "evaluated through UsdSkel). .png: a contact sheet of "
+                                   "frames with frame numbers and a ground grid; .gif: an "
+                                   "animation. Needs mocap2usd[preview] (matplotlib).")
+    p.add_argument("file", help="a take, or a retime layer over one")
+    p.add_argument("-o", "--output", required=True, help="OUT.png or OUT.gif")
+    p.add_argument("--frames", type=_frame_list, default=None, metavar="F1,F2,...",
+                   help="contact-sheet frames (time codes), e.g. 1,150,300")
+    p.add_argument("--every", type=int, default=None, metavar="N",
+                   help="contact sheet: every Nth frame of the range")
+    p.add_argument("--view", choices=["front", "side", "top", "persp"], default="front",
+                   help="camera: front (along -Z), side (along -X), top (down -Y) or persp "
+                        "(default front)")
+    p.add_argument("--compare", default=None, metavar="OTHER",
+                   help="draw a second take (e.g. a retime of this one) in another colour")
+    p.add_argument("--trail", default=None, metavar="JOINT",
+                   help="draw this joint's path over the range (e.g. rhand)")
+    p.add_argument("--range", type=_range, default=None, metavar="A:B",
+                   help="frames A..B (GIF frames; contact-sheet range for --every and --trail)")
+    p.add_argument("--step", type=int, default=1, metavar="N",
+                   help="GIF: every Nth frame of the range (default 1: all)")
+    p.add_argument("--fps", type=_positive_float, default=None,
+                   help="GIF playback rate (default: the take's frame rate / --step); GIF "
+                        "delays are whole hundredths of a second, and many viewers slow "
+                        "delays under 20 ms, so --step 3 suits a 120 fps take")
+    p.add_argument("--size", type=_size, default=None, metavar="WxH",
+                   help="image size in pixels (default 320 per sheet panel, 480x480 GIF)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.set_defaults(func=cmd_preview)
     return parser
 
 
@@ -163,6 +204,28 @@ def _key(text):
     except ValueError:
         raise argparse.ArgumentTypeError(f"'{text}' is not SRC:DST (two frame numbers, "
                                          f"like 150:160)") from None
+
+
+def _frame_list(text):
+    try:
+        frames = [float(f) for f in text.split(",") if f.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a list of frames like 1,150,300") \
+            from None
+    if not frames:
+        raise argparse.ArgumentTypeError("no frames given")
+    return frames
+
+
+def _size(text):
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not WxH in pixels, like 800x600") \
+            from None
+    if w < 16 or h < 16 or w > 20000 or h > 20000:
+        raise argparse.ArgumentTypeError(f"'{text}': sizes from 16 to 20000 pixels")
+    return w, h
 
 
 def _range(text):
@@ -247,6 +310,27 @@ def cmd_batch(args) -> int:
                 print(f"{t.status}: {t.name}: {t.error}", file=sys.stderr)
         print(report.summary_line())
     return EXIT_OK if report.ok else EXIT_INPUT
+
+
+def cmd_inspect(args) -> int:
+    from .inspection import format_report, inspect_take
+    info = inspect_take(args.file)
+    print(json.dumps(info, indent=2) if args.json else format_report(info))
+    return EXIT_INPUT if info["validation"]["errors"] else EXIT_OK
+
+
+def cmd_preview(args) -> int:
+    from .preview import preview
+    result = preview(args.file, args.output, frames=args.frames, every=args.every,
+                     view=args.view, compare=args.compare, trail=args.trail, fps=args.fps,
+                     range=args.range, step=args.step, size=args.size, force=args.force)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    else:
+        print(f"wrote {result.output}: {result.kind}, {len(result.frames)} frame"
+              f"{'s' if len(result.frames) != 1 else ''}, {result.width}x{result.height}, "
+              f"{result.view} view")
+    return EXIT_OK
 
 
 def main(argv=None) -> int:

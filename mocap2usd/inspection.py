@@ -1,0 +1,199 @@
+"""inspect: what a take (or a retime layer over one) holds, as a dict and as text."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, UsdSkel
+
+from .errors import ConversionError
+from .retime import animated_attributes, find_take
+
+
+def _plain(value):
+    """customLayerData values as JSON-friendly Python."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (str, bool, int, float)) or value is None:
+        return value
+    try:
+        return [_plain(v) for v in value]
+    except TypeError:
+        return str(value)
+
+
+def _display(path: str, anchor: Path) -> str:
+    try:
+        return os.path.relpath(path, anchor)
+    except ValueError:
+        return path
+
+
+def sample_source(attr: Usd.Attribute, time: float) -> dict:
+    """Where ``attr``'s value at ``time`` comes from: layer, kind and any clip asset."""
+    info = attr.GetResolveInfo(Usd.TimeCode(time))
+    kind = {Usd.ResolveInfoSourceTimeSamples: "time samples",
+            Usd.ResolveInfoSourceValueClips: "value clips",
+            Usd.ResolveInfoSourceDefault: "default",
+            Usd.ResolveInfoSourceFallback: "fallback"}.get(info.GetSource(), "none")
+    out = {"kind": kind, "layer": None}
+    for spec in attr.GetPropertyStack(Usd.TimeCode(time)):
+        layer = spec.layer
+        if kind == "time samples" and layer.GetNumTimeSamplesForPath(spec.path):
+            out["layer"] = layer.realPath or layer.identifier
+            break
+    if kind == "value clips":
+        prim = attr.GetPrim()
+        while prim and not prim.HasAuthoredMetadata("clips"):
+            prim = prim.GetParent()
+        if prim:
+            clips = Usd.ClipsAPI(prim)
+            assets = clips.GetClipAssetPaths() or []
+            out["clip_assets"] = [a.resolvedPath or a.path for a in assets]
+            out["clip_prim"] = str(prim.GetPath())
+            for spec in prim.GetPrimStack():
+                if spec.HasInfo("clips"):
+                    out["layer"] = spec.layer.realPath or spec.layer.identifier
+                    break
+    offset = None
+    node = info.GetNode()
+    if node:
+        for layer, off in zip(node.layerStack.layers, node.layerStack.layerOffsets
+                              if hasattr(node.layerStack, "layerOffsets") else []):
+            if (layer.realPath or layer.identifier) == out["layer"] and not off.IsIdentity():
+                offset = {"offset": off.offset, "scale": off.scale}
+    if offset:
+        out["layer_offset"] = offset
+    return out
+
+
+def _layer_stack(stage: Usd.Stage) -> list:
+    """Root layer first, each sublayer with its layer offset, strongest to weakest."""
+    out = []
+
+    def walk(layer, depth, offset):
+        out.append({"layer": layer.realPath or layer.identifier, "depth": depth,
+                    "offset": None if offset is None or offset.IsIdentity()
+                    else {"offset": offset.offset, "scale": offset.scale}})
+        for i, sub in enumerate(layer.subLayerPaths):
+            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+            if child is not None:
+                walk(child, depth + 1, layer.subLayerOffsets[i])
+            else:
+                out.append({"layer": sub, "depth": depth + 1, "missing": True})
+    walk(stage.GetRootLayer(), 0, None)
+    return out
+
+
+def joint_tree(joints) -> list:
+    """Indented lines of the joint hierarchy from joint path tokens."""
+    return ["  " * (str(j).count("/")) + str(j).rsplit("/", 1)[-1] for j in joints]
+
+
+def inspect_take(path) -> dict:
+    """Everything ``mocap2usd inspect`` reports, as a JSON-friendly dict."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    stage = Usd.Stage.Open(str(path))
+    if stage is None:
+        raise ConversionError(f"{path}: cannot be opened as USD")
+    root, skel_prim, anim_prim = find_take(stage)
+    skel = UsdSkel.Skeleton(skel_prim)
+    joints = list(skel.GetJointsAttr().Get() or [])
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    bind = skel.GetBindTransformsAttr().Get()
+    height = None
+    if bind:
+        ys = np.array(bind)[:, 3, 1]
+        height = float(ys.max() - ys.min()) * mpu
+    attrs = []
+    source = None
+    mid = (stage.GetStartTimeCode() + stage.GetEndTimeCode()) / 2
+    for a in animated_attributes(root):
+        times = a.GetTimeSamples()
+        attrs.append({"attribute": str(a.GetPath()), "samples": len(times),
+                      "first": times[0] if times else None,
+                      "last": times[-1] if times else None,
+                      "source": sample_source(a, times[len(times) // 2] if times else mid)})
+    if anim_prim is not None:
+        rot = UsdSkel.Animation(anim_prim).GetRotationsAttr()
+        times = rot.GetTimeSamples()
+        source = sample_source(rot, times[len(times) // 2] if times else mid)
+    data = _plain(dict(stage.GetRootLayer().customLayerData))
+    from .validate import validate_stage
+    findings = validate_stage(stage)
+    return {
+        "file": str(path),
+        "layer_stack": _layer_stack(stage),
+        "animation_source": source,
+        "take": str(root.GetPath()),
+        "skeleton": str(skel_prim.GetPath()),
+        "animation": str(anim_prim.GetPath()) if anim_prim else None,
+        "joints": len(joints),
+        "joint_tree": joint_tree(joints),
+        "start": stage.GetStartTimeCode(),
+        "end": stage.GetEndTimeCode(),
+        "frames": int(round(stage.GetEndTimeCode() - stage.GetStartTimeCode())) + 1,
+        "time_codes_per_second": stage.GetTimeCodesPerSecond(),
+        "frames_per_second": stage.GetFramesPerSecond(),
+        "up_axis": UsdGeom.GetStageUpAxis(stage),
+        "meters_per_unit": mpu,
+        "figure_height_m": height,
+        "attributes": attrs,
+        "provenance": data.get("mocap2usd", {}),
+        "retime": data.get("mocap2usd", {}).get("retime"),
+        "validation": {"errors": sum(f.is_error for f in findings),
+                       "warnings": sum(f.severity == "warning" for f in findings),
+                       "findings": [str(f) for f in findings]},
+    }
+
+
+def format_report(info: dict) -> str:
+    """The human-readable text of ``mocap2usd inspect``."""
+    anchor = Path(info["file"]).resolve().parent
+    lines = [f"{info['file']}", "", "layer stack (strongest first):"]
+    for entry in info["layer_stack"]:
+        extra = " (missing!)" if entry.get("missing") else ""
+        if entry.get("offset"):
+            extra += f" offset {entry['offset']['offset']:g} scale {entry['offset']['scale']:g}"
+        lines.append(f"  {'  ' * entry['depth']}{_display(entry['layer'], anchor)}{extra}")
+    src = info["animation_source"]
+    if src:
+        where = _display(src["layer"], anchor) if src.get("layer") else "?"
+        text = f"animation samples: {src['kind']} in {where}"
+        if src.get("clip_assets"):
+            text += " -> " + ", ".join(_display(a, anchor) for a in src["clip_assets"])
+        if src.get("layer_offset"):
+            o = src["layer_offset"]
+            text += f" (layer offset {o['offset']:g}, scale {o['scale']:g})"
+        lines.append(text)
+    lines += ["", f"take {info['take']}: skeleton {info['skeleton']}, animation "
+                  f"{info['animation']}",
+              f"frames {info['start']:g}-{info['end']:g} ({info['frames']}), "
+              f"{info['time_codes_per_second']:g} time codes/s, "
+              f"{info['frames_per_second']:g} fps",
+              f"units: metersPerUnit {info['meters_per_unit']:g}, upAxis {info['up_axis']}, "
+              f"figure {info['figure_height_m']:.2f} m tall" if info["figure_height_m"]
+              else f"units: metersPerUnit {info['meters_per_unit']:g}",
+              "", "time samples:"]
+    for a in info["attributes"]:
+        lines.append(f"  {a['attribute']}: {a['samples']} ({a['first']:g}-{a['last']:g})"
+                     if a["samples"] else f"  {a['attribute']}: none")
+    lines += ["", f"joints ({info['joints']}):"] + ["  " + j for j in info["joint_tree"]]
+    prov = {k: v for k, v in info["provenance"].items() if k != "retime"}
+    if prov:
+        lines += ["", "provenance:"] + [f"  {k}: {v}" for k, v in sorted(prov.items())]
+    rec = info["retime"]
+    depth = 0
+    while rec:
+        lines += ["", "retime:" if depth == 0 else f"earlier retime ({depth}):"]
+        lines += [f"  {k}: {v}" for k, v in sorted(rec.items()) if k != "previous"]
+        rec = rec.get("previous")
+        depth += 1
+    v = info["validation"]
+    lines += ["", f"validation: {v['errors']} errors, {v['warnings']} warnings"]
+    lines += ["  " + f for f in v["findings"]]
+    return "\n".join(lines)

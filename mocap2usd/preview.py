@@ -1,0 +1,276 @@
+"""preview: draw a take's figure from the USD itself, as a PNG contact sheet or a GIF.
+
+Joint world positions come from ``UsdSkel`` (``SkeletonQuery.ComputeJointWorldTransforms``)
+on the file as written, so the pictures show what any USD consumer sees, retime layers
+included. Needs matplotlib (``pip install 'mocap2usd[preview]'``); rendering is headless.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from pxr import Usd, UsdGeom, UsdSkel
+
+from .errors import ConversionError, UsageError
+from .files import atomic_output, check_target
+from .retime import find_take
+
+VIEWS = ("front", "side", "top", "persp")
+COLOURS = {"figure": "#1f5fbf", "compare": "#e8491d", "trail": "#2a9d3a", "grid": "#c8c8c8"}
+PANEL = 320
+GIF_SIZE = 480
+
+
+@dataclass
+class PreviewResult:
+    output: str
+    kind: str              # "png" or "gif"
+    frames: list
+    width: int
+    height: int
+    view: str
+
+    def to_dict(self):
+        return asdict(self)
+
+
+@dataclass
+class _Take:
+    positions: np.ndarray          # (T, J, 3) at the requested times
+    parents: np.ndarray
+    names: list
+    paths: list
+    start: float
+    end: float
+    fps: float
+    mpu: float
+    up: str
+
+
+def _open(path) -> Usd.Stage:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    stage = Usd.Stage.Open(str(path))
+    if stage is None:
+        raise ConversionError(f"{path}: cannot be opened as USD")
+    return stage
+
+
+def evaluate(stage: Usd.Stage, times) -> _Take:
+    """Joint world positions through UsdSkel at ``times`` (time codes)."""
+    _root, skel_prim, _anim = find_take(stage)
+    cache = UsdSkel.Cache()
+    root = UsdSkel.Root(skel_prim.GetParent()) if skel_prim.GetParent().IsA(UsdSkel.Root) \
+        else None
+    if root:
+        cache.Populate(root, Usd.TraverseInstanceProxies())
+    query = cache.GetSkelQuery(UsdSkel.Skeleton(skel_prim))
+    pos = []
+    for t in times:
+        mats = query.ComputeJointWorldTransforms(UsdGeom.XformCache(Usd.TimeCode(float(t))))
+        pos.append(np.array(mats)[:, 3, :3])
+    skel = UsdSkel.Skeleton(skel_prim)
+    paths = [str(j) for j in skel.GetJointsAttr().Get()]
+    names = list(skel.GetJointNamesAttr().Get() or [p.rsplit("/", 1)[-1] for p in paths])
+    return _Take(positions=np.stack(pos) if pos else np.zeros((0, len(paths), 3)),
+                 parents=np.array(query.GetTopology().GetParentIndices()), names=names,
+                 paths=paths, start=stage.GetStartTimeCode(), end=stage.GetEndTimeCode(),
+                 fps=stage.GetTimeCodesPerSecond(), mpu=UsdGeom.GetStageMetersPerUnit(stage),
+                 up=UsdGeom.GetStageUpAxis(stage))
+
+
+def _to_y_up(p: np.ndarray, up: str) -> np.ndarray:
+    return p if up == "Y" else p[..., [0, 2, 1]] * np.array([1, 1, -1])
+
+
+def project(p: np.ndarray, view: str, centre: np.ndarray, size: float) -> np.ndarray:
+    """2D screen coordinates (x right, y up) of Y-up world points (..., 3)."""
+    q = p - centre
+    if view == "front":                       # looking along -Z
+        return q[..., [0, 1]]
+    if view == "side":                        # looking along -X from +X
+        return np.stack([-q[..., 2], q[..., 1]], axis=-1)
+    if view == "top":                         # looking down -Y, +X right, -Z up
+        return np.stack([q[..., 0], -q[..., 2]], axis=-1)
+    yaw, pitch = math.radians(35), math.radians(20)
+    c, s = math.cos(yaw), math.sin(yaw)
+    x = c * q[..., 0] - s * q[..., 2]
+    z = s * q[..., 0] + c * q[..., 2]
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    y = cp * q[..., 1] - sp * z
+    depth = sp * q[..., 1] + cp * z
+    dist = 3.0 * size
+    f = dist / np.maximum(dist - depth, 1e-6 * dist)
+    return np.stack([x * f, y * f], axis=-1)
+
+
+def preview(take, out, *, frames=None, every=None, view: str = "front", compare=None,
+            trail: str | None = None, fps: float | None = None, range=None, step: int = 1,
+            size=None, force: bool = False) -> PreviewResult:
+    """Render ``take`` to ``out`` (.png contact sheet or .gif animation).
+
+    PNG: ``frames`` (list of time codes) or ``every`` N frames over ``range`` (default: 8
+    frames spread over the take). GIF: every ``step``-th frame of ``range`` (default the
+    whole take) at ``fps`` (default the take's). ``compare`` draws a second take in another
+    colour; ``trail`` draws a joint's path. ``size`` (width, height) in pixels.
+    """
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.collections import LineCollection
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise UsageError("preview needs matplotlib: pip install 'mocap2usd[preview]'") from None
+    if view not in VIEWS:
+        raise UsageError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
+    out = Path(out)
+    kind = out.suffix.lower().lstrip(".")
+    if kind not in ("png", "gif"):
+        raise UsageError(f"{out}: preview writes .png (contact sheet) or .gif (animation)")
+    sources = [take] + ([compare] if compare else [])
+    check_target(out, sources=sources, force=force)
+    stage = _open(take)
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    if range is not None:
+        a, b = (float(v) for v in range)
+        if not (start <= a <= b <= end):
+            raise UsageError(f"--range {a:g}:{b:g} is outside the take ({start:g}-{end:g})")
+        start, end = a, b
+    if step < 1:
+        raise UsageError(f"--step must be at least 1, not {step}")
+    if kind == "gif":
+        if frames is not None or every is not None:
+            raise UsageError("--frames and --every pick contact-sheet frames; a GIF plays "
+                             "--range (with --step)")
+        times = list(np.arange(start, end + 0.5, step))
+    elif frames is not None:
+        times = [float(f) for f in frames]
+        bad = [t for t in times if not stage.GetStartTimeCode() <= t <= stage.GetEndTimeCode()]
+        if bad:
+            raise UsageError(f"--frames {bad[0]:g} is outside the take "
+                             f"({stage.GetStartTimeCode():g}-{stage.GetEndTimeCode():g})")
+    elif every is not None:
+        if every < 1:
+            raise UsageError(f"--every must be at least 1, not {every}")
+        times = list(np.arange(start, end + 0.5, every))
+    else:
+        times = list(np.unique(np.round(np.linspace(start, end, 8))))
+    if not times:
+        raise UsageError("no frames to draw")
+
+    main = evaluate(stage, times)
+    other = evaluate(_open(compare), times) if compare else None
+    trail_pts = None
+    if trail:
+        j = _joint_index(main, trail)
+        tr = evaluate(stage, np.arange(start, end + 0.5, 1.0))
+        trail_pts = _to_y_up(tr.positions[:, j], main.up)
+
+    pos = _to_y_up(main.positions, main.up)
+    opos = _to_y_up(other.positions, other.up) * (other.mpu / main.mpu) if other else None
+    everything = [pos.reshape(-1, 3)] + ([opos.reshape(-1, 3)] if other is not None else []) + \
+        ([trail_pts] if trail_pts is not None else [])
+    allp = np.concatenate(everything)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    centre = (lo + hi) / 2
+    extent = float(np.max(hi - lo)) or 1.0
+    ground = float(lo[1])
+    grid = _grid(lo, hi, ground, 0.5 / main.mpu)
+
+    def bounds(view_pts):
+        p2 = project(view_pts, view, centre, extent)
+        a, b = p2.min(axis=0), p2.max(axis=0)
+        half = max(float(np.max(b - a)) / 2, 1e-9) * 1.1
+        mid = (a + b) / 2
+        return mid, half
+
+    mid, half = bounds(np.concatenate(everything + [grid.reshape(-1, 3)]))
+    if kind == "png":
+        cols = max(1, math.ceil(math.sqrt(len(times))))
+        rows = math.ceil(len(times) / cols)
+        width, height = size if size else (cols * PANEL, rows * PANEL)
+    else:
+        width, height = size if size else (GIF_SIZE, GIF_SIZE)
+        cols = rows = 1
+    dpi = 100
+    fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi, facecolor="white")
+    canvas = FigureCanvasAgg(fig)
+
+    def segments(p):
+        kids = np.flatnonzero(main.parents >= 0)
+        return np.stack([p[kids], p[main.parents[kids]]], axis=1)
+
+    def panel(ax, k, title=True):
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        ax.add_collection(LineCollection(project(grid, view, centre, extent), colors=COLOURS["grid"],
+                                         linewidths=0.6))
+        if trail_pts is not None:
+            t2 = project(trail_pts, view, centre, extent)
+            ax.plot(t2[:, 0], t2[:, 1], color=COLOURS["trail"], linewidth=1.2)
+        figs = []
+        if opos is not None:
+            figs.append(LineCollection(project(segments(opos[k]), view, centre, extent),
+                                       colors=COLOURS["compare"], linewidths=2.0))
+        figs.append(LineCollection(project(segments(pos[k]), view, centre, extent),
+                                   colors=COLOURS["figure"], linewidths=2.0))
+        for coll in figs:
+            ax.add_collection(coll)
+        text = ax.text(0.03, 0.97, f"frame {times[k]:g}", transform=ax.transAxes, va="top",
+                       fontsize=9, color="black") if title else None
+        return figs, text
+
+    with atomic_output(out) as tmp:
+        if kind == "png":
+            for k in np.arange(len(times)):
+                r, c = divmod(int(k), cols)
+                ax = fig.add_axes([c / cols, 1 - (r + 1) / rows, 1 / cols, 1 / rows])
+                panel(ax, int(k))
+            fig.savefig(tmp, dpi=dpi, format="png", facecolor="white")
+        else:
+            from PIL import Image
+            ax = fig.add_axes([0, 0, 1, 1])
+            figs, text = panel(ax, 0)
+            images = []
+            for k in np.arange(len(times)):
+                if k:
+                    if opos is not None:
+                        figs[0].set_segments(project(segments(opos[k]), view, centre, extent))
+                    figs[-1].set_segments(project(segments(pos[k]), view, centre, extent))
+                    text.set_text(f"frame {times[k]:g}")
+                canvas.draw()
+                rgb = np.asarray(canvas.buffer_rgba())[..., :3].copy()
+                images.append(Image.fromarray(rgb).convert("P", palette=Image.ADAPTIVE,
+                                                           colors=64))
+            rate = fps or main.fps / step
+            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                           # GIF stores delays in hundredths of a second
+                           duration=max(10, int(round(1000 / rate))), loop=0, disposal=1)
+    return PreviewResult(output=str(out), kind=kind, frames=[float(t) for t in times],
+                         width=int(width), height=int(height), view=view)
+
+
+def _joint_index(take: _Take, name: str) -> int:
+    for i, (n, p) in enumerate(zip(take.names, take.paths)):
+        if name in (n, p, p.rsplit("/", 1)[-1]):
+            return i
+    raise UsageError(f"--trail {name}: no such joint (joints: {', '.join(take.names[:8])}...)")
+
+
+def _grid(lo, hi, ground, spacing) -> np.ndarray:
+    """(N, 2, 3) segments of a ground grid on the plane y = ground, ``spacing`` apart."""
+    x0, x1 = math.floor(lo[0] / spacing) * spacing, math.ceil(hi[0] / spacing) * spacing
+    z0, z1 = math.floor(lo[2] / spacing) * spacing, math.ceil(hi[2] / spacing) * spacing
+    segs = []
+    for x in np.arange(x0, x1 + spacing / 2, spacing):
+        segs.append([[x, ground, z0], [x, ground, z1]])
+    for z in np.arange(z0, z1 + spacing / 2, spacing):
+        segs.append([[x0, ground, z], [x1, ground, z]])
+    return np.array(segs, dtype=np.float64)

@@ -1,0 +1,142 @@
+"""inspect and preview: facts about what a take holds and what the pictures show."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mocap2usd import UsageError
+from mocap2usd.cli import main
+from mocap2usd.convert import convert
+from mocap2usd.inspection import inspect_take
+from mocap2usd.retime import retime
+
+from conftest import data_path
+
+PIL = pytest.importorskip("PIL.Image", reason="Pillow (with matplotlib) is not installed")
+pytest.importorskip("matplotlib", reason="the preview extra is not installed")
+from mocap2usd.preview import COLOURS, preview  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def takes(tmp_path_factory):
+    d = tmp_path_factory.mktemp("takes")
+    take = d / "punch_kick.usdc"
+    convert(data_path("nctu-case/Skeleton.asf"), data_path("nctu-case/punch_kick.amc"), take)
+    late = d / "late.usda"
+    retime(take, late, keys=[(150, 160)])
+    fast = d / "fast.usda"
+    retime(take, fast, speed=2, mode="offset")
+    clips = d / "clips.usda"
+    retime(take, clips, keys=[(150, 160)], mode="clips")
+    return take, late, fast, clips
+
+
+def test_inspect_names_the_layer_that_supplies_the_samples(takes, capsys):
+    take, late, fast, clips = takes
+    orig = inspect_take(take)
+    assert orig["animation_source"]["layer"] == str(take)
+    assert (orig["start"], orig["end"], orig["frames"]) == (1, 450, 450)
+    assert orig["joints"] == 38 and orig["retime"] is None
+    assert orig["figure_height_m"] == pytest.approx(1.6, abs=0.3)
+    assert orig["validation"]["errors"] == 0
+    warped = inspect_take(late)
+    assert warped["animation_source"]["layer"] == str(late)
+    assert [e["layer"] for e in warped["layer_stack"]] == [str(late), str(take)]
+    assert warped["retime"]["keys"] == [[150.0, 160.0]]
+    f = inspect_take(fast)
+    assert f["animation_source"]["layer"] == str(take)
+    assert f["animation_source"]["layer_offset"]["scale"] == pytest.approx(0.5)
+    assert (f["start"], f["end"]) == (1, 225)
+    c = inspect_take(clips)
+    assert c["animation_source"]["kind"] == "value clips"
+    assert c["animation_source"]["clip_assets"] == [str(take)]
+    assert main(["inspect", str(late), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["retime"]["mode"] == "bake" and out["end"] == 450
+    assert main(["inspect", str(late)]) == 0
+    text = capsys.readouterr().out
+    assert "animation samples: time samples in late.usda" in text and "retime:" in text
+
+
+def _pixels_near(img, hex_colour, tol=40):
+    rgb = np.asarray(img.convert("RGB")).astype(int)
+    c = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
+    return np.abs(rgb - c).max(axis=-1) <= tol
+
+
+def test_contact_sheet_size_frames_and_figure_inside(takes, tmp_path):
+    take = takes[0]
+    out = tmp_path / "sheet.png"
+    r = preview(take, out, frames=[1, 150, 300], size=(900, 400), view="persp")
+    assert r.frames == [1, 150, 300]
+    img = PIL.open(out)
+    assert img.size == (900, 400)
+    fig = _pixels_near(img, COLOURS["figure"])
+    assert fig.sum() > 500
+    ys, xs = np.nonzero(fig)
+    assert xs.min() > 2 and ys.min() > 2 and xs.max() < 897 and ys.max() < 397
+    assert _pixels_near(img, COLOURS["compare"]).sum() == 0
+    assert _pixels_near(img, COLOURS["trail"]).sum() == 0
+
+
+def test_compare_colour_appears_only_with_compare(takes, tmp_path):
+    take, late = takes[0], takes[1]
+    with_cmp = tmp_path / "cmp.png"
+    preview(take, with_cmp, frames=[150], compare=late)
+    assert _pixels_near(PIL.open(with_cmp), COLOURS["compare"]).sum() > 200
+    trail = tmp_path / "trail.png"
+    preview(take, trail, frames=[150], trail="rhand")
+    img = PIL.open(trail)
+    assert _pixels_near(img, COLOURS["trail"]).sum() > 100
+    assert _pixels_near(img, COLOURS["compare"]).sum() == 0
+
+
+def test_gif_has_one_frame_per_requested_frame(takes, tmp_path):
+    take = takes[0]
+    out = tmp_path / "a.gif"
+    r = preview(take, out, range=(100, 139), fps=30, view="side")
+    img = PIL.open(out)
+    assert img.n_frames == 40 == len(r.frames)
+    assert img.size == (480, 480)
+    assert img.info["duration"] == 30        # GIF delays are whole hundredths of a second
+    stepped = tmp_path / "b.gif"
+    assert main(["preview", str(take), "-o", str(stepped), "--range", "1:100", "--step", "3"]) == 0
+    assert PIL.open(stepped).n_frames == 34
+
+
+def test_preview_draws_what_usd_evaluates(takes, tmp_path):
+    """A retime layer is drawn from its own samples: at frame 160 the warped figure is the
+    original's frame 150, so the two sheets are pixel-identical."""
+    take, late = takes[0], takes[1]
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    preview(take, a, frames=[150], trail=None)
+    preview(late, b, frames=[160])
+    pa, pb = np.asarray(PIL.open(a)), np.asarray(PIL.open(b))
+    fa, fb = _pixels_near(PIL.open(a), COLOURS["figure"]), _pixels_near(PIL.open(b),
+                                                                          COLOURS["figure"])
+    assert (fa == fb).mean() > 0.999
+    assert pa.shape == pb.shape
+
+
+@pytest.mark.parametrize("kwargs,words", [
+    (dict(frames=[0]), "outside the take"),
+    (dict(trail="tail"), "no such joint"),
+    (dict(view="iso"), "view must be"),
+    (dict(range=(400, 500)), "outside the take"),
+])
+def test_preview_refuses_bad_requests(takes, tmp_path, kwargs, words):
+    with pytest.raises(UsageError) as e:
+        preview(takes[0], tmp_path / "x.png", **kwargs)
+    assert words in str(e.value)
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_preview_needs_png_or_gif_and_force(takes, tmp_path, capsys):
+    assert main(["preview", str(takes[0]), "-o", str(tmp_path / "x.jpg")]) == 2
+    out = tmp_path / "x.png"
+    assert main(["preview", str(takes[0]), "-o", str(out)]) == 0
+    assert main(["preview", str(takes[0]), "-o", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err
