@@ -241,19 +241,17 @@ def cmd_retime(args) -> int:
     result = retime(args.take, args.output, keys=args.key, speed=args.speed,
                     offset=args.offset, range=args.range, keep_ends=args.keep_ends,
                     curve=args.curve, mode=args.mode, force=args.force)
-    _emit_warnings(result.warnings)
-    if args.json:
-        print(json.dumps(result.to_dict(), indent=2))
-    else:
-        print(f"wrote {result.output}: {result.mode} ({result.curve}) over {result.source}, "
-              f"frames {result.start:g}-{result.end:g} ({result.frames}), "
-              f"{result.seconds:.2f} s")
-    return EXIT_OK
+    return _report(args, result, f"wrote {result.output}: {result.mode} ({result.curve}) over "
+                                 f"{result.source}, frames {result.start:g}-{result.end:g} "
+                                 f"({result.frames}), {result.seconds:.2f} s")
 
 
-def _emit_warnings(warnings):
-    for w in warnings:
+def _report(args, result, text):
+    """Warnings to stderr; the summary as JSON (``--json``) or as one line of text."""
+    for w in getattr(result, "warnings", []):
         print(w, file=sys.stderr)
+    print(json.dumps(result.to_dict(), indent=2) if args.json else text)
+    return EXIT_OK
 
 
 def cmd_convert(args) -> int:
@@ -261,21 +259,17 @@ def cmd_convert(args) -> int:
     result = convert(args.asf, args.amc, args.output, fps=args.fps, units=args.units,
                      meters_per_unit=args.meters_per_unit, proxy=args.proxy,
                      missing=args.missing, force=args.force, validate=args.validate)
-    _emit_warnings(result.warnings)
-    if args.json:
-        print(json.dumps(result.to_dict(), indent=2))
-    else:
-        print(f"wrote {result.output}: {result.frames} frames, {result.joints} joints, "
-              f"{result.fps:g} fps, {result.units} (metersPerUnit {result.meters_per_unit:g}), "
-              f"figure {result.height_m:.2f} m, {result.seconds:.2f} s")
-    return EXIT_OK
+    return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
+                                 f"{result.joints} joints, {result.fps:g} fps, {result.units} "
+                                 f"(metersPerUnit {result.meters_per_unit:g}), figure "
+                                 f"{result.height_m:.2f} m, {result.seconds:.2f} s")
 
 
 def cmd_validate(args) -> int:
     from pathlib import Path
     from .validate import validate_file
     if not Path(args.file).is_file():
-        raise FileNotFoundError(args.file)
+        raise FileNotFoundError(2, "No such file or directory", args.file)
     findings = validate_file(args.file, ours_only=args.ours_only)
     errors = [f for f in findings if f.is_error]
     if args.json:
@@ -324,13 +318,10 @@ def cmd_preview(args) -> int:
     result = preview(args.file, args.output, frames=args.frames, every=args.every,
                      view=args.view, compare=args.compare, trail=args.trail, fps=args.fps,
                      range=args.range, step=args.step, size=args.size, force=args.force)
-    if args.json:
-        print(json.dumps(result.to_dict(), indent=2))
-    else:
-        print(f"wrote {result.output}: {result.kind}, {len(result.frames)} frame"
-              f"{'s' if len(result.frames) != 1 else ''}, {result.width}x{result.height}, "
-              f"{result.view} view")
-    return EXIT_OK
+    n = len(result.frames)
+    return _report(args, result, f"wrote {result.output}: {result.kind}, {n} frame"
+                                 f"{'s' if n != 1 else ''}, {result.width}x{result.height}, "
+                                 f"{result.view} view")
 
 
 def main(argv=None) -> int:

@@ -1,4 +1,4 @@
-"""Safe output: atomic writes next to the target, no silent overwrites, sources untouched."""
+"""Files: atomic writes next to the target, no silent overwrites, sources untouched."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from .errors import UsageError
+from .errors import ConversionError, UsageError
 
 #: Output formats by extension: the Sdf file format used to write the layer.
 FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdz"}
@@ -80,3 +80,16 @@ def scratch_dir(near):
         yield Path(d)
     finally:
         shutil.rmtree(d, ignore_errors=True)
+
+
+def open_stage(path):
+    """Open a USD file as a stage: FileNotFoundError if it is missing, ConversionError if
+    USD cannot read it."""
+    from pxr import Usd
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    stage = Usd.Stage.Open(str(path))
+    if stage is None:
+        raise ConversionError(f"{path}: cannot be opened as USD")
+    return stage

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
-from .errors import ConversionError
-from .retime import animated_attributes, find_take
+from .files import open_stage
+from .usdskel import animated_attributes, find_take
 
 
 def _plain(value):
@@ -95,11 +95,7 @@ def joint_tree(joints) -> list:
 def inspect_take(path) -> dict:
     """Everything ``mocap2usd inspect`` reports, as a JSON-friendly dict."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise ConversionError(f"{path}: cannot be opened as USD")
+    stage = open_stage(path)
     root, skel_prim, anim_prim = find_take(stage)
     skel = UsdSkel.Skeleton(skel_prim)
     joints = list(skel.GetJointsAttr().Get() or [])

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
-from .errors import ConversionError, UsageError
-from .files import atomic_output, check_target
-from .retime import find_take
+from .errors import UsageError
+from .files import atomic_output, check_target, open_stage
+from .usdskel import find_take
 
 VIEWS = ("front", "side", "top", "persp")
 COLOURS = {"figure": "#1f5fbf", "compare": "#e8491d", "trail": "#2a9d3a", "grid": "#c8c8c8"}
@@ -48,16 +48,6 @@ class _Take:
     fps: float
     mpu: float
     up: str
-
-
-def _open(path) -> Usd.Stage:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise ConversionError(f"{path}: cannot be opened as USD")
-    return stage
 
 
 def evaluate(stage: Usd.Stage, times) -> _Take:
@@ -134,7 +124,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
         raise UsageError(f"{out}: preview writes .png (contact sheet) or .gif (animation)")
     sources = [take] + ([compare] if compare else [])
     check_target(out, sources=sources, force=force)
-    stage = _open(take)
+    stage = open_stage(take)
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     if range is not None:
         a, b = (float(v) for v in range)
@@ -164,7 +154,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
         raise UsageError("no frames to draw")
 
     main = evaluate(stage, times)
-    other = evaluate(_open(compare), times) if compare else None
+    other = evaluate(open_stage(compare), times) if compare else None
     trail_pts = None
     if trail:
         j = _joint_index(main, trail)

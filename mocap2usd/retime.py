@@ -25,9 +25,10 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from . import __version__
 from .errors import ConversionError, UsageError
-from .files import atomic_output, check_target, output_format, sha256
+from .files import atomic_output, check_target, open_stage, output_format, sha256
 from .rotations import sign_continuous
 from .timewarp import CURVES, TimeMap, build_time_map
+from .usdskel import animated_attributes, find_take
 
 MODES = ("bake", "clips", "offset")
 
@@ -52,31 +53,6 @@ class RetimeResult:
 
 
 # --- reading the source ----------------------------------------------------------------------
-
-def find_take(stage: Usd.Stage):
-    """(SkelRoot prim, Skeleton prim, SkelAnimation prim or None) of the stage's take."""
-    root = stage.GetDefaultPrim()
-    if not root or not root.IsA(UsdSkel.Root):
-        root = next((p for p in stage.Traverse() if p.IsA(UsdSkel.Root)), None)
-    if root is None:
-        raise ConversionError(f"{stage.GetRootLayer().identifier}: no SkelRoot on the stage; "
-                              f"is this a take?")
-    skel = next((p for p in Usd.PrimRange(root) if p.IsA(UsdSkel.Skeleton)), None)
-    if skel is None:
-        raise ConversionError(f"{root.GetPath()}: the SkelRoot holds no Skeleton")
-    anim = UsdSkel.BindingAPI(skel).GetInheritedAnimationSource()
-    return root, skel, (anim.GetPrim() if anim else None)
-
-
-def animated_attributes(root: Usd.Prim) -> list:
-    """Every attribute under ``root`` that has time samples (the ones a bake must cover)."""
-    out = []
-    for prim in Usd.PrimRange(root):
-        for attr in prim.GetAttributes():
-            if attr.GetNumTimeSamples() > 0:
-                out.append(attr)
-    return out
-
 
 def read_samples(attr: Usd.Attribute):
     """(times (S,), values (S, ...) array) of a composed attribute's time samples."""
@@ -211,15 +187,11 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
                          "interpolate linearly between their times); use --mode bake for "
                          "--curve smooth")
     source = Path(source)
-    if not source.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(source))
     if output_format(out) == "usdz":
         raise UsageError(f"{out}: a retime layer refers to its source by a relative path, "
                          f"which a .usdz package cannot carry; write .usda, .usdc or .usd")
     out = Path(out)
-    src = Usd.Stage.Open(str(source))
-    if src is None:
-        raise ConversionError(f"{source}: cannot be opened as USD")
+    src = open_stage(source)
     if out.resolve() == source.resolve() or out.resolve() in _stack_paths(src):
         raise UsageError(f"{out}: refusing to write over the source or a layer of its stack "
                          f"(even with --force)")
@@ -229,8 +201,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
     root, skel, anim = find_take(src)
     if anim is None:
         raise ConversionError(f"{skel.GetPath()}: the Skeleton has no animation to retime")
-    attrs = animated_attributes(root)
-    sampled = [a for a in attrs if a.GetNumTimeSamples() > 0]
+    sampled = animated_attributes(root)
     all_times = sorted({t for a in sampled for t in a.GetTimeSamples()})
     if not all_times:
         raise ConversionError(f"{root.GetPath()}: the take has no time samples")

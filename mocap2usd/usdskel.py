@@ -20,10 +20,11 @@ import re
 from dataclasses import dataclass, field
 
 import numpy as np
-from pxr import Sdf, Vt
+from pxr import Sdf, Usd, UsdSkel, Vt
 
 from .kinematics import (bone_lengths, bone_offsets, forward_kinematics, local_directions,
                          rest_local_quats, root_translation)
+from .errors import ConversionError
 from .model import Motion, Skeleton
 from .rotations import quat_rotate_cf, quat_to_matrix, sign_continuous_cf
 
@@ -251,6 +252,33 @@ def proxy_mesh(skel: Skeleton, layout: JointLayout, bind: np.ndarray) -> dict:
     return {"points": pts, "counts": np.array(counts, dtype=np.int32),
             "indices": np.array(indices, dtype=np.int32),
             "joints": np.array(joints, dtype=np.int32), "radius": radius}
+
+
+# --- reading a take back ---------------------------------------------------------------------
+
+def find_take(stage: Usd.Stage):
+    """(SkelRoot prim, Skeleton prim, SkelAnimation prim or None) of the stage's take."""
+    root = stage.GetDefaultPrim()
+    if not root or not root.IsA(UsdSkel.Root):
+        root = next((p for p in stage.Traverse() if p.IsA(UsdSkel.Root)), None)
+    if root is None:
+        raise ConversionError(f"{stage.GetRootLayer().identifier}: no SkelRoot on the stage; "
+                              f"is this a take?")
+    skel = next((p for p in Usd.PrimRange(root) if p.IsA(UsdSkel.Skeleton)), None)
+    if skel is None:
+        raise ConversionError(f"{root.GetPath()}: the SkelRoot holds no Skeleton")
+    anim = UsdSkel.BindingAPI(skel).GetInheritedAnimationSource()
+    return root, skel, (anim.GetPrim() if anim else None)
+
+
+def animated_attributes(root: Usd.Prim) -> list:
+    """Every attribute under ``root`` that has time samples (the ones a bake must cover)."""
+    out = []
+    for prim in Usd.PrimRange(root):
+        for attr in prim.GetAttributes():
+            if attr.GetNumTimeSamples() > 0:
+                out.append(attr)
+    return out
 
 
 # --- writing -------------------------------------------------------------------------------
