@@ -12,8 +12,6 @@ an assertion, the numbers are printed beside their targets.
 from __future__ import annotations
 
 import argparse
-import os
-import resource
 import subprocess
 import sys
 import tempfile

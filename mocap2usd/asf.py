@@ -323,11 +323,12 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
                         root["position"], dtype=np.float64), radians=radians,
                     header=header, warnings=r.warnings)
     try:
-        skel.meters_per_unit
+        mpu = skel.meters_per_unit
     except (ValueError, ZeroDivisionError):
         raise r.error(None, f"':units length {units.get('length')}' is neither a positive "
-                            f"number nor a unit word (m, cm, mm, in)", units.get("length"))
-    if skel.meters_per_unit <= 0:
+                            f"number nor a unit word (m, cm, mm, in)",
+                      units.get("length")) from None
+    if not mpu > 0 or mpu == float("inf"):
         raise r.error(None, f"':units length {units.get('length')}' must be positive")
     return skel
 

@@ -136,7 +136,7 @@ def build_time_map(first: float, last: float, keys=(), *, speed: float | None = 
             knots.insert(0, (lo, lo))
         if knots[-1][0] < hi:
             knots.append((hi, hi))
-        for (s0, d0), (s1, d1) in zip(knots, knots[1:]):
+        for (_, d0), (s1, d1) in zip(knots, knots[1:]):
             if not d1 > d0:
                 raise UsageError(f"--key {s1:g}:{d1:g} with the ends kept: output frames must "
                                  f"increase (first frame {lo:g} and last frame {hi:g} stay "

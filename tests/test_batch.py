@@ -19,7 +19,7 @@ from mocap2usd.cli import main
 from mocap2usd.convert import convert
 from mocap2usd.validate import validate_file
 
-from conftest import DATA, data_path
+from conftest import DATA
 from usdeval import joint_world
 
 
