@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import Motion, Skeleton
-from .rotations import (euler_matrix, matrix_to_quat, quat_conjugate, quat_multiply,
-                        quat_multiply_cf, quat_rotate_cf, quat_to_matrix)
+from .rotations import (axis_compose_cf, euler_matrix, matrix_to_quat, quat_conjugate,
+                        quat_multiply, quat_multiply_cf, quat_rotate_cf, quat_to_matrix)
 
 
 def axis_matrices(skeleton: Skeleton) -> np.ndarray:
@@ -62,15 +62,10 @@ def _motion_quats_cf(motion: Motion) -> np.ndarray:
     q = np.zeros((nb, 4, nf))
     q[:, 3] = 1.0
     for b in range(nb):
-        acc = None
-        for dof in motion.compose[b]:
-            c = column[(b, dof)]
-            r = np.zeros((4, nf))
-            r["xyz".index(dof[1])] = sin[c]
-            r[3] = cos[c]
-            acc = r if acc is None else quat_multiply_cf(r, acc)
-        if acc is not None:
-            q[b] = acc
+        dofs = motion.compose[b]
+        if dofs:
+            cols = [column[(b, d)] for d in dofs]
+            q[b] = axis_compose_cf("".join(d[1] for d in dofs), sin[cols], cos[cols])
     return q
 
 

@@ -69,10 +69,35 @@ def quat_multiply_cf(a, b):
     """Hamilton product of component-first quaternions: a, b shaped (4, ...)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
+    out = np.empty((4,) + np.broadcast_shapes(np.shape(ax), np.shape(bx)))
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def axis_compose_cf(axes: str, sin_half, cos_half) -> np.ndarray:
+    """Component-first quaternion of rotations about ``axes`` applied in order (fixed axes):
+    ``R_last ⋯ R_first``, from the sines and cosines of the half angles, shaped (n, F).
+
+    Cheaper than general products: each factor has one imaginary component.
+    """
+    out = np.zeros((4,) + np.shape(sin_half[0]))
+    i = _AXIS[axes[0]]
+    out[i] = sin_half[0]
+    out[3] = cos_half[0]
+    for k in range(1, len(axes)):
+        # (s e_a, c) * (v, w) = (c v + s w e_a + s e_a x v, c w - s v_a)
+        a = _AXIS[axes[k]]
+        s, c = sin_half[k], cos_half[k]
+        b, d = (a + 1) % 3, (a + 2) % 3           # e_a x e_b = e_d, e_a x e_d = -e_b
+        va, vb, vd, w = out[a].copy(), out[b].copy(), out[d].copy(), out[3].copy()
+        out[a] = c * va + s * w
+        out[b] = c * vb - s * vd
+        out[d] = c * vd + s * vb
+        out[3] = c * w - s * va
+    return out
 
 
 def quat_rotate_cf(q, v):
@@ -82,9 +107,11 @@ def quat_rotate_cf(q, v):
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
-    return np.stack([vx + w * tx + (y * tz - z * ty),
-                     vy + w * ty + (z * tx - x * tz),
-                     vz + w * tz + (x * ty - y * tx)])
+    out = np.empty((3,) + np.broadcast_shapes(np.shape(x), np.shape(vx)))
+    out[0] = vx + w * tx + (y * tz - z * ty)
+    out[1] = vy + w * ty + (z * tx - x * tz)
+    out[2] = vz + w * tz + (x * ty - y * tx)
+    return out
 
 
 def quat_conjugate(q) -> np.ndarray:

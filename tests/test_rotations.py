@@ -1,0 +1,60 @@
+"""Rotation helpers: quaternion layouts, composition orders, conversions, sign continuity."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from mocap2usd.rotations import (axis_compose_cf, axis_matrix, axis_quat, euler_matrix,
+                                 matrix_to_quat, quat_multiply, quat_to_matrix,
+                                 sign_continuous, sign_continuous_cf)
+
+RNG = np.random.default_rng(5)
+
+
+def test_axis_quat_is_xyzw_and_matches_the_matrix():
+    q = axis_quat("z", np.pi / 2)
+    np.testing.assert_allclose(q, [0, 0, np.sqrt(0.5), np.sqrt(0.5)])
+    np.testing.assert_allclose(quat_to_matrix(q) @ [1, 0, 0], [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(axis_matrix("z", np.pi / 2) @ [1, 0, 0], [0, 1, 0], atol=1e-15)
+
+
+ORDERS = ["x", "zx", "yxz"] + ["".join(p) for p in itertools.permutations("xyz")]
+
+
+@pytest.mark.parametrize("order", ORDERS)
+def test_axis_composition_applies_the_first_letter_first(order):
+    angles = RNG.uniform(-3, 3, size=(len(order), 50))
+    q = axis_compose_cf(order, np.sin(angles / 2), np.cos(angles / 2)).T
+    expected = euler_matrix(angles.T, order.upper())
+    np.testing.assert_allclose(quat_to_matrix(q), expected, atol=1e-12)
+    chain = axis_quat(order[0], angles[0])
+    for ax, a in zip(order[1:], angles[1:]):
+        chain = quat_multiply(axis_quat(ax, a), chain)
+    np.testing.assert_allclose(q, chain, atol=1e-12)
+
+
+def test_matrix_to_quat_round_trips_every_branch():
+    q = RNG.normal(size=(2000, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    back = matrix_to_quat(quat_to_matrix(q))
+    # equal up to sign, and every Shepperd branch was exercised
+    d = np.minimum(np.abs(back - q).max(axis=1), np.abs(back + q).max(axis=1))
+    assert d.max() < 1e-12
+    m = quat_to_matrix(q)
+    tr = np.trace(m, axis1=1, axis2=2)
+    diag = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], tr], axis=1)
+    assert set(np.argmax(diag, axis=1)) == {0, 1, 2, 3}
+
+
+def test_sign_continuity_never_leaves_a_negative_dot():
+    q = RNG.normal(size=(300, 7, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    out = sign_continuous(q, axis=0)
+    assert (np.sum(out[1:] * out[:-1], axis=-1) >= 0).all()
+    np.testing.assert_allclose(np.abs(out), np.abs(q))
+    np.testing.assert_array_equal(out[0], q[0])
+    cf = sign_continuous_cf(q.transpose(1, 2, 0)).transpose(2, 0, 1)
+    np.testing.assert_allclose(cf, out)
