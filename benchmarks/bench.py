@@ -120,9 +120,9 @@ def section_convert():
         line("end to end, without validation", fast.frames / fast.seconds, "frames/s", 40_000)
         line("end to end, with validation (the default)", checked.frames / checked.seconds,
              "frames/s")
+        labels = {"kinematics": "kinematics (FK, joint arrays, extents, proxy)"}
         for stage, secs in checked.timings.items():
-            line(f"  stage {stage}", checked.frames / secs, "frames/s",
-                 200_000 if stage == "kinematics" else None)
+            line(f"  stage {labels.get(stage, stage)}", checked.frames / secs, "frames/s")
 
 
 def section_memory():
