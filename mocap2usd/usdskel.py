@@ -334,7 +334,6 @@ def write_take(layer: Sdf.Layer, take: Take) -> None:
           Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(take.rest)), uniform=True)
     _attr(skel, "bindTransforms", T.Matrix4dArray,
           Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(take.bind)), uniform=True)
-    _attr(skel, "purpose", T.Token, "guide", uniform=True)
     skel_extent = _attr(skel, "extent", T.Float3Array)
     _rel(skel, "skel:animationSource", anim_path)
 

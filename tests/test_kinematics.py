@@ -1,0 +1,196 @@
+"""FK on odd skeletons, against a plain per-frame implementation of the convention and
+against UsdSkel's evaluation of the written take."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pxr import Usd
+
+from mocap2usd import forward_kinematics
+from mocap2usd.amc import parse_amc
+from mocap2usd.asf import parse_asf
+from mocap2usd.convert import convert
+
+from usdeval import joint_names, joint_world
+
+ODD_ASF = """\
+:units
+  angle deg
+  length 1
+:root
+  order RZ RX RY
+  axis ZYX
+  position 1 2 3
+  orientation 10 -20 30
+:bonedata
+  begin
+    name a
+    direction 0 1 0
+    length 2
+    axis 15 25 -35 ZXY
+    dof rz rx
+  end
+  begin
+    name b
+    direction 1 1 0
+    length 1.5
+    axis -40 10 5 YZX
+    dof ry l
+  end
+  begin
+    name c
+    direction 0 0 1
+    length 1
+    axis 0 90 0 XYZ
+    dof tx rx ty ry tz rz
+  end
+  begin
+    name d
+    direction 1 0 0
+    length 0
+    axis 0 0 0 XYZ
+  end
+:hierarchy
+  begin
+    b c
+    root a d
+    a b
+  end
+"""
+
+
+def _rot(axis, deg):
+    a = math.radians(deg)
+    c, s = math.cos(a), math.sin(a)
+    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+            "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+
+
+def _euler(angles, order):
+    m = np.eye(3)
+    for a, ax in zip(angles, order.lower()):
+        m = _rot(ax, a) @ m
+    return m
+
+
+def plain_fk(bones, root, frame):
+    """Per frame, per bone, with 3x3 matrices: the README's convention written out."""
+    out = {}
+    c_root = _euler(root["orientation"], root["axis"])
+    vals = dict(zip(root["order"], frame["root"]))
+    m = np.eye(3)
+    for d in root["order"]:
+        if d.startswith("r"):
+            m = _rot(d[1], vals[d]) @ m
+    g = c_root @ m @ c_root.T
+    start = np.array(root["position"], dtype=float)
+    out["root"] = (g, start, start, g @ c_root)
+    for name, parent, direction, length, axis, order, dofs in bones:
+        gp, _, end_p, _ = out[parent]
+        c = _euler(axis, order)
+        v = dict(zip(dofs, frame.get(name, [])))
+        m = np.eye(3)
+        for d in dofs:
+            if d.startswith("r"):
+                m = _rot(d[1], v[d]) @ m
+        g = gp @ c @ m @ c.T
+        t = np.array([v.get("tx", 0), v.get("ty", 0), v.get("tz", 0)])
+        start = end_p + gp @ c @ t
+        dvec = np.array(direction, float) / (np.linalg.norm(direction) or 1)
+        end = start + (length + v.get("l", 0)) * (g @ dvec)
+        out[name] = (g, start, end, g @ c)
+    return out
+
+
+BONES = [("a", "root", (0, 1, 0), 2, (15, 25, -35), "ZXY", ["rz", "rx"]),
+         ("b", "a", (1, 1, 0), 1.5, (-40, 10, 5), "YZX", ["ry", "l"]),
+         ("c", "b", (0, 0, 1), 1, (0, 90, 0), "XYZ", ["tx", "rx", "ty", "ry", "tz", "rz"]),
+         ("d", "root", (1, 0, 0), 0, (0, 0, 0), "XYZ", [])]
+ROOT = {"order": ["rz", "rx", "ry"], "axis": "ZYX", "position": (1, 2, 3),
+        "orientation": (10, -20, 30)}
+FRAMES = [
+    {"root": [5, -10, 20], "a": [30, -15], "b": [45, 0.5], "c": [0.1, 20, -0.2, 30, 0.3, -40]},
+    {"root": [-50, 80, 10], "a": [-60, 5], "b": [-120, -0.25], "c": [0, 0, 0, 0, 0, 0]},
+    {"root": [170, -95, 300], "a": [400, -987], "b": [0, 0], "c": [1, 2, 3, -45, 60, 90]},
+]
+
+
+def _amc():
+    lines = [":FULLY-SPECIFIED", ":DEGREES"]
+    for i, f in enumerate(FRAMES, start=1):
+        lines.append(str(i))
+        for name in ("c", "root", "b", "a"):          # any order inside a frame
+            lines.append(name + " " + " ".join(repr(float(v)) for v in f[name]))
+    return "\n".join(lines) + "\n"
+
+
+def test_fk_matches_a_plain_per_frame_implementation():
+    skel = parse_asf(ODD_ASF.encode(), "odd.asf")
+    motion = parse_amc(_amc().encode(), skel, "odd.amc")
+    pose = forward_kinematics(motion)
+    for k, frame in enumerate(FRAMES):
+        ref = plain_fk(BONES, ROOT, frame)
+        for name, (g, start, end, axes) in ref.items():
+            b = skel.index(name)
+            np.testing.assert_allclose(pose.starts[k, b], start, atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(pose.ends[k, b], end, atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(pose.axes[k, b], axes, atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(pose.world[k, b], g, atol=1e-12, err_msg=name)
+
+
+def test_usdskel_evaluates_the_odd_take_like_the_plain_fk(tmp_path):
+    asf, amc = tmp_path / "odd.asf", tmp_path / "odd.amc"
+    asf.write_text(ODD_ASF)
+    amc.write_text(_amc())
+    out = tmp_path / "odd.usda"
+    convert(asf, amc, out, units="source", meters_per_unit=0.5)
+    stage = Usd.Stage.Open(str(out))
+    names = joint_names(stage)
+    world = joint_world(stage, [1, 2, 3])
+    for k, frame in enumerate(FRAMES):
+        ref = plain_fk(BONES, ROOT, frame)
+        for name, (_g, start, end, axes) in ref.items():
+            j = names.index(name)
+            np.testing.assert_allclose(world[k, j, 3, :3], start, atol=1e-5, err_msg=name)
+            np.testing.assert_allclose(world[k, j, :3, :3].T, axes, atol=1e-5, err_msg=name)
+            if name + "_end" in names:
+                np.testing.assert_allclose(world[k, names.index(name + "_end"), 3, :3], end,
+                                           atol=1e-5, err_msg=name)
+
+
+def test_root_without_translation_dofs_sits_at_the_asf_position():
+    skel = parse_asf(ODD_ASF.encode())
+    motion = parse_amc(_amc().encode(), skel)
+    np.testing.assert_allclose(forward_kinematics(motion).starts[:, 0], [[1, 2, 3]] * 3)
+
+
+def test_frames_numbered_from_zero_set_the_time_codes(tmp_path):
+    asf, amc = tmp_path / "odd.asf", tmp_path / "odd.amc"
+    asf.write_text(ODD_ASF)
+    text = _amc().replace("\n1\n", "\n0\n").replace("\n2\n", "\n1\n").replace("\n3\n", "\n2\n")
+    amc.write_text(text)
+    out = tmp_path / "z.usda"
+    result = convert(asf, amc, out, meters_per_unit=0.5, units="source")
+    stage = Usd.Stage.Open(str(out))
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0, 2)
+    assert result.first_frame == 0
+
+
+def test_no_dof_bone_lines_with_no_values_are_accepted():
+    skel = parse_asf(ODD_ASF.encode())
+    text = _amc().replace("a 30.0 -15.0\n", "a 30.0 -15.0\nd\n")
+    motion = parse_amc(text.encode(), skel)
+    assert len(motion) == 3
+
+
+@pytest.mark.parametrize("length,words", [("0", "positive"), ("-2", "positive"),
+                                          ("nan", "positive"), ("furlong", "positive")])
+def test_bad_units_length_is_refused(length, words):
+    from mocap2usd import ParseError
+    with pytest.raises(ParseError) as e:
+        parse_asf(ODD_ASF.replace("length 1\n", f"length {length}\n", 1).encode(), "u.asf")
+    assert words in str(e.value)
