@@ -175,3 +175,20 @@ def test_interrupt_leaves_no_partial_outputs_and_rerun_continues(library, tmp_pa
     rerun = batch(big, out, jobs=2, quiet=True)
     assert rerun.count("skipped") == len(done)
     assert rerun.count("converted") == 12 - len(done)
+
+
+def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(library, tmp_path):
+    import io
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty, log = Tty(), io.StringIO()
+    batch(library / "nctu-case", tmp_path / "a", jobs=1, progress=tty)
+    batch(library / "nctu-case", tmp_path / "b", jobs=1, progress=log)
+    bar = tty.getvalue()
+    assert "\r[" in bar and "3/3 takes" in bar and "frames/s" in bar and "ETA" in bar
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 3 and all(ln.startswith("[") and "converted" in ln for ln in lines)
+    assert "\r" not in log.getvalue()
