@@ -12,6 +12,7 @@ first, then the missing ones of rx, ry, rz in x, y, z order; they compose in x, 
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import warnings
@@ -56,6 +57,7 @@ def _channels_for(skeleton: Skeleton, force_3dof: bool):
 def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "error") -> Motion:
     """Parse AMC bytes against ``skeleton``; ``path`` is only used in messages."""
     path = os.fspath(path)
+    digest = hashlib.sha256(data).hexdigest()       # of the bytes as read, for provenance
     if missing not in MISSING_POLICIES:
         raise ValueError(f"missing must be one of {', '.join(MISSING_POLICIES)}, not {missing!r}")
     warn_list = []
@@ -251,7 +253,7 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
     return Motion(path=path, skeleton=skeleton, frames=frame_numbers, values=out,
                   channels=channels, columns=columns, compose=compose, header=header,
                   radians=radians, force_3dof=force_3dof, missing_policy=missing,
-                  missing=missing_counts, warnings=warn_list)
+                  missing=missing_counts, warnings=warn_list, sha256=digest)
 
 
 CHUNK_BYTES = 8 << 20

@@ -12,6 +12,7 @@ broken hierarchies), which raise :class:`~mocap2usd.errors.ParseError` with file
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import re
@@ -321,7 +322,8 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
                     version=header.get("version", ""), units=units,
                     documentation="\n".join(doc), root_position=np.asarray(
                         root["position"], dtype=np.float64), radians=radians,
-                    header=header, warnings=r.warnings)
+                    header=header, warnings=r.warnings,
+                    sha256=hashlib.sha256(data).hexdigest())
     try:
         mpu = skel.meters_per_unit
     except (ValueError, ZeroDivisionError):

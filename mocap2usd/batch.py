@@ -256,11 +256,11 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
     missing). Writes ``report.json`` and ``report.md`` in ``output_dir`` (not on a dry run)
     and, with ``index``, a layer with a ``take`` variant per converted take.
     """
-    from .convert import _check_options, DEFAULT_FPS
+    from .convert import DEFAULT_FPS, check_options
     t0 = time.perf_counter()
     options = {"fps": DEFAULT_FPS, "units": "cm", "meters_per_unit": None, "proxy": True,
                "missing": "error", **options}
-    _check_options(options["fps"], options["units"], options["meters_per_unit"],
+    check_options(options["fps"], options["units"], options["meters_per_unit"],
                    options["missing"])
     output_dir = Path(output_dir)
     job_list = plan(input_dir, output_dir, asf=asf, fmt=fmt)

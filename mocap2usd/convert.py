@@ -15,7 +15,7 @@ from . import __version__
 from .amc import MISSING_POLICIES, read_amc
 from .asf import read_asf
 from .errors import ConversionError, UsageError
-from .files import atomic_output, check_target, output_format, scratch_dir, sha256
+from .files import atomic_output, check_target, output_format, scratch_dir
 from .kinematics import forward_kinematics
 from .usdskel import build_take, make_identifier, write_take
 
@@ -47,7 +47,8 @@ class ConvertResult:
         return asdict(self)
 
 
-def _check_options(fps, units, meters_per_unit, missing):
+def check_options(fps, units, meters_per_unit, missing):
+    """UsageError for an unusable conversion option."""
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise UsageError(f"fps must be a positive number, not {fps!r}")
     if units not in UNITS:
@@ -89,7 +90,7 @@ def convert(asf, amc, out, *, fps: float = DEFAULT_FPS, units: str = "cm",
     Raises :class:`ParseError` for bad input and :class:`ConversionError` otherwise.
     """
     t0 = time.perf_counter()
-    _check_options(fps, units, meters_per_unit, missing)
+    check_options(fps, units, meters_per_unit, missing)
     fmt = output_format(out)
     out = check_target(out, sources=(asf, amc), force=force)
     timings = {}
@@ -118,8 +119,8 @@ def convert(asf, amc, out, *, fps: float = DEFAULT_FPS, units: str = "cm",
     timings["kinematics"] = time.perf_counter() - t
     take.custom_data = {"mocap2usd": {
         "version": __version__,
-        "asf": Path(asf).name, "asf_sha256": sha256(asf),
-        "amc": Path(amc).name, "amc_sha256": sha256(amc),
+        "asf": Path(asf).name, "asf_sha256": skel.sha256,
+        "amc": Path(amc).name, "amc_sha256": motion.sha256,
         "fps": float(fps),
         "source_meters_per_unit": src_mpu,
         "meters_per_unit": out_mpu,

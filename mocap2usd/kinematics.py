@@ -46,11 +46,9 @@ def axis_matrices(skeleton: Skeleton) -> np.ndarray:
 
 
 def _bone_dof(motion: Motion, b: int, dof: str):
-    sl = motion.columns[b]
-    for c in range(sl.start, sl.stop):
-        if motion.channels[c][1] == dof:
-            return motion.values[:, c]
-    return None
+    """(F,) values of a dof, or None when the bone does not carry it."""
+    c = motion.column(b, dof)
+    return None if c is None else motion.values[:, c]
 
 
 def _motion_quats_cf(motion: Motion) -> np.ndarray:

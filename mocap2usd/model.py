@@ -67,6 +67,7 @@ class Skeleton:
     radians: bool = False
     header: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    sha256: str = ""
 
     def __post_init__(self):
         self._index = {b.name: i for i, b in enumerate(self.bones)}
@@ -144,6 +145,7 @@ class Motion:
     missing_policy: str = "error"
     missing: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    sha256: str = ""
 
     def __len__(self):
         return int(self.frames.shape[0])
@@ -169,11 +171,16 @@ class Motion:
         b = self.skeleton.index(bone) if isinstance(bone, str) else int(bone)
         return self.values[:, self.columns[b]]
 
-    def channel(self, bone, dof: str) -> np.ndarray:
-        """(F,) values of one dof of one bone; zeros if the bone does not carry that dof."""
+    def column(self, bone, dof: str) -> int | None:
+        """Column of one dof of one bone (by name or index) in ``values``, or None."""
         b = self.skeleton.index(bone) if isinstance(bone, str) else int(bone)
         sl = self.columns[b]
         for c in range(sl.start, sl.stop):
             if self.channels[c][1] == dof:
-                return self.values[:, c]
-        return np.zeros(len(self))
+                return c
+        return None
+
+    def channel(self, bone, dof: str) -> np.ndarray:
+        """(F,) values of one dof of one bone; zeros if the bone does not carry that dof."""
+        c = self.column(bone, dof)
+        return np.zeros(len(self)) if c is None else self.values[:, c]
