@@ -20,7 +20,7 @@ from .batch import BatchReport, batch
 from .retime import RetimeResult, retime
 from .validate import validate_file, validate_stage
 
-__all__ = ["read_asf", "read_amc", "forward_kinematics", "convert", "ConvertResult", "retime", "RetimeResult", "batch",
-           "BatchReport",
-           "validate_file", "validate_stage", "ParseError", "ConversionError", "UsageError",
-           "Skeleton", "Motion", "Bone", "__version__"]
+__all__ = ["read_asf", "read_amc", "forward_kinematics", "convert", "ConvertResult",
+           "retime", "RetimeResult", "batch", "BatchReport", "validate_file", "validate_stage",
+           "ParseError", "ConversionError", "UsageError", "Skeleton", "Motion", "Bone",
+           "__version__"]

@@ -178,7 +178,8 @@ def forward_kinematics(motion: Motion) -> Pose:
             starts[b] = ends[p]
             if offsets[b] is not None:
                 # G_p · C_b = W_p · (C_p⁻¹ · C_b)
-                starts[b] += quat_rotate_cf(quat_multiply_cf(world[p], pre[b][:, None]), offsets[b].T)
+                frame = quat_multiply_cf(world[p], pre[b][:, None])
+                starts[b] += quat_rotate_cf(frame, offsets[b].T)
         length = lengths[b]
         if np.ndim(length) == 0 and length == 0.0:
             ends[b] = starts[b]

@@ -200,8 +200,8 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
         ax.set_ylim(mid[1] - half, mid[1] + half)
         ax.set_aspect("equal")
         ax.set_axis_off()
-        ax.add_collection(LineCollection(project(grid, view, centre, extent), colors=COLOURS["grid"],
-                                         linewidths=0.6))
+        ax.add_collection(LineCollection(project(grid, view, centre, extent),
+                                         colors=COLOURS["grid"], linewidths=0.6))
         if trail_pts is not None:
             t2 = project(trail_pts, view, centre, extent)
             ax.plot(t2[:, 0], t2[:, 1], color=COLOURS["trail"], linewidth=1.2)
