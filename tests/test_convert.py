@@ -242,6 +242,35 @@ def test_proxy_mesh_is_skinned_rigidly_to_the_bones(walk):
         np.testing.assert_allclose(skinned[firsts], world[idx[firsts], 3, :3], atol=1e-3)
 
 
+def test_usdskel_skinning_query_deforms_the_proxy_with_the_bones(walk):
+    """UsdSkel's own skinning (the path usdview takes): the proxy is recognised as skinned
+    by the skeleton, one influence per point, and its skinned points follow the joints."""
+    from pxr import UsdSkel, Vt
+    out, _ = walk
+    stage = Usd.Stage.Open(str(out))
+    root = UsdSkel.Root(stage.GetDefaultPrim())
+    cache = UsdSkel.Cache()
+    cache.Populate(root, Usd.TraverseInstanceProxies())
+    bindings = cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies())
+    assert len(bindings) == 1
+    skinning = bindings[0].GetSkinningTargets()
+    assert [q.GetPrim().GetName() for q in skinning] == ["Proxy"]
+    query = skinning[0]
+    assert query.HasJointInfluences() and query.GetNumInfluencesPerComponent() == 1
+    assert query.GetInterpolation() == "vertex"
+    skel_query = bindings[0].GetSkeleton()
+    skel_query = cache.GetSkelQuery(skel_query)
+    pts0 = UsdGeom.Mesh(query.GetPrim()).GetPointsAttr().Get()
+    idx = np.array(query.GetJointIndicesPrimvar().Get())
+    for t in (1, 300):
+        xforms = skel_query.ComputeSkinningTransforms(Usd.TimeCode(t))
+        pts = Vt.Vec3fArray(pts0)
+        assert query.ComputeSkinnedPoints(xforms, pts, Usd.TimeCode(t))
+        world = joint_world(stage, [t])[0]
+        firsts = np.arange(0, len(pts), 6)
+        np.testing.assert_allclose(np.array(pts)[firsts], world[idx[firsts], 3, :3], atol=1e-3)
+
+
 def test_no_proxy_leaves_the_mesh_out(tmp_path):
     out = tmp_path / "np.usda"
     convert(data_path("cmu-usc-csci520/07-walk.asf"), data_path("dm-control/zeros.amc"), out,
