@@ -346,3 +346,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("mocap2usd: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:         # a USD error we did not anticipate: a message, not a trace
+        from pxr import Tf
+        if not isinstance(e, Tf.ErrorException):
+            raise
+        from .files import usd_error_text
+        print(f"mocap2usd {args.command}: error: USD: {usd_error_text(e)}", file=sys.stderr)
+        return EXIT_INPUT

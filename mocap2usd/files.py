@@ -82,14 +82,51 @@ def scratch_dir(near):
         shutil.rmtree(d, ignore_errors=True)
 
 
-def open_stage(path):
+def usd_error_text(exc) -> str:
+    """The useful part of a ``Tf.ErrorException``: USD's own messages, without C++ paths."""
+    import re
+    found = re.findall(r": '([^']*)'\s*$", str(exc), flags=re.M)
+    return "; ".join(found) if found else str(exc).strip()
+
+
+def open_stage(path, complete: bool = True):
     """Open a USD file as a stage: FileNotFoundError if it is missing, ConversionError if
-    USD cannot read it."""
-    from pxr import Usd
+    USD cannot read it (USD raises Tf.ErrorException; callers get one clear message) or,
+    with ``complete``, if a sublayer in its stack cannot be found."""
+    from pxr import Tf, Usd
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
-    stage = Usd.Stage.Open(str(path))
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Tf.ErrorException as e:
+        raise ConversionError(f"{path}: cannot be opened as USD: {usd_error_text(e)}") \
+            from None
     if stage is None:
         raise ConversionError(f"{path}: cannot be opened as USD")
+    if complete:
+        lost = [e["layer"] for e in layer_stack(stage) if e.get("missing")]
+        if lost:
+            raise ConversionError(f"{path}: its sublayer {lost[0]} cannot be found (was it "
+                                  f"moved without the layers it sits on?)")
     return stage
+
+
+def layer_stack(stage) -> list:
+    """Root layer first, each sublayer with its layer offset, strongest to weakest; a
+    sublayer that cannot be found is listed with ``missing: True``."""
+    from pxr import Sdf
+    out = []
+
+    def walk(layer, depth, offset):
+        out.append({"layer": layer.realPath or layer.identifier, "depth": depth,
+                    "offset": None if offset is None or offset.IsIdentity()
+                    else {"offset": offset.offset, "scale": offset.scale}})
+        for i, sub in enumerate(layer.subLayerPaths):
+            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+            if child is not None:
+                walk(child, depth + 1, layer.subLayerOffsets[i])
+            else:
+                out.append({"layer": sub, "depth": depth + 1, "missing": True})
+    walk(stage.GetRootLayer(), 0, None)
+    return out

@@ -6,9 +6,9 @@ import os
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom, UsdSkel
+from pxr import Usd, UsdGeom, UsdSkel
 
-from .files import open_stage
+from .files import layer_stack, open_stage
 from .usdskel import animated_attributes, find_take
 
 
@@ -69,24 +69,6 @@ def sample_source(attr: Usd.Attribute, time: float) -> dict:
     return out
 
 
-def _layer_stack(stage: Usd.Stage) -> list:
-    """Root layer first, each sublayer with its layer offset, strongest to weakest."""
-    out = []
-
-    def walk(layer, depth, offset):
-        out.append({"layer": layer.realPath or layer.identifier, "depth": depth,
-                    "offset": None if offset is None or offset.IsIdentity()
-                    else {"offset": offset.offset, "scale": offset.scale}})
-        for i, sub in enumerate(layer.subLayerPaths):
-            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
-            if child is not None:
-                walk(child, depth + 1, layer.subLayerOffsets[i])
-            else:
-                out.append({"layer": sub, "depth": depth + 1, "missing": True})
-    walk(stage.GetRootLayer(), 0, None)
-    return out
-
-
 def joint_tree(joints) -> list:
     """Indented lines of the joint hierarchy from joint path tokens."""
     return ["  " * (str(j).count("/")) + str(j).rsplit("/", 1)[-1] for j in joints]
@@ -123,7 +105,7 @@ def inspect_take(path) -> dict:
     findings = validate_stage(stage)
     return {
         "file": str(path),
-        "layer_stack": _layer_stack(stage),
+        "layer_stack": layer_stack(stage),
         "animation_source": source,
         "take": str(root.GetPath()),
         "skeleton": str(skel_prim.GetPath()),

@@ -276,7 +276,10 @@ def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
 
 def validate_file(path, ours_only: bool = False) -> list:
     """Open ``path`` as a stage and validate it (see :func:`validate_stage`)."""
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        return [Finding("error", f"{KEYWORD}:Open", "/", f"{path}: cannot be opened as USD")]
+    from .errors import ConversionError
+    from .files import open_stage
+    try:
+        stage = open_stage(path)
+    except ConversionError as e:
+        return [Finding("error", f"{KEYWORD}:Open", "/", str(e))]
     return validate_stage(stage, ours_only=ours_only)

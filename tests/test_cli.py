@@ -121,3 +121,22 @@ def test_shared_take_converts_from_the_command_line(tmp_path):
     assert main(["convert", str(data_path("hdm05/HDM_dg.asf")),
                  str(data_path("hdm05/HDM_dg_06-03_03_120.amc")), "-o", str(out)]) == 0
     assert out.stat().st_size > 0
+
+
+@pytest.mark.parametrize("command", ["validate", "inspect", "retime", "preview"])
+@pytest.mark.parametrize("content,name", [(b"hello\n", "notusd.usda"),
+                                          (b"garbage", "bad.usdc")])
+def test_files_usd_cannot_read_get_a_message_not_a_traceback(tmp_path, capsys, command,
+                                                             content, name):
+    bad = tmp_path / name
+    bad.write_bytes(content)
+    argv = [command, str(bad)]
+    if command == "retime":
+        argv += ["-o", str(tmp_path / "out.usda"), "--speed", "2"]
+    if command == "preview":
+        argv += ["-o", str(tmp_path / "out.png")]
+    assert main(argv) == 1
+    err = capsys.readouterr()
+    text = err.out + err.err
+    assert "cannot be opened as USD" in text and "Traceback" not in text
+    assert not (tmp_path / "out.usda").exists() and not (tmp_path / "out.png").exists()

@@ -284,3 +284,17 @@ def test_cli_retime_ball_catch_from_the_readme(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["retime", str(take), "-o", str(tmp_path / "b.usda"), "--key", "15O:160"])
     assert e.value.code == 2
+
+
+def test_a_retime_layer_moved_without_its_source_is_named(punch, tmp_path):
+    layer = tmp_path / "a" / "late.usda"
+    layer.parent.mkdir()
+    retime(punch, layer, speed=2)
+    moved = tmp_path / "elsewhere.usda"
+    shutil.move(layer, moved)
+    from mocap2usd import ConversionError
+    with pytest.raises(ConversionError, match="cannot be found"):
+        retime(moved, tmp_path / "again.usda", speed=2)
+    from mocap2usd.inspection import inspect_take
+    with pytest.raises(ConversionError, match="punch_kick.usdc cannot be found"):
+        inspect_take(moved)
