@@ -39,7 +39,9 @@ def data_path(rel: str) -> Path:
 
 
 def reference_for(asf: str, amc: str):
-    """The reference FK figures for a pair, or None."""
+    """The reference FK figures for a pair, or None (skips when the folder is absent)."""
+    if not REFERENCE.is_dir():
+        pytest.skip(f"shared reference figures not found at {REFERENCE}")
     name = f"{Path(amc).stem}.{Path(asf).stem}.json"
     p = REFERENCE / name
     return json.loads(p.read_text()) if p.is_file() else None
