@@ -16,7 +16,6 @@ from .amc import MISSING_POLICIES, read_amc
 from .asf import read_asf
 from .errors import ConversionError, UsageError
 from .files import atomic_output, check_target, output_format, scratch_dir
-from .kinematics import forward_kinematics
 from .usdskel import build_take, make_identifier, write_take
 
 #: CMU's capture rate; no AMC file states its own.
@@ -105,18 +104,17 @@ def convert(asf, amc, out, *, fps: float = DEFAULT_FPS, units: str = "cm",
     out_mpu = UNITS[units] if UNITS[units] is not None else src_mpu
     scale = src_mpu / out_mpu
 
-    rest = forward_kinematics(motion.zero_pose())
-    pts = np.concatenate([rest.starts[0], rest.ends[0]])
-    height_m = float(pts[:, 1].max() - pts[:, 1].min()) * src_mpu
+    t = time.perf_counter()
+    take = build_take(motion, name=name or take_name(amc), scale=scale, fps=float(fps),
+                      meters_per_unit=out_mpu, proxy=proxy)
+    timings["kinematics"] = time.perf_counter() - t
+    # the rest figure's height: its bind pose holds every joint, bone starts and tips alike
+    height_m = float(np.ptp(take.bind[:, 3, 1])) * out_mpu
     if not HEIGHT_RANGE_M[0] <= height_m <= HEIGHT_RANGE_M[1]:
         warnings.append(f"{asf}: warning: the rest figure is {height_m:.3g} m tall, outside "
                         f"{HEIGHT_RANGE_M[0]}-{HEIGHT_RANGE_M[1]} m; is the source unit right? "
                         f"(now {src_mpu:.6g} m per unit; set --meters-per-unit)")
 
-    t = time.perf_counter()
-    take = build_take(motion, name=name or take_name(amc), scale=scale, fps=float(fps),
-                      meters_per_unit=out_mpu, proxy=proxy)
-    timings["kinematics"] = time.perf_counter() - t
     take.custom_data = {"mocap2usd": {
         "version": __version__,
         "asf": Path(asf).name, "asf_sha256": skel.sha256,

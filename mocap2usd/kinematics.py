@@ -74,16 +74,6 @@ def _local_quats_cf(motion: Motion) -> np.ndarray:
                  ).transpose(1, 0, 2)
 
 
-def motion_quats(motion: Motion) -> np.ndarray:
-    """(F, B, 4) ``M_b`` as quaternions; identity for bones that carry no rotation."""
-    return _motion_quats_cf(motion).transpose(2, 0, 1)
-
-
-def local_quats(motion: Motion) -> np.ndarray:
-    """(F, B, 4) joint-local rotations ``L_b = C_p⁻¹ · C_b · M_b`` (root: ``C_r · M_r``)."""
-    return _local_quats_cf(motion).transpose(2, 0, 1)
-
-
 def rest_local_quats(skeleton: Skeleton) -> np.ndarray:
     """(B, 4) local rotations of the zero pose (``M_b = I``)."""
     cq = matrix_to_quat(axis_matrices(skeleton))

@@ -98,9 +98,6 @@ class Skeleton:
         """(B, 3) unit bone directions in the zero-pose world frame."""
         return np.array([b.direction for b in self.bones], dtype=np.float64).reshape(-1, 3)
 
-    def children(self, index: int) -> list:
-        return [i for i, b in enumerate(self.bones) if b.parent == index]
-
     @property
     def leaves(self) -> list:
         has_child = {b.parent for b in self.bones}
