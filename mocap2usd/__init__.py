@@ -1,26 +1,30 @@
 """mocap2usd: Acclaim ASF/AMC motion capture to OpenUSD UsdSkel takes, and retimed layers.
 
-Public API::
+Public API (the conventions are in :mod:`mocap2usd.conventions`)::
 
     skel = mocap2usd.read_asf("07.asf")            # Skeleton, angles in radians
     motion = mocap2usd.read_amc("07_05.amc", skel)  # Motion: (frames, channels) arrays
+    pose = mocap2usd.forward_kinematics(motion)     # Pose: (F, B, 3) starts/ends, ...
     result = mocap2usd.convert("07.asf", "07_05.amc", "07_05.usdc")   # ConvertResult
     findings = mocap2usd.validate_file("07_05.usdc")
 """
 
-__version__ = "0.1.0"
-
+from ._version import __version__
 from .amc import read_amc
 from .asf import read_asf
-from .errors import ConversionError, ParseError, UsageError
-from .kinematics import forward_kinematics
-from .model import Bone, Motion, Skeleton
-from .convert import ConvertResult, convert
 from .batch import BatchReport, batch
+from .convert import ConvertResult, convert
+from .errors import ConversionError, ParseError, UsageError
+from .inspection import inspect_take
+from .kinematics import Pose, forward_kinematics
+from .model import Bone, Motion, Skeleton
+from .options import ConvertOptions
+from .preview import PreviewResult, preview
 from .retime import RetimeResult, retime
-from .validate import validate_file, validate_stage
+from .validate import Finding, validate_file, validate_stage
 
-__all__ = ["read_asf", "read_amc", "forward_kinematics", "convert", "ConvertResult",
-           "retime", "RetimeResult", "batch", "BatchReport", "validate_file", "validate_stage",
+__all__ = ["read_asf", "read_amc", "forward_kinematics", "Pose", "convert", "ConvertOptions",
+           "ConvertResult", "retime", "RetimeResult", "batch", "BatchReport", "inspect_take",
+           "preview", "PreviewResult", "validate_file", "validate_stage", "Finding",
            "ParseError", "ConversionError", "UsageError", "Skeleton", "Motion", "Bone",
            "__version__"]

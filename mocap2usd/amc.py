@@ -20,10 +20,13 @@ import warnings
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
-from .errors import ParseError, decode_text
+from .errors import ParseError, UsageError, located_warning
 from .model import ROTATION_DOFS, Motion, Skeleton
+from .options import MISSING_POLICIES
+from .text import decode_text
 
-MISSING_POLICIES = ("error", "hold", "rest")
+__all__ = ["read_amc", "parse_amc"]
+
 _FRAME_NUMBER = re.compile(rb"\d+")
 _KNOWN_KEYWORDS = (":FULLY-SPECIFIED", ":DEGREES", ":RADIANS", ":FORCE-ALL-JOINTS-BE-3DOF")
 
@@ -55,25 +58,70 @@ def _channels_for(skeleton: Skeleton, force_3dof: bool):
 
 
 def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "error") -> Motion:
-    """Parse AMC bytes against ``skeleton``; ``path`` is only used in messages."""
+    """Parse AMC bytes against ``skeleton``; ``path`` is only used in messages.
+
+    Steps: header (keywords up to the first frame number) -> scan (the body tokenised in
+    chunks) -> checks (frame numbers, bone names, value counts, finiteness, duplicates) ->
+    assemble the (F, C) array (filling missing bones by the policy).
+    """
     path = os.fspath(path)
     digest = hashlib.sha256(data).hexdigest()       # of the bytes as read, for provenance
     if missing not in MISSING_POLICIES:
-        raise ValueError(f"missing must be one of {', '.join(MISSING_POLICIES)}, not {missing!r}")
-    warn_list = []
+        raise UsageError(f"<<missing>> must be one of {', '.join(MISSING_POLICIES)}, not "
+                         f"{missing!r}")
 
     def error(line, msg, token=None):
         return ParseError(path, line, msg, token)
 
+    data = _normalise_line_ends(data)
+    head = _read_header(data, path, error)
+    radians, force_3dof = _angle_mode(head, skeleton, path, error)
+    dofs, compose = _channels_for(skeleton, force_3dof)
+    width = np.array([len(d) for d in dofs], dtype=np.int64)
+    tokens_of = _LineLookup(data).tokens
+
+    body = _scan_body(data, head, skeleton, error, tokens_of)
+    _check_frame_numbers(body, error)
+    _resolve_bone_names(body, skeleton, error, tokens_of)
+    _check_value_counts(body, width, dofs, skeleton, error, tokens_of)
+    _check_finite(body, skeleton, error, tokens_of)
+    out, missing_counts = _assemble(body, width, skeleton, missing, error)
+
+    warn_list = head["warnings"]
+    if missing_counts:
+        total = sum(missing_counts.values())
+        warn_list.append(located_warning(path, None, f"filled {total} missing bone line"
+                                                     f"{'s' if total != 1 else ''} with "
+                                                     f"policy '{missing}'"))
+    nb = len(skeleton)
+    channels = [(b, d) for b in range(nb) for d in dofs[b]]
+    if not radians:
+        rot = np.array([d in ROTATION_DOFS for _, d in channels], dtype=bool)
+        out[:, rot] = np.radians(out[:, rot])
+    offsets = np.concatenate([[0], np.cumsum(width)])
+    columns = [slice(int(offsets[b]), int(offsets[b + 1])) for b in range(nb)]
+    return Motion(path=path, skeleton=skeleton, frames=body["frame_numbers"], values=out,
+                  channels=channels, columns=columns, compose=compose, header=head["lines"],
+                  radians=radians, force_3dof=force_3dof, missing_policy=missing,
+                  missing=missing_counts, warnings=warn_list, sha256=digest)
+
+
+# --- step 1: header --------------------------------------------------------------------------
+
+def _normalise_line_ends(data: bytes) -> bytes:
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
     if b"\r" in data:
         data = data.replace(b"\r\n", b"\n")
         if b"\r" in data:      # old Mac line ends
             data = data.replace(b"\r", b"\n")
+    return data
 
-    # --- header: up to the first line that is only an integer --------------------------
-    header, flags = [], set()
+
+def _read_header(data: bytes, path, error) -> dict:
+    """Header lines and keywords up to the first line that is only an integer:
+    ``lines``, ``flags``, ``warnings``, ``body_start`` (byte) and ``body_line``."""
+    header, flags, warn_list = [], set(), []
     pos, line_no = 0, 1
     body_start = None
     while pos < len(data):
@@ -93,8 +141,8 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
                 if kw in _KNOWN_KEYWORDS:
                     flags.add(kw)
                 else:
-                    warn_list.append(f"{path}:{line_no}: warning: unknown header keyword "
-                                     f"{kw} ignored")
+                    warn_list.append(located_warning(path, line_no, f"unknown header keyword "
+                                                                    f"{kw} ignored"))
             else:
                 tok = decode_text(content).split()[0]
                 raise error(line_no, f"expected a frame number before any bone line, got "
@@ -103,7 +151,13 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
         line_no += 1
     if body_start is None:
         raise error(None, "no frames (no line holding a frame number)")
-    first_body_line = line_no
+    return {"lines": header, "flags": flags, "warnings": warn_list, "body_start": body_start,
+            "body_line": line_no}
+
+
+def _angle_mode(head, skeleton, path, error):
+    """(radians, force_3dof) from the header keywords and the skeleton's angle unit."""
+    flags = head["flags"]
     if ":RADIANS" in flags and ":DEGREES" in flags:
         raise error(None, "header says both :DEGREES and :RADIANS")
     if ":RADIANS" in flags:
@@ -111,25 +165,26 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
     elif ":DEGREES" in flags:
         radians = False
         if skeleton.radians:
-            warn_list.append(f"{path}: warning: the ASF says 'angle rad' but the AMC says "
-                             f":DEGREES; the AMC values are read as degrees")
+            head["warnings"].append(located_warning(
+                path, None, "the ASF says 'angle rad' but the AMC says :DEGREES; the AMC "
+                            "values are read as degrees"))
     else:
         radians = skeleton.radians
-    force_3dof = ":FORCE-ALL-JOINTS-BE-3DOF" in flags
+    return radians, ":FORCE-ALL-JOINTS-BE-3DOF" in flags
 
-    dofs, compose = _channels_for(skeleton, force_3dof)
-    width = np.array([len(d) for d in dofs], dtype=np.int64)
+
+# --- step 2: scan ----------------------------------------------------------------------------
+
+def _scan_body(data, head, skeleton, error, tokens_of) -> dict:
+    """The body tokenised in chunks cut at frame markers (bounded temporaries), as arrays
+    over non-empty lines: ``line`` (file line numbers), ``is_marker``; over frames:
+    ``frame_numbers``, ``markers`` (line index); over bone lines: ``bone_lines`` (line
+    index), ``bone_of``, ``nvals``, ``vstart``; and every number in ``values``."""
     names = _NameTable(skeleton)
-    lines_text = _LineLookup(data)
-
-    def tokens_of(line):
-        return lines_text.tokens(line)
-
-    # --- scan the body in chunks cut at frame markers (bounded temporaries) --------------
     parts = []
     value_offset = 0
-    line_offset = first_body_line
-    for lo, hi in _chunks(data, body_start):
+    line_offset = head["body_line"]
+    for lo, hi in _chunks(data, head["body_start"]):
         chunk = data[lo:hi]
         scan = _scan(chunk, names)
         scan["line"] = scan.pop("line_index") + line_offset
@@ -139,66 +194,90 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
         value_offset += len(scan["values"])
         line_offset += chunk.count(b"\n")
         parts.append(scan)
-    lines = np.concatenate([p["line"] for p in parts])             # file line numbers
-    is_marker = np.concatenate([p["is_marker"] for p in parts])
-    frame_numbers = np.concatenate([p["frame_numbers"] for p in parts])
-    bone_of = np.concatenate([p["bone_of"] for p in parts])
-    nvals = np.concatenate([p["nvals"] for p in parts])
-    vstart = np.concatenate([p["vstart"] for p in parts])
-    values = np.concatenate([p["values"] for p in parts])
-    del parts
-    markers = np.flatnonzero(is_marker)
-    bone_lines = np.flatnonzero(~is_marker)
+    body = {k: np.concatenate([p[k] for p in parts])
+            for k in ("line", "is_marker", "frame_numbers", "bone_of", "nvals", "vstart",
+                      "values")}
+    body["markers"] = np.flatnonzero(body["is_marker"])
+    body["bone_lines"] = np.flatnonzero(~body["is_marker"])
+    return body
 
+
+# --- step 3: checks --------------------------------------------------------------------------
+
+def _check_frame_numbers(body, error):
+    frame_numbers, lines = body["frame_numbers"], body["line"]
     gaps = np.flatnonzero(np.diff(frame_numbers) != 1)
     if len(gaps):
         g = int(gaps[0])
         a, b = int(frame_numbers[g]), int(frame_numbers[g + 1])
         what = "repeats" if b == a else ("goes back to" if b < a else "skips to")
-        raise error(int(lines[markers[g + 1]]), f"frame number {b} after frame {a}: the take "
-                                                f"{what} {b} (frames must increase by one)",
-                    str(b))
+        raise error(int(lines[body["markers"][g + 1]]), f"frame number {b} after frame {a}: "
+                                                        f"the take {what} {b} (frames must "
+                                                        f"increase by one)", str(b))
+
+
+def _resolve_bone_names(body, skeleton, error, tokens_of):
+    """Names the exact match missed: a unique case-insensitive match, else an error."""
+    bone_of, lines, bone_lines = body["bone_of"], body["line"], body["bone_lines"]
+    unknown = np.flatnonzero(bone_of < 0)
+    if not len(unknown):
+        return
+    lower = {}
+    for i, name in enumerate(skeleton.names):
+        lower.setdefault(name.lower(), []).append(i)
+    for u in unknown.tolist():
+        name = tokens_of(int(lines[bone_lines[u]]))[0]
+        hit = lower.get(name.lower(), [])
+        if len(hit) != 1:
+            raise error(int(lines[bone_lines[u]]),
+                        f"unknown bone '{name}' (not in {os.path.basename(skeleton.path)})",
+                        name)
+        bone_of[u] = hit[0]
+
+
+def _check_value_counts(body, width, dofs, skeleton, error, tokens_of):
+    bone_of, nvals, lines, bone_lines = (body["bone_of"], body["nvals"], body["line"],
+                                         body["bone_lines"])
+    bad = np.flatnonzero(nvals != width[bone_of])
+    if not len(bad):
+        return
+    i = int(bad[0])
+    b = int(bone_of[i])
+    line = int(lines[bone_lines[i]])
+    got, want = int(nvals[i]), int(width[b])
+    tail = ""
+    if bone_lines[i] == len(lines) - 1 and got < want:
+        tail = " (the last frame is truncated)"
+    listed = " ".join(dofs[b]) if dofs[b] else "no dofs"
+    extra = tokens_of(line)[1 + want] if got > want else None
+    raise error(line, f"bone '{skeleton.bones[b].name}' has {got} value"
+                      f"{'s' if got != 1 else ''}, its dofs need {want} ({listed}){tail}",
+                extra)
+
+
+def _check_finite(body, skeleton, error, tokens_of):
+    values, vstart = body["values"], body["vstart"]
+    finite = np.isfinite(values)
+    if finite.all():
+        return
+    v = int(np.flatnonzero(~finite)[0])
+    i = int(np.searchsorted(vstart, v, side="right")) - 1
+    line = int(body["line"][body["bone_lines"][i]])
+    tok = tokens_of(line)[1 + v - int(vstart[i])]
+    raise error(line, f"bone '{skeleton.bones[int(body['bone_of'][i])].name}': '{tok}' is "
+                      f"not a finite number", tok)
+
+
+# --- step 4: assemble ------------------------------------------------------------------------
+
+def _assemble(body, width, skeleton, missing, error):
+    """The (F, C) value array and the missing-bone counts {bone name: frames filled}."""
+    is_marker, bone_of, values, vstart = (body["is_marker"], body["bone_of"], body["values"],
+                                          body["vstart"])
+    lines, markers, bone_lines = body["line"], body["markers"], body["bone_lines"]
+    frame_numbers = body["frame_numbers"]
     nframes = len(markers)
     frame_of = np.cumsum(is_marker)[bone_lines] - 1
-
-    unknown = np.flatnonzero(bone_of < 0)
-    if len(unknown):
-        lower = {}
-        for i, name in enumerate(skeleton.names):
-            lower.setdefault(name.lower(), []).append(i)
-        for u in unknown.tolist():
-            name = tokens_of(int(lines[bone_lines[u]]))[0]
-            hit = lower.get(name.lower(), [])
-            if len(hit) != 1:
-                raise error(int(lines[bone_lines[u]]),
-                            f"unknown bone '{name}' (not in {os.path.basename(skeleton.path)})",
-                            name)
-            bone_of[u] = hit[0]
-
-    bad = np.flatnonzero(nvals != width[bone_of])
-    if len(bad):
-        i = int(bad[0])
-        b = int(bone_of[i])
-        line = int(lines[bone_lines[i]])
-        got, want = int(nvals[i]), int(width[b])
-        tail = ""
-        if bone_lines[i] == len(lines) - 1 and got < want:
-            tail = " (the last frame is truncated)"
-        listed = " ".join(dofs[b]) if dofs[b] else "no dofs"
-        extra = tokens_of(line)[1 + want] if got > want else None
-        raise error(line, f"bone '{skeleton.bones[b].name}' has {got} value"
-                          f"{'s' if got != 1 else ''}, its dofs need {want} ({listed}){tail}",
-                    extra)
-    finite = np.isfinite(values)
-    if not finite.all():
-        v = int(np.flatnonzero(~finite)[0])
-        i = int(np.searchsorted(vstart, v, side="right")) - 1
-        line = int(lines[bone_lines[i]])
-        tok = tokens_of(line)[1 + v - int(vstart[i])]
-        raise error(line, f"bone '{skeleton.bones[int(bone_of[i])].name}': '{tok}' is not a "
-                          f"finite number", tok)
-
-    # --- assemble (F, C) ------------------------------------------------------------------
     nb = len(skeleton)
     occupied = np.bincount(frame_of * nb + bone_of, minlength=nframes * nb).reshape(nframes, nb)
     dup = np.argwhere(occupied > 1)
@@ -219,7 +298,8 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
                    f"bone '{skeleton.bones[b].name}'" if last_only else
                    f"frame {int(frame_numbers[f])} has no line for bone "
                    f"'{skeleton.bones[b].name}'")
-            raise error(int(lines[markers[f]]), msg + " (use missing='hold' or 'rest' to fill)",
+            raise error(int(lines[markers[f]]),
+                        msg + " (use <<missing=hold>> or <<missing=rest>> to fill)",
                         skeleton.bones[b].name)
         for b in np.flatnonzero(absent.any(axis=0)).tolist():
             missing_counts[skeleton.bones[b].name] = int(absent[:, b].sum())
@@ -240,20 +320,7 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
             idx[idx < 0] = np.flatnonzero(present)[0] if present.any() else 0
             if present.any():
                 out[:, cols] = out[idx, cols]
-    if missing_counts:
-        total = sum(missing_counts.values())
-        warn_list.append(f"{path}: warning: filled {total} missing bone line"
-                         f"{'s' if total != 1 else ''} with policy '{missing}'")
-
-    channels = [(b, d) for b in range(nb) for d in dofs[b]]
-    if not radians:
-        rot = np.array([d in ROTATION_DOFS for _, d in channels], dtype=bool)
-        out[:, rot] = np.radians(out[:, rot])
-    columns = [slice(int(offsets[b]), int(offsets[b + 1])) for b in range(nb)]
-    return Motion(path=path, skeleton=skeleton, frames=frame_numbers, values=out,
-                  channels=channels, columns=columns, compose=compose, header=header,
-                  radians=radians, force_3dof=force_3dof, missing_policy=missing,
-                  missing=missing_counts, warnings=warn_list, sha256=digest)
+    return out, missing_counts
 
 
 CHUNK_BYTES = 8 << 20

@@ -19,8 +19,11 @@ import re
 
 import numpy as np
 
-from .errors import ParseError, decode_text
+from .errors import ParseError, located_warning
 from .model import DOF_NAMES, ROTATION_DOFS, Bone, Skeleton
+from .text import decode_text
+
+__all__ = ["read_asf", "parse_asf"]
 
 _LIMIT_PAIR = re.compile(r"\(\s*([^\s()]+)\s*,?\s*([^\s()]+)\s*\)")
 _ANGLE_WORDS = {"deg": False, "degree": False, "degrees": False,
@@ -48,8 +51,7 @@ class _Reader:
         return ParseError(self.path, line, msg, token)
 
     def warn(self, line, msg):
-        where = self.path if line is None else f"{self.path}:{line}"
-        self.warnings.append(f"{where}: warning: {msg}")
+        self.warnings.append(located_warning(self.path, line, msg))
 
     def number(self, line, tok, what, allow_inf=False):
         try:
@@ -89,158 +91,193 @@ def read_asf(path) -> Skeleton:
 
 
 def parse_asf(data: bytes, path="<asf>") -> Skeleton:
-    """Parse ASF bytes; ``path`` is only used in messages."""
-    r = _Reader(path)
-    text = decode_text(data)
-    header = {}
-    units = {}
-    doc = []
-    root = {"order": ("tx", "ty", "tz", "rx", "ry", "rz"), "axis": "XYZ",
-            "position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0], "line": None}
-    bones = []          # dicts, in declaration order
-    edges = []          # (line, parent, child)
-    section = None
-    bone = None
-    in_limits = False
-    seen_sections = set()
+    """Parse ASF bytes; ``path`` is only used in messages.
 
+    Steps: sections (every line into header, units, root, bone blocks and hierarchy edges)
+    -> tree order (parents from :hierarchy, checked, root first) -> bones (normalised, in
+    radians) -> units check.
+    """
+    r = _Reader(path)
+    sec = _read_sections(r, decode_text(data))
+    radians = _angle_unit(r, sec.units)
+    by_name = _bones_by_name(r, sec.bones)
+    parent_of, order = _tree_order(r, sec.bones, sec.edges, by_name)
+    bones = _make_bones(r, sec.root, order, by_name, parent_of, radians)
+    skel = Skeleton(path=r.path, bones=bones, name=sec.header.get("name", ""),
+                    version=sec.header.get("version", ""), units=sec.units,
+                    documentation="\n".join(sec.doc), root_position=np.asarray(
+                        sec.root["position"], dtype=np.float64), radians=radians,
+                    header=sec.header, warnings=r.warnings,
+                    sha256=hashlib.sha256(data).hexdigest())
+    _check_units(r, skel)
+    return skel
+
+
+# --- step 1: sections ------------------------------------------------------------------------
+
+class _Sections:
+    """What the line pass collects: ``header``, ``units``, ``doc`` lines, the ``root``
+    entries, ``bones`` (dicts in declaration order) and hierarchy ``edges``
+    (line, parent, child)."""
+
+    def __init__(self):
+        self.header, self.units, self.doc = {}, {}, []
+        self.root = {"order": ("tx", "ty", "tz", "rx", "ry", "rz"), "axis": "XYZ",
+                     "position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0],
+                     "line": None}
+        self.bones, self.edges = [], []
+        self.bone = None            # the bone block being read
+        self.in_limits = False
+
+
+_SECTION_KEYS = {":units": "units", ":root": "root", ":bonedata": "bonedata",
+                 ":hierarchy": "hierarchy"}
+
+
+def _read_sections(r, text) -> _Sections:
+    sec = _Sections()
+    section = None
+    seen_sections = set()
     for n, toks in _lines(text):
         head = toks[0]
         if head.startswith(":"):
             key = head.lower()
             rest = toks[1:]
-            if bone is not None:
-                raise r.error(bone["line"], f"bone block opened here has no 'end' before {head}")
-            in_limits = False
+            if sec.bone is not None:
+                raise r.error(sec.bone["line"],
+                              f"bone block opened here has no 'end' before {head}")
+            sec.in_limits = False
             if key in seen_sections and key in (":root", ":bonedata", ":hierarchy", ":units"):
                 raise r.error(n, f"section {head} appears twice", head)
             seen_sections.add(key)
             if key in (":version", ":name"):
-                header[key[1:]] = " ".join(rest)
+                sec.header[key[1:]] = " ".join(rest)
                 section = None
                 continue
-            elif key == ":units":
-                section = "units"
-                toks = rest
-            elif key == ":documentation":
+            if key == ":documentation":
                 section = "documentation"
                 if rest:
-                    doc.append(" ".join(rest))
+                    sec.doc.append(" ".join(rest))
                 continue
-            elif key == ":root":
-                section = "root"
-                root["line"] = n
-                toks = rest
-            elif key == ":bonedata":
-                section = "bonedata"
-                toks = rest
-            elif key == ":hierarchy":
-                section = "hierarchy"
-                toks = rest
-            else:
+            if key not in _SECTION_KEYS:
                 r.warn(n, f"unknown section {head} ignored")
                 section = "unknown"
                 continue
+            section = _SECTION_KEYS[key]
+            if key == ":root":
+                sec.root["line"] = n
+            toks = rest
             if not toks:
                 continue
-
-        if section == "units":
-            if len(toks) % 2:
-                raise r.error(n, f"units entry '{' '.join(toks)}' needs a key and a value",
-                              toks[-1])
-            for k, v in zip(toks[0::2], toks[1::2]):
-                units[k.lower()] = v
+        if section in _LINE_READERS:
+            _LINE_READERS[section](r, sec, n, toks)
         elif section == "documentation":
-            doc.append(" ".join(toks))
-        elif section == "root":
-            key = toks[0].lower()
-            if key == "order":
-                order = tuple(r.dof(n, t, allowed=DOF_NAMES[:6]) for t in toks[1:])
-                if len(set(order)) != len(order):
-                    raise r.error(n, "root order names a dof twice", " ".join(toks[1:]))
-                root["order"] = order
-            elif key == "axis":
-                if len(toks) != 2:
-                    raise r.error(n, "root axis needs one axis order like XYZ")
-                root["axis"] = r.axis_order(n, toks[1], "root axis")
-            elif key == "position":
-                root["position"] = r.numbers(n, toks[1:], 3, "root position")
-            elif key == "orientation":
-                root["orientation"] = r.numbers(n, toks[1:], 3, "root orientation")
-            else:
-                r.warn(n, f"unknown root key '{toks[0]}' ignored")
-        elif section == "bonedata":
-            key = toks[0].lower()
-            if bone is None:
-                if key != "begin":
-                    raise r.error(n, f"expected 'begin' to open a bone, got '{toks[0]}'", toks[0])
-                bone = {"line": n, "dofs": (), "limits_text": [], "axis": [0.0, 0.0, 0.0],
-                        "axis_order": "XYZ", "direction": None, "length": None}
-                in_limits = False
-                continue
-            if in_limits and toks[0].startswith("("):
-                bone["limits_text"].append((n, " ".join(toks)))
-                continue
-            in_limits = False
-            if key == "end":
-                bones.append(_finish_bone(r, bone))
-                bone = None
-            elif key == "begin":
-                raise r.error(n, f"'begin' inside the bone opened at line {bone['line']}", "begin")
-            elif key == "id":
-                bone["id"] = toks[1] if len(toks) > 1 else None
-            elif key == "name":
-                if len(toks) != 2:
-                    raise r.error(n, "bone name must be one token")
-                bone["name"] = toks[1]
-                bone["name_line"] = n
-            elif key == "direction":
-                bone["direction"] = r.numbers(n, toks[1:], 3, "direction")
-                bone["dir_line"] = n
-            elif key == "length":
-                bone["length"] = r.numbers(n, toks[1:], 1, "length")[0]
-                if bone["length"] < 0:
-                    raise r.error(n, f"negative bone length {toks[1]}", toks[1])
-            elif key == "axis":
-                if len(toks) not in (4, 5):
-                    raise r.error(n, "axis needs three angles and an optional order like XYZ")
-                bone["axis"] = r.numbers(n, toks[1:4], 3, "axis")
-                if len(toks) == 5:
-                    bone["axis_order"] = r.axis_order(n, toks[4], "axis")
-            elif key == "dof":
-                dofs = tuple(r.dof(n, t) for t in toks[1:])
-                if len(set(dofs)) != len(dofs):
-                    raise r.error(n, "dof line names a dof twice", " ".join(toks[1:]))
-                bone["dofs"] = dofs
-                bone["dof_line"] = n
-            elif key == "limits":
-                rest = " ".join(toks[1:])
-                bone["limits_text"] = [(n, rest)] if rest else []
-                in_limits = True
-            elif key in ("bodymass", "cofmass"):
-                bone[key] = r.numbers(n, toks[1:2], 1, key)[0]
-            else:
-                r.warn(n, f"unknown bone key '{toks[0]}' ignored")
-        elif section == "hierarchy":
-            key = toks[0].lower()
-            if key in ("begin", "end") and len(toks) == 1:
-                continue
-            for child in toks[1:]:
-                edges.append((n, toks[0], child))
-        elif section == "unknown":
-            continue
-        else:
+            sec.doc.append(" ".join(toks))
+        elif section != "unknown":
             raise r.error(n, f"'{toks[0]}' outside any section", toks[0])
-
-    if bone is not None:
-        raise r.error(bone["line"], "bone block has no 'end' (file truncated?)")
-    if not bones and not edges:
+    if sec.bone is not None:
+        raise r.error(sec.bone["line"], "bone block has no 'end' (file truncated?)")
+    if not sec.bones and not sec.edges:
         raise r.error(None, "no :bonedata found; is this an ASF file?")
+    return sec
 
-    radians = _angle_unit(r, units)
-    to_rad = (lambda a: np.asarray(a, dtype=np.float64)) if radians else np.radians
 
-    # --- bones, with the root as bone 0 --------------------------------------------------
+def _units_line(r, sec, n, toks):
+    if len(toks) % 2:
+        raise r.error(n, f"units entry '{' '.join(toks)}' needs a key and a value", toks[-1])
+    for k, v in zip(toks[0::2], toks[1::2]):
+        sec.units[k.lower()] = v
+
+
+def _root_line(r, sec, n, toks):
+    root = sec.root
+    key = toks[0].lower()
+    if key == "order":
+        order = tuple(r.dof(n, t, allowed=DOF_NAMES[:6]) for t in toks[1:])
+        if len(set(order)) != len(order):
+            raise r.error(n, "root order names a dof twice", " ".join(toks[1:]))
+        root["order"] = order
+    elif key == "axis":
+        if len(toks) != 2:
+            raise r.error(n, "root axis needs one axis order like XYZ")
+        root["axis"] = r.axis_order(n, toks[1], "root axis")
+    elif key == "position":
+        root["position"] = r.numbers(n, toks[1:], 3, "root position")
+    elif key == "orientation":
+        root["orientation"] = r.numbers(n, toks[1:], 3, "root orientation")
+    else:
+        r.warn(n, f"unknown root key '{toks[0]}' ignored")
+
+
+def _bone_line(r, sec, n, toks):
+    key = toks[0].lower()
+    bone = sec.bone
+    if bone is None:
+        if key != "begin":
+            raise r.error(n, f"expected 'begin' to open a bone, got '{toks[0]}'", toks[0])
+        sec.bone = {"line": n, "dofs": (), "limits_text": [], "axis": [0.0, 0.0, 0.0],
+                    "axis_order": "XYZ", "direction": None, "length": None}
+        sec.in_limits = False
+        return
+    if sec.in_limits and toks[0].startswith("("):
+        bone["limits_text"].append((n, " ".join(toks)))
+        return
+    sec.in_limits = False
+    if key == "end":
+        sec.bones.append(_finish_bone(r, bone))
+        sec.bone = None
+    elif key == "begin":
+        raise r.error(n, f"'begin' inside the bone opened at line {bone['line']}", "begin")
+    elif key == "id":
+        bone["id"] = toks[1] if len(toks) > 1 else None
+    elif key == "name":
+        if len(toks) != 2:
+            raise r.error(n, "bone name must be one token")
+        bone["name"] = toks[1]
+        bone["name_line"] = n
+    elif key == "direction":
+        bone["direction"] = r.numbers(n, toks[1:], 3, "direction")
+        bone["dir_line"] = n
+    elif key == "length":
+        bone["length"] = r.numbers(n, toks[1:], 1, "length")[0]
+        if bone["length"] < 0:
+            raise r.error(n, f"negative bone length {toks[1]}", toks[1])
+    elif key == "axis":
+        if len(toks) not in (4, 5):
+            raise r.error(n, "axis needs three angles and an optional order like XYZ")
+        bone["axis"] = r.numbers(n, toks[1:4], 3, "axis")
+        if len(toks) == 5:
+            bone["axis_order"] = r.axis_order(n, toks[4], "axis")
+    elif key == "dof":
+        dofs = tuple(r.dof(n, t) for t in toks[1:])
+        if len(set(dofs)) != len(dofs):
+            raise r.error(n, "dof line names a dof twice", " ".join(toks[1:]))
+        bone["dofs"] = dofs
+        bone["dof_line"] = n
+    elif key == "limits":
+        rest = " ".join(toks[1:])
+        bone["limits_text"] = [(n, rest)] if rest else []
+        sec.in_limits = True
+    elif key in ("bodymass", "cofmass"):
+        bone[key] = r.numbers(n, toks[1:2], 1, key)[0]
+    else:
+        r.warn(n, f"unknown bone key '{toks[0]}' ignored")
+
+
+def _hierarchy_line(r, sec, n, toks):
+    if toks[0].lower() in ("begin", "end") and len(toks) == 1:
+        return
+    for child in toks[1:]:
+        sec.edges.append((n, toks[0], child))
+
+
+_LINE_READERS = {"units": _units_line, "root": _root_line, "bonedata": _bone_line,
+                 "hierarchy": _hierarchy_line}
+
+
+# --- step 2: tree order ----------------------------------------------------------------------
+
+def _bones_by_name(r, bones) -> dict:
     by_name = {"root": None}
     for b in bones:
         if b["name"] in by_name:
@@ -249,7 +286,11 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
             raise r.error(b["name_line"], f"duplicate bone name '{b['name']}' "
                                          f"(already defined at {first})", b["name"])
         by_name[b["name"]] = b
+    return by_name
 
+
+def _tree_order(r, bones, edges, by_name):
+    """(parent_of {child: (parent, line)}, bone names root first, parents before children)."""
     parent_of = {}
     children = {}
     for n, p, c in edges:
@@ -289,7 +330,14 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
         if b["name"] not in reached:
             raise r.error(b["name_line"], f"bone '{b['name']}' is not reachable from root "
                                          f"in :hierarchy", b["name"])
+    return parent_of, order
 
+
+# --- step 3: bones -----------------------------------------------------------------------
+
+def _make_bones(r, root, order, by_name, parent_of, radians) -> list:
+    """Bones in tree order, the root as bone 0, directions normalised, angles in radians."""
+    to_rad = (lambda a: np.asarray(a, dtype=np.float64)) if radians else np.radians
     index = {name: i for i, name in enumerate(order)}
     out = [Bone(name="root", parent=-1, dofs=tuple(root["order"]),
                 direction=np.zeros(3), length=0.0, axis=to_rad(root["orientation"]),
@@ -317,13 +365,13 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
     if bad_norm is not None:
         r.warn(bad_norm[0], f"bone '{bad_norm[1]}' direction has length {bad_norm[2]:.6g}, "
                             f"not 1; directions are normalised (said once per file)")
+    return out
 
-    skel = Skeleton(path=r.path, bones=out, name=header.get("name", ""),
-                    version=header.get("version", ""), units=units,
-                    documentation="\n".join(doc), root_position=np.asarray(
-                        root["position"], dtype=np.float64), radians=radians,
-                    header=header, warnings=r.warnings,
-                    sha256=hashlib.sha256(data).hexdigest())
+
+# --- step 4: units check ---------------------------------------------------------------------
+
+def _check_units(r, skel):
+    units = skel.units
     try:
         mpu = skel.meters_per_unit
     except (ValueError, ZeroDivisionError):
@@ -332,7 +380,6 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
                       units.get("length")) from None
     if not mpu > 0 or mpu == float("inf"):
         raise r.error(None, f"':units length {units.get('length')}' must be positive")
-    return skel
 
 
 def _finish_bone(r, b):

@@ -24,7 +24,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .errors import UsageError
-from .files import FORMATS, atomic_output, sha256
+from .files import atomic_output, sha256
+from .options import FORMATS, ConvertOptions
+
+__all__ = ["batch", "BatchReport", "TakeReport", "Job", "plan", "pair_asf", "run_job"]
 
 _SUBJECT = re.compile(r"^(\d+)_")
 
@@ -132,10 +135,10 @@ def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc") -> list:
         raise UsageError(f"{input_dir}: not a folder")
     ext = "." + fmt.lstrip(".")
     if ext not in FORMATS:
-        raise UsageError(f"format must be one of {', '.join(e[1:] for e in FORMATS)}")
+        raise UsageError(f"<<fmt>> must be one of {', '.join(e[1:] for e in FORMATS)}")
     fallback = Path(asf).resolve() if asf else None
     if fallback is not None and not fallback.is_file():
-        raise UsageError(f"--asf {asf}: no such file")
+        raise UsageError(f"<<asf>> {asf}: no such file")
     jobs = []
     for amc in sorted(p for p in input_dir.rglob("*") if p.is_file()
                       and p.suffix.lower() == ".amc"):
@@ -150,9 +153,8 @@ def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc") -> list:
 
 # --- one take ------------------------------------------------------------------------------
 
-def up_to_date(job: Job, options: dict) -> dict | None:
+def up_to_date(job: Job, options: ConvertOptions) -> dict | None:
     """The provenance of ``job.output`` if it records the same sources and options."""
-    from .convert import options_signature
     out = Path(job.output)
     if not out.is_file():
         return None
@@ -162,13 +164,13 @@ def up_to_date(job: Job, options: dict) -> dict | None:
         data = dict(layer.customLayerData.get("mocap2usd", {})) if layer else {}
     except Exception:
         return None
-    same = (data.get("options") == options_signature(**options)
+    same = (data.get("options") == options.signature()
             and data.get("amc_sha256") == sha256(job.amc)
             and data.get("asf_sha256") == sha256(job.asf))
     return data if same else None
 
 
-def run_job(job: Job, options: dict, force: bool = False) -> TakeReport:
+def run_job(job: Job, options: ConvertOptions, force: bool = False) -> TakeReport:
     """Convert one take; never raises for a bad take (the error goes in the report)."""
     from .convert import convert
     t0 = time.perf_counter()
@@ -183,7 +185,7 @@ def run_job(job: Job, options: dict, force: bool = False) -> TakeReport:
                               bytes=Path(job.output).stat().st_size,
                               seconds=time.perf_counter() - t0)
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
-        r = convert(job.asf, job.amc, job.output, force=True, **options)
+        r = convert(job.asf, job.amc, job.output, options, force=True)
         return TakeReport(name=job.name, status="converted", asf=job.asf, output=r.output,
                           frames=r.frames, joints=r.joints, seconds=time.perf_counter() - t0,
                           bytes=Path(r.output).stat().st_size, warnings=list(r.warnings))
@@ -249,24 +251,21 @@ def _sweep_temporaries(output_dir: Path):
 def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str = "usdc",
           force: bool = False, dry_run: bool = False, dask_scheduler: str | None = None,
           index: str | None = None, progress=None, quiet: bool = False,
-          **options) -> BatchReport:
+          options: ConvertOptions | None = None, **overrides) -> BatchReport:
     """Convert every AMC below ``input_dir`` into ``output_dir`` (see the module docstring).
 
-    ``options`` are :func:`mocap2usd.convert` options (fps, units, meters_per_unit, proxy,
-    missing). Writes ``report.json`` and ``report.md`` in ``output_dir`` (not on a dry run)
-    and, with ``index``, a layer with a ``take`` variant per converted take.
+    ``options`` (a :class:`~mocap2usd.options.ConvertOptions`) or its fields as keywords
+    (fps, units, meters_per_unit, missing, proxy) apply to every take. Writes
+    ``report.json`` and ``report.md`` in ``output_dir`` (not on a dry run) and, with
+    ``index``, a layer with a ``take`` variant per converted take.
     """
-    from .convert import DEFAULT_FPS, check_options
     t0 = time.perf_counter()
-    options = {"fps": DEFAULT_FPS, "units": "cm", "meters_per_unit": None, "proxy": True,
-               "missing": "error", **options}
-    check_options(options["fps"], options["units"], options["meters_per_unit"],
-                   options["missing"])
+    options = ConvertOptions.make(options, **overrides)
     output_dir = Path(output_dir)
     job_list = plan(input_dir, output_dir, asf=asf, fmt=fmt)
     n_jobs = jobs or os.cpu_count() or 1
     if n_jobs < 1:
-        raise UsageError(f"--jobs must be at least 1, not {n_jobs}")
+        raise UsageError(f"<<jobs>> must be at least 1, not {n_jobs}")
     stream = progress if progress is not None else sys.stderr
     if dry_run:
         reps = [TakeReport(name=j.name, status="planned" if j.asf else "unpaired", asf=j.asf,
@@ -297,7 +296,7 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
                          jobs=1 if dask_scheduler is None and n_jobs == 1 else n_jobs)
     write_reports(report, output_dir)
     if index:
-        write_index(report, Path(index), fps=options["fps"])
+        write_index(report, Path(index), fps=options.fps)
     return report
 
 
@@ -326,7 +325,8 @@ def _run_dask(address, work, results, bar):
     try:
         from dask.distributed import Client, as_completed as dask_completed
     except ImportError:
-        raise UsageError("--dask-scheduler needs Dask: pip install 'mocap2usd[dask]'") from None
+        raise UsageError("<<dask_scheduler>> needs Dask: pip install 'mocap2usd[dask]'") \
+            from None
     with Client(address) as client:
         futures = client.map(_run_job_tuple, work, pure=False)
         for fut in dask_completed(futures):
@@ -355,7 +355,8 @@ def write_reports(report: BatchReport, output_dir: Path):
 def write_index(report: BatchReport, index: Path, fps: float):
     """One layer with a ``take`` variant set on ``/Library``: one variant per take."""
     from pxr import Sdf, Usd, UsdGeom
-    from .usdskel import make_identifier
+    from .author import write_stage_metadata
+    from .joints import make_identifier
     takes = [t for t in report.takes if t.status in ("converted", "skipped") and t.output]
     if not takes:
         return
@@ -373,14 +374,11 @@ def write_index(report: BatchReport, index: Path, fps: float):
         layer = Sdf.Layer.OpenAsAnonymous(t.output)
         starts.append(layer.startTimeCode)
         ends.append(layer.endTimeCode)
-        mpus.append(layer.pseudoRoot.GetInfo("metersPerUnit"))
+        mpus.append(layer.pseudoRoot.GetInfo(UsdGeom.Tokens.metersPerUnit))
     with atomic_output(index) as tmp:
         layer = Sdf.Layer.CreateNew(str(tmp))
-        layer.defaultPrim = "Library"
-        layer.timeCodesPerSecond = layer.framesPerSecond = float(fps)
-        layer.startTimeCode, layer.endTimeCode = min(starts), max(ends)
-        layer.pseudoRoot.SetInfo("upAxis", "Y")
-        layer.pseudoRoot.SetInfo("metersPerUnit", mpus[0])
+        write_stage_metadata(layer, default_prim="Library", fps=fps, start=min(starts),
+                             end=max(ends), meters_per_unit=mpus[0])
         stage = Usd.Stage.Open(layer)
         prim = stage.DefinePrim("/Library")
         vset = prim.GetVariantSets().AddVariantSet("take")
@@ -391,5 +389,4 @@ def write_index(report: BatchReport, index: Path, fps: float):
                 rel = os.path.relpath(t.output, index.parent.resolve()).replace(os.sep, "/")
                 prim.GetReferences().AddReference(rel if rel.startswith("../") else "./" + rel)
         vset.SetVariantSelection(names[0])
-        UsdGeom.SetStageUpAxis(stage, "Y")
         layer.Save()

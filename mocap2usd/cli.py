@@ -10,10 +10,17 @@ import argparse
 import json
 import sys
 
-from . import __version__
+from ._version import __version__
 from .errors import ConversionError, ParseError, UsageError
+from .options import (CURVES, DEFAULT_FPS, FORMATS, MISSING_POLICIES, MODES, UNITS, VIEWS,
+                      ConvertOptions)
 
 EXIT_OK, EXIT_INPUT, EXIT_USAGE = 0, 1, 2
+#: Library parameter -> the flag that sets it, where the two are not simply related
+#: (``<<name=value>>`` entries for flags that stand for one value).
+FLAGS = {"keys": "--key", "keep_ends=False": "--no-keep-ends", "proxy=False": "--no-proxy",
+         "fmt": "--format", "trim": "--range", "input_dir": "INPUT_DIR"}
+_DEFAULTS = ConvertOptions()
 
 
 def _positive_float(text):
@@ -27,13 +34,11 @@ def _positive_float(text):
 
 
 def _add_convert_options(p):
-    """Options shared by convert and batch."""
-    from .convert import DEFAULT_FPS, UNITS
-    from .amc import MISSING_POLICIES
+    """Options shared by convert and batch (defaults from ConvertOptions)."""
     p.add_argument("--fps", type=_positive_float, default=DEFAULT_FPS,
                    help=f"capture rate; sets timeCodesPerSecond and framesPerSecond "
                         f"(default {DEFAULT_FPS:g}, the CMU rate: AMC files do not state one)")
-    p.add_argument("--units", choices=list(UNITS), default="cm",
+    p.add_argument("--units", choices=list(UNITS), default=_DEFAULTS.units,
                    help="output length unit; metersPerUnit is written to match "
                         "(default cm; 'source' keeps the ASF unit)")
     p.add_argument("--meters-per-unit", type=_positive_float, default=None, metavar="M",
@@ -41,7 +46,7 @@ def _add_convert_options(p):
                         "0.0254 / length, the CMU/Vicon meaning: 0.45 gives 0.0564444)")
     p.add_argument("--no-proxy", dest="proxy", action="store_false",
                    help="leave out the proxy mesh (usdview then shows only the guide bones)")
-    p.add_argument("--missing", choices=list(MISSING_POLICIES), default="error",
+    p.add_argument("--missing", choices=list(MISSING_POLICIES), default=_DEFAULTS.missing,
                    help="a bone absent from a frame: error (default), hold the previous "
                         "frame's value, or rest (zero)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
@@ -107,11 +112,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shift the output by N frames")
     p.add_argument("--range", type=_range, default=None, metavar="A:B",
                    help="trim the source to frames A..B first")
-    p.add_argument("--curve", choices=["linear", "smooth"], default="linear",
+    p.add_argument("--curve", choices=list(CURVES), default=CURVES[0],
                    help="time map between keys: linear (piecewise, speed jumps at keys) or "
                         "smooth (monotone C1 cubic, PCHIP); both hit every key (default "
                         "linear)")
-    p.add_argument("--mode", choices=["bake", "clips", "offset"], default="bake",
+    p.add_argument("--mode", choices=list(MODES), default=MODES[0],
                    help="bake: resampled over opinions at every output frame (default); "
                         "clips: value clips pointing at the source (linear maps only); "
                         "offset: a sublayer LayerOffset (pure --speed/--offset)")
@@ -137,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output folder (created if needed)")
     p.add_argument("--asf", default=None, metavar="PATH",
                    help="skeleton for takes that no other rule pairs")
-    p.add_argument("--format", choices=["usdc", "usda", "usd", "usdz"], default="usdc",
+    p.add_argument("--format", choices=[e.lstrip(".") for e in FORMATS], default="usdc",
                    help="output format (default usdc)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes (default: all local cores)")
@@ -174,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="contact-sheet frames (time codes), e.g. 1,150,300")
     p.add_argument("--every", type=int, default=None, metavar="N",
                    help="contact sheet: every Nth frame of the range")
-    p.add_argument("--view", choices=["front", "side", "top", "persp"], default="front",
+    p.add_argument("--view", choices=list(VIEWS), default=VIEWS[0],
                    help="camera: front (along -Z), side (along -X), top (down -Y) or persp "
                         "(default front)")
     p.add_argument("--compare", default=None, metavar="OTHER",
@@ -254,11 +259,15 @@ def _report(args, result, text):
     return EXIT_OK
 
 
+def _convert_options(args) -> ConvertOptions:
+    return ConvertOptions(fps=args.fps, units=args.units, meters_per_unit=args.meters_per_unit,
+                          proxy=args.proxy, missing=args.missing)
+
+
 def cmd_convert(args) -> int:
     from .convert import convert
-    result = convert(args.asf, args.amc, args.output, fps=args.fps, units=args.units,
-                     meters_per_unit=args.meters_per_unit, proxy=args.proxy,
-                     missing=args.missing, force=args.force, validate=args.validate)
+    result = convert(args.asf, args.amc, args.output, _convert_options(args),
+                     force=args.force, validate=args.validate)
     return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
                                  f"{result.joints} joints, {result.fps:g} fps, {result.units} "
                                  f"(metersPerUnit {result.meters_per_unit:g}), figure "
@@ -287,12 +296,11 @@ def cmd_validate(args) -> int:
 def cmd_batch(args) -> int:
     from .batch import batch
     if args.jobs is not None and args.jobs < 1:
-        raise UsageError(f"--jobs must be at least 1, not {args.jobs}")
+        raise UsageError(f"<<jobs>> must be at least 1, not {args.jobs}")
     report = batch(args.input_dir, args.output, asf=args.asf, jobs=args.jobs,
                    fmt=args.format, force=args.force, dry_run=args.dry_run,
                    dask_scheduler=args.dask_scheduler, index=args.index, quiet=args.quiet,
-                   fps=args.fps, units=args.units, meters_per_unit=args.meters_per_unit,
-                   proxy=args.proxy, missing=args.missing)
+                   options=_convert_options(args))
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     elif args.dry_run:
@@ -330,13 +338,13 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except UsageError as e:
-        print(f"mocap2usd {args.command}: error: {e}", file=sys.stderr)
+        print(f"mocap2usd {args.command}: error: {e.for_cli(FLAGS)}", file=sys.stderr)
         return EXIT_USAGE
     except ParseError as e:
-        print(f"{e}", file=sys.stderr)
+        print(e.for_cli(FLAGS), file=sys.stderr)
         return EXIT_INPUT
     except ConversionError as e:
-        print(f"mocap2usd {args.command}: error: {e}", file=sys.stderr)
+        print(f"mocap2usd {args.command}: error: {e.for_cli(FLAGS)}", file=sys.stderr)
         return EXIT_INPUT
     except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
         name = e.filename if getattr(e, "filename", None) else str(e)
@@ -350,6 +358,6 @@ def main(argv=None) -> int:
         from pxr import Tf
         if not isinstance(e, Tf.ErrorException):
             raise
-        from .files import usd_error_text
+        from .stage import usd_error_text
         print(f"mocap2usd {args.command}: error: USD: {usd_error_text(e)}", file=sys.stderr)
         return EXIT_INPUT

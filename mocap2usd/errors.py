@@ -1,11 +1,49 @@
-"""Errors and warnings shared by every stage."""
+"""Errors and located warnings shared by every stage.
+
+Messages from the library name **parameters** (``keys``, ``speed``, ``mode='bake'``); the
+command line shows the same messages with **flags** (``--key``, ``--speed``,
+``--mode bake``). A message marks each such name as ``<<name>>`` or ``<<name=value>>``;
+``str(error)`` renders the Python form and :meth:`MessageError.for_cli` the flag form.
+"""
 
 from __future__ import annotations
 
 import os
+import re
+
+__all__ = ["ParseError", "ConversionError", "UsageError", "located_warning", "render"]
+
+_NAME = re.compile(r"<<(\w+)(?:=([^<>]*))?>>")
 
 
-class ParseError(ValueError):
+def render(message: str, flags: dict | None = None) -> str:
+    """``message`` with its ``<<name>>`` marks as Python names (``flags`` None) or as flags
+    (``flags`` maps a parameter to its flag; by default ``--`` + the name with dashes)."""
+    def sub(m):
+        name, value = m.group(1), m.group(2)
+        if flags is None:
+            if value is None:
+                return name
+            return f"{name}={value}" if value in ("True", "False") else f"{name}='{value}'"
+        if value is not None and f"{name}={value}" in flags:
+            return flags[f"{name}={value}"]
+        flag = flags.get(name, "--" + name.replace("_", "-"))
+        return flag if value in (None, "True") else f"{flag} {value}"
+    return _NAME.sub(sub, message)
+
+
+class MessageError(ValueError):
+    """Base of our errors: keeps the marked message for :meth:`for_cli`."""
+
+    def __init__(self, message):
+        self.template = str(message)
+        super().__init__(render(self.template))
+
+    def for_cli(self, flags: dict | None = None) -> str:
+        return render(self.template, flags or {})
+
+
+class ParseError(MessageError):
     """Bad input, located like a compiler error: ``path:line: message``.
 
     ``path`` is the file, ``line`` its 1-based line number (``None`` when the problem is
@@ -15,13 +53,13 @@ class ParseError(ValueError):
     def __init__(self, path, line, message, token=None):
         self.path = os.fspath(path) if path is not None else "<input>"
         self.line = line
-        self.message = message
+        self.message = render(message)
         self.token = token
         where = self.path if line is None else f"{self.path}:{line}"
         super().__init__(f"{where}: {message}")
 
 
-class ConversionError(ValueError):
+class ConversionError(MessageError):
     """A request that cannot be carried out (invalid result, unusable input layer...)."""
 
 
@@ -32,11 +70,8 @@ class UsageError(ConversionError):
     """
 
 
-def decode_text(data: bytes) -> str:
-    """Decode file bytes: UTF-8 (BOM stripped) if valid, else Latin-1, which never fails."""
-    if data.startswith(b"\xef\xbb\xbf"):
-        data = data[3:]
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError:
-        return data.decode("latin-1")
+def located_warning(path, line, message: str) -> str:
+    """A compiler-style warning line: ``path:line: warning: message`` (no line: ``path:``)."""
+    path = os.fspath(path)
+    where = path if line is None else f"{path}:{line}"
+    return f"{where}: warning: {message}"

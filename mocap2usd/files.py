@@ -9,10 +9,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from .errors import ConversionError, UsageError
+from .errors import UsageError
+from .options import FORMATS
 
-#: Output formats by extension: the Sdf file format used to write the layer.
-FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdz"}
+__all__ = ["sha256", "output_format", "check_target", "atomic_output", "scratch_dir"]
 
 
 def sha256(path) -> str:
@@ -24,10 +24,11 @@ def sha256(path) -> str:
 
 
 def output_format(out) -> str:
+    """The Sdf format for ``out`` by its extension (UsageError for an unknown one)."""
     ext = Path(out).suffix.lower()
     if ext not in FORMATS:
         raise UsageError(f"{out}: unknown output extension '{ext or '(none)'}'; "
-                              f"use one of {', '.join(FORMATS)}")
+                         f"use one of {', '.join(FORMATS)}")
     return FORMATS[ext]
 
 
@@ -39,7 +40,7 @@ def check_target(out, sources=(), force=False) -> Path:
         if src is not None and Path(src).exists() and Path(src).resolve() == target:
             raise UsageError(f"{out}: refusing to write over the source file {src}")
     if out.exists() and not force:
-        raise UsageError(f"{out}: already exists (use --force to overwrite)")
+        raise UsageError(f"{out}: already exists (use <<force=True>> to overwrite)")
     if out.exists() and out.is_dir():
         raise UsageError(f"{out}: is a directory")
     if not out.parent.exists():
@@ -80,53 +81,3 @@ def scratch_dir(near):
         yield Path(d)
     finally:
         shutil.rmtree(d, ignore_errors=True)
-
-
-def usd_error_text(exc) -> str:
-    """The useful part of a ``Tf.ErrorException``: USD's own messages, without C++ paths."""
-    import re
-    found = re.findall(r": '([^']*)'\s*$", str(exc), flags=re.M)
-    return "; ".join(found) if found else str(exc).strip()
-
-
-def open_stage(path, complete: bool = True):
-    """Open a USD file as a stage: FileNotFoundError if it is missing, ConversionError if
-    USD cannot read it (USD raises Tf.ErrorException; callers get one clear message) or,
-    with ``complete``, if a sublayer in its stack cannot be found."""
-    from pxr import Tf, Usd
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Tf.ErrorException as e:
-        raise ConversionError(f"{path}: cannot be opened as USD: {usd_error_text(e)}") \
-            from None
-    if stage is None:
-        raise ConversionError(f"{path}: cannot be opened as USD")
-    if complete:
-        lost = [e["layer"] for e in layer_stack(stage) if e.get("missing")]
-        if lost:
-            raise ConversionError(f"{path}: its sublayer {lost[0]} cannot be found (was it "
-                                  f"moved without the layers it sits on?)")
-    return stage
-
-
-def layer_stack(stage) -> list:
-    """Root layer first, each sublayer with its layer offset, strongest to weakest; a
-    sublayer that cannot be found is listed with ``missing: True``."""
-    from pxr import Sdf
-    out = []
-
-    def walk(layer, depth, offset):
-        out.append({"layer": layer.realPath or layer.identifier, "depth": depth,
-                    "offset": None if offset is None or offset.IsIdentity()
-                    else {"offset": offset.offset, "scale": offset.scale}})
-        for i, sub in enumerate(layer.subLayerPaths):
-            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
-            if child is not None:
-                walk(child, depth + 1, layer.subLayerOffsets[i])
-            else:
-                out.append({"layer": sub, "depth": depth + 1, "missing": True})
-    walk(stage.GetRootLayer(), 0, None)
-    return out

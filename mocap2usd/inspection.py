@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
-from .files import layer_stack, open_stage
-from .usdskel import animated_attributes, find_take
+from .stage import animated_attributes, find_take, layer_stack, open_stage
+
+__all__ = ["inspect_take", "format_report", "sample_source", "joint_tree"]
 
 
 def _plain(value):

@@ -1,6 +1,7 @@
-"""Forward kinematics in the Acclaim convention (numpy, vectorised over frames, float64).
+"""Forward kinematics in the Acclaim convention, and every joint array a take needs.
 
-Column vectors. For bone ``b`` with parent ``p``:
+Column vectors, ASF units, ASF world frame, radians, quaternions (x, y, z, w)
+(:mod:`mocap2usd.conventions`). For bone ``b`` with parent ``p``:
 
 * ``C_b``: rotation of the bone's ``axis`` angles (letters give the order, fixed axes);
 * ``M_b``: rotation of the bone's AMC values, its rotation dofs applied in order;
@@ -10,13 +11,15 @@ Column vectors. For bone ``b`` with parent ``p``:
   has no translation dofs), ``end_b = start_b + (length_b + l) · G_b · direction_b``;
 * the bone's own axis frame in the world is ``W_b = G_b · C_b``.
 
-The joint frames of the USD take are the ``W_b``, so the computation runs on them directly:
+The joint frames of a take are the ``W_b``, so the computation runs on them directly:
 ``W_b = W_p · L_b`` with the local rotation ``L_b = C_p⁻¹ · C_b · M_b`` (root:
-``L_r = C_r · M_r``), and the bone vector is ``W_b · (C_b⁻¹ · direction_b)``. This is the
-same composition UsdSkel performs, and it avoids 3×3 products per frame.
+``L_r = C_r · M_r``), and the bone vector is ``W_b · (C_b⁻¹ · direction_b)``: the same
+composition UsdSkel performs. Non-root translation dofs (rare) move the bone's start by
+``G_p · C_b · (tx, ty, tz)``.
 
-Non-root translation dofs (rare) move the bone's start by ``G_p · C_b · (tx, ty, tz)``.
-Everything is in ASF units and the ASF world frame; quaternions are (x, y, z, w).
+Public results are batch-first (:class:`Pose`, :class:`JointArrays`). The hot loop runs on
+private component-first arrays, ``(4, F)`` per bone, so each component is contiguous over
+frames; they never leave this module.
 """
 
 from __future__ import annotations
@@ -25,10 +28,79 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .joints import JointLayout
 from .model import Motion, Skeleton
-from .rotations import (axis_compose_cf, euler_matrix, matrix_to_quat, quat_conjugate,
-                        quat_multiply, quat_multiply_cf, quat_rotate_cf, quat_to_matrix)
+from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate,
+                        quat_multiply, quat_to_matrix)
 
+__all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
+           "rest_local_quats", "local_directions", "root_translation"]
+
+
+# --- component-first quaternion arithmetic (private: the FK hot loop) -----------------------
+
+def _multiply_cf(a, b):
+    """Hamilton product of component-first quaternions: a, b shaped (4, ...)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    out = np.empty((4,) + np.broadcast_shapes(np.shape(ax), np.shape(bx)))
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def _axis_compose_cf(axes: str, sin_half, cos_half) -> np.ndarray:
+    """Component-first quaternion of rotations about ``axes`` applied in order (fixed axes):
+    ``R_last ⋯ R_first``, from the sines and cosines of the half angles, shaped (n, F).
+
+    Cheaper than general products: each factor has one imaginary component.
+    """
+    out = np.zeros((4,) + np.shape(sin_half[0]))
+    i = AXIS_INDEX[axes[0]]
+    out[i] = sin_half[0]
+    out[3] = cos_half[0]
+    for k in range(1, len(axes)):
+        # (s e_a, c) * (v, w) = (c v + s w e_a + s e_a x v, c w - s v_a)
+        a = AXIS_INDEX[axes[k]]
+        s, c = sin_half[k], cos_half[k]
+        b, d = (a + 1) % 3, (a + 2) % 3           # e_a x e_b = e_d, e_a x e_d = -e_b
+        va, vb, vd, w = out[a].copy(), out[b].copy(), out[d].copy(), out[3].copy()
+        out[a] = c * va + s * w
+        out[b] = c * vb - s * vd
+        out[d] = c * vd + s * vb
+        out[3] = c * w - s * va
+    return out
+
+
+def _rotate_cf(q, v):
+    """Rotate component-first vectors v (3, ...) by quaternions q (4, ...)."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out = np.empty((3,) + np.broadcast_shapes(np.shape(x), np.shape(vx)))
+    out[0] = vx + w * tx + (y * tz - z * ty)
+    out[1] = vy + w * ty + (z * tx - x * tz)
+    out[2] = vz + w * tz + (x * ty - y * tx)
+    return out
+
+
+def _sign_continuous_cf(q) -> np.ndarray:
+    """Flip signs over time (last axis) of (..., 4, F) quaternions: no negative dot between
+    consecutive samples; the first sample keeps its sign."""
+    q = np.asarray(q)
+    if q.shape[-1] < 2:
+        return q.copy()
+    dots = np.einsum("...ct,...ct->...t", q[..., 1:], q[..., :-1])
+    sign = np.ones(q.shape[:-2] + (q.shape[-1],), dtype=q.dtype)
+    sign[..., 1:] = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=-1)
+    return q * sign[..., None, :]
+
+
+# --- per-skeleton quantities -------------------------------------------------------------
 
 def axis_matrices(skeleton: Skeleton) -> np.ndarray:
     """(B, 3, 3) ``C_b`` for every bone (the root's from its orientation); read-only.
@@ -45,10 +117,57 @@ def axis_matrices(skeleton: Skeleton) -> np.ndarray:
     return cached[1]
 
 
+def rest_local_quats(skeleton: Skeleton) -> np.ndarray:
+    """(B, 4) local rotations of the zero pose (``M_b = I``): ``C_p⁻¹ · C_b``."""
+    cq = matrix_to_quat(axis_matrices(skeleton))
+    parents = skeleton.parents
+    inv_parent = np.where(parents[:, None] >= 0, quat_conjugate(cq[np.maximum(parents, 0)]),
+                          np.array([0.0, 0.0, 0.0, 1.0]))
+    return quat_multiply(inv_parent, cq)
+
+
+def local_directions(skeleton: Skeleton) -> np.ndarray:
+    """(B, 3) bone directions in the bone's own axis frame: ``C_b⁻¹ · direction_b``."""
+    c = axis_matrices(skeleton)
+    return np.einsum("bji,bj->bi", c, skeleton.directions)
+
+
+# --- per-take quantities -----------------------------------------------------------------
+
 def _bone_dof(motion: Motion, b: int, dof: str):
     """(F,) values of a dof, or None when the bone does not carry it."""
     c = motion.column(b, dof)
     return None if c is None else motion.values[:, c]
+
+
+def root_translation(motion: Motion) -> np.ndarray:
+    """(F, 3) root position: AMC tx/ty/tz where present, the ASF position otherwise."""
+    pos = np.broadcast_to(motion.skeleton.root_position, (len(motion), 3)).copy()
+    for i, dof in enumerate(("tx", "ty", "tz")):
+        v = _bone_dof(motion, 0, dof)
+        if v is not None:
+            pos[:, i] = v
+    return pos
+
+
+def _bone_lengths(motion: Motion) -> list:
+    """Per bone, its length: a float, or (F,) when the bone has an ``l`` dof."""
+    out = []
+    for b, length in enumerate(motion.skeleton.lengths):
+        stretch = _bone_dof(motion, b, "l")
+        out.append(float(length) if stretch is None else length + stretch)
+    return out
+
+
+def _bone_offsets_cf(motion: Motion) -> list:
+    """Per bone, (3, F) tx/ty/tz dof values in the bone's axis frame, or None (root: None)."""
+    out = [None]
+    zeros = np.zeros(len(motion))
+    for b in range(1, len(motion.skeleton)):
+        cols = [_bone_dof(motion, b, d) for d in ("tx", "ty", "tz")]
+        out.append(None if all(c is None for c in cols) else
+                   np.stack([zeros if c is None else c for c in cols]))
+    return out
 
 
 def _motion_quats_cf(motion: Motion) -> np.ndarray:
@@ -63,72 +182,53 @@ def _motion_quats_cf(motion: Motion) -> np.ndarray:
         dofs = motion.compose[b]
         if dofs:
             cols = [column[(b, d)] for d in dofs]
-            q[b] = axis_compose_cf("".join(d[1] for d in dofs), sin[cols], cos[cols])
+            q[b] = _axis_compose_cf("".join(d[1] for d in dofs), sin[cols], cos[cols])
     return q
 
 
-def _local_quats_cf(motion: Motion) -> np.ndarray:
-    """(B, 4, F) joint-local rotations, component-first."""
-    pre = rest_local_quats(motion.skeleton)                       # (B, 4): C_p⁻¹ · C_b
-    return quat_multiply_cf(pre.T[:, :, None], np.moveaxis(_motion_quats_cf(motion), 1, 0)
-                 ).transpose(1, 0, 2)
-
-
-def rest_local_quats(skeleton: Skeleton) -> np.ndarray:
-    """(B, 4) local rotations of the zero pose (``M_b = I``)."""
-    cq = matrix_to_quat(axis_matrices(skeleton))
-    parents = skeleton.parents
-    inv_parent = np.where(parents[:, None] >= 0, quat_conjugate(cq[np.maximum(parents, 0)]),
-                          np.array([0.0, 0.0, 0.0, 1.0]))
-    return quat_multiply(inv_parent, cq)
-
-
-def local_directions(skeleton: Skeleton) -> np.ndarray:
-    """(B, 3) bone directions in the bone's own axis frame: ``C_b⁻¹ · direction_b``."""
-    c = axis_matrices(skeleton)
-    return np.einsum("bji,bj->bi", c, skeleton.directions)
-
-
-def root_translation(motion: Motion) -> np.ndarray:
-    """(F, 3) root position: AMC tx/ty/tz where present, the ASF position otherwise."""
-    pos = np.broadcast_to(motion.skeleton.root_position, (len(motion), 3)).copy()
-    for i, dof in enumerate(("tx", "ty", "tz")):
-        v = _bone_dof(motion, 0, dof)
-        if v is not None:
-            pos[:, i] = v
-    return pos
-
-
-def bone_lengths(motion: Motion) -> list:
-    """Per bone, its length: a float, or (F,) when the bone has an ``l`` dof."""
-    out = []
-    for b, length in enumerate(motion.skeleton.lengths):
-        stretch = _bone_dof(motion, b, "l")
-        out.append(float(length) if stretch is None else length + stretch)
-    return out
-
-
-def bone_offsets(motion: Motion) -> list:
-    """Per bone, (F, 3) tx/ty/tz dof values in the bone's axis frame, or None (root: None)."""
-    out = [None]
-    for b in range(1, len(motion.skeleton)):
-        cols = [_bone_dof(motion, b, d) for d in ("tx", "ty", "tz")]
-        if all(c is None for c in cols):
-            out.append(None)
+def _fk_cf(motion: Motion) -> dict:
+    """FK over every frame, component-first: ``local``/``world`` (B, 4, F) joint-frame
+    quaternions, ``starts``/``ends`` (B, 3, F)."""
+    skel = motion.skeleton
+    nf, nb = len(motion), len(skel)
+    pre = rest_local_quats(skel)                                   # (B, 4): C_p⁻¹ · C_b
+    local = _multiply_cf(pre.T[:, :, None], np.moveaxis(_motion_quats_cf(motion), 1, 0)
+                         ).transpose(1, 0, 2)
+    dirs = local_directions(skel)
+    lengths = _bone_lengths(motion)
+    offsets = _bone_offsets_cf(motion)
+    world = np.empty((nb, 4, nf))
+    starts = np.empty((nb, 3, nf))
+    ends = np.empty((nb, 3, nf))
+    for b, bone in enumerate(skel.bones):
+        p = bone.parent
+        if p < 0:
+            world[b] = local[b]
+            starts[b] = root_translation(motion).T
         else:
-            out.append(np.stack([np.zeros(len(motion)) if c is None else c for c in cols], -1))
-    return out
+            world[b] = _multiply_cf(world[p], local[b])
+            starts[b] = ends[p]
+            if offsets[b] is not None:
+                # G_p · C_b = W_p · (C_p⁻¹ · C_b)
+                starts[b] += _rotate_cf(_multiply_cf(world[p], pre[b][:, None]), offsets[b])
+        length = lengths[b]
+        if np.ndim(length) == 0 and length == 0.0:
+            ends[b] = starts[b]
+        else:
+            vec = _rotate_cf(world[b], np.broadcast_to(dirs[b][:, None], (3, nf)))
+            ends[b] = starts[b] + np.reshape(length, (1, -1)) * vec
+    return {"local": local, "world": world, "starts": starts, "ends": ends}
 
 
 @dataclass
 class Pose:
-    """FK result for F frames and B bones (ASF units, ASF world frame).
+    """FK result for F frames and B bones (ASF units, ASF world frame), batch-first.
 
     ``starts``/``ends``: (F, B, 3). ``joint_world``: (F, B, 4) quaternions (x, y, z, w) of
     the bone axis frames ``W_b = G_b · C_b``. ``axes`` gives them as (F, B, 3, 3) matrices
     (columns are the frame's x, y, z), ``world`` the ``G_b``. ``local`` is the (F, B, 4)
-    joint-local rotations the frames were composed from. The arrays are views of
-    component-first storage, so they are not C-contiguous.
+    joint-local rotations the frames were composed from. The arrays are batch-first views
+    of the component-first storage FK ran on (not C-contiguous).
     """
 
     starts: np.ndarray
@@ -148,34 +248,105 @@ class Pose:
 
 def forward_kinematics(motion: Motion) -> Pose:
     """Run FK over every frame of ``motion`` (its skeleton is ``motion.skeleton``)."""
-    skel = motion.skeleton
-    nf, nb = len(motion), len(skel)
-    local = _local_quats_cf(motion)                      # (B, 4, F)
-    dirs = local_directions(skel)
-    lengths = bone_lengths(motion)
-    offsets = bone_offsets(motion)
-    pre = rest_local_quats(skel)
-    world = np.empty((nb, 4, nf))
-    starts = np.empty((nb, 3, nf))
-    ends = np.empty((nb, 3, nf))
-    for b, bone in enumerate(skel.bones):
-        p = bone.parent
+    cf = _fk_cf(motion)
+    batch = {k: np.moveaxis(v, -1, 0) for k, v in cf.items()}     # views, no copies
+    return Pose(starts=batch["starts"], ends=batch["ends"], joint_world=batch["world"],
+                local=batch["local"], skeleton=motion.skeleton)
+
+
+@dataclass
+class JointArrays:
+    """Every per-joint array of a take, in output units (``scale`` × ASF units).
+
+    ``rotations``: (F, J, 4) float32 (x, y, z, w) joint-local, unit and sign-continuous per
+    joint; ``translations``: (F, J, 3) float32 joint-local; ``bounds``: (F, 2, 3) float64
+    min/max over every bone start and end (no padding); ``rest``: (J, 4, 4) joint-local and
+    ``bind``: (J, 4, 4) skeleton-space transforms of the zero pose, **column-vector**
+    (translation in column 3; transpose for Gf).
+    """
+
+    rotations: np.ndarray
+    translations: np.ndarray
+    bounds: np.ndarray
+    rest: np.ndarray
+    bind: np.ndarray
+
+    @property
+    def rest_height(self) -> float:
+        """Vertical (Y) extent of the bind pose, in output units."""
+        return float(np.ptp(self.bind[:, 1, 3]))
+
+
+def _joint_translations(motion: Motion, layout: JointLayout) -> np.ndarray:
+    """(F, J, 3) joint-local translations in ASF units."""
+    skeleton = motion.skeleton
+    nf = len(motion)
+    dirs = local_directions(skeleton)
+    lengths = _bone_lengths(motion)
+    offsets = _bone_offsets_cf(motion)
+    pre = rest_local_quats(skeleton)
+    out = np.zeros((nf, len(layout), 3))
+    for j in range(len(layout)):
+        b = int(layout.bone[j])
+        if layout.tip[j]:
+            out[:, j] = np.reshape(lengths[b], (-1, 1)) * dirs[b]
+            continue
+        p = skeleton.bones[b].parent
         if p < 0:
-            world[b] = local[b]
-            starts[b] = root_translation(motion).T
-        else:
-            world[b] = quat_multiply_cf(world[p], local[b])
-            starts[b] = ends[p]
-            if offsets[b] is not None:
-                # G_p · C_b = W_p · (C_p⁻¹ · C_b)
-                frame = quat_multiply_cf(world[p], pre[b][:, None])
-                starts[b] += quat_rotate_cf(frame, offsets[b].T)
-        length = lengths[b]
-        if np.ndim(length) == 0 and length == 0.0:
-            ends[b] = starts[b]
-        else:
-            vec = quat_rotate_cf(world[b], np.broadcast_to(dirs[b][:, None], (3, nf)))
-            ends[b] = starts[b] + np.reshape(length, (1, -1)) * vec
-    return Pose(starts=starts.transpose(2, 0, 1), ends=ends.transpose(2, 0, 1),
-                joint_world=world.transpose(2, 0, 1), local=local.transpose(2, 0, 1),
-                skeleton=skel)
+            out[:, j] = root_translation(motion)
+            continue
+        out[:, j] = np.reshape(lengths[p], (-1, 1)) * dirs[p]
+        if offsets[b] is not None:
+            out[:, j] += _rotate_cf(np.broadcast_to(pre[b][:, None], (4, nf)), offsets[b]).T
+    return out
+
+
+def _homogeneous(rot_xyzw, trans) -> np.ndarray:
+    """(N, 4, 4) column-vector transforms from rotations and translations."""
+    m = np.zeros(rot_xyzw.shape[:-1] + (4, 4))
+    m[..., :3, :3] = quat_to_matrix(rot_xyzw)
+    m[..., :3, 3] = trans
+    m[..., 3, 3] = 1.0
+    return m
+
+
+def _compose(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """Skeleton-space transforms from joint-local ones (column-vector, parents first)."""
+    world = np.empty_like(local)
+    for j, p in enumerate(parents):
+        world[j] = local[j] if p < 0 else world[p] @ local[j]
+    return world
+
+
+def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
+                 chunk: int = 20000) -> JointArrays:
+    """Joint arrays of a whole take (see :class:`JointArrays`); FK runs in chunks of
+    ``chunk`` frames to bound memory. ``scale`` converts ASF units to output units."""
+    skel = motion.skeleton
+    nf, nj = len(motion), len(layout)
+    bone_joint = ~layout.tip
+    bones = layout.bone[bone_joint]
+    rot_cf = np.zeros((nj, 4, nf))                 # component-first: contiguous over time
+    rot_cf[:, 3] = 1.0
+    translations = np.empty((nf, nj, 3), dtype=np.float32)
+    bounds = np.empty((nf, 2, 3))
+    for a in range(0, nf, chunk):
+        b = min(a + chunk, nf)
+        part = motion.slice(a, b)
+        fk = _fk_cf(part)
+        rot_cf[bone_joint, :, a:b] = fk["local"][bones]
+        translations[a:b] = _joint_translations(part, layout) * scale
+        starts, ends = fk["starts"], fk["ends"]
+        bounds[a:b, 0] = (np.minimum(starts.min(axis=0), ends.min(axis=0)) * scale).T
+        bounds[a:b, 1] = (np.maximum(starts.max(axis=0), ends.max(axis=0)) * scale).T
+    rotations = np.ascontiguousarray(
+        _sign_continuous_cf(rot_cf).transpose(2, 0, 1), dtype=np.float32)
+
+    # the rest pose: M = I, the root at the ASF position
+    rest_rot = np.zeros((nj, 4))
+    rest_rot[..., 3] = 1.0
+    rest_rot[bone_joint] = rest_local_quats(skel)[bones]
+    rest_trans = _joint_translations(motion.zero_pose(), layout)[0] * scale
+    rest = _homogeneous(rest_rot, rest_trans)
+    return JointArrays(rotations=rotations, translations=translations, bounds=bounds,
+                       rest=rest, bind=_compose(rest, layout.parents))

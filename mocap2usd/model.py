@@ -1,11 +1,8 @@
 """The data model the readers produce and the later stages consume.
 
-Conventions (the same everywhere in mocap2usd):
-
-* lengths in raw ASF length units (``Skeleton.meters_per_unit`` converts them);
-* angles in **radians**, whatever the files used;
-* the ASF world frame (Y up for CMU/Vicon data), column vectors;
-* bones in parent-first order, bone 0 is always the root, ``parent == -1`` only for it.
+Conventions: :mod:`mocap2usd.conventions` (ASF units, radians, column vectors, the ASF
+world frame). Bones are in parent-first order, bone 0 is always the root, ``parent == -1``
+only for it.
 """
 
 from __future__ import annotations
@@ -13,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+__all__ = ["Bone", "Skeleton", "Motion", "DOF_NAMES", "ROTATION_DOFS", "LENGTH_WORDS"]
 
 #: Degrees of freedom an ASF ``dof`` line (or the root ``order``) may name.
 DOF_NAMES = ("tx", "ty", "tz", "rx", "ry", "rz", "l")

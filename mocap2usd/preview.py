@@ -15,10 +15,12 @@ import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
 from .errors import UsageError
-from .files import atomic_output, check_target, open_stage
-from .usdskel import find_take
+from .files import atomic_output, check_target
+from .options import VIEWS
+from .stage import find_take, open_stage
 
-VIEWS = ("front", "side", "top", "persp")
+__all__ = ["preview", "PreviewResult", "evaluate", "VIEWS"]
+
 COLOURS = {"figure": "#1f5fbf", "compare": "#e8491d", "trail": "#2a9d3a", "grid": "#c8c8c8"}
 PANEL = 320
 GIF_SIZE = 480
@@ -117,7 +119,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
     except ImportError:
         raise UsageError("preview needs matplotlib: pip install 'mocap2usd[preview]'") from None
     if view not in VIEWS:
-        raise UsageError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
+        raise UsageError(f"<<view>> must be one of {', '.join(VIEWS)}, not {view!r}")
     out = Path(out)
     kind = out.suffix.lower().lstrip(".")
     if kind not in ("png", "gif"):
@@ -129,24 +131,24 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
     if range is not None:
         a, b = (float(v) for v in range)
         if not (start <= a <= b <= end):
-            raise UsageError(f"--range {a:g}:{b:g} is outside the take ({start:g}-{end:g})")
+            raise UsageError(f"<<range>> {a:g}:{b:g} is outside the take ({start:g}-{end:g})")
         start, end = a, b
     if step < 1:
-        raise UsageError(f"--step must be at least 1, not {step}")
+        raise UsageError(f"<<step>> must be at least 1, not {step}")
     if kind == "gif":
         if frames is not None or every is not None:
-            raise UsageError("--frames and --every pick contact-sheet frames; a GIF plays "
-                             "--range (with --step)")
+            raise UsageError("<<frames>> and <<every>> pick contact-sheet frames; a GIF plays "
+                             "<<range>> (with <<step>>)")
         times = list(np.arange(start, end + 0.5, step))
     elif frames is not None:
         times = [float(f) for f in frames]
         bad = [t for t in times if not stage.GetStartTimeCode() <= t <= stage.GetEndTimeCode()]
         if bad:
-            raise UsageError(f"--frames {bad[0]:g} is outside the take "
+            raise UsageError(f"<<frames>> {bad[0]:g} is outside the take "
                              f"({stage.GetStartTimeCode():g}-{stage.GetEndTimeCode():g})")
     elif every is not None:
         if every < 1:
-            raise UsageError(f"--every must be at least 1, not {every}")
+            raise UsageError(f"<<every>> must be at least 1, not {every}")
         times = list(np.arange(start, end + 0.5, every))
     else:
         times = list(np.unique(np.round(np.linspace(start, end, 8))))
@@ -251,7 +253,7 @@ def _joint_index(take: _Take, name: str) -> int:
     for i, (n, p) in enumerate(zip(take.names, take.paths)):
         if name in (n, p, p.rsplit("/", 1)[-1]):
             return i
-    raise UsageError(f"--trail {name}: no such joint (joints: {', '.join(take.names[:8])}...)")
+    raise UsageError(f"<<trail>> {name}: no such joint (joints: {', '.join(take.names[:8])}...)")
 
 
 def _grid(lo, hi, ground, spacing) -> np.ndarray:

@@ -23,14 +23,18 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
-from . import __version__
+from ._version import __version__
+from .author import write_stage_metadata
 from .errors import ConversionError, UsageError
-from .files import atomic_output, check_target, open_stage, output_format, sha256
+from .files import check_target, output_format, sha256
 from .rotations import sign_continuous
-from .timewarp import CURVES, TimeMap, build_time_map
-from .usdskel import animated_attributes, find_take
+from .stage import animated_attributes, find_take, open_stage
+from .options import CURVES, MODES
+from .timewarp import TimeMap, build_time_map
+from .validate import validated_output
 
-MODES = ("bake", "clips", "offset")
+__all__ = ["retime", "RetimeResult", "MODES", "slerp", "resample", "read_samples"]
+
 
 
 @dataclass
@@ -155,16 +159,6 @@ def _stack_paths(stage: Usd.Stage) -> set:
     return paths
 
 
-def _metadata(layer: Sdf.Layer, src: Usd.Stage, root_name: str, start: float, end: float):
-    layer.defaultPrim = root_name
-    layer.timeCodesPerSecond = src.GetTimeCodesPerSecond()
-    layer.framesPerSecond = src.GetFramesPerSecond()
-    layer.startTimeCode = start
-    layer.endTimeCode = end
-    layer.pseudoRoot.SetInfo("upAxis", UsdGeom.GetStageUpAxis(src))
-    layer.pseudoRoot.SetInfo("metersPerUnit", UsdGeom.GetStageMetersPerUnit(src))
-
-
 def retime(source, out, keys=(), *, speed: float | None = None, offset: float | None = None,
            range=None, keep_ends: bool = True, curve: str = "linear", mode: str = "bake",
            force: bool = False) -> RetimeResult:
@@ -179,13 +173,13 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
     t0 = time.perf_counter()
     timings = {}
     if mode not in MODES:
-        raise UsageError(f"mode must be one of {', '.join(MODES)}, not {mode!r}")
+        raise UsageError(f"<<mode>> must be one of {', '.join(MODES)}, not {mode!r}")
     if curve not in CURVES:
-        raise UsageError(f"curve must be one of {', '.join(CURVES)}, not {curve!r}")
+        raise UsageError(f"<<curve>> must be one of {', '.join(CURVES)}, not {curve!r}")
     if mode == "clips" and curve == "smooth":
-        raise UsageError("--mode clips expresses only piecewise-linear time maps (value clips "
-                         "interpolate linearly between their times); use --mode bake for "
-                         "--curve smooth")
+        raise UsageError("<<mode=clips>> expresses only piecewise-linear time maps (value "
+                         "clips interpolate linearly between their times); use <<mode=bake>> "
+                         "for <<curve=smooth>>")
     source = Path(source)
     if output_format(out) == "usdz":
         raise UsageError(f"{out}: a retime layer refers to its source by a relative path, "
@@ -194,7 +188,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
     src = open_stage(source)
     if out.resolve() == source.resolve() or out.resolve() in _stack_paths(src):
         raise UsageError(f"{out}: refusing to write over the source or a layer of its stack "
-                         f"(even with --force)")
+                         f"(even with <<force=True>>)")
     check_target(out, sources=[source], force=force)
 
     t = time.perf_counter()
@@ -218,9 +212,9 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
 
     if mode == "offset":
         if range is not None or not tmap.is_uniform:
-            raise UsageError("--mode offset writes a sublayer LayerOffset, which can only "
-                             "speed up, slow down or shift a whole take; use --mode bake or "
-                             "clips for keys or --range")
+            raise UsageError("<<mode=offset>> writes a sublayer LayerOffset, which can only "
+                             "speed up, slow down or shift a whole take; use <<mode=bake>> or "
+                             "<<mode=clips>> for <<keys>> or <<range>>")
     if mode == "clips":
         root_layer = src.GetRootLayer()
         for a in sampled:
@@ -229,7 +223,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
             if not specs or specs[0].layer != root_layer:
                 raise UsageError(f"{a.GetPath()}: its samples do not live in {source.name} "
                                  f"itself (value clips read only the clip file's own "
-                                 f"samples); use --mode bake")
+                                 f"samples); use <<mode=bake>>")
 
     record = {"source": _relative_asset(source, out.parent), "source_sha256": sha256(source),
               "keys": Vt.Vec2dArray([tuple(map(float, k)) for k in keys]),
@@ -249,13 +243,17 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
 
     rel = record["source"]
     out_frames = np.arange(start, end + 1, dtype=np.float64)
-    with atomic_output(out) as tmp:
+    with validated_output(out, what="retimed take") as tmp:
         layer = Sdf.Layer.CreateNew(str(tmp), {"format": "usdc"}
                                     if output_format(out) == "usdc" else {})
         if layer is None:
             raise ConversionError(f"{out}: could not create a layer there")
         layer.subLayerPaths.append(rel)
-        _metadata(layer, src, root.GetName(), float(start), float(end))
+        write_stage_metadata(layer, default_prim=root.GetName(),
+                             fps=src.GetTimeCodesPerSecond(),
+                             frames_per_second=src.GetFramesPerSecond(), start=start, end=end,
+                             meters_per_unit=UsdGeom.GetStageMetersPerUnit(src),
+                             up_axis=UsdGeom.GetStageUpAxis(src))
         layer.customLayerData = {"mocap2usd": provenance}
         layer.documentation = f"Retimed by mocap2usd {__version__} ({mode}, {curve}) over {rel}"
         if mode == "bake":
@@ -280,11 +278,6 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
         del layer
-        from .validate import validate_file
-        errors = [f for f in validate_file(tmp) if f.is_error]
-        if errors:
-            raise ConversionError(f"{out}: the retimed take does not validate:\n" +
-                                  "\n".join(f"  {f}" for f in errors))
     return RetimeResult(output=str(out), source=str(source), mode=mode, curve=curve,
                         start=float(start), end=float(end), frames=len(out_frames),
                         knots=list(zip(tmap.dst.tolist(), tmap.src.tolist())),

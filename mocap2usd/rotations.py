@@ -1,24 +1,24 @@
-"""Vectorised rotation helpers (numpy, batch-first).
+"""Vectorised rotation helpers (numpy, batch-first: leading axes are the batch).
 
-The ``_cf`` functions take component-first arrays, shaped (4, ...) or (3, ...), so that each
-component is contiguous over frames: several times faster on long takes.
-
-Conventions: column vectors (``v' = R @ v``); angles in radians; quaternions stored
-**(x, y, z, w)**, scalar last, like ``scipy.spatial.transform`` and the memory layout of
-``Vt.QuatfArray.FromNumpy`` (``Gf.Quatf`` and usda text put w first).
+Conventions (:mod:`mocap2usd.conventions`): column vectors (``v' = R @ v``); angles in
+radians; quaternions **(x, y, z, w)**, scalar last, like ``scipy.spatial.transform`` and
+the memory layout of ``Vt.QuatfArray.FromNumpy`` (``Gf.Quatf`` and usda text put w first).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-_AXIS = {"x": 0, "y": 1, "z": 2}
+__all__ = ["axis_matrix", "euler_matrix", "axis_quat", "quat_multiply", "quat_conjugate",
+           "quat_rotate", "quat_to_matrix", "matrix_to_quat", "normalize", "sign_continuous"]
+
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 
 
 def axis_matrix(axis: str, angle) -> np.ndarray:
     """Rotation by ``angle`` (shape S) about ``axis`` ('x', 'y' or 'z'): shape S + (3, 3)."""
     angle = np.asarray(angle, dtype=np.float64)
-    i = _AXIS[axis.lower()]
+    i = AXIS_INDEX[axis.lower()]
     j, k = (i + 1) % 3, (i + 2) % 3
     c, s = np.cos(angle), np.sin(angle)
     m = np.zeros(angle.shape + (3, 3))
@@ -46,7 +46,7 @@ def axis_quat(axis: str, angle) -> np.ndarray:
     """Quaternion (x, y, z, w) of a rotation by ``angle`` (shape S) about an axis: S + (4,)."""
     angle = np.asarray(angle, dtype=np.float64)
     q = np.zeros(angle.shape + (4,))
-    q[..., _AXIS[axis.lower()]] = np.sin(0.5 * angle)
+    q[..., AXIS_INDEX[axis.lower()]] = np.sin(0.5 * angle)
     q[..., 3] = np.cos(0.5 * angle)
     return q
 
@@ -65,53 +65,13 @@ def quat_multiply(a, b) -> np.ndarray:
     ], axis=-1)
 
 
-def quat_multiply_cf(a, b):
-    """Hamilton product of component-first quaternions: a, b shaped (4, ...)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    out = np.empty((4,) + np.broadcast_shapes(np.shape(ax), np.shape(bx)))
-    out[0] = aw * bx + ax * bw + ay * bz - az * by
-    out[1] = aw * by - ax * bz + ay * bw + az * bx
-    out[2] = aw * bz + ax * by - ay * bx + az * bw
-    out[3] = aw * bw - ax * bx - ay * by - az * bz
-    return out
-
-
-def axis_compose_cf(axes: str, sin_half, cos_half) -> np.ndarray:
-    """Component-first quaternion of rotations about ``axes`` applied in order (fixed axes):
-    ``R_last ⋯ R_first``, from the sines and cosines of the half angles, shaped (n, F).
-
-    Cheaper than general products: each factor has one imaginary component.
-    """
-    out = np.zeros((4,) + np.shape(sin_half[0]))
-    i = _AXIS[axes[0]]
-    out[i] = sin_half[0]
-    out[3] = cos_half[0]
-    for k in range(1, len(axes)):
-        # (s e_a, c) * (v, w) = (c v + s w e_a + s e_a x v, c w - s v_a)
-        a = _AXIS[axes[k]]
-        s, c = sin_half[k], cos_half[k]
-        b, d = (a + 1) % 3, (a + 2) % 3           # e_a x e_b = e_d, e_a x e_d = -e_b
-        va, vb, vd, w = out[a].copy(), out[b].copy(), out[d].copy(), out[3].copy()
-        out[a] = c * va + s * w
-        out[b] = c * vb - s * vd
-        out[d] = c * vd + s * vb
-        out[3] = c * w - s * va
-    return out
-
-
-def quat_rotate_cf(q, v):
-    """Rotate component-first vectors v (3, ...) by quaternions q (4, ...)."""
-    x, y, z, w = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    out = np.empty((3,) + np.broadcast_shapes(np.shape(x), np.shape(vx)))
-    out[0] = vx + w * tx + (y * tz - z * ty)
-    out[1] = vy + w * ty + (z * tx - x * tz)
-    out[2] = vz + w * tz + (x * ty - y * tx)
-    return out
+def quat_rotate(q, v) -> np.ndarray:
+    """Rotate vectors v (..., 3) by unit quaternions q (..., 4), broadcasting."""
+    q = np.asarray(q, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    u, w = q[..., :3], q[..., 3:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
 
 
 def quat_conjugate(q) -> np.ndarray:
@@ -165,17 +125,6 @@ def matrix_to_quat(m) -> np.ndarray:
 def normalize(q) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def sign_continuous_cf(q) -> np.ndarray:
-    """:func:`sign_continuous` for component-first quaternions (..., 4, F), time last."""
-    q = np.asarray(q)
-    if q.shape[-1] < 2:
-        return q.copy()
-    dots = np.einsum("...ct,...ct->...t", q[..., 1:], q[..., :-1])
-    sign = np.ones(q.shape[:-2] + (q.shape[-1],), dtype=q.dtype)
-    sign[..., 1:] = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=-1)
-    return q * sign[..., None, :]
 
 
 def sign_continuous(q, axis: int = 0) -> np.ndarray:

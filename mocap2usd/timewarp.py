@@ -13,8 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import UsageError
+from .options import CURVES
 
-CURVES = ("linear", "smooth")
+__all__ = ["TimeMap", "build_time_map", "CURVES"]
+
 
 
 def _pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -58,7 +60,7 @@ class TimeMap:
         self.dst = np.asarray(self.dst, dtype=np.float64)
         self.src = np.asarray(self.src, dtype=np.float64)
         if self.curve not in CURVES:
-            raise UsageError(f"curve must be one of {', '.join(CURVES)}, not {self.curve!r}")
+            raise UsageError(f"<<curve>> must be one of {', '.join(CURVES)}, not {self.curve!r}")
         if len(self.dst) < 2:
             raise UsageError("a time map needs at least two knots")
         if np.any(np.diff(self.dst) <= 0) or np.any(np.diff(self.src) <= 0):
@@ -115,18 +117,18 @@ def build_time_map(first: float, last: float, keys=(), *, speed: float | None = 
     if trim is not None:
         a, b = (float(v) for v in trim)
         if not a < b:
-            raise UsageError(f"--range {a:g}:{b:g}: the start must be before the end")
+            raise UsageError(f"<<range>> {a:g}:{b:g}: the start must be before the end")
         if a < lo or b > hi:
-            raise UsageError(f"--range {a:g}:{b:g} is outside the take ({lo:g}-{hi:g})")
+            raise UsageError(f"<<range>> {a:g}:{b:g} is outside the take ({lo:g}-{hi:g})")
         lo, hi = a, b
     keys = [(float(s), float(d)) for s, d in keys]
     for s, d in keys:
         if not lo <= s <= hi:
-            raise UsageError(f"--key {s:g}:{d:g}: source frame {s:g} is outside the take "
+            raise UsageError(f"<<keys>> {s:g}:{d:g}: source frame {s:g} is outside the take "
                              f"({lo:g}-{hi:g})")
     for (s0, d0), (s1, d1) in zip(keys, keys[1:]):
         if not (s1 > s0 and d1 > d0):
-            raise UsageError(f"--key {s1:g}:{d1:g} after {s0:g}:{d0:g}: keys must increase "
+            raise UsageError(f"<<keys>> {s1:g}:{d1:g} after {s0:g}:{d0:g}: keys must increase "
                              f"strictly in both source and output frame")
     if not keys:
         knots = [(lo, lo), (hi, hi)]
@@ -138,9 +140,9 @@ def build_time_map(first: float, last: float, keys=(), *, speed: float | None = 
             knots.append((hi, hi))
         for (_, d0), (s1, d1) in zip(knots, knots[1:]):
             if not d1 > d0:
-                raise UsageError(f"--key {s1:g}:{d1:g} with the ends kept: output frames must "
-                                 f"increase (first frame {lo:g} and last frame {hi:g} stay "
-                                 f"pinned; use --no-keep-ends to let them move)")
+                raise UsageError(f"<<keys>> {s1:g}:{d1:g} with the ends kept: output frames "
+                                 f"must increase (first frame {lo:g} and last frame {hi:g} "
+                                 f"stay pinned; use <<keep_ends=False>> to let them move)")
     else:
         knots = list(keys)
         s0, d0 = knots[0]
@@ -153,10 +155,10 @@ def build_time_map(first: float, last: float, keys=(), *, speed: float | None = 
     dst = np.array([k[1] for k in knots])
     if speed is not None:
         if not (np.isfinite(speed) and speed > 0):
-            raise UsageError(f"--speed must be a positive number, not {speed!r}")
+            raise UsageError(f"<<speed>> must be a positive number, not {speed!r}")
         dst = dst[0] + (dst - dst[0]) / speed
     if offset is not None:
         if not np.isfinite(offset):
-            raise UsageError(f"--offset must be a finite number, not {offset!r}")
+            raise UsageError(f"<<offset>> must be a finite number, not {offset!r}")
         dst = dst + offset
     return TimeMap(dst=dst, src=src, curve=curve)

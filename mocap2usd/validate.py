@@ -7,10 +7,18 @@ quaternions, bind transforms that are not the rest pose composed, missing stage 
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
 from pxr import Sdf, Usd, UsdSkel, UsdValidation
+
+from .errors import ConversionError
+from .files import atomic_output
+from .stage import open_stage
+
+__all__ = ["Finding", "validate_file", "validate_stage", "validated_output", "register",
+           "KEYWORD"]
 
 KEYWORD = "mocap2usd"
 _SEVERITY = {UsdValidation.ValidationErrorType.Error: "error",
@@ -178,8 +186,8 @@ def check_binding(prim, _range=None):
     if not prim.HasAPI(UsdSkel.BindingAPI):
         out.append(_error("NoBindingAPI", prim, "SkelBindingAPI is not applied, so "
                                                 "skel:animationSource is ignored"))
-    targets = prim.GetRelationship("skel:animationSource").GetTargets() \
-        if prim.HasRelationship("skel:animationSource") else []
+    source = UsdSkel.Tokens.skelAnimationSource
+    targets = prim.GetRelationship(source).GetTargets() if prim.HasRelationship(source) else []
     if not targets:
         out.append(_error("NoAnimationSource", prim, "no skel:animationSource: the skeleton "
                                                      "only shows its rest pose",
@@ -276,10 +284,25 @@ def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
 
 def validate_file(path, ours_only: bool = False) -> list:
     """Open ``path`` as a stage and validate it (see :func:`validate_stage`)."""
-    from .errors import ConversionError
-    from .files import open_stage
     try:
         stage = open_stage(path)
     except ConversionError as e:
         return [Finding("error", f"{KEYWORD}:Open", "/", str(e))]
     return validate_stage(stage, ours_only=ours_only)
+
+
+@contextlib.contextmanager
+def validated_output(out, *, validate: bool = True, what: str = "take"):
+    """Yield a temporary path beside ``out``; once the block has written it, validate it
+    (unless ``validate`` is False) and only then rename it onto ``out``.
+
+    A failed validation raises ConversionError naming every error, and like any other
+    failure inside the block leaves nothing behind.
+    """
+    with atomic_output(out) as tmp:
+        yield tmp
+        if validate:
+            errors = [f for f in validate_file(tmp) if f.is_error]
+            if errors:
+                raise ConversionError(f"{out}: the written {what} does not validate:\n" +
+                                      "\n".join(f"  {f}" for f in errors))

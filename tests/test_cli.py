@@ -140,3 +140,40 @@ def test_files_usd_cannot_read_get_a_message_not_a_traceback(tmp_path, capsys, c
     text = err.out + err.err
     assert "cannot be opened as USD" in text and "Traceback" not in text
     assert not (tmp_path / "out.usda").exists() and not (tmp_path / "out.png").exists()
+
+
+def test_cli_messages_name_flags_where_the_library_names_parameters(tmp_path, capsys):
+    take = tmp_path / "walk.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "x.usda"
+    assert main(["retime", str(take), "-o", str(out), "--key", "150:160", "--key",
+                 "140:200"]) == 2
+    assert "--key 140:200 after 150:160" in capsys.readouterr().err
+    assert main(["retime", str(take), "-o", str(out), "--key", "150:160", "--curve",
+                 "smooth", "--mode", "clips"]) == 2
+    err = capsys.readouterr().err
+    assert "use --mode bake for --curve smooth" in err and "mode='bake'" not in err
+    assert not out.exists()
+
+
+def test_parse_errors_suggest_the_missing_flag_on_the_command_line(tmp_path, capsys):
+    lines = SAMPLE_AMC.read_text().split("\n")
+    cut = next(i for i, ln in enumerate(lines) if ln.startswith("lfemur"))
+    bad = tmp_path / "gap.amc"
+    bad.write_text("\n".join(lines[:cut] + lines[cut + 1:]))
+    assert main(["convert", str(SAMPLE_ASF), str(bad), "-o", str(tmp_path / "g.usdc")]) == 1
+    err = capsys.readouterr().err
+    assert "use --missing hold or --missing rest to fill" in err, err
+    from mocap2usd import ParseError, read_amc, read_asf
+    with pytest.raises(ParseError) as e:
+        read_amc(bad, read_asf(SAMPLE_ASF))
+    assert "use missing='hold' or missing='rest' to fill" in str(e.value)
+
+
+def test_marked_names_render_as_parameters_or_flags():
+    from mocap2usd.cli import FLAGS
+    from mocap2usd.errors import render
+    text = "<<keys>> 1:2; use <<mode=bake>>, <<keep_ends=False>>, <<force=True>>, <<fps>>"
+    assert render(text) == "keys 1:2; use mode='bake', keep_ends=False, force=True, fps"
+    assert render(text, FLAGS) == "--key 1:2; use --mode bake, --no-keep-ends, --force, --fps"

@@ -180,7 +180,7 @@ def test_refuses_to_overwrite_without_force(tmp_path):
     asf, amc = data_path("cmu-usc-csci520/07-walk.asf"), data_path("dm-control/zeros.amc")
     out = tmp_path / "z.usda"
     out.write_text("keep me")
-    with pytest.raises(ConversionError, match="--force"):
+    with pytest.raises(ConversionError, match="force=True"):
         convert(asf, amc, out)
     assert out.read_text() == "keep me"
     convert(asf, amc, out, force=True)

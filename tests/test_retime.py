@@ -226,13 +226,13 @@ def test_smooth_curve_is_monotone_c1_and_hits_keys():
 
 
 @pytest.mark.parametrize("kwargs,words", [
-    (dict(keys=[(150, 160), (140, 200)]), "--key 140:200 after 150:160"),
-    (dict(keys=[(150, 160), (200, 150)]), "--key 200:150 after 150:160"),
+    (dict(keys=[(150, 160), (140, 200)]), "keys 140:200 after 150:160"),
+    (dict(keys=[(150, 160), (200, 150)]), "keys 200:150 after 150:160"),
     (dict(keys=[(500, 160)]), "source frame 500 is outside the take"),
     (dict(keys=[(150, 460)]), "ends kept"),
-    (dict(keys=[(150, 160)], curve="smooth", mode="clips"), "--mode bake"),
+    (dict(keys=[(150, 160)], curve="smooth", mode="clips"), "use mode='bake'"),
     (dict(keys=[(150, 160)], mode="offset"), "LayerOffset"),
-    (dict(range=(300, 100)), "--range"),
+    (dict(range=(300, 100)), "range 300:100"),
     (dict(range=(0, 100)), "outside the take"),
 ])
 def test_bad_timing_is_refused_with_a_message(punch, tmp_path, kwargs, words):
@@ -240,6 +240,7 @@ def test_bad_timing_is_refused_with_a_message(punch, tmp_path, kwargs, words):
     with pytest.raises(UsageError, match=None) as e:
         retime(punch, out, **kwargs)
     assert words in str(e.value), str(e.value)
+    assert "--" not in str(e.value), "library messages name parameters, not flags"
     assert not out.exists()
 
 
@@ -254,7 +255,7 @@ def test_refuses_to_write_over_the_source_or_its_stack(punch, tmp_path):
     retime(copy, layered, speed=2)
     with pytest.raises(UsageError, match="stack"):
         retime(layered, copy, speed=2, force=True)
-    with pytest.raises(UsageError, match="--force"):
+    with pytest.raises(UsageError, match="force=True"):
         retime(punch, first, speed=3)
 
 

@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from mocap2usd.rotations import (axis_compose_cf, axis_matrix, axis_quat, euler_matrix,
-                                 matrix_to_quat, quat_multiply, quat_to_matrix,
-                                 sign_continuous, sign_continuous_cf)
+from mocap2usd.kinematics import _axis_compose_cf, _sign_continuous_cf
+from mocap2usd.rotations import (axis_matrix, axis_quat, euler_matrix, matrix_to_quat,
+                                 quat_multiply, quat_rotate, quat_to_matrix, sign_continuous)
 
 RNG = np.random.default_rng(5)
 
@@ -27,7 +27,7 @@ ORDERS = ["x", "zx", "yxz"] + ["".join(p) for p in itertools.permutations("xyz")
 @pytest.mark.parametrize("order", ORDERS)
 def test_axis_composition_applies_the_first_letter_first(order):
     angles = RNG.uniform(-3, 3, size=(len(order), 50))
-    q = axis_compose_cf(order, np.sin(angles / 2), np.cos(angles / 2)).T
+    q = _axis_compose_cf(order, np.sin(angles / 2), np.cos(angles / 2)).T
     expected = euler_matrix(angles.T, order.upper())
     np.testing.assert_allclose(quat_to_matrix(q), expected, atol=1e-12)
     chain = axis_quat(order[0], angles[0])
@@ -56,5 +56,16 @@ def test_sign_continuity_never_leaves_a_negative_dot():
     assert (np.sum(out[1:] * out[:-1], axis=-1) >= 0).all()
     np.testing.assert_allclose(np.abs(out), np.abs(q))
     np.testing.assert_array_equal(out[0], q[0])
-    cf = sign_continuous_cf(q.transpose(1, 2, 0)).transpose(2, 0, 1)
+    cf = _sign_continuous_cf(q.transpose(1, 2, 0)).transpose(2, 0, 1)
     np.testing.assert_allclose(cf, out)
+
+
+def test_quat_rotate_matches_the_rotation_matrix():
+    q = RNG.normal(size=(40, 3, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    v = RNG.normal(size=(40, 3, 3))
+    expected = np.einsum("...ij,...j->...i", quat_to_matrix(q), v)
+    np.testing.assert_allclose(quat_rotate(q, v), expected, atol=1e-12)
+    # a quarter turn about z takes x to y (column vectors)
+    np.testing.assert_allclose(quat_rotate(axis_quat("z", np.pi / 2), [1, 0, 0]), [0, 1, 0],
+                               atol=1e-15)

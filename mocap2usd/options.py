@@ -1,0 +1,94 @@
+"""Conversion options: one frozen type, validated in one place, with the signature that
+batch compares to decide whether a take is up to date. Choice lists live here too, so the
+command line offers exactly what the library accepts."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+from .errors import UsageError
+
+__all__ = ["ConvertOptions", "DEFAULT_FPS", "UNITS", "MISSING_POLICIES", "FORMATS",
+           "HEIGHT_RANGE_M", "CURVES", "MODES", "VIEWS"]
+
+#: CMU's capture rate; no AMC file states its own.
+DEFAULT_FPS = 120.0
+#: Output units: metres per unit ("source" keeps the ASF unit).
+UNITS = {"cm": 0.01, "m": 1.0, "mm": 0.001, "source": None}
+#: What to do with a bone absent from a frame: stop, hold the previous value, or zero.
+MISSING_POLICIES = ("error", "hold", "rest")
+#: Output formats by extension: the Sdf file format used to write the layer.
+FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdz"}
+#: A rest figure outside this height (metres) gets a warning about the source unit.
+HEIGHT_RANGE_M = (0.5, 2.5)
+#: Retime: time-map curves between keys, and how the new layer expresses the warp.
+CURVES = ("linear", "smooth")
+MODES = ("bake", "clips", "offset")
+#: Preview cameras.
+VIEWS = ("front", "side", "top", "persp")
+
+
+def _positive(value) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and value > 0)
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """What shapes a converted take (all recorded in its provenance).
+
+    ``fps``: capture rate, written as timeCodesPerSecond and framesPerSecond.
+    ``units``: output length unit (a key of :data:`UNITS`). ``meters_per_unit``: metres per
+    ASF unit, overriding ``:units length`` (None: from the file). ``missing``: the AMC
+    reader's missing-bone policy (:data:`MISSING_POLICIES`). ``proxy``: write the proxy mesh.
+    """
+
+    fps: float = DEFAULT_FPS
+    units: str = "cm"
+    meters_per_unit: float | None = None
+    missing: str = "error"
+    proxy: bool = True
+
+    def __post_init__(self):
+        if not _positive(self.fps):
+            raise UsageError(f"<<fps>> must be a positive number, not {self.fps!r}")
+        if self.units not in UNITS:
+            raise UsageError(f"<<units>> must be one of {', '.join(UNITS)}, not {self.units!r}")
+        if self.meters_per_unit is not None and not _positive(self.meters_per_unit):
+            raise UsageError(f"<<meters_per_unit>> must be a positive number, not "
+                             f"{self.meters_per_unit!r}")
+        if self.missing not in MISSING_POLICIES:
+            raise UsageError(f"<<missing>> must be one of {', '.join(MISSING_POLICIES)}, not "
+                             f"{self.missing!r}")
+        if not isinstance(self.proxy, bool):
+            raise UsageError(f"<<proxy>> must be True or False, not {self.proxy!r}")
+
+    @classmethod
+    def make(cls, options: "ConvertOptions | None" = None, **overrides) -> "ConvertOptions":
+        """``options`` (or the defaults) with ``overrides`` applied; unknown names refused."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise UsageError(f"unknown conversion option {unknown[0]!r} (options: "
+                             f"{', '.join(sorted(known))})")
+        base = options if options is not None else cls()
+        if not isinstance(base, cls):
+            raise UsageError(f"options must be a ConvertOptions, not {type(base).__name__}")
+        return replace(base, **overrides) if overrides else base
+
+    def output_meters_per_unit(self, source_meters_per_unit: float) -> float:
+        """Metres per output unit, given the source's."""
+        mpu = UNITS[self.units]
+        return source_meters_per_unit if mpu is None else mpu
+
+    def signature(self) -> str:
+        """The options as the stable string a take's provenance records (batch compares it)."""
+        return json.dumps({"fps": float(self.fps), "units": self.units,
+                           "meters_per_unit": None if self.meters_per_unit is None
+                           else float(self.meters_per_unit), "proxy": bool(self.proxy),
+                           "missing": self.missing}, sort_keys=True)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,84 @@
+"""Reading USD back: opening stages with one clear error, layer stacks, finding the take."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from pxr import Sdf, Tf, Usd, UsdSkel
+
+from .errors import ConversionError
+
+__all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes"]
+
+
+def usd_error_text(exc) -> str:
+    """The useful part of a ``Tf.ErrorException``: USD's own messages, without C++ paths."""
+    found = re.findall(r": '([^']*)'\s*$", str(exc), flags=re.M)
+    return "; ".join(found) if found else str(exc).strip()
+
+
+def open_stage(path, complete: bool = True) -> Usd.Stage:
+    """Open a USD file as a stage: FileNotFoundError if it is missing, ConversionError if
+    USD cannot read it (USD raises Tf.ErrorException; callers get one clear message) or,
+    with ``complete``, if a sublayer in its stack cannot be found."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Tf.ErrorException as e:
+        raise ConversionError(f"{path}: cannot be opened as USD: {usd_error_text(e)}") \
+            from None
+    if stage is None:
+        raise ConversionError(f"{path}: cannot be opened as USD")
+    if complete:
+        lost = [e["layer"] for e in layer_stack(stage) if e.get("missing")]
+        if lost:
+            raise ConversionError(f"{path}: its sublayer {lost[0]} cannot be found (was it "
+                                  f"moved without the layers it sits on?)")
+    return stage
+
+
+def layer_stack(stage: Usd.Stage) -> list:
+    """Root layer first, each sublayer with its layer offset, strongest to weakest; a
+    sublayer that cannot be found is listed with ``missing: True``."""
+    out = []
+
+    def walk(layer, depth, offset):
+        out.append({"layer": layer.realPath or layer.identifier, "depth": depth,
+                    "offset": None if offset is None or offset.IsIdentity()
+                    else {"offset": offset.offset, "scale": offset.scale}})
+        for i, sub in enumerate(layer.subLayerPaths):
+            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+            if child is not None:
+                walk(child, depth + 1, layer.subLayerOffsets[i])
+            else:
+                out.append({"layer": sub, "depth": depth + 1, "missing": True})
+    walk(stage.GetRootLayer(), 0, None)
+    return out
+
+
+def find_take(stage: Usd.Stage):
+    """(SkelRoot prim, Skeleton prim, SkelAnimation prim or None) of the stage's take."""
+    root = stage.GetDefaultPrim()
+    if not root or not root.IsA(UsdSkel.Root):
+        root = next((p for p in stage.Traverse() if p.IsA(UsdSkel.Root)), None)
+    if root is None:
+        raise ConversionError(f"{stage.GetRootLayer().identifier}: no SkelRoot on the stage; "
+                              f"is this a take?")
+    skel = next((p for p in Usd.PrimRange(root) if p.IsA(UsdSkel.Skeleton)), None)
+    if skel is None:
+        raise ConversionError(f"{root.GetPath()}: the SkelRoot holds no Skeleton")
+    anim = UsdSkel.BindingAPI(skel).GetInheritedAnimationSource()
+    return root, skel, (anim.GetPrim() if anim else None)
+
+
+def animated_attributes(root: Usd.Prim) -> list:
+    """Every attribute under ``root`` that has time samples (the ones a bake must cover)."""
+    out = []
+    for prim in Usd.PrimRange(root):
+        for attr in prim.GetAttributes():
+            if attr.GetNumTimeSamples() > 0:
+                out.append(attr)
+    return out
