@@ -24,10 +24,24 @@ HERE = Path(__file__).resolve().parent
 DATA = HERE.parent.parent / "shared" / "data"
 LONG_ASF = DATA / "cmu-usc-csci520" / "135-martialArts.asf"
 LONG_AMC = DATA / "cmu-usc-csci520" / "135_06-martialArts.amc"
-sys.path.insert(0, str(HERE.parent))
 
-import mocap2usd  # noqa: E402
-from mocap2usd.amc import parse_amc  # noqa: E402
+try:        # the installed package (pip install -e .), not a path hack
+    import mocap2usd
+    from mocap2usd.amc import parse_amc
+except ImportError:
+    sys.exit("benchmarks run against the installed package: pip install -e . first")
+
+#: Every target in one place: (what, unit, value, higher is better). Printed, never asserted.
+TARGETS = {
+    "read": ("AMC reading", "frames/s", 50_000, True),
+    "fk": ("forward kinematics", "frames/s", 200_000, True),
+    "convert": ("convert end to end, no validation", "frames/s", 40_000, True),
+    "memory": ("peak RSS, 100,000-frame convert", "MiB", 1024, False),
+    "resample": ("retime bake resampling", "frames/s", 100_000, True),
+    "resample+write": ("retime resampling + writing", "frames/s", 50_000, True),
+    "scaling": ("batch scaling, 2 jobs over 1", "x", 1.8, True),
+    "overhead": ("batch per-take overhead", "ms", 50, False),
+}
 
 
 def best_of(fn, n=7):
@@ -39,11 +53,14 @@ def best_of(fn, n=7):
     return best
 
 
-def line(label, value, unit, target=None, higher_is_better=True):
+def line(label, value, unit, target=None):
+    """One result; ``target`` names an entry of TARGETS to compare against."""
     mark = ""
     if target is not None:
-        ok = value >= target if higher_is_better else value <= target
-        mark = f"   target {'>=' if higher_is_better else '<='} {target:,.0f} {unit}: " + \
+        _what, t_unit, goal, higher = TARGETS[target]
+        ok = value >= goal if higher else value <= goal
+        shown_goal = f"{goal:,.0f}" if goal >= 100 else f"{goal:g}"
+        mark = f"   target {'>=' if higher else '<='} {shown_goal} {t_unit}: " + \
                ("met" if ok else "NOT MET")
     shown = f"{value:14,.0f}" if abs(value) >= 100 else f"{value:14.2f}"
     print(f"  {label:44s} {shown} {unit}{mark}")
@@ -92,7 +109,7 @@ def section_read():
     n = len(parse_amc(data, skel))
     ours = n / best_of(lambda: parse_amc(data, skel))
     plain = n / best_of(lambda: naive_read(data, skel), n=3)
-    line("mocap2usd reader", ours, "frames/s", 50_000)
+    line("mocap2usd reader", ours, "frames/s", "read")
     line("plain line-by-line Python reader", plain, "frames/s")
     print(f"  {'ratio':44s} {ours / plain:14.1f} x")
 
@@ -102,7 +119,7 @@ def section_fk():
     skel = mocap2usd.read_asf(LONG_ASF)
     motion = mocap2usd.read_amc(LONG_AMC, skel)
     line("forward_kinematics", len(motion) / best_of(lambda: mocap2usd.forward_kinematics(motion)),
-         "frames/s", 200_000)
+         "frames/s", "fk")
 
 
 def section_convert():
@@ -117,7 +134,8 @@ def section_convert():
                 runs.append(convert(LONG_ASF, LONG_AMC, out, validate=validate))
             results.append(min(runs, key=lambda r: r.seconds))
         fast, checked = results
-        line("end to end, without validation", fast.frames / fast.seconds, "frames/s", 40_000)
+        line("end to end, without validation", fast.frames / fast.seconds, "frames/s",
+             "convert")
         line("end to end, with validation (the default)", checked.frames / checked.seconds,
              "frames/s")
         labels = {"kinematics": "kinematics (FK, joint arrays, extents, proxy)"}
@@ -130,17 +148,17 @@ def section_memory():
     with tempfile.TemporaryDirectory() as d:
         amc = Path(d) / "long.amc"
         repeated_amc(LONG_AMC, 100_000, amc)
-        code = ("import sys, resource, time; sys.path.insert(0, %r); import mocap2usd; "
+        code = ("import resource, time; import mocap2usd; "
                 "t=time.perf_counter(); r = mocap2usd.convert(%r, %r, %r); "
                 "print(r.frames, time.perf_counter()-t, "
                 "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-                % (str(HERE.parent), str(LONG_ASF), str(amc), str(Path(d) / "long.usdc")))
+                % (str(LONG_ASF), str(amc), str(Path(d) / "long.usdc")))
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                              check=True).stdout.split()
         frames, secs, rss_kb = int(out[0]), float(out[1]), int(out[2])
         line("frames converted", frames, "frames")
         line("throughput", frames / secs, "frames/s")
-        line("peak RSS", rss_kb / 1024, "MiB", 1024, higher_is_better=False)
+        line("peak RSS", rss_kb / 1024, "MiB", "memory")
 
 
 def section_retime():
@@ -156,9 +174,10 @@ def section_retime():
         best = min(runs, key=lambda r: r.seconds)
         for stage, secs in best.timings.items():
             line(f"stage {stage}", best.frames / secs, "frames/s",
-                 100_000 if stage == "resample" else None)
+                 "resample" if stage == "resample" else None)
         line("resample + write", best.frames / (best.timings["resample"] +
-                                                best.timings["write"]), "frames/s", 50_000)
+                                                best.timings["write"]), "frames/s",
+             "resample+write")
         line("end to end (open, analyse, bake, save, validate)", best.frames / best.seconds,
              "frames/s")
 
@@ -197,13 +216,12 @@ def section_batch():
             line(f"--jobs {jobs}: {takes} takes, {r.frames:,} frames", r.frames / r.seconds,
                  "frames/s")
             line(f"--jobs {jobs}: takes", r.count("converted") / r.seconds, "takes/s")
-        print(f"  {'scaling, 2 jobs over 1':44s} {rates[2] / rates[1]:14.2f} x   target >= 1.8 x"
-              f": {'met' if rates[2] / rates[1] >= 1.8 else 'NOT MET'}")
+        line("scaling, 2 jobs over 1", rates[2] / rates[1], "x", "scaling")
         tiny = Path(d) / "tiny"
         n = _library(tiny, 200, only="IK.amc")
         r = batch(tiny, Path(d) / "tiny-out", jobs=1, quiet=True)
         line(f"per-take overhead ({n} one-frame takes, --jobs 1)", r.seconds / n * 1000, "ms",
-             50, higher_is_better=False)
+             "overhead")
 
 
 SECTIONS = {"read": section_read, "fk": section_fk, "convert": section_convert,

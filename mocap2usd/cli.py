@@ -15,6 +15,8 @@ from .errors import ConversionError, ParseError, UsageError
 from .options import (CURVES, DEFAULT_FPS, FORMATS, MISSING_POLICIES, MODES, UNITS, VIEWS,
                       ConvertOptions)
 
+__all__ = ["main", "build_parser", "FLAGS"]
+
 EXIT_OK, EXIT_INPUT, EXIT_USAGE = 0, 1, 2
 #: Library parameter -> the flag that sets it, where the two are not simply related
 #: (``<<name=value>>`` entries for flags that stand for one value).

@@ -2,7 +2,9 @@
 
 The skeleton has the 31-bone CMU/Vicon layout (bone names, dofs, ``:units length 0.45``)
 with proportions and the gait made up here; nothing is copied from any mocap library.
-Run ``python samples/make_sample.py`` to regenerate (the output is deterministic).
+The figure stands on y = 0: the root height of each frame is what puts the lower foot on
+the ground (computed with mocap2usd's own forward kinematics). Run
+``python samples/make_sample.py`` to regenerate (the output is deterministic).
 """
 
 from __future__ import annotations
@@ -93,12 +95,15 @@ def pose(t: float) -> dict:
                   2.0, 4.0 * s, 1.5 * s]}
     for side, ph in (("l", 0.0), ("r", math.pi)):
         a = w * t + ph
-        v[side + "femur"] = [-25.0 * math.sin(a) - 8.0, 0.0, 4.0 if side == "l" else -4.0]
+        # rz brings the thigh from the ASF rest (20° out from vertical) under the hip
+        v[side + "femur"] = [-25.0 * math.sin(a) - 8.0, 0.0, -18.0 if side == "l" else 18.0]
         v[side + "tibia"] = [30.0 + 28.0 * math.sin(a - 1.2)]
         v[side + "foot"] = [-8.0 + 12.0 * math.sin(a + 0.6), 0.0]
         v[side + "toes"] = [10.0 * max(0.0, math.sin(a + 1.5))]
         v[side + "clavicle"] = [0.0, 0.0]
-        v[side + "humerus"] = [25.0 * math.sin(a + math.pi), 0.0, 70.0 if side == "l" else -70.0]
+        # rz lowers the arm from the ASF T-pose to hang 15° out from the body
+        v[side + "humerus"] = [25.0 * math.sin(a + math.pi), 0.0,
+                               -75.0 if side == "l" else 75.0]
         v[side + "radius"] = [20.0 + 10.0 * math.sin(a)]
         v[side + "wrist"] = [0.0]
         v[side + "hand"] = [-10.0, 0.0]
@@ -112,19 +117,38 @@ def pose(t: float) -> dict:
     return v
 
 
-def amc_text() -> str:
+def amc_text(heights=None) -> str:
+    """The AMC text; ``heights`` (one per frame, units) replaces the root's ty."""
     out = ["#!OML:ASF walk.asf", ":FULLY-SPECIFIED", ":DEGREES"]
     for f in range(FRAMES):
         out.append(str(f + 1))
         v = pose(f / FPS)
+        if heights is not None:
+            v["root"][1] = heights[f]
         for name in ["root"] + [b[0] for b in BONES if b[5]]:
             out.append(name + " " + " ".join(f"{x:.6g}" for x in v[name]))
     return "\n".join(out) + "\n"
 
 
+def grounded_heights(asf: str, amc: str) -> list:
+    """Root heights that put the lower foot (ankle or toe tip) on y = 0 in every frame:
+    forward kinematics of the take with the root at y = 0, then lift by the lowest point."""
+    from mocap2usd import forward_kinematics
+    from mocap2usd.amc import parse_amc
+    from mocap2usd.asf import parse_asf
+    skel = parse_asf(asf.encode())
+    motion = parse_amc(amc.encode(), skel)
+    motion.values[:, motion.column("root", "ty")] = 0.0
+    pose_ = forward_kinematics(motion)
+    feet = [skel.index(side + part) for side in "lr" for part in ("foot", "toes")]
+    lowest = pose_.ends[:, feet, 1].min(axis=1)
+    return [round(-float(y), 4) for y in lowest]
+
+
 def main():
-    (HERE / "walk.asf").write_text(asf_text())
-    (HERE / "walk.amc").write_text(amc_text())
+    asf = asf_text()
+    (HERE / "walk.asf").write_text(asf)
+    (HERE / "walk.amc").write_text(amc_text(grounded_heights(asf, amc_text())))
     print(f"wrote {HERE / 'walk.asf'} and {HERE / 'walk.amc'} ({FRAMES} frames at {FPS} fps)")
 
 

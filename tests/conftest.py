@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
+SHARED = Path(os.environ.get("MOCAP2USD_SHARED", ROOT.parent / "shared"))
 DATA = SHARED / "data"
 REFERENCE = SHARED / "reference"
 
@@ -51,3 +52,40 @@ def reference_for(asf: str, amc: str):
 def pair(request):
     asf, amc, frames = request.param
     return data_path(asf), data_path(amc), frames
+
+
+#: The bundled sample (always present): the default take for tests that need no real data.
+SAMPLE_ASF = ROOT / "samples" / "walk.asf"
+SAMPLE_AMC = ROOT / "samples" / "walk.amc"
+SAMPLE_FRAMES = 240
+
+#: Takes the generic tests run on: the sample always, a real take when ../shared is there.
+GENERIC_TAKES = {"walk-sample": (SAMPLE_ASF, SAMPLE_AMC),
+                 "punch_kick": ("nctu-case/Skeleton.asf", "nctu-case/punch_kick.amc")}
+
+
+def take_sources(name):
+    """(asf, amc) paths of one of GENERIC_TAKES (skips a shared one when it is absent)."""
+    asf, amc = GENERIC_TAKES[name]
+    if name == "walk-sample":
+        return asf, amc
+    return data_path(asf), data_path(amc)
+
+
+@pytest.fixture(scope="module", params=list(GENERIC_TAKES))
+def take(request, tmp_path_factory):
+    """A converted take (.usdc) in a folder of its own: the sample, then punch_kick."""
+    from mocap2usd import convert
+    asf, amc = take_sources(request.param)
+    out = tmp_path_factory.mktemp(request.param) / f"{request.param}.usdc"
+    convert(asf, amc, out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def sample_take(tmp_path_factory):
+    """The bundled sample converted with the defaults (.usdc)."""
+    from mocap2usd import convert
+    out = tmp_path_factory.mktemp("sample") / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, out)
+    return out

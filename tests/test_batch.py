@@ -19,23 +19,63 @@ from mocap2usd.cli import main
 from mocap2usd.convert import convert
 from mocap2usd.validate import validate_file
 
-from conftest import DATA
+from conftest import DATA, SAMPLE_AMC, SAMPLE_FRAMES
 from usdeval import joint_world
 
 
-@pytest.fixture
-def library(tmp_path):
-    if not DATA.is_dir():
-        pytest.skip(f"shared test data not found at {DATA}")
-    lib = tmp_path / "in"
+class Library:
+    """A library folder to batch and the facts its tests check (``takes`` and ``frames``
+    count every AMC, the unpaired one too, as paired through ``--asf``)."""
+
+    def __init__(self, root, takes, frames, single, bad, unpaired, edit, fallback, folder):
+        self.root, self.takes, self.frames = root, takes, frames
+        self.single = single          # (asf, amc) relative paths of one take to compare
+        self.bad = bad                # an AMC to break
+        self.unpaired = unpaired      # the AMC no rule pairs without --asf
+        self.edit = edit              # an AMC to touch for the rerun test
+        self.fallback = root / fallback
+        self.folder = folder          # a sub-folder holding exactly 3 takes
+
+
+def _sample_library(lib: Path) -> Library:
+    """Seven takes made from the bundled sample, one per pairing rule (and one unpaired)."""
+    asf, amc = SAMPLE_AMC.with_suffix(".asf"), SAMPLE_AMC
+    layout = {"same/walk.asf": asf, "same/walk.amc": amc, "same/walk_b.asf": asf,
+              "same/walk_b.amc": amc,
+              "cmu/07.asf": asf, "cmu/07_01.amc": amc, "cmu/07_02.amc": amc,
+              "cmu/08_01.asf": asf, "cmu/08_01.amc": amc,
+              "only/skel.asf": asf, "only/take.amc": amc,
+              "none/lonely.amc": amc}
+    for rel, src in layout.items():
+        (lib / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, lib / rel)
+    return Library(lib, takes=7, frames=7 * SAMPLE_FRAMES, single=("same/walk.asf",
+                   "same/walk.amc"), bad="cmu/07_02.amc", unpaired="none/lonely.amc",
+                   edit="only/take.amc", fallback="same/walk.asf", folder="cmu")
+
+
+def _shared_library(lib: Path) -> Library:
     shutil.copytree(DATA, lib)
     for p in lib.rglob("*"):
         p.chmod(0o755 if p.is_dir() else 0o644)
-    return lib
+    return Library(lib, takes=12, frames=2751 + 597 + 517 + 141 + 1086 + 3261 + 343 + 450 +
+                   148 + 1 + 7 + 202, single=("nctu-case/Skeleton.asf",
+                                              "nctu-case/punch_kick.amc"),
+                   bad="cmu-usc-csci520/09_06-run.amc", unpaired="dm-control/zeros.amc",
+                   edit="nctu-case/running.amc", fallback="cmu-usc-csci520/07-walk.asf",
+                   folder="nctu-case")
+
+
+@pytest.fixture(params=["sample", "shared"])
+def library(request, tmp_path):
+    if request.param == "shared" and not DATA.is_dir():
+        pytest.skip(f"shared test data not found at {DATA}")
+    make = _sample_library if request.param == "sample" else _shared_library
+    return make(tmp_path / "in")
 
 
 def _fallback(lib):
-    return lib / "cmu-usc-csci520" / "07-walk.asf"
+    return lib.fallback
 
 
 def test_pairing_rules(tmp_path):
@@ -61,97 +101,104 @@ def test_pairing_rules(tmp_path):
 
 
 def test_batch_converts_every_pair_like_single_convert(library, tmp_path):
+    lib = library
     out = tmp_path / "out"
-    report = batch(library, out, asf=_fallback(library), jobs=2, quiet=True,
+    report = batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True,
                    index=str(tmp_path / "library.usda"))
-    assert report.ok and report.count("converted") == 12
-    assert report.frames == 2751 + 597 + 517 + 141 + 1086 + 3261 + 343 + 450 + 148 + 1 + 7 + 202
+    n = lib.takes                     # the unpaired one too, through --asf
+    assert report.ok and report.count("converted") == n
+    assert report.frames == lib.frames
     for t in report.takes:
         assert not [f for f in validate_file(t.output) if f.is_error]
     single = tmp_path / "single.usdc"
-    convert(library / "nctu-case" / "Skeleton.asf", library / "nctu-case" / "punch_kick.amc",
-            single)
-    batched = out / "nctu-case" / "punch_kick.usdc"
+    convert(lib.root / lib.single[0], lib.root / lib.single[1], single)
+    batched = (out / lib.single[1]).with_suffix(".usdc")
     assert batched.read_bytes() == single.read_bytes()
     data = json.loads((out / "report.json").read_text())
-    assert data["summary"]["converted"] == 12
-    assert "punch_kick" in (out / "report.md").read_text()
+    assert data["summary"]["converted"] == n
+    stem = Path(lib.single[1]).stem
+    assert stem in (out / "report.md").read_text()
     # the index flips through every take
     stage = Usd.Stage.Open(str(tmp_path / "library.usda"))
     vset = stage.GetPrimAtPath("/Library").GetVariantSets().GetVariantSet("take")
     names = vset.GetVariantNames()
-    assert len(names) == 12
-    vset.SetVariantSelection([n for n in names if "punch_kick" in n][0])
+    assert len(names) == n
+    vset.SetVariantSelection([x for x in names if x.endswith(stem)][0])
     np.testing.assert_allclose(joint_world(stage, [150]),
                                joint_world(Usd.Stage.Open(str(single)), [150]), atol=1e-9)
 
 
 def test_a_bad_take_is_reported_and_the_others_convert(library, tmp_path, capsys):
-    bad = library / "cmu-usc-csci520" / "09_06-run.amc"
+    bad = library.root / library.bad
     lines = bad.read_text().split("\n")
-    lines[99] = "lfemur 1 2 oops"
+    at = [i for i, ln in enumerate(lines) if ln.startswith("lfemur ")][3]
+    lines[at] = "lfemur 1 2 oops"
     bad.write_text("\n".join(lines))
     out = tmp_path / "out"
-    code = main(["batch", str(library), "-o", str(out), "--asf", str(_fallback(library)),
+    code = main(["batch", str(library.root), "-o", str(out), "--asf", str(_fallback(library)),
                  "--jobs", "2", "--quiet"])
     assert code == 1
     report = json.loads((out / "report.json").read_text())
     rows = {t["name"]: t for t in report["takes"]}
-    failed = rows["cmu-usc-csci520/09_06-run.amc"]
-    assert failed["status"] == "failed" and f"{bad}:100:" in failed["error"]
-    assert sum(t["status"] == "converted" for t in report["takes"]) == 11
-    assert not (out / "cmu-usc-csci520" / "09_06-run.usdc").exists()
-    assert "failed: cmu-usc-csci520/09_06-run.amc" in capsys.readouterr().err
+    failed = rows[library.bad]
+    assert failed["status"] == "failed" and f"{bad}:{at + 1}:" in failed["error"]
+    assert sum(t["status"] == "converted" for t in report["takes"]) == library.takes - 1
+    assert not (out / library.bad).with_suffix(".usdc").exists()
+    assert f"failed: {library.bad}" in capsys.readouterr().err
 
 
 def test_unpaired_take_is_reported_not_guessed(library, tmp_path):
-    report = batch(library, tmp_path / "out", jobs=1, quiet=True)
+    report = batch(library.root, tmp_path / "out", jobs=1, quiet=True)
     rows = {t.name: t for t in report.takes}
-    assert rows["dm-control/zeros.amc"].status == "unpaired"
+    assert rows[library.unpaired].status == "unpaired"
+    assert [t.name for t in report.takes if t.status == "unpaired"] == [library.unpaired]
     assert not report.ok
 
 
 def test_rerun_skips_and_a_changed_source_reconverts_only_that_take(library, tmp_path):
     out = tmp_path / "out"
-    batch(library, out, asf=_fallback(library), jobs=2, quiet=True)
-    again = batch(library, out, asf=_fallback(library), jobs=2, quiet=True)
-    assert again.count("skipped") == 12 and again.count("converted") == 0
-    amc = library / "nctu-case" / "running.amc"
+    lib, n = library, library.takes
+    batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True)
+    again = batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True)
+    assert again.count("skipped") == n and again.count("converted") == 0
+    amc = lib.root / lib.edit
     amc.write_text(amc.read_text() + "# edited\n")
-    third = batch(library, out, asf=_fallback(library), jobs=2, quiet=True)
-    assert [t.name for t in third.takes if t.status == "converted"] == ["nctu-case/running.amc"]
+    third = batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True)
+    assert [t.name for t in third.takes if t.status == "converted"] == [lib.edit]
     # other options: everything is redone
-    fourth = batch(library, out, asf=_fallback(library), jobs=2, quiet=True, fps=60)
-    assert fourth.count("converted") == 12
-    assert batch(library, out, asf=_fallback(library), jobs=2, quiet=True, fps=60,
-                 force=True).count("converted") == 12
+    fourth = batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True, fps=60)
+    assert fourth.count("converted") == n
+    assert batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True, fps=60,
+                 force=True).count("converted") == n
 
 
 def test_dry_run_lists_pairs_and_writes_nothing(library, tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["batch", str(library), "-o", str(out), "--dry-run"]) == 1   # zeros unpaired
+    assert main(["batch", str(library.root), "-o", str(out), "--dry-run"]) == 1   # unpaired
     text = capsys.readouterr().out
-    assert "punch_kick.amc" in text and "unpaired" in text
+    assert library.single[1] in text and f"{library.unpaired}\t-\tunpaired" in text
     assert not out.exists()
 
 
 def test_dask_local_cluster_gives_the_same_outputs(library, tmp_path):
     distributed = pytest.importorskip("dask.distributed",
                                       reason="the dask extra is not installed")
-    local = batch(library, tmp_path / "local", asf=_fallback(library), jobs=1, quiet=True)
+    local = batch(library.root, tmp_path / "local", asf=_fallback(library), jobs=1, quiet=True)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        remote = batch(library, tmp_path / "dask", asf=_fallback(library),
+        remote = batch(library.root, tmp_path / "dask", asf=_fallback(library),
                        dask_scheduler=cluster.scheduler_address, quiet=True)
-    assert remote.count("converted") == local.count("converted") == 12
+    assert remote.count("converted") == local.count("converted") == library.takes
     for t in local.takes:
         other = Path(t.output.replace(str(tmp_path / "local"), str(tmp_path / "dask")))
         assert other.read_bytes() == Path(t.output).read_bytes()
 
 
-def test_interrupt_leaves_no_partial_outputs_and_rerun_continues(library, tmp_path):
+def test_interrupt_leaves_no_partial_outputs_and_rerun_continues(tmp_path):
+    if not DATA.is_dir():
+        pytest.skip(f"shared test data not found at {DATA}")
     big = tmp_path / "big"
-    src = library / "cmu-usc-csci520"
+    src = DATA / "cmu-usc-csci520"
     for i in range(12):
         d = big / f"s{i:02d}"
         d.mkdir(parents=True)
@@ -185,8 +232,8 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(library, tmp_path):
             return True
 
     tty, log = Tty(), io.StringIO()
-    batch(library / "nctu-case", tmp_path / "a", jobs=1, progress=tty)
-    batch(library / "nctu-case", tmp_path / "b", jobs=1, progress=log)
+    batch(library.root / library.folder, tmp_path / "a", jobs=1, progress=tty)
+    batch(library.root / library.folder, tmp_path / "b", jobs=1, progress=log)
     bar = tty.getvalue()
     assert "\r[" in bar and "3/3 takes" in bar and "frames/s" in bar and "ETA" in bar
     lines = log.getvalue().splitlines()

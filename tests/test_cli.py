@@ -177,3 +177,34 @@ def test_marked_names_render_as_parameters_or_flags():
     text = "<<keys>> 1:2; use <<mode=bake>>, <<keep_ends=False>>, <<force=True>>, <<fps>>"
     assert render(text) == "keys 1:2; use mode='bake', keep_ends=False, force=True, fps"
     assert render(text, FLAGS) == "--key 1:2; use --mode bake, --no-keep-ends, --force, --fps"
+
+
+def test_no_module_of_the_package_imports_its_init():
+    import ast
+    pkg = ROOT / "mocap2usd"
+    for path in pkg.glob("*.py"):
+        if path.name == "__init__.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                assert not (node.level == 1 and node.module is None), \
+                    f"{path.name}: 'from . import ...' runs the package __init__"
+                assert node.module != "mocap2usd" or node.level, path.name
+            elif isinstance(node, ast.Import):
+                assert "mocap2usd" not in [a.name for a in node.names], path.name
+
+
+def test_every_public_module_declares_all_and_the_package_exports_what_it_names():
+    import importlib
+    import mocap2usd
+    for path in sorted((ROOT / "mocap2usd").glob("*.py")):
+        if path.stem.startswith("_"):
+            continue
+        mod = importlib.import_module(f"mocap2usd.{path.stem}")
+        assert hasattr(mod, "__all__"), path.name
+        for name in mod.__all__:
+            assert hasattr(mod, name), (path.name, name)
+    for name in mocap2usd.__all__:
+        assert hasattr(mocap2usd, name), name
+    assert isinstance(mocap2usd.forward_kinematics(
+        mocap2usd.read_amc(SAMPLE_AMC, mocap2usd.read_asf(SAMPLE_ASF))), mocap2usd.Pose)

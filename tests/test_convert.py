@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from pxr import Sdf, Usd, UsdGeom
 import mocap2usd
 from mocap2usd.convert import convert
 
-from conftest import PAIRS, data_path, reference_for
+from conftest import PAIRS, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, data_path, reference_for
 from usdeval import joint_names, joint_world
 
 CM_PER_UNIT = 0.0254 / 0.45 * 100       # CMU units in centimetres
@@ -53,38 +54,47 @@ def test_usdskel_evaluation_matches_reference(tmp_path, asf, amc, frames):
     assert rot <= 1e-5, rot
 
 
-@pytest.fixture(scope="module")
-def walk(tmp_path_factory):
+WALKS = {"walk-sample": (SAMPLE_ASF, SAMPLE_AMC, "walk", SAMPLE_FRAMES),
+         "07_05-walk": ("cmu-usc-csci520/07-walk.asf", "cmu-usc-csci520/07_05-walk.amc",
+                        "take_07_05_walk", 517)}
+
+
+@pytest.fixture(scope="module", params=list(WALKS))
+def walk(request, tmp_path_factory):
+    """(output, result, facts): a walk converted with the defaults, with the facts its
+    tests check, known independently of the code under test."""
+    asf, amc, name, frames = WALKS[request.param]
+    if request.param != "walk-sample":
+        asf, amc = data_path(asf), data_path(amc)
     out = tmp_path_factory.mktemp("walk") / "walk.usda"
-    result = convert(data_path("cmu-usc-csci520/07-walk.asf"),
-                     data_path("cmu-usc-csci520/07_05-walk.amc"), out)
-    return out, result
+    result = convert(asf, amc, out)
+    return out, result, {"asf": asf, "amc": amc, "name": name, "frames": frames}
 
 
 def test_stage_metadata_and_time(walk):
-    out, result = walk
+    out, result, facts = walk
     stage = Usd.Stage.Open(str(out))
     assert UsdGeom.GetStageUpAxis(stage) == "Y"
     assert UsdGeom.GetStageMetersPerUnit(stage) == pytest.approx(0.01)
     assert stage.GetTimeCodesPerSecond() == 120 and stage.GetFramesPerSecond() == 120
-    assert stage.GetStartTimeCode() == 1 and stage.GetEndTimeCode() == 517
+    assert stage.GetStartTimeCode() == 1 and stage.GetEndTimeCode() == facts["frames"]
     root = stage.GetDefaultPrim()
-    assert root.GetTypeName() == "SkelRoot" and root.GetName() == "take_07_05_walk"
+    assert root.GetTypeName() == "SkelRoot" and root.GetName() == facts["name"]
     assert Usd.ModelAPI(root).GetKind() == "component"
 
 
 def test_animation_has_all_three_attributes_and_binding(walk):
-    out, _ = walk
+    out, _, facts = walk
     stage = Usd.Stage.Open(str(out))
     from pxr import UsdSkel
-    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/take_07_05_walk/Skeleton"))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"/{facts['name']}/Skeleton"))
     assert skel.GetPrim().HasAPI(UsdSkel.BindingAPI)
     anim_path = UsdSkel.BindingAPI(skel).GetAnimationSourceRel().GetTargets()[0]
     anim = UsdSkel.Animation(stage.GetPrimAtPath(anim_path))
     n = len(skel.GetJointsAttr().Get())
     assert n == 31 + 7            # 31 bones and 7 leaf tips
-    assert len(anim.GetRotationsAttr().GetTimeSamples()) == 517
-    assert len(anim.GetTranslationsAttr().GetTimeSamples()) == 517
+    assert len(anim.GetRotationsAttr().GetTimeSamples()) == facts["frames"]
+    assert len(anim.GetTranslationsAttr().GetTimeSamples()) == facts["frames"]
     assert len(anim.GetScalesAttr().Get()) == n
     q = np.array(anim.GetRotationsAttr().Get(200))
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1, atol=1e-6)
@@ -93,23 +103,26 @@ def test_animation_has_all_three_attributes_and_binding(walk):
 def test_joint_rotation_is_the_bone_dofs_in_its_own_axes(walk):
     """A joint's local rotation is C_parent⁻¹ · C_b · M_b: with a parent of the same axis
     frame (ltibia under lfemur, both axis 0 0 20) it is exactly the captured rx."""
-    out, _ = walk
+    out, _, facts = walk
     stage = Usd.Stage.Open(str(out))
     from pxr import UsdSkel, Gf
-    anim = UsdSkel.Animation(stage.GetPrimAtPath("/take_07_05_walk/Animation"))
+    anim = UsdSkel.Animation(stage.GetPrimAtPath(f"/{facts['name']}/Animation"))
     joints = list(anim.GetJointsAttr().Get())
     j = [i for i, p in enumerate(joints) if p.endswith("/ltibia")][0]
     q = anim.GetRotationsAttr().Get(1)[j]
-    # 07_05 frame 1: ltibia 43.9106
+    # frame 1's ltibia value, read from the AMC text itself (07_05: 43.9106)
+    lines = Path(facts["amc"]).read_text(encoding="latin-1").split("\n")
+    first = next(i for i, ln in enumerate(lines) if ln.strip() == "1")
+    rx = float(next(ln for ln in lines[first:] if ln.split()[0] == "ltibia").split()[1])
     angle = Gf.Rotation(Gf.Quatd(q.GetReal(), Gf.Vec3d(q.GetImaginary()))).Decompose(
         Gf.Vec3d.XAxis(), Gf.Vec3d.YAxis(), Gf.Vec3d.ZAxis())
-    np.testing.assert_allclose(angle, [43.9106, 0, 0], atol=1e-4)
+    np.testing.assert_allclose(angle, [rx, 0, 0], atol=1e-4)
 
 
 def test_extent_bounds_every_joint_at_every_frame(walk):
-    out, _ = walk
+    out, _, facts = walk
     stage = Usd.Stage.Open(str(out))
-    times = list(range(1, 518, 37))
+    times = list(range(1, facts["frames"] + 1, 37))
     pos = joint_world(stage, times)[:, :, 3, :3]
     root = stage.GetDefaultPrim()
     skel = stage.GetPrimAtPath(root.GetPath().AppendChild("Skeleton"))
@@ -120,10 +133,10 @@ def test_extent_bounds_every_joint_at_every_frame(walk):
 
 
 def test_provenance_records_sources_and_units(walk):
-    out, _ = walk
+    out, _, facts = walk
     data = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]
-    src = data_path("cmu-usc-csci520/07_05-walk.amc")
-    assert data["amc"] == "07_05-walk.amc"
+    src = Path(facts["amc"])
+    assert data["amc"] == src.name
     assert data["amc_sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
     assert data["fps"] == 120 and data["units"] == "cm"
     assert data["source_meters_per_unit"] == pytest.approx(0.0254 / 0.45)
@@ -133,12 +146,12 @@ def test_provenance_records_sources_and_units(walk):
 
 @pytest.mark.parametrize("ext", [".usda", ".usdc", ".usd", ".usdz"])
 def test_every_format_evaluates_the_same(tmp_path, ext):
-    asf, amc = data_path("cmu-usc-csci520/09-run.asf"), data_path("cmu-usc-csci520/09_06-run.amc")
+    asf, amc = SAMPLE_ASF, SAMPLE_AMC
     base = tmp_path / "base.usdc"
     convert(asf, amc, base)
     other = tmp_path / f"run{ext}"
     convert(asf, amc, other)
-    times = [1, 50, 141]
+    times = [1, 50, SAMPLE_FRAMES]
     a = joint_world(Usd.Stage.Open(str(base)), times)
     b = joint_world(Usd.Stage.Open(str(other)), times)
     np.testing.assert_allclose(a, b, atol=1e-9)
@@ -149,9 +162,13 @@ def test_every_format_evaluates_the_same(tmp_path, ext):
 
 
 def test_units_and_meters_per_unit_override(tmp_path):
-    asf, amc = data_path("cmu-usc-csci520/09-run.asf"), data_path("cmu-usc-csci520/09_06-run.amc")
+    asf, amc = SAMPLE_ASF, SAMPLE_AMC                  # :units length 0.45, like CMU
     cm = convert(asf, amc, tmp_path / "cm.usdc")
     m = convert(asf, amc, tmp_path / "m.usdc", units="m")
+    mm = convert(asf, amc, tmp_path / "mm.usdc", units="mm")
+    assert (cm.meters_per_unit, m.meters_per_unit, mm.meters_per_unit) == (0.01, 1.0, 0.001)
+    assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "mm.usdc"))) == 0.001
+    pmm = joint_world(Usd.Stage.Open(str(tmp_path / "mm.usdc")), [20])[0, :, 3, :3]
     src = convert(asf, amc, tmp_path / "src.usdc", units="source")
     over = convert(asf, amc, tmp_path / "over.usdc", units="m", meters_per_unit=0.01)
     pa = joint_world(Usd.Stage.Open(str(tmp_path / "cm.usdc")), [20])[0, :, 3, :3]
@@ -159,25 +176,25 @@ def test_units_and_meters_per_unit_override(tmp_path):
     ps = joint_world(Usd.Stage.Open(str(tmp_path / "src.usdc")), [20])[0, :, 3, :3]
     po = joint_world(Usd.Stage.Open(str(tmp_path / "over.usdc")), [20])[0, :, 3, :3]
     np.testing.assert_allclose(pa / 100, pm, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(pa * 10, pmm, rtol=1e-6, atol=1e-3)
     np.testing.assert_allclose(ps * CM_PER_UNIT, pa, rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(po, ps * 0.01, rtol=1e-6, atol=1e-7)
     assert src.meters_per_unit == pytest.approx(0.0254 / 0.45)
     assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "m.usdc"))) == 1.0
     assert any("tall" in w for w in over.warnings)     # 0.28 m figure: suspicious
-    assert not cm.warnings and not m.warnings
+    assert not cm.warnings and not m.warnings and not mm.warnings
 
 
 def test_fps_sets_time_codes_per_second(tmp_path):
     out = tmp_path / "a.usda"
-    convert(data_path("cmu-usc-csci520/07-walk.asf"), data_path("dm-control/zeros.amc"), out,
-            fps=30)
+    convert(SAMPLE_ASF, SAMPLE_AMC, out, fps=30)
     stage = Usd.Stage.Open(str(out))
     assert stage.GetTimeCodesPerSecond() == 30 and stage.GetFramesPerSecond() == 30
 
 
 def test_refuses_to_overwrite_without_force(tmp_path):
     from mocap2usd import ConversionError
-    asf, amc = data_path("cmu-usc-csci520/07-walk.asf"), data_path("dm-control/zeros.amc")
+    asf, amc = SAMPLE_ASF, SAMPLE_AMC
     out = tmp_path / "z.usda"
     out.write_text("keep me")
     with pytest.raises(ConversionError, match="force=True"):
@@ -188,13 +205,14 @@ def test_refuses_to_overwrite_without_force(tmp_path):
 
 
 def test_bad_input_leaves_no_output(tmp_path):
-    src = data_path("cmu-usc-csci520/09_06-run.amc").read_text().split("\n")
-    src[300] = "lfemur 1 2"
+    src = SAMPLE_AMC.read_text().split("\n")
+    at = [i for i, ln in enumerate(src) if ln.startswith("lfemur ")][20]
+    src[at] = "lfemur 1 2"
     bad = tmp_path / "bad.amc"
     bad.write_text("\n".join(src))
     with pytest.raises(mocap2usd.ParseError) as e:
-        convert(data_path("cmu-usc-csci520/09-run.asf"), bad, tmp_path / "x.usdc")
-    assert e.value.line == 301
+        convert(SAMPLE_ASF, bad, tmp_path / "x.usdc")
+    assert e.value.line == at + 1
     assert list(tmp_path.iterdir()) == [bad]
 
 
@@ -222,18 +240,18 @@ def test_proxy_mesh_is_skinned_rigidly_to_the_bones(walk):
     """Skinning the proxy's bind-pose points with UsdSkel's own skinning transforms puts
     each bone shape's first vertex on its joint at every frame."""
     from pxr import UsdSkel
-    out, _ = walk
+    out, _, facts = walk
     stage = Usd.Stage.Open(str(out))
-    mesh = stage.GetPrimAtPath("/take_07_05_walk/Proxy")
+    mesh = stage.GetPrimAtPath(f"/{facts['name']}/Proxy")
     assert mesh.IsA(UsdGeom.Mesh)
     assert UsdGeom.Imageable(mesh).GetPurposeAttr().Get() == "proxy"
     binding = UsdSkel.BindingAPI(mesh)
-    assert binding.GetSkeletonRel().GetTargets() == [Sdf.Path("/take_07_05_walk/Skeleton")]
+    assert binding.GetSkeletonRel().GetTargets() == [Sdf.Path(f"/{facts['name']}/Skeleton")]
     idx = np.array(binding.GetJointIndicesPrimvar().Get())
     pts = np.array(UsdGeom.Mesh(mesh).GetPointsAttr().Get())
     from usdeval import skeleton_query
     query = skeleton_query(stage)
-    for t in (1, 260, 517):
+    for t in (1, 200, facts["frames"]):
         skin = np.array(query.ComputeSkinningTransforms(Usd.TimeCode(t)))
         world = joint_world(stage, [t])[0]
         homo = np.c_[pts, np.ones(len(pts))]
@@ -246,7 +264,7 @@ def test_usdskel_skinning_query_deforms_the_proxy_with_the_bones(walk):
     """UsdSkel's own skinning (the path usdview takes): the proxy is recognised as skinned
     by the skeleton, one influence per point, and its skinned points follow the joints."""
     from pxr import UsdSkel, Vt
-    out, _ = walk
+    out, _, _facts = walk
     stage = Usd.Stage.Open(str(out))
     root = UsdSkel.Root(stage.GetDefaultPrim())
     cache = UsdSkel.Cache()
@@ -262,7 +280,7 @@ def test_usdskel_skinning_query_deforms_the_proxy_with_the_bones(walk):
     skel_query = cache.GetSkelQuery(skel_query)
     pts0 = UsdGeom.Mesh(query.GetPrim()).GetPointsAttr().Get()
     idx = np.array(query.GetJointIndicesPrimvar().Get())
-    for t in (1, 300):
+    for t in (1, 200):
         xforms = skel_query.ComputeSkinningTransforms(Usd.TimeCode(t))
         pts = Vt.Vec3fArray(pts0)
         assert query.ComputeSkinnedPoints(xforms, pts, Usd.TimeCode(t))
@@ -273,7 +291,6 @@ def test_usdskel_skinning_query_deforms_the_proxy_with_the_bones(walk):
 
 def test_no_proxy_leaves_the_mesh_out(tmp_path):
     out = tmp_path / "np.usda"
-    convert(data_path("cmu-usc-csci520/07-walk.asf"), data_path("dm-control/zeros.amc"), out,
-            proxy=False)
+    convert(SAMPLE_ASF, SAMPLE_AMC, out, proxy=False)
     stage = Usd.Stage.Open(str(out))
     assert not [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]

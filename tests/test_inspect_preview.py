@@ -13,18 +13,18 @@ from mocap2usd.convert import convert
 from mocap2usd.inspection import inspect_take
 from mocap2usd.retime import retime
 
-from conftest import data_path
+from conftest import GENERIC_TAKES, take_sources
 
 PIL = pytest.importorskip("PIL.Image", reason="Pillow (with matplotlib) is not installed")
 pytest.importorskip("matplotlib", reason="the preview extra is not installed")
 from mocap2usd.preview import COLOURS, preview  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def takes(tmp_path_factory):
+@pytest.fixture(scope="module", params=list(GENERIC_TAKES))
+def takes(request, tmp_path_factory):
     d = tmp_path_factory.mktemp("takes")
-    take = d / "punch_kick.usdc"
-    convert(data_path("nctu-case/Skeleton.asf"), data_path("nctu-case/punch_kick.amc"), take)
+    take = d / f"{request.param}.usdc"
+    convert(*take_sources(request.param), take)
     late = d / "late.usda"
     retime(take, late, keys=[(150, 160)])
     fast = d / "fast.usda"
@@ -37,8 +37,10 @@ def takes(tmp_path_factory):
 def test_inspect_names_the_layer_that_supplies_the_samples(takes, capsys):
     take, late, fast, clips = takes
     orig = inspect_take(take)
+    n = int(orig["end"])
     assert orig["animation_source"]["layer"] == str(take)
-    assert (orig["start"], orig["end"], orig["frames"]) == (1, 450, 450)
+    assert (orig["start"], orig["end"], orig["frames"]) == (1, n, n)
+    assert n == (240 if take.stem == "walk-sample" else 450)
     assert orig["joints"] == 38 and orig["retime"] is None
     assert orig["figure_height_m"] == pytest.approx(1.6, abs=0.3)
     assert orig["validation"]["errors"] == 0
@@ -49,13 +51,13 @@ def test_inspect_names_the_layer_that_supplies_the_samples(takes, capsys):
     f = inspect_take(fast)
     assert f["animation_source"]["layer"] == str(take)
     assert f["animation_source"]["layer_offset"]["scale"] == pytest.approx(0.5)
-    assert (f["start"], f["end"]) == (1, 225)
+    assert (f["start"], f["end"]) == (1, (n + 1) // 2)
     c = inspect_take(clips)
     assert c["animation_source"]["kind"] == "value clips"
     assert c["animation_source"]["clip_assets"] == [str(take)]
     assert main(["inspect", str(late), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["retime"]["mode"] == "bake" and out["end"] == 450
+    assert out["retime"]["mode"] == "bake" and out["end"] == n
     assert main(["inspect", str(late)]) == 0
     text = capsys.readouterr().out
     assert "animation samples: time samples in late.usda" in text and "retime:" in text
@@ -70,8 +72,8 @@ def _pixels_near(img, hex_colour, tol=40):
 def test_contact_sheet_size_frames_and_figure_inside(takes, tmp_path):
     take = takes[0]
     out = tmp_path / "sheet.png"
-    r = preview(take, out, frames=[1, 150, 300], size=(900, 400), view="persp")
-    assert r.frames == [1, 150, 300]
+    r = preview(take, out, frames=[1, 100, 200], size=(900, 400), view="persp")
+    assert r.frames == [1, 100, 200]
     img = PIL.open(out)
     assert img.size == (900, 400)
     fig = _pixels_near(img, COLOURS["figure"])
@@ -83,12 +85,12 @@ def test_contact_sheet_size_frames_and_figure_inside(takes, tmp_path):
 
 
 def test_compare_colour_appears_only_with_compare(takes, tmp_path):
-    take, late = takes[0], takes[1]
+    take, fast = takes[0], takes[2]      # at frame 100 the fast take shows frame 199
     with_cmp = tmp_path / "cmp.png"
-    preview(take, with_cmp, frames=[150], compare=late)
+    preview(take, with_cmp, frames=[100], compare=fast)
     assert _pixels_near(PIL.open(with_cmp), COLOURS["compare"]).sum() > 200
     trail = tmp_path / "trail.png"
-    preview(take, trail, frames=[150], trail="rhand")
+    preview(take, trail, frames=[150], trail="rhand", view="side")
     img = PIL.open(trail)
     assert _pixels_near(img, COLOURS["trail"]).sum() > 100
     assert _pixels_near(img, COLOURS["compare"]).sum() == 0

@@ -11,7 +11,7 @@ from mocap2usd import ParseError, read_amc, read_asf
 from mocap2usd.amc import parse_amc
 from mocap2usd.asf import parse_asf
 
-from conftest import data_path
+from conftest import SAMPLE_AMC, SAMPLE_ASF, data_path
 from variants import TINY_AMC, TINY_ASF, VARIANTS
 
 
@@ -70,11 +70,18 @@ def _arrays(skel, motion):
     }
 
 
-@pytest.fixture(scope="module")
-def original():
-    asf = data_path("cmu-usc-csci520/09-run.asf").read_bytes().decode("latin-1")
-    amc = data_path("cmu-usc-csci520/09_06-run.amc").read_bytes().decode("latin-1")
-    return asf, amc
+RUN = ("cmu-usc-csci520/09-run.asf", "cmu-usc-csci520/09_06-run.amc")
+
+
+def _sources(name):
+    """(asf, amc) paths: the bundled sample, or the shared 09_06 run."""
+    return (SAMPLE_ASF, SAMPLE_AMC) if name == "walk-sample" else tuple(map(data_path, RUN))
+
+
+@pytest.fixture(scope="module", params=["walk-sample", "09_06-run"])
+def original(request):
+    asf, amc = _sources(request.param)
+    return asf.read_bytes().decode("latin-1"), amc.read_bytes().decode("latin-1")
 
 
 @pytest.mark.parametrize("variant", VARIANTS, ids=[v.__name__ for v in VARIANTS])
@@ -273,23 +280,27 @@ def test_missing_bones_can_be_held_or_rested():
     np.testing.assert_allclose(held.bone_values("spine")[0], np.radians([16, -6]))
 
 
-def test_real_file_with_a_bad_token_names_file_line_and_token(tmp_path):
-    src = data_path("cmu-usc-csci520/09_06-run.amc").read_text()
+@pytest.mark.parametrize("name", ["walk-sample", "09_06-run"])
+def test_real_file_with_a_bad_token_names_file_line_and_token(tmp_path, name):
+    asf, amc = _sources(name)
+    src = amc.read_text()
     lines = src.split("\n")
     lines[500] = lines[500].split()[0] + " 12.5x" + " 1" * (len(lines[500].split()) - 2)
     p = tmp_path / "broken.amc"
     p.write_text("\n".join(lines))
-    skel = read_asf(data_path("cmu-usc-csci520/09-run.asf"))
+    skel = read_asf(asf)
     with pytest.raises(ParseError) as e:
         read_amc(p, skel)
     assert e.value.line == 501 and e.value.token == "12.5x"
     assert str(e.value).startswith(f"{p}:501:")
 
 
-def test_chunked_scanning_gives_the_same_arrays_and_error_lines(monkeypatch):
+@pytest.mark.parametrize("name", ["walk-sample", "09_06-run"])
+def test_chunked_scanning_gives_the_same_arrays_and_error_lines(monkeypatch, name):
     import mocap2usd.amc as amc_mod
-    skel = read_asf(data_path("cmu-usc-csci520/09-run.asf"))
-    data = data_path("cmu-usc-csci520/09_06-run.amc").read_bytes()
+    asf, amc = _sources(name)
+    skel = read_asf(asf)
+    data = amc.read_bytes()
     whole = parse_amc(data, skel)
     monkeypatch.setattr(amc_mod, "CHUNK_BYTES", 5000)      # dozens of chunks
     assert len(list(amc_mod._chunks(data, 0))) > 20

@@ -26,14 +26,6 @@ def sha(path):
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-@pytest.fixture(scope="module")
-def punch(tmp_path_factory):
-    d = tmp_path_factory.mktemp("punch")
-    out = d / "punch_kick.usdc"
-    convert(data_path(PK_ASF), data_path(PK_AMC), out)
-    return out
-
-
 def _anim(stage):
     root = stage.GetDefaultPrim()
     return stage.GetPrimAtPath(root.GetPath().AppendChild("Animation"))
@@ -45,19 +37,25 @@ def _same_quats(a, b, atol):
     return float(d.max()) <= atol, float(d.max())
 
 
-def test_bake_matches_usd_interpolation_of_the_source_at_every_frame(punch, tmp_path):
-    before = sha(punch)
+def _last(take) -> int:
+    """The take's last frame (its first is 1)."""
+    return int(Sdf.Layer.FindOrOpen(str(take)).endTimeCode)
+
+
+def test_bake_matches_usd_interpolation_of_the_source_at_every_frame(take, tmp_path):
+    before = sha(take)
     out = tmp_path / "late.usda"
-    result = retime(punch, out, keys=[(150, 160)])
-    assert (result.start, result.end, result.frames) == (1, 450, 450)
-    src, warped = Usd.Stage.Open(str(punch)), Usd.Stage.Open(str(out))
-    tmap = build_time_map(1, 450, [(150, 160)])
+    n = _last(take)
+    result = retime(take, out, keys=[(150, 160)])
+    assert (result.start, result.end, result.frames) == (1, n, n)
+    src, warped = Usd.Stage.Open(str(take)), Usd.Stage.Open(str(out))
+    tmap = build_time_map(1, n, [(150, 160)])
     s_rot = _anim(src).GetAttribute("rotations")
     s_tr = _anim(src).GetAttribute("translations")
     w_rot = _anim(warped).GetAttribute("rotations")
     w_tr = _anim(warped).GetAttribute("translations")
-    assert len(w_rot.GetTimeSamples()) == 450
-    for t in range(1, 451):
+    assert len(w_rot.GetTimeSamples()) == n
+    for t in range(1, n + 1):
         s = float(tmap(t))
         ok, err = _same_quats(w_rot.Get(t), s_rot.Get(s), 1e-6)
         assert ok, (t, s, err)
@@ -72,99 +70,103 @@ def test_bake_matches_usd_interpolation_of_the_source_at_every_frame(punch, tmp_
     # the key: the pose at output 160 is the source pose at 150, exactly
     assert np.array_equal(np.array(w_rot.Get(160)), np.array(s_rot.Get(150)))
     assert np.array_equal(np.array(w_tr.Get(160)), np.array(s_tr.Get(150)))
-    assert sha(punch) == before
+    assert sha(take) == before
     assert not [f for f in validate_file(out) if f.is_error]
 
 
-def test_the_catch_moves_in_usdskel_world_positions(punch, tmp_path):
+def test_the_catch_moves_in_usdskel_world_positions(take, tmp_path):
     out = tmp_path / "early.usdc"
-    retime(punch, out, keys=[(150, 140)])
-    src = joint_world(Usd.Stage.Open(str(punch)), [150])
+    retime(take, out, keys=[(150, 140)])
+    src = joint_world(Usd.Stage.Open(str(take)), [150])
     warped = joint_world(Usd.Stage.Open(str(out)), [140, 150])
     np.testing.assert_array_equal(warped[0], src[0])
     assert np.abs(warped[1] - src[0]).max() > 1e-3
 
 
-def test_new_layer_sublayers_the_source_relatively_and_reauthors_metadata(punch, tmp_path):
-    shutil.copy(punch, tmp_path / "punch_kick.usdc")
-    punch = tmp_path / "punch_kick.usdc"
+def test_new_layer_sublayers_the_source_relatively_and_reauthors_metadata(take, tmp_path):
+    n, name = _last(take), Sdf.Layer.FindOrOpen(str(take)).defaultPrim
+    shutil.copy(take, tmp_path / take.name)
+    take = tmp_path / take.name
     other = tmp_path / "shots" / "sh010"
     other.mkdir(parents=True)
     out = other / "warped.usda"
-    retime(punch, out, speed=2, mode="bake")
+    retime(take, out, speed=2, mode="bake")
     layer = Sdf.Layer.FindOrOpen(str(out))
     rel = layer.subLayerPaths[0]
-    assert rel == "../../punch_kick.usdc"
+    assert rel == "../../" + take.name
     assert layer.timeCodesPerSecond == 120 and layer.framesPerSecond == 120
     assert layer.pseudoRoot.GetInfo("upAxis") == "Y"
     assert layer.pseudoRoot.GetInfo("metersPerUnit") == pytest.approx(0.01)
-    assert layer.defaultPrim == "punch_kick"
-    assert (layer.startTimeCode, layer.endTimeCode) == (1, 225)
+    assert layer.defaultPrim == name
+    assert (layer.startTimeCode, layer.endTimeCode) == (1, (n + 1) // 2)
     stage = Usd.Stage.Open(str(out))
     assert stage.GetTimeCodesPerSecond() == 120      # no silent 24 fps fallback
     # twice as fast: output 101 shows source 201
     np.testing.assert_allclose(joint_world(stage, [101]),
-                               joint_world(Usd.Stage.Open(str(punch)), [201]), atol=1e-9)
+                               joint_world(Usd.Stage.Open(str(take)), [201]), atol=1e-9)
     # the folders move together: copy both, the relative path still resolves
     moved = tmp_path / "moved"
     (moved / "shots" / "sh010").mkdir(parents=True)
-    shutil.copy(punch, moved / "punch_kick.usdc")
+    shutil.copy(take, moved / take.name)
     shutil.copy(out, moved / "shots" / "sh010" / "warped.usda")
     assert not [f for f in validate_file(moved / "shots" / "sh010" / "warped.usda")
                 if f.is_error]
 
 
-def test_provenance_records_the_retime(punch, tmp_path):
+def test_provenance_records_the_retime(take, tmp_path):
     out = tmp_path / "r.usda"
-    retime(punch, out, keys=[(150, 160)], curve="smooth")
+    retime(take, out, keys=[(150, 160)], curve="smooth")
     data = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]
     rec = data["retime"]
-    assert rec["source_sha256"] == sha(punch)
+    assert rec["source_sha256"] == sha(take)
     assert rec["curve"] == "smooth" and rec["mode"] == "bake" and rec["keep_ends"]
     assert list(rec["keys"]) == [(150, 160)]
-    assert data["amc"] == "punch_kick.amc"        # the original's provenance carries over
+    original = Sdf.Layer.FindOrOpen(str(take)).customLayerData["mocap2usd"]
+    assert data["amc"] == original["amc"]    # the provenance carries over
+    assert data["amc_sha256"] == original["amc_sha256"] and data["amc"].endswith(".amc")
 
 
-def test_clips_evaluate_like_bake_at_every_frame(punch, tmp_path):
-    keys = [(100, 90), (150, 160), (300, 320)]
+def test_clips_evaluate_like_bake_at_every_frame(take, tmp_path):
+    n = _last(take)
+    keys = [(100, 90), (150, 160), (n - 30, n - 20)]
     bake, clips = tmp_path / "bake.usda", tmp_path / "clips.usda"
-    before = sha(punch)
-    retime(punch, bake, keys=keys, mode="bake")
-    retime(punch, clips, keys=keys, mode="clips")
+    before = sha(take)
+    retime(take, bake, keys=keys, mode="bake")
+    retime(take, clips, keys=keys, mode="clips")
     assert clips.stat().st_size < 10_000
-    frames = list(range(1, 451))
+    frames = list(range(1, n + 1))
     a = joint_world(Usd.Stage.Open(str(bake)), frames)
     b = joint_world(Usd.Stage.Open(str(clips)), frames)
     np.testing.assert_allclose(a[:, :, 3, :3], b[:, :, 3, :3], atol=1e-4)
-    assert sha(punch) == before
+    assert sha(take) == before
     assert not [f for f in validate_file(clips) if f.is_error]
 
 
-def test_offset_mode_is_a_layer_offset(punch, tmp_path):
+def test_offset_mode_is_a_layer_offset(take, tmp_path):
     out = tmp_path / "off.usda"
-    before = sha(punch)
-    retime(punch, out, speed=0.5, offset=10, mode="offset")
+    before = sha(take)
+    retime(take, out, speed=0.5, offset=10, mode="offset")
     layer = Sdf.Layer.FindOrOpen(str(out))
     off = layer.subLayerOffsets[0]
     assert off.scale == pytest.approx(2.0)
-    assert (layer.startTimeCode, layer.endTimeCode) == (11, 909)
+    assert (layer.startTimeCode, layer.endTimeCode) == (11, 11 + 2 * (_last(take) - 1))
     stage = Usd.Stage.Open(str(out))
     # output 11 + 2k shows source 1 + k
     np.testing.assert_allclose(joint_world(stage, [11, 211]),
-                               joint_world(Usd.Stage.Open(str(punch)), [1, 101]), atol=1e-6)
-    assert sha(punch) == before
+                               joint_world(Usd.Stage.Open(str(take)), [1, 101]), atol=1e-6)
+    assert sha(take) == before
     assert not [f for f in validate_file(out) if f.is_error]
 
 
-def test_retime_of_a_retime_stacks(punch, tmp_path):
+def test_retime_of_a_retime_stacks(take, tmp_path):
     first = tmp_path / "first.usda"
     second = tmp_path / "second.usda"
-    retime(punch, first, keys=[(150, 160)])
+    retime(take, first, keys=[(150, 160)])
     retime(first, second, offset=100)
     stage = Usd.Stage.Open(str(second))
-    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (101, 550)
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (101, 100 + _last(take))
     np.testing.assert_allclose(joint_world(stage, [260]),
-                               joint_world(Usd.Stage.Open(str(punch)), [150]), atol=1e-9)
+                               joint_world(Usd.Stage.Open(str(take)), [150]), atol=1e-9)
     rec = Sdf.Layer.FindOrOpen(str(second)).customLayerData["mocap2usd"]["retime"]
     assert rec["previous"]["keys"] == Vt.Vec2dArray([(150, 160)])
 
@@ -235,36 +237,36 @@ def test_smooth_curve_is_monotone_c1_and_hits_keys():
     (dict(range=(300, 100)), "range 300:100"),
     (dict(range=(0, 100)), "outside the take"),
 ])
-def test_bad_timing_is_refused_with_a_message(punch, tmp_path, kwargs, words):
+def test_bad_timing_is_refused_with_a_message(take, tmp_path, kwargs, words):
     out = tmp_path / "x.usda"
     with pytest.raises(UsageError, match=None) as e:
-        retime(punch, out, **kwargs)
+        retime(take, out, **kwargs)
     assert words in str(e.value), str(e.value)
     assert "--" not in str(e.value), "library messages name parameters, not flags"
     assert not out.exists()
 
 
-def test_refuses_to_write_over_the_source_or_its_stack(punch, tmp_path):
+def test_refuses_to_write_over_the_source_or_its_stack(take, tmp_path):
     first = tmp_path / "first.usda"
-    retime(punch, first, speed=2)
+    retime(take, first, speed=2)
     with pytest.raises(UsageError, match="source"):
         retime(first, first, speed=2, force=True)
     copy = tmp_path / "p.usdc"
-    shutil.copy(punch, copy)
+    shutil.copy(take, copy)
     layered = tmp_path / "layered.usda"
     retime(copy, layered, speed=2)
     with pytest.raises(UsageError, match="stack"):
         retime(layered, copy, speed=2, force=True)
     with pytest.raises(UsageError, match="force=True"):
-        retime(punch, first, speed=3)
+        retime(take, first, speed=3)
 
 
-def test_range_trims_the_source(punch, tmp_path):
+def test_range_trims_the_source(take, tmp_path):
     out = tmp_path / "trim.usda"
-    r = retime(punch, out, range=(100, 200), offset=-99)
+    r = retime(take, out, range=(100, 200), offset=-99)
     assert (r.start, r.end, r.frames) == (1, 101, 101)
     np.testing.assert_allclose(joint_world(Usd.Stage.Open(str(out)), [1, 101]),
-                               joint_world(Usd.Stage.Open(str(punch)), [100, 200]), atol=1e-9)
+                               joint_world(Usd.Stage.Open(str(take)), [100, 200]), atol=1e-9)
 
 
 def test_cli_retime_ball_catch_from_the_readme(tmp_path, capsys):
@@ -287,15 +289,15 @@ def test_cli_retime_ball_catch_from_the_readme(tmp_path, capsys):
     assert e.value.code == 2
 
 
-def test_a_retime_layer_moved_without_its_source_is_named(punch, tmp_path):
+def test_a_retime_layer_moved_without_its_source_is_named(take, tmp_path):
     layer = tmp_path / "a" / "late.usda"
     layer.parent.mkdir()
-    retime(punch, layer, speed=2)
+    retime(take, layer, speed=2)
     moved = tmp_path / "elsewhere.usda"
     shutil.move(layer, moved)
     from mocap2usd import ConversionError
     with pytest.raises(ConversionError, match="cannot be found"):
         retime(moved, tmp_path / "again.usda", speed=2)
     from mocap2usd.inspection import inspect_take
-    with pytest.raises(ConversionError, match="punch_kick.usdc cannot be found"):
+    with pytest.raises(ConversionError, match=f"{take.name} cannot be found"):
         inspect_take(moved)

@@ -12,14 +12,17 @@ from mocap2usd.cli import main
 from mocap2usd.convert import convert
 from mocap2usd.validate import validate_file
 
-from conftest import PAIRS, data_path
+from conftest import PAIRS, SAMPLE_AMC, SAMPLE_ASF, data_path
 
 
-@pytest.fixture(scope="module")
-def good(tmp_path_factory):
-    out = tmp_path_factory.mktemp("good") / "run.usda"
-    convert(data_path("cmu-usc-csci520/09-run.asf"), data_path("cmu-usc-csci520/09_06-run.amc"),
-            out)
+@pytest.fixture(scope="module", params=["walk-sample", "09_06-run"])
+def good(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp("good") / "take.usda"
+    if request.param == "walk-sample":
+        convert(SAMPLE_ASF, SAMPLE_AMC, out)
+    else:
+        convert(data_path("cmu-usc-csci520/09-run.asf"),
+                data_path("cmu-usc-csci520/09_06-run.amc"), out)
     return out
 
 
@@ -41,36 +44,37 @@ def _broken(good, tmp_path, edit):
     return path
 
 
-ROOT = "/take_09_06_run"
+def _root(layer) -> str:
+    return "/" + layer.defaultPrim
 
 
 def _wrong_length(layer):
-    spec = layer.GetAttributeAtPath(ROOT + "/Skeleton.restTransforms")
+    spec = layer.GetAttributeAtPath(_root(layer) + "/Skeleton.restTransforms")
     spec.default = Vt.Matrix4dArray(list(spec.default)[:-1])
 
 
 def _non_unit(layer):
-    path = Sdf.Path(ROOT + "/Animation.rotations")
+    path = Sdf.Path(_root(layer) + "/Animation.rotations")
     q = np.array(layer.QueryTimeSample(path, 20))
     q[3] *= 1.5
     layer.SetTimeSample(path, 20, Vt.QuatfArray.FromNumpy(q.astype(np.float32)))
 
 
 def _sign_flip(layer):
-    path = Sdf.Path(ROOT + "/Animation.rotations")
+    path = Sdf.Path(_root(layer) + "/Animation.rotations")
     q = np.array(layer.QueryTimeSample(path, 20))
     q[5] *= -1
     layer.SetTimeSample(path, 20, Vt.QuatfArray.FromNumpy(q.astype(np.float32)))
 
 
 def _missing_scales(layer):
-    prim = layer.GetPrimAtPath(ROOT + "/Animation")
+    prim = layer.GetPrimAtPath(_root(layer) + "/Animation")
     prim.RemoveProperty(prim.properties["scales"])
 
 
 def _misordered(layer):
     for prim in ("Skeleton", "Animation"):
-        spec = layer.GetAttributeAtPath(f"{ROOT}/{prim}.joints")
+        spec = layer.GetAttributeAtPath(f"{_root(layer)}/{prim}.joints")
         joints = list(spec.default)
         joints[1], joints[2] = joints[2], joints[1]     # lhipjoint/lfemur: child first
         spec.default = Vt.TokenArray(joints)
@@ -78,14 +82,14 @@ def _misordered(layer):
 
 def _bad_token(layer):
     for prim in ("Skeleton", "Animation"):
-        spec = layer.GetAttributeAtPath(f"{ROOT}/{prim}.joints")
+        spec = layer.GetAttributeAtPath(f"{_root(layer)}/{prim}.joints")
         joints = list(spec.default)
         joints[1] = "root/l-hip"
         spec.default = Vt.TokenArray(joints)
 
 
 def _bad_bind(layer):
-    spec = layer.GetAttributeAtPath(ROOT + "/Skeleton.bindTransforms")
+    spec = layer.GetAttributeAtPath(_root(layer) + "/Skeleton.bindTransforms")
     m = np.array(spec.default)
     m[4, 3, 0] += 5.0
     spec.default = Vt.Matrix4dArray.FromNumpy(m)
