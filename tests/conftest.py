@@ -29,6 +29,22 @@ PAIRS = [
     ("hdm05/HDM_dg.asf", "hdm05/HDM_dg_06-03_03_120.amc", 202),
 ]
 
+#: Named shared takes: (asf, amc) relative to ../shared/data.
+SHARED_TAKES = {
+    "07_05-walk": ("cmu-usc-csci520/07-walk.asf", "cmu-usc-csci520/07_05-walk.amc"),
+    "09_06-run": ("cmu-usc-csci520/09-run.asf", "cmu-usc-csci520/09_06-run.amc"),
+    "punch_kick": ("nctu-case/Skeleton.asf", "nctu-case/punch_kick.amc"),
+    "hdm05": ("hdm05/HDM_dg.asf", "hdm05/HDM_dg_06-03_03_120.amc"),
+    "zeros": ("cmu-usc-csci520/07-walk.asf", "dm-control/zeros.amc"),
+}
+
+
+def shared(name):
+    """(asf, amc) paths of a named shared take (skips when ../shared is absent)."""
+    asf, amc = SHARED_TAKES[name]
+    return data_path(asf), data_path(amc)
+
+
 needs_data = pytest.mark.skipif(not DATA.is_dir(),
                                 reason=f"shared test data not found at {DATA}")
 
@@ -61,7 +77,7 @@ SAMPLE_FRAMES = 240
 
 #: Takes the generic tests run on: the sample always, a real take when ../shared is there.
 GENERIC_TAKES = {"walk-sample": (SAMPLE_ASF, SAMPLE_AMC),
-                 "punch_kick": ("nctu-case/Skeleton.asf", "nctu-case/punch_kick.amc")}
+                 "punch_kick": SHARED_TAKES["punch_kick"]}
 
 
 def take_sources(name):

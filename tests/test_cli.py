@@ -10,10 +10,10 @@ import pytest
 
 from mocap2usd.cli import build_parser, main
 
-from conftest import ROOT, data_path
+from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, shared
 
-SAMPLE_ASF = ROOT / "samples" / "walk.asf"
-SAMPLE_AMC = ROOT / "samples" / "walk.amc"
+
+
 
 
 def test_python_dash_m_runs_the_sample(tmp_path):
@@ -118,8 +118,8 @@ def test_missing_policy_from_the_command_line(tmp_path, capsys):
 
 def test_shared_take_converts_from_the_command_line(tmp_path):
     out = tmp_path / "hdm.usdz"
-    assert main(["convert", str(data_path("hdm05/HDM_dg.asf")),
-                 str(data_path("hdm05/HDM_dg_06-03_03_120.amc")), "-o", str(out)]) == 0
+    asf, amc = shared("hdm05")
+    assert main(["convert", str(asf), str(amc), "-o", str(out)]) == 0
     assert out.stat().st_size > 0
 
 

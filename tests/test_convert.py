@@ -12,7 +12,7 @@ from pxr import Sdf, Usd, UsdGeom
 import mocap2usd
 from mocap2usd.convert import convert
 
-from conftest import PAIRS, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, data_path, reference_for
+from conftest import PAIRS, SHARED_TAKES, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, data_path, reference_for
 from usdeval import joint_names, joint_world
 
 CM_PER_UNIT = 0.0254 / 0.45 * 100       # CMU units in centimetres
@@ -55,8 +55,7 @@ def test_usdskel_evaluation_matches_reference(tmp_path, asf, amc, frames):
 
 
 WALKS = {"walk-sample": (SAMPLE_ASF, SAMPLE_AMC, "walk", SAMPLE_FRAMES),
-         "07_05-walk": ("cmu-usc-csci520/07-walk.asf", "cmu-usc-csci520/07_05-walk.amc",
-                        "take_07_05_walk", 517)}
+         "07_05-walk": (*SHARED_TAKES["07_05-walk"], "take_07_05_walk", 517)}
 
 
 @pytest.fixture(scope="module", params=list(WALKS))

@@ -11,7 +11,7 @@ from mocap2usd import ParseError, read_amc, read_asf
 from mocap2usd.amc import parse_amc
 from mocap2usd.asf import parse_asf
 
-from conftest import SAMPLE_AMC, SAMPLE_ASF, data_path
+from conftest import SAMPLE_AMC, SAMPLE_ASF, shared
 from variants import TINY_AMC, TINY_ASF, VARIANTS
 
 
@@ -28,15 +28,17 @@ def test_every_shared_pair_reads_with_the_right_counts(pair):
 
 
 def test_zeros_take_pairs_with_a_cmu_skeleton():
-    skel = read_asf(data_path("cmu-usc-csci520/07-walk.asf"))
-    motion = read_amc(data_path("dm-control/zeros.amc"), skel)
+    asf, amc = shared("zeros")
+    skel = read_asf(asf)
+    motion = read_amc(amc, skel)
     assert len(motion) == 7
     assert not motion.values.any()
 
 
 def test_values_are_radians_and_in_dof_order():
-    skel = read_asf(data_path("cmu-usc-csci520/07-walk.asf"))
-    motion = read_amc(data_path("cmu-usc-csci520/07_05-walk.amc"), skel)
+    asf, amc = shared("07_05-walk")
+    skel = read_asf(asf)
+    motion = read_amc(amc, skel)
     # first frame of the file: root 7.46593 15.9937 -36.7321 7.11356 1.31487 -3.66776
     np.testing.assert_allclose(motion.bone_values("root")[0],
                                [7.46593, 15.9937, -36.7321] +
@@ -46,8 +48,9 @@ def test_values_are_radians_and_in_dof_order():
 
 
 def test_latin1_header_reads():
-    skel = read_asf(data_path("hdm05/HDM_dg.asf"))
-    motion = read_amc(data_path("hdm05/HDM_dg_06-03_03_120.amc"), skel)
+    asf, amc = shared("hdm05")
+    skel = read_asf(asf)
+    motion = read_amc(amc, skel)
     assert "Bonn" in motion.header[0]
     assert len(motion) == 202
 
@@ -70,12 +73,9 @@ def _arrays(skel, motion):
     }
 
 
-RUN = ("cmu-usc-csci520/09-run.asf", "cmu-usc-csci520/09_06-run.amc")
-
-
 def _sources(name):
     """(asf, amc) paths: the bundled sample, or the shared 09_06 run."""
-    return (SAMPLE_ASF, SAMPLE_AMC) if name == "walk-sample" else tuple(map(data_path, RUN))
+    return (SAMPLE_ASF, SAMPLE_AMC) if name == "walk-sample" else shared("09_06-run")
 
 
 @pytest.fixture(scope="module", params=["walk-sample", "09_06-run"])

@@ -16,10 +16,9 @@ from mocap2usd.retime import retime
 from mocap2usd.timewarp import build_time_map
 from mocap2usd.validate import validate_file
 
-from conftest import data_path
+from conftest import data_path, shared
 from usdeval import joint_world
 
-PK_ASF, PK_AMC = "nctu-case/Skeleton.asf", "nctu-case/punch_kick.amc"
 
 
 def sha(path):
@@ -173,8 +172,7 @@ def test_retime_of_a_retime_stacks(take, tmp_path):
 
 def test_sign_flipping_source_still_warps_smoothly(tmp_path):
     src = tmp_path / "flip.usda"
-    convert(data_path("cmu-usc-csci520/09-run.asf"), data_path("cmu-usc-csci520/09_06-run.amc"),
-            src)
+    convert(*shared("09_06-run"), src)
     layer = Sdf.Layer.FindOrOpen(str(src))
     path = Sdf.Path("/take_09_06_run/Animation.rotations")
     for t in layer.ListTimeSamplesForPath(path):
@@ -272,8 +270,8 @@ def test_range_trims_the_source(take, tmp_path):
 def test_cli_retime_ball_catch_from_the_readme(tmp_path, capsys):
     """The README's example, end to end: convert punch_kick, move the catch 150 -> 160."""
     take = tmp_path / "punch_kick.usdc"
-    assert main(["convert", str(data_path(PK_ASF)), str(data_path(PK_AMC)), "-o",
-                 str(take)]) == 0
+    asf, amc = shared("punch_kick")
+    assert main(["convert", str(asf), str(amc), "-o", str(take)]) == 0
     before = sha(take)
     late = tmp_path / "punch_kick.late.usda"
     assert main(["retime", str(take), "-o", str(late), "--key", "150:160"]) == 0

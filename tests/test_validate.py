@@ -12,7 +12,7 @@ from mocap2usd.cli import main
 from mocap2usd.convert import convert
 from mocap2usd.validate import validate_file
 
-from conftest import PAIRS, SAMPLE_AMC, SAMPLE_ASF, data_path
+from conftest import PAIRS, SAMPLE_AMC, SAMPLE_ASF, data_path, shared
 
 
 @pytest.fixture(scope="module", params=["walk-sample", "09_06-run"])
@@ -21,8 +21,7 @@ def good(request, tmp_path_factory):
     if request.param == "walk-sample":
         convert(SAMPLE_ASF, SAMPLE_AMC, out)
     else:
-        convert(data_path("cmu-usc-csci520/09-run.asf"),
-                data_path("cmu-usc-csci520/09_06-run.amc"), out)
+        convert(*shared("09_06-run"), out)
     return out
 
 
