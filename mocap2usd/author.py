@@ -2,11 +2,16 @@
 
 Layout of a take layer (``<Take>`` is the layer's defaultPrim)::
 
-    /<Take>              SkelRoot, kind = component, extent per frame
-    /<Take>/Skeleton     Skeleton + SkelBindingAPI, skel:animationSource -> Animation,
-                         joints / jointNames / restTransforms / bindTransforms, extent per frame
-    /<Take>/Animation    SkelAnimation: translations, rotations (time samples), scales
-    /<Take>/Proxy        Mesh, purpose = proxy, rigidly skinned to the bone joints
+    /<Take>                     SkelRoot, kind = component, extent per frame
+    /<Take>/<Take>_Skeleton     Skeleton + SkelBindingAPI, skel:animationSource -> animation,
+                                joints / jointNames / restTransforms / bindTransforms,
+                                extent per frame
+    /<Take>/<Take>_Animation    SkelAnimation: translations, rotations (time samples), scales
+    /<Take>/<Take>_Figure       Mesh (purpose default, or as asked), rigidly skinned to the
+                                bone joints
+
+The take's name is in every prim name because consumers name what they import after the prim
+(Blender: the armature, its action and the mesh), so two takes in one scene stay apart.
 
 Gf matrices are written row-vector (the transpose of the column-vector arrays kinematics
 computes); quaternion arrays are (x, y, z, w) in memory, as ``Vt.QuatfArray.FromNumpy``
@@ -26,12 +31,18 @@ from .joints import JointLayout
 from .kinematics import JointArrays
 from .proxy import ProxyMesh
 
-__all__ = ["Take", "write_take", "write_stage_metadata", "SKELETON", "ANIMATION", "PROXY"]
+__all__ = ["Take", "write_take", "write_stage_metadata", "prim_names"]
 
-SKELETON = "Skeleton"
-ANIMATION = "Animation"
-PROXY = "Proxy"
+# Figure purposes (options.PURPOSES): "default" shows everywhere (Blender imports it with its
+# default settings); "proxy" shows in viewers but not renders, and Blender's importer skips
+# it unless asked (import_proxy); "render" only in renders; "guide" only when asked.
 _T = Sdf.ValueTypeNames
+
+
+def prim_names(take: str) -> dict:
+    """Names of the Skeleton, SkelAnimation and figure Mesh prims under ``/<take>``."""
+    return {"skeleton": f"{take}_Skeleton", "animation": f"{take}_Animation",
+            "figure": f"{take}_Figure"}
 
 
 @dataclass
@@ -50,6 +61,7 @@ class Take:
     fps: float
     meters_per_unit: float
     proxy: ProxyMesh | None = None
+    proxy_purpose: str = "default"
     custom_data: dict = field(default_factory=dict)
     documentation: str = ""
 
@@ -95,9 +107,10 @@ def _gf(matrices: np.ndarray) -> Vt.Matrix4dArray:
 
 def write_take(layer: Sdf.Layer, take: Take) -> None:
     """Author ``take`` into an empty ``layer`` (the caller saves it)."""
+    names = prim_names(take.name)
     root_path = Sdf.Path("/" + take.name)
-    skel_path = root_path.AppendChild(SKELETON)
-    anim_path = root_path.AppendChild(ANIMATION)
+    skel_path = root_path.AppendChild(names["skeleton"])
+    anim_path = root_path.AppendChild(names["animation"])
     layout = take.layout
     arrays = take.joints
     joints = Vt.TokenArray(layout.paths)
@@ -114,7 +127,7 @@ def write_take(layer: Sdf.Layer, take: Take) -> None:
     root.SetInfo("kind", Kind.Tokens.component)
     root_extent = _attr(root, UsdGeom.Tokens.extent, _T.Float3Array)
 
-    skel = Sdf.PrimSpec(root, SKELETON, Sdf.SpecifierDef, "Skeleton")
+    skel = Sdf.PrimSpec(root, names["skeleton"], Sdf.SpecifierDef, "Skeleton")
     _apply_binding_api(skel)
     _attr(skel, UsdSkel.Tokens.joints, _T.TokenArray, joints, uniform=True)
     _attr(skel, UsdSkel.Tokens.jointNames, _T.TokenArray, Vt.TokenArray(layout.names),
@@ -126,7 +139,7 @@ def write_take(layer: Sdf.Layer, take: Take) -> None:
     skel_extent = _attr(skel, UsdGeom.Tokens.extent, _T.Float3Array)
     _rel(skel, UsdSkel.Tokens.skelAnimationSource, anim_path)
 
-    anim = Sdf.PrimSpec(root, ANIMATION, Sdf.SpecifierDef, "SkelAnimation")
+    anim = Sdf.PrimSpec(root, names["animation"], Sdf.SpecifierDef, "SkelAnimation")
     _attr(anim, UsdSkel.Tokens.joints, _T.TokenArray, joints, uniform=True)
     rot = _attr(anim, UsdSkel.Tokens.rotations, _T.QuatfArray)
     trans = _attr(anim, UsdSkel.Tokens.translations, _T.Float3Array)
@@ -134,7 +147,7 @@ def write_take(layer: Sdf.Layer, take: Take) -> None:
           Vt.Vec3hArray.FromNumpy(np.ones((len(layout), 3), dtype=np.float16)))
 
     if take.proxy is not None:
-        _write_proxy(root, take.proxy, skel_path)
+        _write_proxy(root, names["figure"], take.proxy, take.proxy_purpose, skel_path)
 
     times = take.times.tolist()
     rots, tr, ext = arrays.rotations, arrays.translations, take.extents
@@ -150,8 +163,8 @@ def write_take(layer: Sdf.Layer, take: Take) -> None:
             set_sample(sp, t, e)
 
 
-def _write_proxy(root, mesh: ProxyMesh, skel_path):
-    prim = Sdf.PrimSpec(root, PROXY, Sdf.SpecifierDef, "Mesh")
+def _write_proxy(root, name: str, mesh: ProxyMesh, purpose: str, skel_path):
+    prim = Sdf.PrimSpec(root, name, Sdf.SpecifierDef, "Mesh")
     _apply_binding_api(prim)
     pts = mesh.points.astype(np.float32)
     _attr(prim, UsdGeom.Tokens.points, _T.Point3fArray, Vt.Vec3fArray.FromNumpy(pts))
@@ -161,7 +174,7 @@ def _write_proxy(root, mesh: ProxyMesh, skel_path):
           Vt.IntArray.FromNumpy(mesh.indices))
     _attr(prim, UsdGeom.Tokens.extent, _T.Float3Array, Vt.Vec3fArray.FromNumpy(
         np.stack([pts.min(axis=0), pts.max(axis=0)]).astype(np.float32)))
-    _attr(prim, UsdGeom.Tokens.purpose, _T.Token, UsdGeom.Tokens.proxy, uniform=True)
+    _attr(prim, UsdGeom.Tokens.purpose, _T.Token, purpose, uniform=True)
     _attr(prim, UsdGeom.Tokens.doubleSided, _T.Bool, True, uniform=True)
     _attr(prim, UsdGeom.Tokens.subdivisionScheme, _T.Token, UsdGeom.Tokens.none,
           uniform=True)

@@ -12,8 +12,8 @@ import sys
 
 from ._version import __version__
 from .errors import ConversionError, ParseError, UsageError
-from .options import (CURVES, DEFAULT_FPS, FORMATS, MISSING_POLICIES, MODES, UNITS, VIEWS,
-                      ConvertOptions)
+from .options import (CURVES, DEFAULT_FPS, FORMATS, JOINT_ORIENTS, MISSING_POLICIES, MODES,
+                      PURPOSES, UNITS, VIEWS, ConvertOptions)
 
 __all__ = ["main", "build_parser", "FLAGS"]
 
@@ -47,7 +47,18 @@ def _add_convert_options(p):
                    help="metres per ASF length unit, overriding ':units length' (default: "
                         "0.0254 / length, the CMU/Vicon meaning: 0.45 gives 0.0564444)")
     p.add_argument("--no-proxy", dest="proxy", action="store_false",
-                   help="leave out the proxy mesh (usdview then shows only the guide bones)")
+                   help="leave out the figure mesh (usdview then shows only the guide bones)")
+    p.add_argument("--proxy-purpose", choices=list(PURPOSES), default=_DEFAULTS.proxy_purpose,
+                   help="purpose of the figure mesh: default (shown by every consumer, "
+                        "Blender's importer included), proxy (viewers only, hidden from "
+                        "renders; Blender skips it unless told to import proxies), render or "
+                        "guide (default: default)")
+    p.add_argument("--joint-orient", choices=list(JOINT_ORIENTS),
+                   default=_DEFAULTS.joint_orient,
+                   help="joint frames: bone (+Y along each bone towards its end, twist "
+                        "closest to the ASF axes; Blender draws bones along +Y) or asf (the "
+                        "ASF axis frames, local rotations are the raw dofs); joint positions "
+                        "are the same either way (default: bone)")
     p.add_argument("--missing", choices=list(MISSING_POLICIES), default=_DEFAULTS.missing,
                    help="a bone absent from a frame: error (default), hold the previous "
                         "frame's value, or rest (zero)")
@@ -263,7 +274,8 @@ def _report(args, result, text):
 
 def _convert_options(args) -> ConvertOptions:
     return ConvertOptions(fps=args.fps, units=args.units, meters_per_unit=args.meters_per_unit,
-                          proxy=args.proxy, missing=args.missing)
+                          proxy=args.proxy, missing=args.missing,
+                          proxy_purpose=args.proxy_purpose, joint_orient=args.joint_orient)
 
 
 def cmd_convert(args) -> int:

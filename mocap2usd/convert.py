@@ -78,7 +78,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
 
     t = time.perf_counter()
     layout = joint_layout(skel)
-    arrays = joint_arrays(motion, layout, scale=src_mpu / out_mpu)
+    arrays = joint_arrays(motion, layout, scale=src_mpu / out_mpu, orient=opts.joint_orient)
     mesh = proxy_mesh(skel, layout, arrays.bind) if opts.proxy else None
     pad = mesh.radius if mesh is not None else 0.0
     extents = (arrays.bounds + [[-pad], [pad]]).astype("float32")
@@ -93,7 +93,8 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
 
     take = Take(name=name or take_name(amc), layout=layout,
                 times=motion.frames.astype("float64"), joints=arrays, extents=extents,
-                fps=float(opts.fps), meters_per_unit=out_mpu, proxy=mesh)
+                fps=float(opts.fps), meters_per_unit=out_mpu, proxy=mesh,
+                proxy_purpose=opts.proxy_purpose)
     take.custom_data = {"mocap2usd": {
         "version": __version__,
         "asf": Path(asf).name, "asf_sha256": skel.sha256,
@@ -108,6 +109,8 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
         "missing_policy": opts.missing,
         "missing_counts": {k: int(v) for k, v in motion.missing.items()},
         "proxy": bool(opts.proxy),
+        "proxy_purpose": opts.proxy_purpose,
+        "joint_orient": opts.joint_orient,
         "force_3dof": bool(motion.force_3dof),
         "options": opts.signature(),
     }}

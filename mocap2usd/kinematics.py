@@ -30,11 +30,16 @@ import numpy as np
 
 from .joints import JointLayout
 from .model import Motion, Skeleton
+from .options import JOINT_ORIENTS
 from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate,
-                        quat_multiply, quat_to_matrix)
+                        quat_multiply, quat_rotate, quat_to_matrix)
 
 __all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
-           "rest_local_quats", "local_directions", "root_translation"]
+           "rest_local_quats", "local_directions", "root_translation", "joint_frames",
+           "JOINT_ORIENTS"]
+
+#: Below this, a vector is taken as parallel to an axis (the frame falls back to another).
+_PARALLEL = 1e-6
 
 
 # --- component-first quaternion arithmetic (private: the FK hot loop) -----------------------
@@ -130,6 +135,43 @@ def local_directions(skeleton: Skeleton) -> np.ndarray:
     """(B, 3) bone directions in the bone's own axis frame: ``C_b⁻¹ · direction_b``."""
     c = axis_matrices(skeleton)
     return np.einsum("bji,bj->bi", c, skeleton.directions)
+
+
+def joint_frames(skeleton: Skeleton, orient: str = "bone") -> np.ndarray:
+    """(B, 4) quaternions ``R_b`` (x, y, z, w): a joint's frame is ``W_b · R_b``.
+
+    ``"asf"``: identity, the ASF axis frame. ``"bone"``: +Y runs along the bone, towards its
+    end (``R_b · e_y = C_b⁻¹ · direction_b``); the twist about it keeps the frame's X axis as
+    close as possible to the ASF frame's X (X is the ASF X projected onto the plane across
+    the bone), or, for a bone along X, Z as close as possible to the ASF Z. The root and
+    bones of length 0 have no bone to point along and keep the ASF axis frame. A bone along
+    −Y (most CMU limbs) thus turns 180° about X: rx dofs stay rotations about +X.
+    """
+    if orient not in JOINT_ORIENTS:
+        raise ValueError(f"orient must be one of {', '.join(JOINT_ORIENTS)}, not {orient!r}")
+    nb = len(skeleton)
+    out = np.zeros((nb, 4))
+    out[:, 3] = 1.0
+    if orient == "asf":
+        return out
+    dirs = local_directions(skeleton)
+    lengths = skeleton.lengths
+    eye = np.eye(3)
+    for b in range(1, nb):
+        d = dirs[b]
+        if not lengths[b] > 0 or not np.linalg.norm(d) > 0:
+            continue
+        y = d / np.linalg.norm(d)
+        x = eye[0] - (eye[0] @ y) * y
+        if np.linalg.norm(x) > _PARALLEL:
+            x /= np.linalg.norm(x)
+            z = np.cross(x, y)
+        else:                                   # the bone runs along ±X: keep Z closest
+            z = eye[2] - (eye[2] @ y) * y
+            z /= np.linalg.norm(z)
+            x = np.cross(y, z)
+        out[b] = matrix_to_quat(np.stack([x, y, z], axis=1))
+    return out
 
 
 # --- per-take quantities -----------------------------------------------------------------
@@ -318,14 +360,31 @@ def _compose(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
     return world
 
 
+def _reorient(layout: JointLayout, skeleton: Skeleton, frames: np.ndarray):
+    """Per joint: (J, 4) conj of the frame its translation is expressed in (the parent
+    bone's, the own bone's for a tip, identity for the root) and (J, 4) its own ``R``."""
+    parent_bone = np.array([-1 if skeleton.bones[b].parent < 0 else skeleton.bones[b].parent
+                            for b in layout.bone.tolist()])
+    frame_of = np.where(layout.tip, layout.bone, parent_bone)
+    inv = quat_conjugate(np.where(frame_of[:, None] >= 0, frames[np.maximum(frame_of, 0)],
+                                  np.array([0.0, 0.0, 0.0, 1.0])))
+    return inv, frames[layout.bone]
+
+
 def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
-                 chunk: int = 20000) -> JointArrays:
+                 orient: str = "bone", chunk: int = 20000) -> JointArrays:
     """Joint arrays of a whole take (see :class:`JointArrays`); FK runs in chunks of
-    ``chunk`` frames to bound memory. ``scale`` converts ASF units to output units."""
+    ``chunk`` frames to bound memory. ``scale`` converts ASF units to output units;
+    ``orient`` picks the joint frames (:func:`joint_frames`): every joint's world position
+    is the same either way, only the frames (and so the local rotations) differ."""
     skel = motion.skeleton
     nf, nj = len(motion), len(layout)
     bone_joint = ~layout.tip
     bones = layout.bone[bone_joint]
+    frames = joint_frames(skel, orient)
+    # a tip carries its bone's frame (identity local rotation), whatever the orientation
+    inv_frame, own = _reorient(layout, skel, frames)
+    reoriented = orient != "asf"
     rot_cf = np.zeros((nj, 4, nf))                 # component-first: contiguous over time
     rot_cf[:, 3] = 1.0
     translations = np.empty((nf, nj, 3), dtype=np.float32)
@@ -334,8 +393,15 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
         b = min(a + chunk, nf)
         part = motion.slice(a, b)
         fk = _fk_cf(part)
-        rot_cf[bone_joint, :, a:b] = fk["local"][bones]
-        translations[a:b] = _joint_translations(part, layout) * scale
+        local = fk["local"][bones]                                # (J_bones, 4, F)
+        trans = _joint_translations(part, layout) * scale         # (F, J, 3)
+        if reoriented:            # L' = R_parent⁻¹ · L · R, t' = R_parent⁻¹ · t
+            local = _multiply_cf(_multiply_cf(inv_frame[bone_joint].T[:, :, None],
+                                              local.transpose(1, 0, 2)),
+                                 own[bone_joint].T[:, :, None]).transpose(1, 0, 2)
+            trans = quat_rotate(inv_frame[None], trans)
+        rot_cf[bone_joint, :, a:b] = local
+        translations[a:b] = trans
         starts, ends = fk["starts"], fk["ends"]
         bounds[a:b, 0] = (np.minimum(starts.min(axis=0), ends.min(axis=0)) * scale).T
         bounds[a:b, 1] = (np.maximum(starts.max(axis=0), ends.max(axis=0)) * scale).T
@@ -347,6 +413,11 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
     rest_rot[..., 3] = 1.0
     rest_rot[bone_joint] = rest_local_quats(skel)[bones]
     rest_trans = _joint_translations(motion.zero_pose(), layout)[0] * scale
+    if reoriented:
+        rest_rot[bone_joint] = quat_multiply(quat_multiply(inv_frame[bone_joint],
+                                                           rest_rot[bone_joint]),
+                                             own[bone_joint])
+        rest_trans = quat_rotate(inv_frame, rest_trans)
     rest = _homogeneous(rest_rot, rest_trans)
     return JointArrays(rotations=rotations, translations=translations, bounds=bounds,
                        rest=rest, bind=_compose(rest, layout.parents))

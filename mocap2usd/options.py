@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from .errors import UsageError
 
 __all__ = ["ConvertOptions", "DEFAULT_FPS", "UNITS", "MISSING_POLICIES", "FORMATS",
-           "HEIGHT_RANGE_M", "CURVES", "MODES", "VIEWS"]
+           "HEIGHT_RANGE_M", "CURVES", "MODES", "VIEWS", "PURPOSES", "JOINT_ORIENTS"]
 
 #: CMU's capture rate; no AMC file states its own.
 DEFAULT_FPS = 120.0
@@ -28,6 +28,10 @@ CURVES = ("linear", "smooth")
 MODES = ("bake", "clips", "offset")
 #: Preview cameras.
 VIEWS = ("front", "side", "top", "persp")
+#: Purposes the figure mesh may have (see mocap2usd.author), and joint-frame orientations
+#: (see mocap2usd.kinematics.joint_frames).
+PURPOSES = ("default", "proxy", "render", "guide")
+JOINT_ORIENTS = ("bone", "asf")
 
 
 def _positive(value) -> bool:
@@ -42,7 +46,10 @@ class ConvertOptions:
     ``fps``: capture rate, written as timeCodesPerSecond and framesPerSecond.
     ``units``: output length unit (a key of :data:`UNITS`). ``meters_per_unit``: metres per
     ASF unit, overriding ``:units length`` (None: from the file). ``missing``: the AMC
-    reader's missing-bone policy (:data:`MISSING_POLICIES`). ``proxy``: write the proxy mesh.
+    reader's missing-bone policy (:data:`MISSING_POLICIES`). ``proxy``: write the figure
+    mesh; ``proxy_purpose``: its purpose (:data:`PURPOSES`; "default" shows in every
+    consumer). ``joint_orient``: joint frames (:data:`JOINT_ORIENTS`): "bone" points each
+    joint's +Y along its bone (how Blender draws bones), "asf" keeps the ASF axis frames.
     """
 
     fps: float = DEFAULT_FPS
@@ -50,6 +57,8 @@ class ConvertOptions:
     meters_per_unit: float | None = None
     missing: str = "error"
     proxy: bool = True
+    proxy_purpose: str = "default"
+    joint_orient: str = "bone"
 
     def __post_init__(self):
         if not _positive(self.fps):
@@ -64,6 +73,12 @@ class ConvertOptions:
                              f"{self.missing!r}")
         if not isinstance(self.proxy, bool):
             raise UsageError(f"<<proxy>> must be True or False, not {self.proxy!r}")
+        if self.proxy_purpose not in PURPOSES:
+            raise UsageError(f"<<proxy_purpose>> must be one of {', '.join(PURPOSES)}, not "
+                             f"{self.proxy_purpose!r}")
+        if self.joint_orient not in JOINT_ORIENTS:
+            raise UsageError(f"<<joint_orient>> must be one of {', '.join(JOINT_ORIENTS)}, "
+                             f"not {self.joint_orient!r}")
 
     @classmethod
     def make(cls, options: "ConvertOptions | None" = None, **overrides) -> "ConvertOptions":
@@ -88,6 +103,8 @@ class ConvertOptions:
         return json.dumps({"fps": float(self.fps), "units": self.units,
                            "meters_per_unit": None if self.meters_per_unit is None
                            else float(self.meters_per_unit), "proxy": bool(self.proxy),
+                           "proxy_purpose": self.proxy_purpose,
+                           "joint_orient": self.joint_orient,
                            "missing": self.missing}, sort_keys=True)
 
     def to_dict(self) -> dict:

@@ -33,7 +33,8 @@ from .options import CURVES, MODES
 from .timewarp import TimeMap, build_time_map
 from .validate import validated_output
 
-__all__ = ["retime", "RetimeResult", "MODES", "slerp", "resample", "read_samples"]
+__all__ = ["retime", "RetimeResult", "MODES", "slerp", "resample", "read_samples", "clip_times",
+           "offset_warnings"]
 
 
 
@@ -270,11 +271,12 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
             _write_bake(layer, baked, out_frames)
             timings["write"] = time.perf_counter() - t
         elif mode == "clips":
-            _write_clips(layer, root, rel, tmap)
+            _write_clips(layer, root, rel, clip_times(tmap, all_times))
         else:
             scale = float((tmap.dst[-1] - tmap.dst[0]) / (tmap.src[-1] - tmap.src[0]))
             shift = float(tmap.dst[0] - scale * tmap.src[0])
             layer.subLayerOffsets[0] = Sdf.LayerOffset(shift, scale)
+            warnings += offset_warnings(out, all_times, shift, scale)
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
         del layer
@@ -321,11 +323,49 @@ def _converter(type_name):
     return lambda v: py(v.tolist())
 
 
-def _write_clips(layer: Sdf.Layer, root: Usd.Prim, rel: str, tmap: TimeMap):
+def clip_times(tmap: TimeMap, sample_times) -> np.ndarray:
+    """(K, 2) value-clip ``times`` (stage time, clip time) for a piecewise-linear map: every
+    knot, plus one knot per source sample inside the map, at the output time that shows it.
+
+    The map is the same either way (the extra knots lie on its segments); with them every
+    time sample the clip reports is a whole source sample, so a consumer that reads the
+    stage with held interpolation (Blender's importer) keys exact poses and interpolates
+    between them itself, instead of taking the earlier sample at a fractional clip time.
+    """
+    s = np.asarray(sample_times, dtype=np.float64)
+    s = s[(s >= tmap.src[0]) & (s <= tmap.src[-1])]
+    src = np.unique(np.concatenate([tmap.src, s]))
+    dst = np.interp(src, tmap.src, tmap.dst)
+    dst[np.searchsorted(src, tmap.src)] = tmap.dst          # knots stay exactly as given
+    return np.stack([dst, src], axis=1)
+
+
+def offset_warnings(out, sample_times, shift: float, scale: float) -> list:
+    """A warning when a layer offset puts source samples at output times that are not
+    binary fractions of a frame (1.5 is one, 1.3333… is not).
+
+    USD itself interpolates exactly, but a consumer that keys the stage at its sample times
+    and reads them back held (Blender's USD importer) maps such a time back to just under
+    the source sample and takes the one before it.
+    """
+    s = np.asarray(sample_times, dtype=np.float64)
+    t = shift + scale * s
+    off = np.abs(t * 1024 - np.round(t * 1024)) > 1e-6
+    if not off.any():
+        return []
+    i = int(np.argmax(off))
+    return [f"{out}: warning: the layer offset puts {int(off.sum())} of {len(s)} source "
+            f"frames at fractional output times (source {s[i]:g} plays at {t[i]:.6g}); USD "
+            f"interpolates them exactly, but consumers that read held samples (Blender's "
+            f"USD importer) show the source frame before it there. Bake mode "
+            f"(mode='bake', --mode bake) is exact in every consumer"]
+
+
+def _write_clips(layer: Sdf.Layer, root: Usd.Prim, rel: str, times: np.ndarray):
     stage = Usd.Stage.Open(layer)
     prim = stage.OverridePrim(root.GetPath())
     clips = Usd.ClipsAPI(prim)
     clips.SetClipAssetPaths(Sdf.AssetPathArray([Sdf.AssetPath(rel)]))
     clips.SetClipPrimPath(str(root.GetPath()))
-    clips.SetClipActive(Vt.Vec2dArray([(float(tmap.dst[0]), 0.0)]))
-    clips.SetClipTimes(Vt.Vec2dArray(list(zip(tmap.dst.tolist(), tmap.src.tolist()))))
+    clips.SetClipActive(Vt.Vec2dArray([(float(times[0, 0]), 0.0)]))
+    clips.SetClipTimes(Vt.Vec2dArray.FromNumpy(np.ascontiguousarray(times)))

@@ -19,8 +19,8 @@ FRAMES = 240
 # name, parent, direction, length, axis (deg, XYZ), dofs
 LEFT_LEG = [
     ("hipjoint", "root", (0.64, -0.71, 0.29), 2.4, (0, 0, 0), ""),
-    ("femur", "hipjoint", (0.34, -0.94, 0.0), 7.0, (0, 0, 20), "rx ry rz"),
-    ("tibia", "femur", (0.34, -0.94, 0.0), 7.2, (0, 0, 20), "rx"),
+    ("femur", "hipjoint", (0.342020, -0.939693, 0.0), 7.0, (0, 0, 20), "rx ry rz"),
+    ("tibia", "femur", (0.342020, -0.939693, 0.0), 7.2, (0, 0, 20), "rx"),
     ("foot", "tibia", (0.1, -0.25, 0.96), 2.2, (-90, 0, 20), "rx rz"),
     ("toes", "foot", (0.0, 0.0, 1.0), 1.1, (-90, 0, 20), "rx"),
 ]

@@ -13,12 +13,12 @@ import mocap2usd
 from mocap2usd.convert import convert
 
 from conftest import PAIRS, SHARED_TAKES, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, data_path, reference_for
-from usdeval import joint_names, joint_world
+from usdeval import expected_joint_axes, joint_names, joint_world
 
 CM_PER_UNIT = 0.0254 / 0.45 * 100       # CMU units in centimetres
 
 
-def _compare_with_reference(stage, ref, first_frame, scale):
+def _compare_with_reference(stage, ref, first_frame, scale, orient="bone"):
     names = joint_names(stage)
     idx = sorted(int(i) for i in ref["frames"])
     world = joint_world(stage, [first_frame + i for i in idx])
@@ -33,23 +33,28 @@ def _compare_with_reference(stage, ref, first_frame, scale):
             j = names.index(name)
             worst_pos = max(worst_pos, np.abs(pos[k, j] - np.array(b["start"]) * scale).max())
             # row-vector matrix: its upper 3x3 is the transpose of the column-vector rotation
-            worst_rot = max(worst_rot, np.abs(world[k, j, :3, :3].T - np.array(b["axes"])).max())
+            expected = expected_joint_axes(b["axes"], b["start"], b["end"], orient)
+            worst_rot = max(worst_rot, np.abs(world[k, j, :3, :3].T - expected).max())
             tip = name + "_end"
             if tip in names:
                 worst_pos = max(worst_pos, np.abs(pos[k, names.index(tip)] -
                                                   np.array(b["end"]) * scale).max())
+                # a tip joint carries its bone's frame
+                worst_rot = max(worst_rot, np.abs(world[k, names.index(tip), :3, :3].T -
+                                                  expected).max())
     return worst_pos / height, worst_rot
 
 
+@pytest.mark.parametrize("orient", ["bone", "asf"])
 @pytest.mark.parametrize("asf,amc,frames", PAIRS, ids=[p[1].split("/")[1][:-4] for p in PAIRS])
-def test_usdskel_evaluation_matches_reference(tmp_path, asf, amc, frames):
+def test_usdskel_evaluation_matches_reference(tmp_path, asf, amc, frames, orient):
     ref = reference_for(asf, amc)
     assert ref is not None, "every shared take has a reference"
     out = tmp_path / "take.usdc"
-    result = convert(data_path(asf), data_path(amc), out)
+    result = convert(data_path(asf), data_path(amc), out, joint_orient=orient)
     assert result.frames == frames == ref["frame_count"]
     stage = Usd.Stage.Open(str(out))
-    rel_pos, rot = _compare_with_reference(stage, ref, result.first_frame, CM_PER_UNIT)
+    rel_pos, rot = _compare_with_reference(stage, ref, result.first_frame, CM_PER_UNIT, orient)
     assert rel_pos <= 1e-5, rel_pos
     assert rot <= 1e-5, rot
 
@@ -86,7 +91,7 @@ def test_animation_has_all_three_attributes_and_binding(walk):
     out, _, facts = walk
     stage = Usd.Stage.Open(str(out))
     from pxr import UsdSkel
-    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"/{facts['name']}/Skeleton"))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"/{facts['name']}/{facts['name']}_Skeleton"))
     assert skel.GetPrim().HasAPI(UsdSkel.BindingAPI)
     anim_path = UsdSkel.BindingAPI(skel).GetAnimationSourceRel().GetTargets()[0]
     anim = UsdSkel.Animation(stage.GetPrimAtPath(anim_path))
@@ -99,23 +104,29 @@ def test_animation_has_all_three_attributes_and_binding(walk):
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1, atol=1e-6)
 
 
-def test_joint_rotation_is_the_bone_dofs_in_its_own_axes(walk):
-    """A joint's local rotation is C_parent⁻¹ · C_b · M_b: with a parent of the same axis
-    frame (ltibia under lfemur, both axis 0 0 20) it is exactly the captured rx."""
+def test_joint_rotation_is_the_bone_dofs_in_its_own_axes(walk, tmp_path):
+    """A joint's local rotation is C_parent⁻¹ · C_b · M_b in the ASF frames: with a parent
+    of the same axis frame (ltibia under lfemur, both axis 0 0 20) it is exactly the
+    captured rx. Bone frames turn both bones (they point along -Y) 180° about X, so it
+    stays the same rotation about +X."""
     out, _, facts = walk
-    stage = Usd.Stage.Open(str(out))
+    asf_frames = tmp_path / "asf.usda"
+    convert(facts["asf"], facts["amc"], asf_frames, joint_orient="asf")
     from pxr import UsdSkel, Gf
-    anim = UsdSkel.Animation(stage.GetPrimAtPath(f"/{facts['name']}/Animation"))
-    joints = list(anim.GetJointsAttr().Get())
-    j = [i for i, p in enumerate(joints) if p.endswith("/ltibia")][0]
-    q = anim.GetRotationsAttr().Get(1)[j]
     # frame 1's ltibia value, read from the AMC text itself (07_05: 43.9106)
     lines = Path(facts["amc"]).read_text(encoding="latin-1").split("\n")
     first = next(i for i, ln in enumerate(lines) if ln.strip() == "1")
     rx = float(next(ln for ln in lines[first:] if ln.split()[0] == "ltibia").split()[1])
-    angle = Gf.Rotation(Gf.Quatd(q.GetReal(), Gf.Vec3d(q.GetImaginary()))).Decompose(
-        Gf.Vec3d.XAxis(), Gf.Vec3d.YAxis(), Gf.Vec3d.ZAxis())
-    np.testing.assert_allclose(angle, [rx, 0, 0], atol=1e-4)
+    for path in (out, asf_frames):
+        stage = Usd.Stage.Open(str(path))
+        anim = UsdSkel.Animation(stage.GetPrimAtPath(
+            f"/{facts['name']}/{facts['name']}_Animation"))
+        joints = list(anim.GetJointsAttr().Get())
+        j = [i for i, p in enumerate(joints) if p.endswith("/ltibia")][0]
+        q = anim.GetRotationsAttr().Get(1)[j]
+        angle = Gf.Rotation(Gf.Quatd(q.GetReal(), Gf.Vec3d(q.GetImaginary()))).Decompose(
+            Gf.Vec3d.XAxis(), Gf.Vec3d.YAxis(), Gf.Vec3d.ZAxis())
+        np.testing.assert_allclose(angle, [rx, 0, 0], atol=1e-4, err_msg=path.name)
 
 
 def test_extent_bounds_every_joint_at_every_frame(walk):
@@ -124,7 +135,7 @@ def test_extent_bounds_every_joint_at_every_frame(walk):
     times = list(range(1, facts["frames"] + 1, 37))
     pos = joint_world(stage, times)[:, :, 3, :3]
     root = stage.GetDefaultPrim()
-    skel = stage.GetPrimAtPath(root.GetPath().AppendChild("Skeleton"))
+    skel = stage.GetPrimAtPath(root.GetPath().AppendChild(root.GetName() + "_Skeleton"))
     for k, t in enumerate(times):
         for prim in (root, skel):
             lo, hi = np.array(prim.GetAttribute("extent").Get(t))
@@ -241,11 +252,11 @@ def test_proxy_mesh_is_skinned_rigidly_to_the_bones(walk):
     from pxr import UsdSkel
     out, _, facts = walk
     stage = Usd.Stage.Open(str(out))
-    mesh = stage.GetPrimAtPath(f"/{facts['name']}/Proxy")
+    mesh = stage.GetPrimAtPath(f"/{facts['name']}/{facts['name']}_Figure")
     assert mesh.IsA(UsdGeom.Mesh)
-    assert UsdGeom.Imageable(mesh).GetPurposeAttr().Get() == "proxy"
+    assert UsdGeom.Imageable(mesh).GetPurposeAttr().Get() == "default"   # shown everywhere
     binding = UsdSkel.BindingAPI(mesh)
-    assert binding.GetSkeletonRel().GetTargets() == [Sdf.Path(f"/{facts['name']}/Skeleton")]
+    assert binding.GetSkeletonRel().GetTargets() == [Sdf.Path(f"/{facts['name']}/{facts['name']}_Skeleton")]
     idx = np.array(binding.GetJointIndicesPrimvar().Get())
     pts = np.array(UsdGeom.Mesh(mesh).GetPointsAttr().Get())
     from usdeval import skeleton_query
@@ -271,7 +282,7 @@ def test_usdskel_skinning_query_deforms_the_proxy_with_the_bones(walk):
     bindings = cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies())
     assert len(bindings) == 1
     skinning = bindings[0].GetSkinningTargets()
-    assert [q.GetPrim().GetName() for q in skinning] == ["Proxy"]
+    assert [q.GetPrim().GetName() for q in skinning] == [root.GetPrim().GetName() + "_Figure"]
     query = skinning[0]
     assert query.HasJointInfluences() and query.GetNumInfluencesPerComponent() == 1
     assert query.GetInterpolation() == "vertex"

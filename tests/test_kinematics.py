@@ -14,7 +14,7 @@ from mocap2usd.amc import parse_amc
 from mocap2usd.asf import parse_asf
 from mocap2usd.convert import convert
 
-from usdeval import joint_names, joint_world
+from usdeval import expected_joint_axes, joint_names, joint_world
 
 ODD_ASF = """\
 :units
@@ -142,12 +142,13 @@ def test_fk_matches_a_plain_per_frame_implementation():
             np.testing.assert_allclose(pose.world[k, b], g, atol=1e-12, err_msg=name)
 
 
-def test_usdskel_evaluates_the_odd_take_like_the_plain_fk(tmp_path):
+@pytest.mark.parametrize("orient", ["bone", "asf"])
+def test_usdskel_evaluates_the_odd_take_like_the_plain_fk(tmp_path, orient):
     asf, amc = tmp_path / "odd.asf", tmp_path / "odd.amc"
     asf.write_text(ODD_ASF)
     amc.write_text(_amc())
     out = tmp_path / "odd.usda"
-    convert(asf, amc, out, units="source", meters_per_unit=0.5)
+    convert(asf, amc, out, units="source", meters_per_unit=0.5, joint_orient=orient)
     stage = Usd.Stage.Open(str(out))
     names = joint_names(stage)
     world = joint_world(stage, [1, 2, 3])
@@ -156,7 +157,9 @@ def test_usdskel_evaluates_the_odd_take_like_the_plain_fk(tmp_path):
         for name, (_g, start, end, axes) in ref.items():
             j = names.index(name)
             np.testing.assert_allclose(world[k, j, 3, :3], start, atol=1e-5, err_msg=name)
-            np.testing.assert_allclose(world[k, j, :3, :3].T, axes, atol=1e-5, err_msg=name)
+            np.testing.assert_allclose(world[k, j, :3, :3].T,
+                                       expected_joint_axes(axes, start, end, orient),
+                                       atol=1e-5, err_msg=name)
             if name + "_end" in names:
                 np.testing.assert_allclose(world[k, names.index(name + "_end"), 3, :3], end,
                                            atol=1e-5, err_msg=name)
@@ -194,3 +197,68 @@ def test_bad_units_length_is_refused(length, words):
     with pytest.raises(ParseError) as e:
         parse_asf(ODD_ASF.replace("length 1\n", f"length {length}\n", 1).encode(), "u.asf")
     assert words in str(e.value)
+
+
+def _frame_axes(q):
+    from mocap2usd.rotations import quat_to_matrix
+    return quat_to_matrix(q)          # columns: the joint frame's x, y, z in ASF axes
+
+
+def test_bone_joint_frames_point_y_along_the_bone_with_x_kept_closest():
+    from mocap2usd.kinematics import joint_frames, local_directions
+    skel = parse_asf(ODD_ASF.encode())
+    frames = joint_frames(skel, "bone")
+    dirs = local_directions(skel)
+    for b, bone in enumerate(skel.bones):
+        m = _frame_axes(frames[b])
+        if b == 0 or bone.length == 0:        # root and bone d (length 0): the ASF frame
+            np.testing.assert_allclose(frames[b], [0, 0, 0, 1], err_msg=bone.name)
+            continue
+        np.testing.assert_allclose(m[:, 1], dirs[b], atol=1e-12, err_msg=bone.name)
+        # X is the ASF X with its component along the bone removed; bone c runs along its
+        # own X (direction z under axis 0 90 0), so there Z is kept instead
+        x = np.array([1.0, 0, 0]) - dirs[b][0] * dirs[b]
+        if np.linalg.norm(x) > 1e-6:
+            np.testing.assert_allclose(m[:, 0], x / np.linalg.norm(x), atol=1e-12)
+        else:
+            assert bone.name == "c"
+            z = np.array([0, 0, 1.0]) - dirs[b][2] * dirs[b]
+            np.testing.assert_allclose(m[:, 2], z / np.linalg.norm(z), atol=1e-12)
+        np.testing.assert_allclose(np.linalg.det(m), 1.0, atol=1e-12)
+    np.testing.assert_allclose(joint_frames(skel, "asf"), [[0, 0, 0, 1]] * len(skel))
+
+
+def test_a_bone_along_minus_y_turns_half_about_x_and_one_along_x_keeps_z():
+    from mocap2usd.kinematics import joint_frames
+    down = parse_asf(_with_bone(ODD_ASF, "direction 0 -1 0", "axis 0 0 0 XYZ").encode())
+    q = joint_frames(down)[down.index("e")]
+    np.testing.assert_allclose(np.abs(q), [1, 0, 0, 0], atol=1e-12)      # Rx(180°)
+    along_x = parse_asf(_with_bone(ODD_ASF, "direction 1 0 0", "axis 0 0 0 XYZ").encode())
+    m = _frame_axes(joint_frames(along_x)[along_x.index("e")])
+    np.testing.assert_allclose(m[:, 1], [1, 0, 0], atol=1e-12)           # Y along the bone
+    np.testing.assert_allclose(m[:, 2], [0, 0, 1], atol=1e-12)           # Z kept
+    np.testing.assert_allclose(m[:, 0], [0, -1, 0], atol=1e-12)          # right-handed
+
+
+def _with_bone(text, direction, axis):
+    """ODD_ASF with one more bone 'e' (under the root) of the given direction and axis."""
+    bone = (f"  begin\n    id 9\n    name e\n    {direction}\n    length 1\n    {axis}\n"
+            f"    dof rx\n  end\n")
+    text = text.replace(":hierarchy", bone + ":hierarchy", 1)
+    return text.replace("  root ", "  root e ", 1)
+
+
+def test_tip_joints_carry_their_bones_frame(tmp_path):
+    from pxr import UsdSkel
+    asf, amc = tmp_path / "odd.asf", tmp_path / "odd.amc"
+    asf.write_text(ODD_ASF)
+    amc.write_text(_amc())
+    out = tmp_path / "odd.usda"
+    convert(asf, amc, out, units="source", meters_per_unit=0.5)
+    stage = Usd.Stage.Open(str(out))
+    anim = next(UsdSkel.Animation(p) for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
+    joints = [str(j) for j in anim.GetJointsAttr().Get()]
+    rot = np.array(anim.GetRotationsAttr().Get(2))
+    tips = [i for i, j in enumerate(joints) if j.endswith("_end")]
+    assert tips
+    np.testing.assert_allclose(np.abs(rot[tips]), [[0, 0, 0, 1]] * len(tips), atol=1e-7)

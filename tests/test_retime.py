@@ -27,7 +27,7 @@ def sha(path):
 
 def _anim(stage):
     root = stage.GetDefaultPrim()
-    return stage.GetPrimAtPath(root.GetPath().AppendChild("Animation"))
+    return stage.GetPrimAtPath(root.GetPath().AppendChild(root.GetName() + "_Animation"))
 
 
 def _same_quats(a, b, atol):
@@ -61,7 +61,8 @@ def test_bake_matches_usd_interpolation_of_the_source_at_every_frame(take, tmp_p
         np.testing.assert_allclose(np.array(w_tr.Get(t)), np.array(s_tr.Get(s)),
                                    rtol=1e-6, atol=1e-5)
         for prim in (warped.GetDefaultPrim(), warped.GetPrimAtPath(
-                warped.GetDefaultPrim().GetPath().AppendChild("Skeleton"))):
+                warped.GetDefaultPrim().GetPath().AppendChild(
+                    warped.GetDefaultPrim().GetName() + "_Skeleton"))):
             src_prim = src.GetPrimAtPath(prim.GetPath())
             np.testing.assert_allclose(np.array(prim.GetAttribute("extent").Get(t)),
                                        np.array(src_prim.GetAttribute("extent").Get(s)),
@@ -174,7 +175,7 @@ def test_sign_flipping_source_still_warps_smoothly(tmp_path):
     src = tmp_path / "flip.usda"
     convert(*shared("09_06-run"), src)
     layer = Sdf.Layer.FindOrOpen(str(src))
-    path = Sdf.Path("/take_09_06_run/Animation.rotations")
+    path = Sdf.Path("/take_09_06_run/take_09_06_run_Animation.rotations")
     for t in layer.ListTimeSamplesForPath(path):
         if int(t) % 2:
             q = -np.array(layer.QueryTimeSample(path, t))
@@ -184,7 +185,7 @@ def test_sign_flipping_source_still_warps_smoothly(tmp_path):
     out = tmp_path / "slow.usda"
     retime(src, out, speed=0.37)
     stage = Usd.Stage.Open(str(out))
-    rot = stage.GetPrimAtPath("/take_09_06_run/Animation").GetAttribute("rotations")
+    rot = stage.GetPrimAtPath("/take_09_06_run/take_09_06_run_Animation").GetAttribute("rotations")
     q = np.stack([np.array(rot.Get(t)) for t in rot.GetTimeSamples()])
     assert (np.sum(q[1:] * q[:-1], axis=-1) >= 0).all()
     # and it is the same motion as a warp of the unflipped original
@@ -299,3 +300,30 @@ def test_a_retime_layer_moved_without_its_source_is_named(take, tmp_path):
     from mocap2usd.inspection import inspect_take
     with pytest.raises(ConversionError, match=f"{take.name} cannot be found"):
         inspect_take(moved)
+
+
+@pytest.mark.parametrize("speed,warned", [(0.5, False), (2, False), (0.7, True), (1.5, True),
+                                          (3, True)])
+def test_offset_mode_warns_where_held_readers_are_not_exact(take, tmp_path, speed, warned):
+    result = retime(take, tmp_path / "o.usda", speed=speed, mode="offset")
+    assert bool(result.warnings) == warned, result.warnings
+    if warned:
+        assert "mode='bake'" in result.warnings[0] and "Blender" in result.warnings[0]
+
+
+def test_clip_times_put_a_knot_on_every_source_sample_on_the_same_map(take, tmp_path):
+    from mocap2usd.retime import clip_times
+    keys = [(100, 90), (150, 160)]                  # (source, output)
+    out = tmp_path / "c.usda"
+    retime(take, out, keys=keys, mode="clips")
+    n = _last(take)
+    stage = Usd.Stage.Open(str(out))
+    times = np.array(Usd.ClipsAPI(stage.GetDefaultPrim()).GetClipTimes())
+    # one knot per source frame, each on the piecewise-linear map through the ends and keys
+    np.testing.assert_array_equal(times[:, 1], np.arange(1, n + 1))
+    np.testing.assert_allclose(times[:, 0], np.interp(times[:, 1], [1, 100, 150, n],
+                                                      [1, 90, 160, n]), atol=1e-9)
+    for src, dst in keys:                           # the keys themselves, exactly
+        assert times[list(times[:, 1]).index(src), 0] == dst
+    np.testing.assert_array_equal(clip_times(build_time_map(1, n, keys), np.arange(1, n + 1)),
+                                  times)

@@ -43,37 +43,38 @@ def _broken(good, tmp_path, edit):
     return path
 
 
-def _root(layer) -> str:
-    return "/" + layer.defaultPrim
+def _prim(layer, kind) -> str:
+    """Path of the take's Skeleton or Animation prim (named after the take)."""
+    return f"/{layer.defaultPrim}/{layer.defaultPrim}_{kind}"
 
 
 def _wrong_length(layer):
-    spec = layer.GetAttributeAtPath(_root(layer) + "/Skeleton.restTransforms")
+    spec = layer.GetAttributeAtPath(_prim(layer, "Skeleton") + ".restTransforms")
     spec.default = Vt.Matrix4dArray(list(spec.default)[:-1])
 
 
 def _non_unit(layer):
-    path = Sdf.Path(_root(layer) + "/Animation.rotations")
+    path = Sdf.Path(_prim(layer, "Animation") + ".rotations")
     q = np.array(layer.QueryTimeSample(path, 20))
     q[3] *= 1.5
     layer.SetTimeSample(path, 20, Vt.QuatfArray.FromNumpy(q.astype(np.float32)))
 
 
 def _sign_flip(layer):
-    path = Sdf.Path(_root(layer) + "/Animation.rotations")
+    path = Sdf.Path(_prim(layer, "Animation") + ".rotations")
     q = np.array(layer.QueryTimeSample(path, 20))
     q[5] *= -1
     layer.SetTimeSample(path, 20, Vt.QuatfArray.FromNumpy(q.astype(np.float32)))
 
 
 def _missing_scales(layer):
-    prim = layer.GetPrimAtPath(_root(layer) + "/Animation")
+    prim = layer.GetPrimAtPath(_prim(layer, "Animation"))
     prim.RemoveProperty(prim.properties["scales"])
 
 
 def _misordered(layer):
     for prim in ("Skeleton", "Animation"):
-        spec = layer.GetAttributeAtPath(f"{_root(layer)}/{prim}.joints")
+        spec = layer.GetAttributeAtPath(f"{_prim(layer, prim)}.joints")
         joints = list(spec.default)
         joints[1], joints[2] = joints[2], joints[1]     # lhipjoint/lfemur: child first
         spec.default = Vt.TokenArray(joints)
@@ -81,14 +82,14 @@ def _misordered(layer):
 
 def _bad_token(layer):
     for prim in ("Skeleton", "Animation"):
-        spec = layer.GetAttributeAtPath(f"{_root(layer)}/{prim}.joints")
+        spec = layer.GetAttributeAtPath(f"{_prim(layer, prim)}.joints")
         joints = list(spec.default)
         joints[1] = "root/l-hip"
         spec.default = Vt.TokenArray(joints)
 
 
 def _bad_bind(layer):
-    spec = layer.GetAttributeAtPath(_root(layer) + "/Skeleton.bindTransforms")
+    spec = layer.GetAttributeAtPath(_prim(layer, "Skeleton") + ".bindTransforms")
     m = np.array(spec.default)
     m[4, 3, 0] += 5.0
     spec.default = Vt.Matrix4dArray.FromNumpy(m)

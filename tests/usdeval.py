@@ -33,3 +33,24 @@ def joint_world(stage, times):
 def joint_names(stage):
     prim = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
     return list(UsdSkel.Skeleton(prim).GetJointNamesAttr().Get())
+
+
+def expected_joint_axes(axes, start, end, orient: str) -> np.ndarray:
+    """The joint frame (columns x, y, z) a bone should have, from an independent FK's bone
+    ``axes`` (columns: its ASF axis frame), ``start`` and ``end`` alone: with
+    ``orient="asf"`` the axes; with ``"bone"`` +Y along start -> end and X the ASF X
+    projected across the bone (for a bone along X: Z the ASF Z); no bone: the ASF axes."""
+    axes = np.asarray(axes, dtype=np.float64)
+    v = np.asarray(end, dtype=np.float64) - np.asarray(start, dtype=np.float64)
+    if orient == "asf" or not np.linalg.norm(v) > 0:
+        return axes
+    y = v / np.linalg.norm(v)
+    x = axes[:, 0] - (axes[:, 0] @ y) * y
+    if np.linalg.norm(x) > 1e-6:
+        x /= np.linalg.norm(x)
+        z = np.cross(x, y)
+    else:
+        z = axes[:, 2] - (axes[:, 2] @ y) * y
+        z /= np.linalg.norm(z)
+        x = np.cross(y, z)
+    return np.stack([x, y, z], axis=1)
