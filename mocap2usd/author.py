@@ -1,4 +1,4 @@
-"""Author a UsdSkel take (SkelRoot, Skeleton, SkelAnimation, proxy mesh) through the Sdf API.
+"""Author a UsdSkel take (SkelRoot, Skeleton, SkelAnimation, figure mesh) through the Sdf API.
 
 Layout of a take layer (``<Take>`` is the layer's defaultPrim)::
 

@@ -30,10 +30,17 @@ Axes
     ``upAxis = Y``: the ASF world frame (Y up for CMU/Vicon data) is written as it is.
 Joints
     One UsdSkel joint per ASF bone at the point it rotates about (the root at the root
-    translation) plus a ``<bone>_end`` tip joint per leaf bone with a length. A joint's frame
-    is the bone's ASF axis frame ``W_b = G_b · C_b``, so its local rotation is
-    ``C_parent⁻¹ · C_b · M_b``, the captured dofs in the bone's own axes. ``jointNames``
-    keeps the ASF names; joint paths are valid USD identifiers.
+    translation) plus a ``<bone>_end`` tip joint per leaf bone with a length, which carries
+    its bone's frame. By default (``joint_orient="bone"``) a joint's frame is the bone's ASF
+    axis frame ``W_b = G_b · C_b`` turned by a constant ``R_b`` so that +Y runs along the
+    bone towards its end, X kept as close as possible to the ASF X (Z to the ASF Z for a bone
+    along X); the root and bones of length 0 keep ``W_b``. Local rotations are then
+    ``R_parent⁻¹ · C_parent⁻¹ · C_b · M_b · R_b``. With ``joint_orient="asf"``, ``R_b = I``:
+    the local rotation is the captured dofs in the bone's own axes. Joint positions are the
+    same either way. ``jointNames`` keeps the ASF names; joint paths are valid identifiers.
+Prims
+    ``/<take>`` (SkelRoot, the defaultPrim) holds ``<take>_Skeleton``, ``<take>_Animation``
+    and the figure mesh ``<take>_Figure``: consumers name imported objects after prims.
 Acclaim reading
     ``axis a b c ORDER`` rotates about fixed axes in the order of the letters. A bone's AMC
     rotations apply in the order its ``dof`` line lists them (the root's in its ``order``).

@@ -3,7 +3,9 @@ with Blender's own importer and write what it built as JSON.
 
     python blender_dump.py JOB.json OUT.json
 
-JOB is a list of {"file": path, "frames": [time codes], "import": {usd_import options}}.
+JOB is a list of {"file": path or [paths], "frames": [time codes] or "keys",
+"import": {usd_import options}}: several files are imported into one scene; "keys" asks for
+the pose at every key time of the (first) armature's action.
 For each file OUT holds: the objects (name, type, parent, data name, action), the scene's
 fps and frame range, for the (first) armature its bones' rest heads and tails and, at each
 requested frame, its pose bones' world heads and tails, the action's frame range and key
@@ -24,7 +26,10 @@ def world(ob, v):
 
 def dump(job):
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    result = bpy.ops.wm.usd_import(filepath=job["file"], **job.get("import", {}))
+    files = job["file"] if isinstance(job["file"], list) else [job["file"]]
+    result = set()
+    for f in files:
+        result |= bpy.ops.wm.usd_import(filepath=f, **job.get("import", {}))
     scene = bpy.context.scene
     out = {"result": sorted(result), "fps": scene.render.fps,
            "fps_base": scene.render.fps_base,
@@ -52,6 +57,9 @@ def dump(job):
             for fc in _fcurves(act):
                 keys.update(round(k.co[0], 6) for k in fc.keyframe_points)
             out["key_times"] = sorted(keys)
+    if frames == "keys":
+        frames = out.get("key_times", [])
+    out["frames"] = list(frames)
     out["heads"], out["tails"], out["meshes"] = [], [], {ob.name: [] for ob in meshes}
     for t in frames:
         whole = int(t // 1)

@@ -1,0 +1,276 @@
+"""Blender as a consumer: its own USD importer (the ``bpy`` wheel) on the takes we write.
+
+Blender runs in its own virtual environment and process (it bundles its own USD; never
+import it beside usd-core): ``python3 tests/blender/make_env.py`` makes it, and these tests
+skip with the reason when it is not there. Run them alone with ``pytest -m blender``.
+
+Blender's importer turns a Y-up stage +90° about X and scales it by metersPerUnit, so a
+stage point (x, y, z) lands at metersPerUnit · (x, −z, y) in Blender's world. Bones get
+their head at the joint's bind position and point along the joint's +Y.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import Usd, UsdGeom, UsdSkel, Vt
+
+from mocap2usd import convert, retime
+
+from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, SHARED_TAKES, data_path, reference_for
+from usdeval import joint_names, joint_world
+
+pytestmark = pytest.mark.blender
+
+VENV = Path(os.environ.get("MOCAP2USD_BLENDER_VENV", ROOT / ".blender-venv"))
+DUMP = ROOT / "tests" / "blender" / "blender_dump.py"
+INTEROP_TAKES = ["07_05-walk", "punch_kick", "hdm05"]
+FORMATS = [".usdc", ".usda", ".usdz"]
+CM_PER_UNIT = 0.0254 / 0.45 * 100
+
+
+def _blender_python() -> Path:
+    py = VENV / "bin" / "python"
+    if not py.exists():
+        why = VENV / "blender-env-unavailable.txt"
+        reason = why.read_text().strip() if why.exists() else \
+            f"no Blender environment at {VENV} (run python3 tests/blender/make_env.py)"
+        pytest.skip(f"Blender interop: {reason}")
+    return py
+
+
+def run_blender(jobs: list, tmp: Path) -> list:
+    """Import each job's files with Blender's importer; what it built, as dicts."""
+    py = _blender_python()
+    job_file, out_file = tmp / "jobs.json", tmp / "blender.json"
+    job_file.write_text(json.dumps(jobs))
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    proc = subprocess.run([str(py), str(DUMP), str(job_file), str(out_file)], env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(out_file.read_text())
+
+
+def to_blender(points, mpu) -> np.ndarray:
+    """Stage points (Y up, stage units) in Blender's world (Z up, metres)."""
+    p = np.asarray(points, dtype=np.float64) * mpu
+    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
+
+
+def _skinned_points(stage, times) -> np.ndarray:
+    """(T, V, 3) the figure's points skinned by UsdSkel itself (its LBS), stage units."""
+    root = UsdSkel.Root(stage.GetDefaultPrim())
+    cache = UsdSkel.Cache()
+    cache.Populate(root, Usd.TraverseInstanceProxies())
+    binding = cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies())[0]
+    target = binding.GetSkinningTargets()[0]
+    skel = cache.GetSkelQuery(binding.GetSkeleton())
+    rest = UsdGeom.Mesh(target.GetPrim()).GetPointsAttr().Get()
+    out = []
+    for t in times:
+        pts = Vt.Vec3fArray(rest)
+        assert target.ComputeSkinnedPoints(skel.ComputeSkinningTransforms(Usd.TimeCode(t)),
+                                           pts, Usd.TimeCode(t))
+        out.append(np.array(pts, dtype=np.float64))
+    return np.stack(out)
+
+
+# --- the shared takes in every format ---------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    """{(take, ext): (file, reference, first frame, blender result)} for the interop takes."""
+    _blender_python()
+    tmp = tmp_path_factory.mktemp("blender")
+    files, jobs = {}, []
+    for name in INTEROP_TAKES:
+        asf, amc = SHARED_TAKES[name]
+        ref = reference_for(asf, amc)
+        for ext in FORMATS:
+            out = tmp / f"{name}{ext}"
+            result = convert(data_path(asf), data_path(amc), out)
+            frames = sorted(result.first_frame + int(i) for i in ref["frames"])
+            files[(name, ext)] = (out, ref, result.first_frame)
+            jobs.append({"file": str(out), "frames": frames})
+    results = run_blender(jobs, tmp)
+    return {key: (*files[key], res) for key, res in zip(files, results)}
+
+
+CASES = [(n, e) for n in INTEROP_TAKES for e in FORMATS]
+IDS = [f"{n}{e}" for n, e in CASES]
+
+
+def _reference_points(ref, first_frame, frames, key) -> tuple:
+    """(positions (T, B, 3) in Blender's world, bone names, height in metres) of the
+    reference's bone ``key`` ("start" or "end") at ``frames``."""
+    names = list(ref["frames"][str(frames[0] - first_frame)])
+    pts = np.array([[ref["frames"][str(f - first_frame)][n][key] for n in names]
+                    for f in frames])
+    allpts = np.array([b[k] for b in ref["frames"][str(frames[0] - first_frame)].values()
+                       for k in ("start", "end")])
+    height = float(np.ptp(allpts[:, 1])) * CM_PER_UNIT * 0.01
+    return to_blender(pts * CM_PER_UNIT, 0.01), names, height
+
+
+@pytest.mark.parametrize("key", CASES, ids=IDS)
+def test_blender_bone_heads_match_the_reference(imported, key):
+    path, ref, first, res = imported[key]
+    frames = res["frames"]
+    want, names, height = _reference_points(ref, first, frames, "start")
+    got = np.array(res["heads"])
+    idx = [res["bones"].index(n) for n in names]
+    err = np.abs(got[:, idx] - want).max() / height
+    assert err <= 1e-5, err
+
+
+@pytest.mark.parametrize("key", CASES, ids=IDS)
+def test_blender_bone_tails_land_on_the_asf_bone_ends(imported, key):
+    """Each bone with a length points at its ASF end (Blender: along the joint's +Y, as
+    long as the mean distance to its children, which all start at that end)."""
+    path, ref, first, res = imported[key]
+    frames = res["frames"]
+    want, names, height = _reference_points(ref, first, frames, "end")
+    starts, _, _ = _reference_points(ref, first, frames, "start")
+    got = np.array(res["tails"])
+    long = [k for k, n in enumerate(names)
+            if np.linalg.norm(want[0, k] - starts[0, k]) > 1e-9]     # not the root
+    assert len(long) >= len(names) - 1
+    idx = [res["bones"].index(names[k]) for k in long]
+    err = np.abs(got[:, idx] - want[:, long]).max() / height
+    assert err <= 1e-5, err
+
+
+@pytest.mark.parametrize("key", CASES, ids=IDS)
+def test_blender_imports_the_figure_with_its_defaults_and_it_deforms_like_usdskel(imported,
+                                                                               key):
+    path, ref, first, res = imported[key]
+    name = Path(path).stem
+    stage = Usd.Stage.Open(str(path))
+    take = stage.GetDefaultPrim().GetName()
+    meshes = [n for n, o in res["objects"].items() if o["type"] == "MESH"]
+    assert meshes == [f"{take}_Figure"], res["objects"]
+    got = np.array(res["meshes"][meshes[0]])
+    want = to_blender(_skinned_points(stage, res["frames"]),
+                      UsdGeom.GetStageMetersPerUnit(stage))
+    assert got.shape == want.shape, name
+    height = _reference_points(ref, first, res["frames"], "start")[2]
+    err = np.abs(got - want).max() / height
+    assert err <= 1e-5, err
+
+
+@pytest.mark.parametrize("key", CASES, ids=IDS)
+def test_blender_action_spans_the_takes_time_codes(imported, key):
+    path, _ref, _first, res = imported[key]
+    layer = Usd.Stage.Open(str(path))
+    start, end = layer.GetStartTimeCode(), layer.GetEndTimeCode()
+    assert res["action_range"] == [start, end] or (start == end and res["action_range"][0]
+                                                   == start)
+    take = layer.GetDefaultPrim().GetName()
+    arm = res["objects"][f"{take}_Skeleton"]
+    assert arm["type"] == "ARMATURE" and arm["action"] == f"{take}_Animation"
+    assert arm["parent"] == take
+
+
+# --- the ball-catch retime ---------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def catch(tmp_path_factory):
+    _blender_python()
+    tmp = tmp_path_factory.mktemp("catch")
+    asf, amc = SHARED_TAKES["punch_kick"]
+    take = tmp / "punch_kick.usdc"
+    convert(data_path(asf), data_path(amc), take)
+    layers = {}
+    for mode in ("bake", "clips"):
+        layers[mode] = tmp / f"late.{mode}.usda"
+        retime(take, layers[mode], keys=[(150, 160)], mode=mode)
+    jobs = [{"file": str(layers[m]), "frames": "keys"} for m in layers]
+    jobs.append({"file": str(take), "frames": [150]})
+    res = run_blender(jobs, tmp)
+    return take, layers, dict(zip(list(layers) + ["original"], res))
+
+
+@pytest.mark.parametrize("mode", ["bake", "clips"])
+def test_blender_keys_of_a_retime_are_usds_composed_pose(catch, mode):
+    take, layers, res = catch
+    r = res[mode]
+    stage = Usd.Stage.Open(str(layers[mode]))
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    assert len(r["key_times"]) == 450
+    want = to_blender(joint_world(stage, r["key_times"])[:, :, 3, :3], mpu)
+    names = joint_names(stage)
+    idx = [names.index(b) for b in r["bones"]]
+    height = float(np.ptp(want[0, :, 2]))
+    err = np.abs(np.array(r["heads"]) - want[:, idx]).max(axis=(1, 2)) / height
+    assert (err <= 1e-5).all(), (int((err > 1e-5).sum()), float(err.max()))
+    # the catch: output frame 160 shows the original's frame 150
+    at = r["key_times"].index(160.0)
+    orig = np.array(res["original"]["heads"][0])
+    np.testing.assert_allclose(np.array(r["heads"][at]), orig, atol=1e-5 * height)
+
+
+# --- names and the sample --------------------------------------------------------------------
+
+def test_two_takes_in_one_scene_are_told_apart(tmp_path):
+    a, b = tmp_path / "walk_a.usda", tmp_path / "walk_b.usda"
+    convert(SAMPLE_ASF, SAMPLE_AMC, a, name="walk_a")
+    convert(SAMPLE_ASF, SAMPLE_AMC, b, name="walk_b")
+    res = run_blender([{"file": [str(a), str(b)], "frames": []}], tmp_path)[0]
+    names = set(res["objects"])
+    assert {"walk_a", "walk_a_Skeleton", "walk_a_Figure", "walk_b", "walk_b_Skeleton",
+            "walk_b_Figure"} <= names, names
+    assert not [n for n in names if "." in n], "no Blender .001 suffixes"
+
+
+def test_the_sample_imports_into_blender_as_usdskel_poses_it(tmp_path):
+    out = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, out)
+    res = run_blender([{"file": str(out), "frames": [1, 60, 120, 240]}], tmp_path)[0]
+    stage = Usd.Stage.Open(str(out))
+    want = to_blender(joint_world(stage, res["frames"])[:, :, 3, :3],
+                      UsdGeom.GetStageMetersPerUnit(stage))
+    names = joint_names(stage)
+    idx = [names.index(b) for b in res["bones"]]
+    height = float(np.ptp(want[0, :, 2]))
+    assert np.abs(np.array(res["heads"]) - want[:, idx]).max() <= 1e-5 * height
+    # every bone with children points at them (they all start at its end)
+    tails = np.array(res["tails"])
+    prim = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    paths = [str(j) for j in UsdSkel.Skeleton(prim).GetJointsAttr().Get()]
+    checked = 0
+    for k, bone in enumerate(res["bones"]):
+        j = names.index(bone)
+        kids = [c for c, p in enumerate(paths) if p.rsplit("/", 1)[0] == paths[j] and "/" in p]
+        ends = want[:, kids]
+        if kids and np.abs(ends - ends[:, :1]).max() < 1e-9 and \
+                np.abs(ends[:, 0] - want[:, j]).max() > 1e-6:
+            assert np.abs(tails[:, k] - ends[:, 0]).max() <= 1e-5 * height, bone
+            checked += 1
+    assert checked >= 30
+    assert res["action_range"] == [1.0, 240.0]
+
+
+def test_asf_frames_point_blender_bones_away_and_proxy_purpose_hides_the_figure(tmp_path):
+    """The two choices that are not the default do what their help says in Blender: ASF
+    axis frames make bones point off their bones (limbs run along -Y there), and a proxy
+    figure is skipped unless the importer is told to bring proxies in."""
+    asf_frames, proxy = tmp_path / "asf.usdc", tmp_path / "proxy.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, asf_frames, joint_orient="asf")
+    convert(SAMPLE_ASF, SAMPLE_AMC, proxy, proxy_purpose="proxy")
+    res = run_blender([{"file": str(asf_frames), "frames": [1]},
+                       {"file": str(proxy), "frames": []},
+                       {"file": str(proxy), "frames": [], "import": {"import_proxy": True}}],
+                      tmp_path)
+    stage = Usd.Stage.Open(str(asf_frames))
+    pos = to_blender(joint_world(stage, [1])[0, :, 3, :3], UsdGeom.GetStageMetersPerUnit(stage))
+    names = joint_names(stage)
+    k = res[0]["bones"].index("ltibia")
+    ankle = pos[names.index("lfoot")]
+    assert np.linalg.norm(np.array(res[0]["tails"][0][k]) - ankle) > 0.5     # metres off
+    kinds = [[o["type"] for o in r["objects"].values()] for r in res[1:]]
+    assert "MESH" not in kinds[0] and "MESH" in kinds[1]
