@@ -49,7 +49,7 @@ def prim_names(take: str) -> dict:
 class Take:
     """Everything a take layer holds, in output units.
 
-    ``times``: (F,) time codes (the AMC frame numbers); ``joints``: the kinematics arrays;
+    ``times``: (F,) time codes (one per frame); ``joints``: the kinematics arrays;
     ``extents``: (F, 2, 3) float32 (min, max), the bounds padded for the proxy.
     """
 
@@ -62,6 +62,7 @@ class Take:
     meters_per_unit: float
     proxy: ProxyMesh | None = None
     proxy_purpose: str = "default"
+    up_axis: str = UP_AXIS
     custom_data: dict = field(default_factory=dict)
     documentation: str = ""
 
@@ -117,7 +118,7 @@ def write_take(layer: Sdf.Layer, take: Take) -> None:
 
     write_stage_metadata(layer, default_prim=take.name, fps=take.fps,
                          start=float(take.times[0]), end=float(take.times[-1]),
-                         meters_per_unit=take.meters_per_unit)
+                         meters_per_unit=take.meters_per_unit, up_axis=take.up_axis)
     if take.documentation:
         layer.documentation = take.documentation
     if take.custom_data:

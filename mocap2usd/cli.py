@@ -13,7 +13,7 @@ import sys
 from ._version import __version__
 from .errors import ConversionError, ParseError, UsageError
 from .options import (CURVES, DEFAULT_FPS, FORMATS, JOINT_ORIENTS, MISSING_POLICIES, MODES,
-                      PURPOSES, UNITS, VIEWS, ConvertOptions)
+                      PURPOSES, UNITS, UP_AXES, VIEWS, ConvertOptions)
 
 __all__ = ["main", "build_parser", "FLAGS"]
 
@@ -35,11 +35,43 @@ def _positive_float(text):
     return v
 
 
+def _whole(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a frame number") from None
+    if not (v == v and abs(v) < 2**52 and v.is_integer()):
+        raise argparse.ArgumentTypeError(f"'{text}' must be a whole frame number")
+    return v
+
+
 def _add_convert_options(p):
     """Options shared by convert and batch (defaults from ConvertOptions)."""
     p.add_argument("--fps", type=_positive_float, default=DEFAULT_FPS,
-                   help=f"capture rate; sets timeCodesPerSecond and framesPerSecond "
-                        f"(default {DEFAULT_FPS:g}, the CMU rate: AMC files do not state one)")
+                   help=f"capture rate of the AMC (default {DEFAULT_FPS:g}, the CMU rate: AMC "
+                        f"files do not state one); without --rate it is also the take's "
+                        f"timeCodesPerSecond and framesPerSecond")
+    p.add_argument("--rate", type=_positive_float, default=None, metavar="R",
+                   help="resample to R frames per second, one sample per output frame "
+                        "(rotations slerped the short way, translations and extents "
+                        "linearly; exact where an output instant meets a captured frame); "
+                        "timeCodesPerSecond = framesPerSecond = R. The first captured "
+                        "instant is kept; when the last falls between output frames the "
+                        "take runs on to the next frame, which holds the last pose (default: "
+                        "the capture rate, no resampling)")
+    p.add_argument("--start-frame", type=_whole, default=None, metavar="N",
+                   help="time code of the take's first frame, e.g. 1001 (default: the AMC's "
+                        "first frame number); retime keys, ranges and inspect then speak in "
+                        "these time codes")
+    p.add_argument("--up-axis", choices=list(UP_AXES), default=_DEFAULTS.up_axis,
+                   help="stage up axis; Z turns the whole take (rest, bind, animation, "
+                        "extents) +90 degrees about X so the figure stands along +Z, for "
+                        "Z-up stages (Blender, Houdini set to Z-up, Omniverse) (default Y)")
+    p.add_argument("--ground", action="store_true",
+                   help="lift or lower the take so its lowest joint over the whole take "
+                        "touches height 0")
+    p.add_argument("--origin", action="store_true",
+                   help="move the take so its root starts at the origin of the ground plane")
     p.add_argument("--units", choices=list(UNITS), default=_DEFAULTS.units,
                    help="output length unit; metersPerUnit is written to match "
                         "(default cm; 'source' keeps the ASF unit)")
@@ -77,13 +109,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("convert", help="ASF + AMC -> one UsdSkel take",
                        description="Read an ASF/AMC pair, run forward kinematics and write a "
-                                   "UsdSkel take (SkelRoot, Skeleton, SkelAnimation, proxy "
+                                   "UsdSkel take (SkelRoot, Skeleton, SkelAnimation, figure "
                                    "mesh). The output format follows the extension: .usda, "
                                    ".usdc, .usd (crate) or .usdz. The file appears only once "
                                    "written and validated.")
     p.add_argument("asf", help="skeleton (.asf)")
     p.add_argument("amc", help="motion (.amc)")
     p.add_argument("-o", "--output", required=True, help="output take (.usda/.usdc/.usd/.usdz)")
+    p.add_argument("--name", default=None,
+                   help="name of the take's root prim (the defaultPrim; its Skeleton, "
+                        "Animation and Figure prims are named after it): a valid USD prim "
+                        "name (letters, digits, _; not starting with a digit) (default: the "
+                        "AMC file name, made valid)")
     _add_convert_options(p)
     p.add_argument("--no-validate", dest="validate", action="store_false",
                    help="skip validation of the written file before it is put in place")
@@ -125,6 +162,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shift the output by N frames")
     p.add_argument("--range", type=_range, default=None, metavar="A:B",
                    help="trim the source to frames A..B first")
+    p.add_argument("--rate", type=_positive_float, default=None, metavar="R",
+                   help="resample to R frames per second: the same instants, one sample "
+                        "per output frame, timeCodesPerSecond = framesPerSecond = R, the "
+                        "first frame keeps its time code (as convert --rate). On its own: "
+                        "retime the result again for keys or speed. With --mode offset USD's "
+                        "own time scaling does it (exact in USD, not in held readers)")
     p.add_argument("--curve", choices=list(CURVES), default=CURVES[0],
                    help="time map between keys: linear (piecewise, speed jumps at keys) or "
                         "smooth (monotone C1 cubic, PCHIP); both hit every key (default "
@@ -258,7 +301,7 @@ def cmd_retime(args) -> int:
     from .retime import retime
     result = retime(args.take, args.output, keys=args.key, speed=args.speed,
                     offset=args.offset, range=args.range, keep_ends=args.keep_ends,
-                    curve=args.curve, mode=args.mode, force=args.force)
+                    curve=args.curve, mode=args.mode, rate=args.rate, force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.mode} ({result.curve}) over "
                                  f"{result.source}, frames {result.start:g}-{result.end:g} "
                                  f"({result.frames}), {result.seconds:.2f} s")
@@ -275,15 +318,18 @@ def _report(args, result, text):
 def _convert_options(args) -> ConvertOptions:
     return ConvertOptions(fps=args.fps, units=args.units, meters_per_unit=args.meters_per_unit,
                           proxy=args.proxy, missing=args.missing,
-                          proxy_purpose=args.proxy_purpose, joint_orient=args.joint_orient)
+                          proxy_purpose=args.proxy_purpose, joint_orient=args.joint_orient,
+                          rate=args.rate, start_frame=args.start_frame,
+                          up_axis=args.up_axis, ground=args.ground, origin=args.origin)
 
 
 def cmd_convert(args) -> int:
     from .convert import convert
     result = convert(args.asf, args.amc, args.output, _convert_options(args),
-                     force=args.force, validate=args.validate)
-    return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
-                                 f"{result.joints} joints, {result.fps:g} fps, {result.units} "
+                     force=args.force, validate=args.validate, name=args.name)
+    return _report(args, result, f"wrote {result.output}: {result.name}, {result.frames} "
+                                 f"frames ({result.start:g}-{result.end:g}), "
+                                 f"{result.joints} joints, {result.rate:g} fps, {result.units} "
                                  f"(metersPerUnit {result.meters_per_unit:g}), figure "
                                  f"{result.height_m:.2f} m, {result.seconds:.2f} s")
 

@@ -6,21 +6,24 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from pxr import Sdf, UsdUtils
+import numpy as np
+from pxr import Gf, Sdf, UsdUtils
 
 from ._version import __version__
 from .amc import read_amc
 from .asf import read_asf
 from .author import Take, write_take
-from .errors import ConversionError, located_warning
+from .errors import ConversionError, UsageError, located_warning
 from .files import check_target, output_format, scratch_dir
 from .joints import joint_layout, make_identifier
 from .kinematics import joint_arrays
+from .placement import place
 from .options import HEIGHT_RANGE_M, ConvertOptions
 from .proxy import proxy_mesh
+from .sampling import rate_positions, resample_joint_arrays
 from .validate import validated_output
 
-__all__ = ["convert", "ConvertResult", "take_name"]
+__all__ = ["convert", "ConvertResult", "take_name", "check_prim_name"]
 
 
 @dataclass
@@ -28,9 +31,13 @@ class ConvertResult:
     """What ``convert`` did: counts, units, warnings and per-stage seconds."""
 
     output: str
-    frames: int
+    frames: int            # frames the take holds (at ``rate``)
     joints: int
-    fps: float
+    fps: float             # the capture rate
+    rate: float            # the take's rate: timeCodesPerSecond = framesPerSecond
+    start: float           # its first and last time codes
+    end: float
+    name: str              # the root prim (defaultPrim)
     units: str
     meters_per_unit: float
     source_meters_per_unit: float
@@ -49,6 +56,15 @@ def take_name(amc) -> str:
     return make_identifier(Path(amc).stem, prefix="take_")
 
 
+def check_prim_name(name) -> str:
+    """``name`` if it can be a root prim's name, else UsageError saying what can."""
+    if not isinstance(name, str) or not Sdf.Path.IsValidIdentifier(name):
+        raise UsageError(f"<<name>> {name!r} is not a valid USD prim name (letters, digits "
+                         f"and _, not starting with a digit; e.g. "
+                         f"{make_identifier(str(name), prefix='take_')!r})")
+    return name
+
+
 def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool = False,
             validate: bool = True, name: str | None = None, **overrides) -> ConvertResult:
     """Convert one ASF/AMC pair to a UsdSkel take at ``out`` (.usda, .usdc, .usd, .usdz).
@@ -62,6 +78,8 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     """
     t0 = time.perf_counter()
     opts = ConvertOptions.make(options, **overrides)
+    if name is not None:
+        check_prim_name(name)
     fmt = output_format(out)
     out = check_target(out, sources=(asf, amc), force=force)
     timings = {}
@@ -79,6 +97,14 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     t = time.perf_counter()
     layout = joint_layout(skel)
     arrays = joint_arrays(motion, layout, scale=src_mpu / out_mpu, orient=opts.joint_orient)
+    arrays, placed = place(arrays, layout, up_axis=opts.up_axis, ground=opts.ground,
+                           origin=opts.origin)
+    rate = float(opts.rate) if opts.rate is not None else float(opts.fps)
+    if rate != float(opts.fps):
+        arrays = resample_joint_arrays(arrays, rate_positions(len(motion), opts.fps, rate))
+    start = float(opts.start_frame) if opts.start_frame is not None \
+        else float(motion.first_frame)
+    times = start + np.arange(len(arrays.rotations), dtype=np.float64)
     mesh = proxy_mesh(skel, layout, arrays.bind) if opts.proxy else None
     pad = mesh.radius if mesh is not None else 0.0
     extents = (arrays.bounds + [[-pad], [pad]]).astype("float32")
@@ -91,31 +117,41 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
                        f"{HEIGHT_RANGE_M[0]}-{HEIGHT_RANGE_M[1]} m; is the source unit right? "
                        f"(now {src_mpu:.6g} m per unit; set meters_per_unit, --meters-per-unit)"))
 
-    take = Take(name=name or take_name(amc), layout=layout,
-                times=motion.frames.astype("float64"), joints=arrays, extents=extents,
-                fps=float(opts.fps), meters_per_unit=out_mpu, proxy=mesh,
-                proxy_purpose=opts.proxy_purpose)
+    take_root = name or take_name(amc)
+    take = Take(name=take_root, layout=layout, times=times, joints=arrays,
+                extents=extents, fps=rate, meters_per_unit=out_mpu, proxy=mesh,
+                proxy_purpose=opts.proxy_purpose, up_axis=opts.up_axis)
     take.custom_data = {"mocap2usd": {
         "version": __version__,
         "asf": Path(asf).name, "asf_sha256": skel.sha256,
         "amc": Path(amc).name, "amc_sha256": motion.sha256,
         "fps": float(opts.fps),
+        "rate": rate,
         "source_meters_per_unit": src_mpu,
         "meters_per_unit": out_mpu,
         "units": opts.units,
         "amc_first_frame": int(motion.first_frame),
-        "frames": len(motion),
+        # time code of AMC frame k: start_time_code + (k - amc_first_frame) * rate / fps
+        "start_time_code": start,
+        "time_codes_per_amc_frame": rate / float(opts.fps),
+        "frames": len(times),
+        "capture_frames": len(motion),
         "joints": len(layout),
         "missing_policy": opts.missing,
         "missing_counts": {k: int(v) for k, v in motion.missing.items()},
         "proxy": bool(opts.proxy),
         "proxy_purpose": opts.proxy_purpose,
         "joint_orient": opts.joint_orient,
+        "up_axis": opts.up_axis,
+        "ground": placed["ground"],
+        "origin": placed["origin"],
+        "placement_translation": Gf.Vec3d(*placed["translation"]),
         "force_3dof": bool(motion.force_3dof),
         "options": opts.signature(),
     }}
     take.documentation = (f"Converted by mocap2usd {__version__} from {Path(asf).name} + "
-                          f"{Path(amc).name} at {opts.fps:g} fps")
+                          f"{Path(amc).name}, captured at {opts.fps:g} fps"
+                          + (f", resampled to {rate:g} fps" if rate != opts.fps else ""))
 
     with validated_output(out, validate=validate) as tmp:
         if fmt == "usdz":
@@ -130,8 +166,10 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
         t = time.perf_counter()
     if validate:
         timings["validate"] = time.perf_counter() - t
-    return ConvertResult(output=str(out), frames=len(motion), joints=len(layout),
-                         fps=float(opts.fps), units=opts.units, meters_per_unit=out_mpu,
+    return ConvertResult(output=str(out), frames=len(times), joints=len(layout),
+                         fps=float(opts.fps), rate=rate, start=float(times[0]),
+                         end=float(times[-1]), name=take_root, units=opts.units,
+                         meters_per_unit=out_mpu,
                          source_meters_per_unit=src_mpu, first_frame=int(motion.first_frame),
                          height_m=height_m, warnings=warnings,
                          seconds=time.perf_counter() - t0, timings=timings)

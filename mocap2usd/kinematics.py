@@ -36,6 +36,7 @@ from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate
 
 __all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
            "rest_local_quats", "local_directions", "root_translation", "joint_frames",
+           "compose_transforms",
            "JOINT_ORIENTS"]
 
 #: Below this, a vector is taken as parallel to an axis (the frame falls back to another).
@@ -304,7 +305,7 @@ class JointArrays:
     joint; ``translations``: (F, J, 3) float32 joint-local; ``bounds``: (F, 2, 3) float64
     min/max over every bone start and end (no padding); ``rest``: (J, 4, 4) joint-local and
     ``bind``: (J, 4, 4) skeleton-space transforms of the zero pose, **column-vector**
-    (translation in column 3; transpose for Gf).
+    (translation in column 3; transpose for Gf); ``up_axis`` the world's up axis.
     """
 
     rotations: np.ndarray
@@ -312,11 +313,12 @@ class JointArrays:
     bounds: np.ndarray
     rest: np.ndarray
     bind: np.ndarray
+    up_axis: str = "Y"
 
     @property
     def rest_height(self) -> float:
-        """Vertical (Y) extent of the bind pose, in output units."""
-        return float(np.ptp(self.bind[:, 1, 3]))
+        """Extent of the bind pose along the up axis, in output units."""
+        return float(np.ptp(self.bind[:, "XYZ".index(self.up_axis), 3]))
 
 
 def _joint_translations(motion: Motion, layout: JointLayout) -> np.ndarray:
@@ -352,8 +354,9 @@ def _homogeneous(rot_xyzw, trans) -> np.ndarray:
     return m
 
 
-def _compose(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
-    """Skeleton-space transforms from joint-local ones (column-vector, parents first)."""
+def compose_transforms(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """(J, 4, 4) skeleton-space transforms from joint-local ones (column-vector, parents
+    first)."""
     world = np.empty_like(local)
     for j, p in enumerate(parents):
         world[j] = local[j] if p < 0 else world[p] @ local[j]
@@ -420,4 +423,4 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
         rest_trans = quat_rotate(inv_frame, rest_trans)
     rest = _homogeneous(rest_rot, rest_trans)
     return JointArrays(rotations=rotations, translations=translations, bounds=bounds,
-                       rest=rest, bind=_compose(rest, layout.parents))
+                       rest=rest, bind=compose_transforms(rest, layout.parents))

@@ -11,7 +11,8 @@ from dataclasses import asdict, dataclass, fields, replace
 from .errors import UsageError
 
 __all__ = ["ConvertOptions", "DEFAULT_FPS", "UNITS", "MISSING_POLICIES", "FORMATS",
-           "HEIGHT_RANGE_M", "CURVES", "MODES", "VIEWS", "PURPOSES", "JOINT_ORIENTS"]
+           "HEIGHT_RANGE_M", "CURVES", "MODES", "VIEWS", "PURPOSES", "JOINT_ORIENTS",
+           "UP_AXES"]
 
 #: CMU's capture rate; no AMC file states its own.
 DEFAULT_FPS = 120.0
@@ -32,6 +33,8 @@ VIEWS = ("front", "side", "top", "persp")
 #: (see mocap2usd.kinematics.joint_frames).
 PURPOSES = ("default", "proxy", "render", "guide")
 JOINT_ORIENTS = ("bone", "asf")
+#: Stage up axes a take can be written for (see mocap2usd.placement).
+UP_AXES = ("Y", "Z")
 
 
 def _positive(value) -> bool:
@@ -50,6 +53,13 @@ class ConvertOptions:
     mesh; ``proxy_purpose``: its purpose (:data:`PURPOSES`; "default" shows in every
     consumer). ``joint_orient``: joint frames (:data:`JOINT_ORIENTS`): "bone" points each
     joint's +Y along its bone (how Blender draws bones), "asf" keeps the ASF axis frames.
+
+    Placing the take in a shot: ``rate`` resamples it to that many frames per second (None:
+    one sample per captured frame, at ``fps``); ``start_frame`` is the time code of its first
+    frame (None: the AMC's first frame number); ``up_axis`` "Y" or "Z" turns the whole take
+    (rest, bind, animation, extents) so the figure stands along that axis; ``ground`` lifts
+    the lowest joint over the take to height 0; ``origin`` moves the first frame's root to
+    the origin of the ground plane.
     """
 
     fps: float = DEFAULT_FPS
@@ -59,6 +69,11 @@ class ConvertOptions:
     proxy: bool = True
     proxy_purpose: str = "default"
     joint_orient: str = "bone"
+    rate: float | None = None
+    start_frame: float | None = None
+    up_axis: str = "Y"
+    ground: bool = False
+    origin: bool = False
 
     def __post_init__(self):
         if not _positive(self.fps):
@@ -79,6 +94,22 @@ class ConvertOptions:
         if self.joint_orient not in JOINT_ORIENTS:
             raise UsageError(f"<<joint_orient>> must be one of {', '.join(JOINT_ORIENTS)}, "
                              f"not {self.joint_orient!r}")
+        if self.rate is not None and not _positive(self.rate):
+            raise UsageError(f"<<rate>> must be a positive number of frames per second, not "
+                             f"{self.rate!r}")
+        if self.start_frame is not None and not (
+                isinstance(self.start_frame, (int, float)) and not isinstance(
+                    self.start_frame, bool) and math.isfinite(self.start_frame)
+                and float(self.start_frame).is_integer() and abs(self.start_frame) < 2**52):
+            raise UsageError(f"<<start_frame>> must be a whole frame number, not "
+                             f"{self.start_frame!r}")
+        if self.up_axis not in UP_AXES:
+            raise UsageError(f"<<up_axis>> must be one of {', '.join(UP_AXES)}, not "
+                             f"{self.up_axis!r}")
+        for flag in ("ground", "origin"):
+            if not isinstance(getattr(self, flag), bool):
+                raise UsageError(f"<<{flag}>> must be True or False, not "
+                                 f"{getattr(self, flag)!r}")
 
     @classmethod
     def make(cls, options: "ConvertOptions | None" = None, **overrides) -> "ConvertOptions":
@@ -105,6 +136,11 @@ class ConvertOptions:
                            else float(self.meters_per_unit), "proxy": bool(self.proxy),
                            "proxy_purpose": self.proxy_purpose,
                            "joint_orient": self.joint_orient,
+                           "rate": None if self.rate is None else float(self.rate),
+                           "start_frame": None if self.start_frame is None
+                           else float(self.start_frame),
+                           "up_axis": self.up_axis, "ground": self.ground,
+                           "origin": self.origin,
                            "missing": self.missing}, sort_keys=True)
 
     def to_dict(self) -> dict:

@@ -27,14 +27,13 @@ from ._version import __version__
 from .author import write_stage_metadata
 from .errors import ConversionError, UsageError
 from .files import check_target, output_format, sha256
-from .rotations import sign_continuous
+from .sampling import resample
 from .stage import animated_attributes, find_take, open_stage
 from .options import CURVES, MODES
 from .timewarp import TimeMap, build_time_map
 from .validate import validated_output
 
-__all__ = ["retime", "RetimeResult", "MODES", "slerp", "resample", "read_samples", "clip_times",
-           "offset_warnings"]
+__all__ = ["retime", "RetimeResult", "MODES", "read_samples", "clip_times", "offset_warnings"]
 
 
 
@@ -71,69 +70,6 @@ def read_samples(attr: Usd.Attribute):
     return times, np.stack(vals)
 
 
-# --- resampling ------------------------------------------------------------------------------
-
-def _bracket(times: np.ndarray, s: np.ndarray):
-    """Indices i and weights u so that s lies between times[i] and times[i+1]."""
-    if len(times) == 1:
-        return np.zeros(len(s), dtype=np.int64), np.zeros(len(s))
-    i = np.clip(np.searchsorted(times, s, side="right") - 1, 0, len(times) - 2)
-    u = np.clip((s - times[i]) / (times[i + 1] - times[i]), 0.0, 1.0)
-    return i, u
-
-
-#: Below this 1 - cos(angle), USD blends two quaternion samples linearly (GfSlerp).
-LINEAR_BLEND = 1e-5
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Spherical interpolation of (N, ..., 4) quaternions the short way; ``u`` is (N,).
-
-    It reproduces USD's own interpolation of quaternion samples (GfSlerp on GfQuatf): the
-    cosine, angle and weights in single precision, a linear blend when the samples are
-    within ``LINEAR_BLEND``, no renormalisation; a bake then equals ``attr.Get(t)`` on the
-    source to float precision. Returns float32.
-    """
-    single = np.float32
-    q0 = q0.astype(single, copy=False)
-    q1 = q1.astype(single, copy=False)
-    # float32, summed as GfQuatf does: the imaginary dot (x, y, z), then the real product
-    p = q0 * q1
-    cos = ((p[..., 0] + p[..., 1]) + p[..., 2]) + p[..., 3]
-    sign = np.where(cos < 0, single(-1), single(1))
-    cos = np.abs(cos)
-    theta = np.arccos(np.minimum(cos, single(1)))
-    sin = np.sin(theta)
-    u = u.reshape((-1,) + (1,) * (cos.ndim - 1))
-    theta64 = theta.astype(np.float64)
-    curved = (1.0 - cos.astype(np.float64)) > LINEAR_BLEND
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w0 = np.where(curved, np.sin((1.0 - u) * theta64) / sin, 1.0 - u).astype(single)
-        w1 = (np.where(curved, np.sin(u * theta64) / sin, u) * sign).astype(single)
-    return w0[..., None] * q0 + w1[..., None] * q1
-
-
-def resample(times: np.ndarray, values: np.ndarray, s: np.ndarray, kind: str) -> np.ndarray:
-    """Values at source times ``s``: ``kind`` is "quat" (slerp), "linear" or "held"."""
-    i, u = _bracket(times, s)
-    if len(times) == 1:
-        return np.repeat(values[:1], len(s), axis=0)
-    a, b = values[i], values[i + 1]
-    if kind == "quat":
-        out = slerp(a, b, u)
-        exact = u == 0.0                 # on a source sample: the sample itself, bit for bit
-        out[exact] = a[exact]
-        # a source whose samples flip sign would flip the output too; a sign-continuous
-        # source is left exactly as it is
-        return sign_continuous(out, axis=0)
-    if kind == "linear":
-        shape = (-1,) + (1,) * (values.ndim - 1)
-        out = a + (b - a) * u.reshape(shape)
-        out[u == 0.0] = a[u == 0.0]
-        return out
-    return np.where((u < 1.0).reshape((-1,) + (1,) * (values.ndim - 1)), a, b)
-
-
 def _kind(type_name: Sdf.ValueTypeName) -> str:
     t = str(type_name.scalarType if type_name.isArray else type_name)
     if t.startswith("quat"):
@@ -162,14 +98,17 @@ def _stack_paths(stage: Usd.Stage) -> set:
 
 def retime(source, out, keys=(), *, speed: float | None = None, offset: float | None = None,
            range=None, keep_ends: bool = True, curve: str = "linear", mode: str = "bake",
-           force: bool = False) -> RetimeResult:
+           rate: float | None = None, force: bool = False) -> RetimeResult:
     """Write ``out``: a layer over ``source`` that plays its take with new timing.
 
     ``keys`` [(src, dst), ...]: the pose at source frame src plays at output frame dst;
     ``keep_ends`` pins the first and last frames; ``speed`` F plays F times as fast;
     ``offset`` N shifts; ``range`` (A, B) trims the source first. ``curve``: "linear" or
-    "smooth" (monotone C1 cubic). ``mode``: "bake", "clips" or "offset". The source and
-    every layer in its stack are never written; ``out`` is replaced only with ``force``.
+    "smooth" (monotone C1 cubic). ``mode``: "bake", "clips" or "offset". ``rate`` R
+    resamples the take to R frames per second (the same instants; timeCodesPerSecond =
+    framesPerSecond = R; the first frame keeps its time code); it combines with no other
+    timing option. The source and every layer in its stack are never written; ``out`` is
+    replaced only with ``force``.
     """
     t0 = time.perf_counter()
     timings = {}
@@ -181,6 +120,14 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         raise UsageError("<<mode=clips>> expresses only piecewise-linear time maps (value "
                          "clips interpolate linearly between their times); use <<mode=bake>> "
                          "for <<curve=smooth>>")
+    if rate is not None:
+        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+            raise UsageError(f"<<rate>> must be a positive number of frames per second, not "
+                             f"{rate!r}")
+        if keys or speed is not None or offset is not None or range is not None:
+            raise UsageError("<<rate>> changes only the frame rate (the same instants, R "
+                             "samples a second); make the rate change and the timing change "
+                             "as two retimes, one layered over the other")
     source = Path(source)
     if output_format(out) == "usdz":
         raise UsageError(f"{out}: a retime layer refers to its source by a relative path, "
@@ -201,11 +148,22 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
     if not all_times:
         raise ConversionError(f"{root.GetPath()}: the take has no time samples")
     first, last = all_times[0], all_times[-1]
-    tmap = build_time_map(first, last, keys, speed=speed, offset=offset, trim=range,
-                          keep_ends=keep_ends, curve=curve)
+    src_rate = src.GetTimeCodesPerSecond()
+    out_rate = src_rate if rate is None else float(rate)
+    if rate is not None:
+        if last == first:
+            raise UsageError(f"{source}: the take holds a single frame; there is nothing to "
+                             f"resample")
+        # the same instants: output time code first + (s - first) · R / source rate
+        span = (last - first) * out_rate / src_rate
+        tmap = TimeMap(dst=[first, first + span], src=[first, last])
+        start, end = math.ceil(first - 1e-9), first + math.ceil(span - 1e-9)
+    else:
+        tmap = build_time_map(first, last, keys, speed=speed, offset=offset, trim=range,
+                              keep_ends=keep_ends, curve=curve)
+        start = math.ceil(tmap.start - 1e-9)
+        end = math.floor(tmap.end + 1e-9)
     timings["analyse"] = time.perf_counter() - t
-    start = math.ceil(tmap.start - 1e-9)
-    end = math.floor(tmap.end + 1e-9)
     if end < start:
         raise UsageError(f"the retimed take would hold no whole frame ({tmap.start:g}-"
                          f"{tmap.end:g})")
@@ -235,6 +193,8 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         record["speed"] = float(speed)
     if offset is not None:
         record["offset"] = float(offset)
+    if rate is not None:
+        record["rate"] = float(rate)
     if range is not None:
         record["range"] = Vt.Vec2dArray([tuple(map(float, range))])
     provenance = dict(src.GetRootLayer().customLayerData.get("mocap2usd", {}))
@@ -250,9 +210,9 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         if layer is None:
             raise ConversionError(f"{out}: could not create a layer there")
         layer.subLayerPaths.append(rel)
-        write_stage_metadata(layer, default_prim=root.GetName(),
-                             fps=src.GetTimeCodesPerSecond(),
-                             frames_per_second=src.GetFramesPerSecond(), start=start, end=end,
+        write_stage_metadata(layer, default_prim=root.GetName(), fps=out_rate,
+                             frames_per_second=src.GetFramesPerSecond() if rate is None
+                             else out_rate, start=start, end=end,
                              meters_per_unit=UsdGeom.GetStageMetersPerUnit(src),
                              up_axis=UsdGeom.GetStageUpAxis(src))
         layer.customLayerData = {"mocap2usd": provenance}
@@ -275,7 +235,9 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         else:
             scale = float((tmap.dst[-1] - tmap.dst[0]) / (tmap.src[-1] - tmap.src[0]))
             shift = float(tmap.dst[0] - scale * tmap.src[0])
-            layer.subLayerOffsets[0] = Sdf.LayerOffset(shift, scale)
+            # USD scales a sublayer's time codes by the ratio of timeCodesPerSecond itself;
+            # the offset's scale is what remains of the map
+            layer.subLayerOffsets[0] = Sdf.LayerOffset(shift, scale * src_rate / out_rate)
             warnings += offset_warnings(out, all_times, shift, scale)
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")

@@ -274,3 +274,20 @@ def test_asf_frames_point_blender_bones_away_and_proxy_purpose_hides_the_figure(
     assert np.linalg.norm(np.array(res[0]["tails"][0][k]) - ankle) > 0.5     # metres off
     kinds = [[o["type"] for o in r["objects"].values()] for r in res[1:]]
     assert "MESH" not in kinds[0] and "MESH" in kinds[1]
+
+
+def test_a_z_up_take_needs_no_axis_conversion_in_blender(tmp_path):
+    out = tmp_path / "z.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, out, up_axis="Z", ground=True)
+    res = run_blender([{"file": str(out), "frames": [1, 120]}], tmp_path)[0]
+    stage = Usd.Stage.Open(str(out))
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    want = joint_world(stage, res["frames"])[:, :, 3, :3] * mpu     # Z up already: no turn
+    names = joint_names(stage)
+    got = np.array(res["heads"])[:, [res["bones"].index(n) for n in names
+                                      if n in res["bones"]]]
+    want = want[:, [names.index(n) for n in names if n in res["bones"]]]
+    height = float(np.ptp(want[0, :, 2]))
+    assert height > 1.3                                   # standing along +Z, in metres
+    assert np.abs(got - want).max() <= 1e-5 * height
+    assert abs(got[..., 2].min()) < 0.02                  # and on Blender's ground
