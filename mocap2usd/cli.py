@@ -20,7 +20,8 @@ __all__ = ["main", "build_parser", "FLAGS"]
 EXIT_OK, EXIT_INPUT, EXIT_USAGE = 0, 1, 2
 #: Library parameter -> the flag that sets it, where the two are not simply related
 #: (``<<name=value>>`` entries for flags that stand for one value).
-FLAGS = {"keys": "--key", "keep_ends=False": "--no-keep-ends", "proxy=False": "--no-proxy",
+FLAGS = {"keys": "--key", "holds": "--hold", "keep_ends=False": "--no-keep-ends",
+         "proxy=False": "--no-proxy", "allow_single_frame=True": "--allow-single-frame",
          "fmt": "--format", "trim": "--range", "input_dir": "INPUT_DIR"}
 _DEFAULTS = ConvertOptions()
 
@@ -146,13 +147,35 @@ def build_parser() -> argparse.ArgumentParser:
                               "160,\nfirst and last frames pinned):\n"
                               "  mocap2usd retime punch_kick.usdc -o punch_kick.late.usda "
                               "--key 150:160\n"
-                              "a negative frame needs the = form: --key=-10:0")
-    p.add_argument("take", help="a take, or any layer whose stage holds one (a retime "
-                                "layer stacks)")
-    p.add_argument("-o", "--output", required=True, help="the new layer (.usda/.usdc/.usd)")
+                              "a negative frame needs the = form: --key=-10:0\n\n"
+                              "how the options combine: --range trims the source first; then\n"
+                              "--key (with --keep-ends) or --reverse set the map; --hold\n"
+                              "inserts frozen spans (later frames shift); --speed scales and\n"
+                              "--offset shifts the output. --key is refused with --speed,\n"
+                              "--offset or --reverse (they would move the keys); --rate stands\n"
+                              "alone. Frames are the take's time codes. A retime that changes\n"
+                              "nothing, or leaves fewer than 2 frames, is refused.\n\n"
+                              "remake a layer over a source that changed since:\n"
+                              "  mocap2usd retime --refresh punch_kick.late.usda")
+    p.add_argument("take", nargs="?", default=None,
+                   help="a take, or any layer whose stage holds one (a retime layer stacks)")
+    p.add_argument("-o", "--output", default=None,
+                   help="the new layer (.usda/.usdc/.usd); required unless --refresh")
+    p.add_argument("--refresh", default=None, metavar="LAYER",
+                   help="remake the retime layer LAYER from its own record (source, keys, "
+                        "curve, mode, options) over its source as it is now, in place and "
+                        "atomically; takes no other option")
     p.add_argument("--key", action="append", default=[], metavar="SRC:DST", type=_key,
                    help="the pose at source frame SRC plays at output frame DST; repeat for "
                         "more keys, increasing in both")
+    p.add_argument("--hold", action="append", default=[], metavar="FRAME:COUNT", type=_hold,
+                   help="freeze the pose at source frame FRAME for COUNT output frames where "
+                        "the take reaches it; later frames shift by COUNT (repeatable)")
+    p.add_argument("--reverse", action="store_true",
+                   help="play the (trimmed) take backwards; keys whose source frames "
+                        "decrease play just that span backwards")
+    p.add_argument("--allow-single-frame", action="store_true",
+                   help="accept a map that leaves fewer than 2 output frames")
     p.add_argument("--keep-ends", action=argparse.BooleanOptionalAction, default=True,
                    help="with --key, keep the first and last frames where they are so the "
                         "clip keeps its length (default: keep)")
@@ -250,6 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="GIF playback rate (default: the take's frame rate / --step); GIF "
                         "delays are whole hundredths of a second, and many viewers slow "
                         "delays under 20 ms, so --step 3 suits a 120 fps take")
+    p.add_argument("--timemap", action="store_true",
+                   help="draw FILE's time map instead (FILE must be a retime layer): output "
+                        "frame against the source frame it shows, from the layer's own "
+                        "record (stacked retimes: composed down to the original), keys "
+                        "marked, holds and reversed spans coloured, the identity line for "
+                        "reference; .png only")
     p.add_argument("--size", type=_size, default=None, metavar="WxH",
                    help="image size in pixels (default 320 per sheet panel, 480x480 GIF)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
@@ -265,6 +294,15 @@ def _key(text):
     except ValueError:
         raise argparse.ArgumentTypeError(f"'{text}' is not SRC:DST (two frame numbers, "
                                          f"like 150:160)") from None
+
+
+def _hold(text):
+    try:
+        frame, count = text.split(":")
+        return float(frame), float(count)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not FRAME:COUNT (a source frame and a "
+                                         f"number of frames, like 150:20)") from None
 
 
 def _frame_list(text):
@@ -298,10 +336,27 @@ def _range(text):
 
 
 def cmd_retime(args) -> int:
-    from .retime import retime
-    result = retime(args.take, args.output, keys=args.key, speed=args.speed,
-                    offset=args.offset, range=args.range, keep_ends=args.keep_ends,
-                    curve=args.curve, mode=args.mode, rate=args.rate, force=args.force)
+    from .retime import refresh, retime
+    if args.refresh is not None:
+        given = [flag for flag, used in (
+            ("TAKE", args.take is not None), ("--output", args.output is not None),
+            ("--key", bool(args.key)), ("--speed", args.speed is not None),
+            ("--offset", args.offset is not None), ("--range", args.range is not None),
+            ("--rate", args.rate is not None), ("--hold", bool(args.hold)),
+            ("--reverse", args.reverse), ("--no-keep-ends", not args.keep_ends),
+            ("--curve", args.curve != CURVES[0]), ("--mode", args.mode != MODES[0])) if used]
+        if given:
+            raise UsageError(f"--refresh remakes a layer from its own record; it takes no "
+                             f"{given[0]} (make a new retime for other timing)")
+        result = refresh(args.refresh)
+    else:
+        if args.take is None or args.output is None:
+            raise UsageError("give TAKE and -o OUTPUT (or --refresh LAYER)")
+        result = retime(args.take, args.output, keys=args.key, speed=args.speed,
+                        offset=args.offset, range=args.range, keep_ends=args.keep_ends,
+                        curve=args.curve, mode=args.mode, rate=args.rate, holds=args.hold,
+                        reverse=args.reverse, allow_single_frame=args.allow_single_frame,
+                        force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.mode} ({result.curve}) over "
                                  f"{result.source}, frames {result.start:g}-{result.end:g} "
                                  f"({result.frames}), {result.seconds:.2f} s")
@@ -382,7 +437,11 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_preview(args) -> int:
-    from .preview import preview
+    from .preview import preview, preview_timemap
+    if args.timemap:
+        result = preview_timemap(args.file, args.output, size=args.size, force=args.force)
+        return _report(args, result, f"wrote {result.output}: time map, {len(result.data['keys'])}"
+                                     f" keys, {result.width}x{result.height}")
     result = preview(args.file, args.output, frames=args.frames, every=args.every,
                      view=args.view, compare=args.compare, trail=args.trail, fps=args.fps,
                      range=args.range, step=args.step, size=args.size, force=args.force)

@@ -124,10 +124,29 @@ def inspect_take(path) -> dict:
         "attributes": attrs,
         "provenance": data.get("mocap2usd", {}),
         "retime": data.get("mocap2usd", {}).get("retime"),
+        "time_map": _time_map_rows(stage.GetRootLayer().customLayerData),
         "validation": {"errors": sum(f.is_error for f in findings),
                        "warnings": sum(f.severity == "warning" for f in findings),
                        "findings": [str(f) for f in findings]},
     }
+
+
+def _time_map_rows(custom: dict) -> list:
+    """[(output frame, span kind, source frame in the original take)] at the knots of the
+    layer's retime map (stacked retimes composed), or [] for a layer that is no retime."""
+    from .timewarp import composed_map, record_map
+    record = (custom or {}).get("mocap2usd", {}).get("retime")
+    if not record or "knots" not in record:
+        return []
+    outer = record_map(record)
+    t, s = composed_map(record)
+    kinds = [k for _, _, k in outer.spans()]
+    rows = []
+    for n, d in enumerate(outer.dst):
+        src = float(s[np.searchsorted(t, d)])
+        kind = kinds[n] if n < len(kinds) else "end"
+        rows.append((float(d), kind, src))
+    return rows
 
 
 def format_report(info: dict) -> str:
@@ -172,6 +191,13 @@ def format_report(info: dict) -> str:
         lines += [f"  {k}: {v}" for k, v in sorted(rec.items()) if k != "previous"]
         rec = rec.get("previous")
         depth += 1
+    if info.get("time_map"):
+        lines += ["", "time map (output frame -> source frame of the original take; the span "
+                      "that starts there):"]
+        for d, kind, s in info["time_map"][:40]:
+            lines.append(f"  {d:10.6g} -> {s:10.6g}   {kind}")
+        if len(info["time_map"]) > 40:
+            lines.append(f"  ... {len(info['time_map']) - 40} more knots")
     v = info["validation"]
     lines += ["", f"validation: {v['errors']} errors, {v['warnings']} warnings"]
     lines += ["  " + f for f in v["findings"]]

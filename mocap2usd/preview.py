@@ -8,7 +8,7 @@ included. Needs matplotlib (``pip install 'mocap2usd[preview]'``); rendering is 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +19,7 @@ from .files import atomic_output, check_target
 from .options import VIEWS
 from .stage import find_take, open_stage
 
-__all__ = ["preview", "PreviewResult", "evaluate", "VIEWS"]
+__all__ = ["preview", "preview_timemap", "PreviewResult", "evaluate", "VIEWS"]
 
 COLOURS = {"figure": "#1f5fbf", "compare": "#e8491d", "trail": "#2a9d3a", "grid": "#c8c8c8"}
 PANEL = 320
@@ -29,11 +29,12 @@ GIF_SIZE = 480
 @dataclass
 class PreviewResult:
     output: str
-    kind: str              # "png" or "gif"
+    kind: str              # "png", "gif" or "timemap"
     frames: list
     width: int
     height: int
     view: str
+    data: dict = field(default_factory=dict)    # timemap: what was drawn, read back
 
     def to_dict(self):
         return asdict(self)
@@ -266,3 +267,67 @@ def _grid(lo, hi, ground, spacing) -> np.ndarray:
     for z in np.arange(z0, z1 + spacing / 2, spacing):
         segs.append([[x0, ground, z], [x1, ground, z]])
     return np.array(segs, dtype=np.float64)
+
+
+TIMEMAP_SIZE = (720, 480)
+SPAN_COLOURS = {"forward": COLOURS["figure"], "hold": COLOURS["trail"],
+                "reverse": COLOURS["compare"]}
+
+
+def preview_timemap(layer, out, *, size=None, force: bool = False) -> PreviewResult:
+    """Draw the time map of the retime layer ``layer`` to ``out`` (.png): output frame
+    against the source frame it shows, from the layer's own record (stacked retimes: the
+    composed map down to the original take), keys marked, holds and reversed spans in their
+    own colours, the identity line for reference. ``data`` holds what was drawn, read back
+    from the figure: ``keys`` [(output, source)], ``curve`` (t, s) and ``spans``."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise UsageError("preview needs matplotlib: pip install 'mocap2usd[preview]'") from None
+    from .retime import retime_record
+    from .timewarp import composed_map, record_map
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        raise UsageError(f"{out}: a time map is drawn as .png")
+    check_target(out, sources=[layer], force=force)
+    record = retime_record(layer)
+    t, s = composed_map(record)
+    outer = record_map(record)
+    width, height = size or TIMEMAP_SIZE
+    fig = Figure(figsize=(width / 100, height / 100), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    lo, hi = float(min(t.min(), s.min())), float(max(t.max(), s.max()))
+    ax.plot([lo, hi], [lo, hi], color=COLOURS["grid"], linestyle="--", linewidth=1,
+            label="identity", gid="identity")
+    spans = outer.spans()
+    for a, b, kind in spans:
+        sel = (t >= a) & (t <= b)
+        ax.plot(t[sel], s[sel], color=SPAN_COLOURS[kind], linewidth=2, gid=f"span-{kind}")
+    landed = list(record.get("key_times", []))
+    keys = [(float(landed[i]) if i < len(landed) else float(d), float(src))
+            for i, (src, d) in enumerate(record.get("keys", []))]
+    holds = [(float(f), float(c)) for f, c in record.get("holds", [])]
+    keyline = ax.plot([k[0] for k in keys], [k[1] for k in keys], linestyle="none",
+                      marker="o", color="black", gid="keys", label="keys")[0]
+    for kind, colour in SPAN_COLOURS.items():
+        ax.plot([], [], color=colour, linewidth=2, label=kind)
+    ax.set_xlabel("output frame (time code)")
+    ax.set_ylabel("source frame shown" + (" (in the original take)"
+                                          if record.get("previous") else ""))
+    title = f"{Path(layer).name}: {record.get('mode', '?')}, {record.get('curve', 'linear')}"
+    if holds:
+        title += ", holds " + ", ".join(f"{f:g}x{c:g}" for f, c in holds)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8, loc="upper left")
+    ax.grid(True, color=COLOURS["grid"], linewidth=0.5)
+    data = {"keys": [tuple(map(float, p)) for p in keyline.get_xydata()] if keys else [],
+            "curve": [t.tolist(), s.tolist()],
+            "spans": [(a, b, k) for a, b, k in spans]}
+    with atomic_output(out) as tmp:
+        fig.savefig(str(tmp), format="png", dpi=100)
+    return PreviewResult(output=str(out), kind="timemap", frames=[], width=width,
+                         height=height, view="timemap", data=data)

@@ -28,12 +28,13 @@ from .author import write_stage_metadata
 from .errors import ConversionError, UsageError
 from .files import check_target, output_format, sha256
 from .sampling import resample
-from .stage import animated_attributes, find_take, open_stage
+from .stage import animated_attributes, find_take, open_stage, take_state
 from .options import CURVES, MODES
 from .timewarp import TimeMap, build_time_map
 from .validate import validated_output
 
-__all__ = ["retime", "RetimeResult", "MODES", "read_samples", "clip_times", "offset_warnings"]
+__all__ = ["retime", "refresh", "retime_record", "RetimeResult", "MODES", "read_samples",
+           "clip_times", "offset_warnings"]
 
 
 
@@ -98,13 +99,18 @@ def _stack_paths(stage: Usd.Stage) -> set:
 
 def retime(source, out, keys=(), *, speed: float | None = None, offset: float | None = None,
            range=None, keep_ends: bool = True, curve: str = "linear", mode: str = "bake",
-           rate: float | None = None, force: bool = False) -> RetimeResult:
+           rate: float | None = None, holds=(), reverse: bool = False,
+           allow_single_frame: bool = False, force: bool = False) -> RetimeResult:
     """Write ``out``: a layer over ``source`` that plays its take with new timing.
 
     ``keys`` [(src, dst), ...]: the pose at source frame src plays at output frame dst;
     ``keep_ends`` pins the first and last frames; ``speed`` F plays F times as fast;
     ``offset`` N shifts; ``range`` (A, B) trims the source first. ``curve``: "linear" or
-    "smooth" (monotone C1 cubic). ``mode``: "bake", "clips" or "offset". ``rate`` R
+    "smooth" (C1 cubic, monotone on each span). ``holds`` [(frame, count)] freeze a pose
+    for ``count`` output frames; ``reverse`` plays the take backwards (keys whose source
+    frames decrease play that span backwards). ``mode``: "bake", "clips" or "offset". A map
+    that leaves fewer than 2 output frames is refused unless ``allow_single_frame``.
+    ``rate`` R
     resamples the take to R frames per second (the same instants; timeCodesPerSecond =
     framesPerSecond = R; the first frame keeps its time code); it combines with no other
     timing option. The source and every layer in its stack are never written; ``out`` is
@@ -124,7 +130,8 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
             raise UsageError(f"<<rate>> must be a positive number of frames per second, not "
                              f"{rate!r}")
-        if keys or speed is not None or offset is not None or range is not None:
+        if (keys or speed is not None or offset is not None or range is not None or holds
+                or reverse):
             raise UsageError("<<rate>> changes only the frame rate (the same instants, R "
                              "samples a second); make the rate change and the timing change "
                              "as two retimes, one layered over the other")
@@ -159,21 +166,28 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         tmap = TimeMap(dst=[first, first + span], src=[first, last])
         start, end = math.ceil(first - 1e-9), first + math.ceil(span - 1e-9)
     else:
+        if last == first:
+            raise UsageError(f"{source}: the take holds a single frame ({first:g}); there is "
+                             f"no motion to retime")
         tmap = build_time_map(first, last, keys, speed=speed, offset=offset, trim=range,
-                              keep_ends=keep_ends, curve=curve)
-        start = math.ceil(tmap.start - 1e-9)
-        end = math.floor(tmap.end + 1e-9)
+                              keep_ends=keep_ends, curve=curve, holds=holds, reverse=reverse)
+        # whole output frames covering the map: the first and last poses always appear
+        start = math.floor(tmap.start + 1e-9)
+        end = math.ceil(tmap.end - 1e-9)
     timings["analyse"] = time.perf_counter() - t
-    if end < start:
-        raise UsageError(f"the retimed take would hold no whole frame ({tmap.start:g}-"
-                         f"{tmap.end:g})")
+    inside = math.floor(tmap.end + 1e-9) - math.ceil(tmap.start - 1e-9) + 1
+    if inside < 2 and not allow_single_frame:
+        raise UsageError(f"the retimed take would hold {inside} frame "
+                         f"({tmap.start:g}-{tmap.end:g}); a speed that high leaves no motion "
+                         f"(use <<allow_single_frame=True>> if that is what you want)")
     warnings = []
 
     if mode == "offset":
-        if range is not None or not tmap.is_uniform:
+        if range is not None or not tmap.is_uniform or tmap.slopes[0] <= 0:
             raise UsageError("<<mode=offset>> writes a sublayer LayerOffset, which can only "
-                             "speed up, slow down or shift a whole take; use <<mode=bake>> or "
-                             "<<mode=clips>> for <<keys>> or <<range>>")
+                             "speed up, slow down or shift a whole take forwards; use "
+                             "<<mode=bake>> or <<mode=clips>> for <<keys>>, <<range>>, "
+                             "<<holds>> or <<reverse>>")
     if mode == "clips":
         root_layer = src.GetRootLayer()
         for a in sampled:
@@ -185,6 +199,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
                                  f"samples); use <<mode=bake>>")
 
     record = {"source": _relative_asset(source, out.parent), "source_sha256": sha256(source),
+              "source_state": take_state(src),
               "keys": Vt.Vec2dArray([tuple(map(float, k)) for k in keys]),
               "knots": Vt.Vec2dArray(list(zip(tmap.dst.tolist(), tmap.src.tolist()))),
               "curve": curve, "mode": mode, "keep_ends": bool(keep_ends),
@@ -195,6 +210,13 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         record["offset"] = float(offset)
     if rate is not None:
         record["rate"] = float(rate)
+    if holds:
+        record["holds"] = Vt.Vec2dArray([tuple(map(float, h)) for h in holds])
+    if keys:
+        # where each key's pose plays (holds before a key shift it later)
+        record["key_times"] = Vt.DoubleArray(list(tmap.key_times))
+    if reverse:
+        record["reverse"] = True
     if range is not None:
         record["range"] = Vt.Vec2dArray([tuple(map(float, range))])
     provenance = dict(src.GetRootLayer().customLayerData.get("mocap2usd", {}))
@@ -287,19 +309,26 @@ def _converter(type_name):
 
 def clip_times(tmap: TimeMap, sample_times) -> np.ndarray:
     """(K, 2) value-clip ``times`` (stage time, clip time) for a piecewise-linear map: every
-    knot, plus one knot per source sample inside the map, at the output time that shows it.
+    knot, plus one knot per source sample inside each segment (forwards or backwards; a
+    hold has none), at the output time that shows it.
 
     The map is the same either way (the extra knots lie on its segments); with them every
     time sample the clip reports is a whole source sample, so a consumer that reads the
     stage with held interpolation (Blender's importer) keys exact poses and interpolates
     between them itself, instead of taking the earlier sample at a fractional clip time.
     """
-    s = np.asarray(sample_times, dtype=np.float64)
-    s = s[(s >= tmap.src[0]) & (s <= tmap.src[-1])]
-    src = np.unique(np.concatenate([tmap.src, s]))
-    dst = np.interp(src, tmap.src, tmap.dst)
-    dst[np.searchsorted(src, tmap.src)] = tmap.dst          # knots stay exactly as given
-    return np.stack([dst, src], axis=1)
+    s = np.unique(np.asarray(sample_times, dtype=np.float64))
+    parts = []
+    for k in range(len(tmap.dst) - 1):
+        d0, d1, s0, s1 = tmap.dst[k], tmap.dst[k + 1], tmap.src[k], tmap.src[k + 1]
+        parts.append([[d0, s0]])
+        if s0 != s1:
+            inner = s[(s > min(s0, s1)) & (s < max(s0, s1))]
+            if s1 < s0:
+                inner = inner[::-1]
+            parts.append(np.stack([d0 + (inner - s0) / (s1 - s0) * (d1 - d0), inner], 1))
+    parts.append([[tmap.dst[-1], tmap.src[-1]]])
+    return np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in parts])
 
 
 def offset_warnings(out, sample_times, shift: float, scale: float) -> list:
@@ -331,3 +360,46 @@ def _write_clips(layer: Sdf.Layer, root: Usd.Prim, rel: str, times: np.ndarray):
     clips.SetClipPrimPath(str(root.GetPath()))
     clips.SetClipActive(Vt.Vec2dArray([(float(times[0, 0]), 0.0)]))
     clips.SetClipTimes(Vt.Vec2dArray.FromNumpy(np.ascontiguousarray(times)))
+
+
+#: What a retime record keeps of the call that made it (record key -> retime parameter).
+_RECORDED = {"keys": "keys", "speed": "speed", "offset": "offset", "range": "range",
+             "keep_ends": "keep_ends", "curve": "curve", "mode": "mode", "rate": "rate",
+             "holds": "holds", "reverse": "reverse"}
+
+
+def retime_record(layer_path) -> dict:
+    """The retime record a layer holds (``customLayerData["mocap2usd"]["retime"]``), or
+    ConversionError if it holds none."""
+    path = Path(layer_path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    if layer is None:
+        raise ConversionError(f"{path}: cannot be opened as USD")
+    record = dict(layer.customLayerData.get("mocap2usd", {}).get("retime") or {})
+    if not record:
+        raise ConversionError(f"{path}: is not a retime layer (it records no retime)")
+    return record
+
+
+def refresh(layer_path) -> RetimeResult:
+    """Remake the retime layer ``layer_path`` from its own record against its source as it
+    resolves now: same keys, curve, mode and options, written in place atomically."""
+    path = Path(layer_path)
+    record = retime_record(path)
+    source = (path.parent / record["source"]).resolve()
+    if not source.is_file():
+        raise ConversionError(f"{path}: its source {record['source']} cannot be found "
+                              f"(resolved to {source})")
+    kwargs = {}
+    for key, param in _RECORDED.items():
+        if key not in record:
+            continue
+        value = record[key]
+        if key in ("keys", "holds"):
+            value = [tuple(float(x) for x in v) for v in value]
+        elif key == "range":
+            value = tuple(float(x) for x in list(value)[0])
+        kwargs[param] = value
+    return retime(source, path, force=True, allow_single_frame=True, **kwargs)

@@ -9,7 +9,8 @@ from pxr import Sdf, Tf, Usd, UsdSkel
 
 from .errors import ConversionError
 
-__all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes"]
+__all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes",
+           "take_state"]
 
 
 def usd_error_text(exc) -> str:
@@ -82,3 +83,20 @@ def animated_attributes(root: Usd.Prim) -> list:
             if attr.GetNumTimeSamples() > 0:
                 out.append(attr)
     return out
+
+
+def take_state(stage: Usd.Stage) -> dict:
+    """What a layer made over this take depends on: a hash of its joint list, its joint
+    count, and the stage metadata that shapes it (a retime records it; validation compares
+    it with the source as it resolves now)."""
+    import hashlib
+
+    from pxr import UsdGeom
+    _root, skel, _anim = find_take(stage)
+    joints = [str(j) for j in UsdSkel.Skeleton(skel).GetJointsAttr().Get() or []]
+    return {"joints_sha256": hashlib.sha256("\n".join(joints).encode()).hexdigest(),
+            "joints": len(joints),
+            "time_codes_per_second": float(stage.GetTimeCodesPerSecond()),
+            "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
+            "up_axis": str(UsdGeom.GetStageUpAxis(stage)),
+            "start": float(stage.GetStartTimeCode()), "end": float(stage.GetEndTimeCode())}

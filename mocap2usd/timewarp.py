@@ -1,9 +1,18 @@
-"""Time maps for retiming: output time -> source time, through (src, dst) knots.
+"""Time maps for retiming: output time -> source time, through (dst, src) knots.
 
-A :class:`TimeMap` holds knots ``(dst_i, src_i)``, both strictly increasing, and evaluates
-``src = w(dst)`` between them, either piecewise linearly (``curve="linear"``: velocity jumps
-at knots) or with a monotone C1 cubic (``curve="smooth"``: Fritsch–Carlson / PCHIP, so the
-motion never reverses and has no speed jump). Both hit every knot exactly. Pure numpy.
+A :class:`TimeMap` holds knots ``(dst_i, src_i)`` with ``dst`` strictly increasing and
+``src`` free: where ``src`` increases the take plays forward, where two knots share a source
+frame it holds that pose, where it decreases it plays backwards. It evaluates
+``src = w(dst)`` either piecewise linearly (``curve="linear"``: velocity jumps at knots) or
+with a C1 cubic that is monotone on each increasing, constant or decreasing span
+(``curve="smooth"``: Fritsch–Carlson / PCHIP: no overshoot, no speed jump). Both hit every
+knot exactly. Pure numpy.
+
+How the options combine (:func:`build_time_map`): ``trim`` restricts the source first;
+then either ``keys`` (with ``keep_ends``) or ``reverse``, or neither, give the knots;
+``holds`` insert flat spans (later frames shift); ``speed`` scales output time from the
+first output frame; ``offset`` shifts it. Keys fix the output frame of each pose, so they
+are refused together with ``speed``, ``offset`` or ``reverse``, which would move them.
 """
 
 from __future__ import annotations
@@ -15,7 +24,7 @@ import numpy as np
 from .errors import UsageError
 from .options import CURVES
 
-__all__ = ["TimeMap", "build_time_map", "CURVES"]
+__all__ = ["TimeMap", "build_time_map", "record_map", "composed_map", "CURVES"]
 
 
 
@@ -50,22 +59,23 @@ def _pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 @dataclass
 class TimeMap:
-    """``src = w(dst)`` through knots; ``dst``/``src`` are (K,) strictly increasing arrays."""
+    """``src = w(dst)`` through knots; ``dst`` (K,) strictly increasing, ``src`` (K,) free."""
 
     dst: np.ndarray
     src: np.ndarray
     curve: str = "linear"
+    #: output frames where the keys a map was built from landed (holds shift later keys)
+    key_times: tuple = ()
 
     def __post_init__(self):
         self.dst = np.asarray(self.dst, dtype=np.float64)
         self.src = np.asarray(self.src, dtype=np.float64)
         if self.curve not in CURVES:
             raise UsageError(f"<<curve>> must be one of {', '.join(CURVES)}, not {self.curve!r}")
-        if len(self.dst) < 2:
+        if len(self.dst) < 2 or len(self.dst) != len(self.src):
             raise UsageError("a time map needs at least two knots")
-        if np.any(np.diff(self.dst) <= 0) or np.any(np.diff(self.src) <= 0):
-            raise UsageError("time map knots must increase strictly in both source and "
-                             "output time")
+        if np.any(np.diff(self.dst) <= 0):
+            raise UsageError("time map knots must increase strictly in output time")
         self._slopes = _pchip_slopes(self.dst, self.src) if self.curve == "smooth" else None
 
     @property
@@ -77,10 +87,28 @@ class TimeMap:
         return float(self.dst[-1])
 
     @property
+    def slopes(self) -> np.ndarray:
+        """(K-1,) source frames per output frame on each segment."""
+        return np.diff(self.src) / np.diff(self.dst)
+
+    @property
     def is_uniform(self) -> bool:
         """True if every segment has the same slope (a pure speed/offset)."""
-        slopes = np.diff(self.src) / np.diff(self.dst)
+        slopes = self.slopes
         return bool(np.allclose(slopes, slopes[0], rtol=1e-12, atol=0))
+
+    @property
+    def is_identity(self) -> bool:
+        """True if the map plays every source frame at its own time code."""
+        return bool(np.allclose(self.src, self.dst, rtol=0, atol=1e-9))
+
+    def spans(self) -> list:
+        """[(dst0, dst1, kind), ...] per segment: "forward", "hold" or "reverse"."""
+        out = []
+        for k, s in enumerate(self.slopes):
+            kind = "hold" if s == 0 else ("forward" if s > 0 else "reverse")
+            out.append((float(self.dst[k]), float(self.dst[k + 1]), kind))
+        return out
 
     def __call__(self, t) -> np.ndarray:
         """Source times for output times ``t`` (clamped to the knot range)."""
@@ -96,24 +124,32 @@ class TimeMap:
         s2, s3 = s * s, s * s * s
         out = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + \
               (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * d1
-        # exact at the knots, whatever rounding the cubic does
+        # exact at the knots (and on holds), whatever rounding the cubic does
         at = np.searchsorted(self.dst, t)
         at = np.minimum(at, len(self.dst) - 1)
-        return np.where(self.dst[at] == t, self.src[at], out)
+        out = np.where(self.dst[at] == t, self.src[at], out)
+        return np.where(y0 == y1, y0, out)
 
 
 def build_time_map(first: float, last: float, keys=(), *, speed: float | None = None,
                    offset: float | None = None, trim=None, keep_ends: bool = True,
-                   curve: str = "linear") -> TimeMap:
+                   curve: str = "linear", holds=(), reverse: bool = False) -> TimeMap:
     """The time map for a take whose samples span [first, last] (source time codes).
 
-    Applied in order: ``trim`` (A, B) restricts the source; ``keys`` [(src, dst), ...] are
-    hard constraints (with ``keep_ends`` the trimmed first/last frames stay where they are,
-    so the clip keeps its length; without, the map continues at speed 1 beyond the outer
-    keys); ``speed`` F plays F times as fast from the first output frame; ``offset`` N
-    shifts the output.
+    ``trim`` (A, B) restricts the source. ``keys`` [(src, dst), ...] put the pose at source
+    frame src on output frame dst: output frames strictly increasing, source frames free
+    (equal: a hold, decreasing: that span backwards); with ``keep_ends`` the first and last
+    frames stay where they are (the clip keeps its length), without, the map runs on at
+    speed 1 beyond the outer keys. ``reverse`` plays the (trimmed) take backwards. ``holds``
+    [(frame, count), ...] freeze the pose at source frame ``frame`` for ``count`` output
+    frames, where the map first reaches it; later frames shift. ``speed`` F plays F times as
+    fast from the first output frame; ``offset`` N shifts the output. Keys exclude speed,
+    offset and reverse (see the module docstring).
     """
     lo, hi = float(first), float(last)
+    if hi <= lo:
+        raise UsageError(f"the take holds a single frame ({lo:g}); there is no motion to "
+                         f"retime")
     if trim is not None:
         a, b = (float(v) for v in trim)
         if not a < b:
@@ -122,16 +158,28 @@ def build_time_map(first: float, last: float, keys=(), *, speed: float | None = 
             raise UsageError(f"<<range>> {a:g}:{b:g} is outside the take ({lo:g}-{hi:g})")
         lo, hi = a, b
     keys = [(float(s), float(d)) for s, d in keys]
+    if keys:
+        for other, given in (("speed", speed is not None), ("offset", offset is not None),
+                             ("reverse", bool(reverse))):
+            if given:
+                raise UsageError(f"<<keys>> fix the output frame of each pose and <<{other}>> "
+                                 f"would move them (a key would no longer be honoured): use "
+                                 f"keys alone (a key per end if you need them), or "
+                                 f"<<{other}>> alone, or two retimes, one over the other")
+    elif not keep_ends:
+        raise UsageError("<<keep_ends=False>> only changes how <<keys>> treat the ends; "
+                         "there are no keys")
     for s, d in keys:
         if not lo <= s <= hi:
             raise UsageError(f"<<keys>> {s:g}:{d:g}: source frame {s:g} is outside the take "
                              f"({lo:g}-{hi:g})")
     for (s0, d0), (s1, d1) in zip(keys, keys[1:]):
-        if not (s1 > s0 and d1 > d0):
+        if not d1 > d0:
             raise UsageError(f"<<keys>> {s1:g}:{d1:g} after {s0:g}:{d0:g}: keys must increase "
-                             f"strictly in both source and output frame")
+                             f"strictly in output frame (equal source frames hold a pose, "
+                             f"decreasing ones play backwards)")
     if not keys:
-        knots = [(lo, lo), (hi, hi)]
+        knots = [(hi, lo), (lo, hi)] if reverse else [(lo, lo), (hi, hi)]
     elif keep_ends:
         knots = list(keys)
         if knots[0][0] > lo:
@@ -153,6 +201,10 @@ def build_time_map(first: float, last: float, keys=(), *, speed: float | None = 
             knots.append((hi, d1 + (hi - s1)))
     src = np.array([k[0] for k in knots])
     dst = np.array([k[1] for k in knots])
+    key_dst = np.array([d for _, d in keys], dtype=np.float64)
+    for frame, count in sorted(holds, key=lambda h: float(h[0])):
+        src, dst, at = _insert_hold(src, dst, float(frame), float(count), lo, hi)
+        key_dst[key_dst > at] += float(count)
     if speed is not None:
         if not (np.isfinite(speed) and speed > 0):
             raise UsageError(f"<<speed>> must be a positive number, not {speed!r}")
@@ -161,4 +213,57 @@ def build_time_map(first: float, last: float, keys=(), *, speed: float | None = 
         if not np.isfinite(offset):
             raise UsageError(f"<<offset>> must be a finite number, not {offset!r}")
         dst = dst + offset
-    return TimeMap(dst=dst, src=src, curve=curve)
+    tmap = TimeMap(dst=dst, src=src, curve=curve, key_times=tuple(key_dst.tolist()))
+    if tmap.is_identity and not holds:
+        raise UsageError("no timing change: give <<keys>>, <<speed>>, <<offset>>, <<range>>, "
+                         "<<holds>>, <<reverse>> or <<rate>> (a retime that plays the take as "
+                         "it is would only copy it)")
+    return tmap
+
+
+def _insert_hold(src, dst, frame, count, lo, hi):
+    """Knots with a flat span of ``count`` output frames where the map first reaches source
+    ``frame``; every later knot moves ``count`` frames later."""
+    if not lo <= frame <= hi:
+        raise UsageError(f"<<holds>> {frame:g}:{count:g}: source frame {frame:g} is outside "
+                         f"the take ({lo:g}-{hi:g})")
+    if not (np.isfinite(count) and count > 0 and float(count).is_integer()):
+        raise UsageError(f"<<holds>> {frame:g}:{count:g}: the count must be a whole number "
+                         f"of frames, at least 1")
+    for k in range(len(src) - 1):
+        a, b = src[k], src[k + 1]
+        if min(a, b) <= frame <= max(a, b):
+            at = dst[k] if a == b else dst[k] + (frame - a) / (b - a) * (dst[k + 1] - dst[k])
+            break
+    else:
+        raise UsageError(f"<<holds>> {frame:g}:{count:g}: the retimed take never shows "
+                         f"source frame {frame:g}")
+    later = dst > at
+    src = np.concatenate([src[~later], [frame, frame], src[later]])
+    dst = np.concatenate([dst[~later], [at, at + count], dst[later] + count])
+    # a knot already at ``at`` with the same source frame would repeat: keep one
+    keep = np.ones(len(dst), dtype=bool)
+    keep[1:] = (np.diff(dst) != 0)
+    return src[keep], dst[keep], at
+
+
+def record_map(record: dict) -> TimeMap:
+    """The TimeMap a retime record describes (its knots and curve)."""
+    knots = np.array([tuple(k) for k in record["knots"]], dtype=np.float64)
+    return TimeMap(dst=knots[:, 0], src=knots[:, 1], curve=record.get("curve", "linear"))
+
+
+def composed_map(record: dict, per_frame: int = 4):
+    """(t, s): output time codes of the outermost retime and the source time codes they
+    show in the original take, through every stacked retime (``record["previous"]``).
+    ``t`` holds every knot of the outer map and ``per_frame`` points per frame between."""
+    outer = record_map(record)
+    t = np.unique(np.concatenate([
+        outer.dst, np.linspace(outer.start, outer.end,
+                               int((outer.end - outer.start) * per_frame) + 1)]))
+    s = outer(t)
+    inner = record.get("previous")
+    while inner:
+        s = record_map(inner)(s)
+        inner = inner.get("previous")
+    return t, s

@@ -229,6 +229,57 @@ def check_stage_metadata(stage, _range=None):
     return out
 
 
+def check_retime_sources(stage, _range=None):
+    """Each retime layer the stage uses against its source as it resolves now: a source
+    whose bytes changed since the layer was made is an error for a bake (its samples were
+    computed from the old take) and a warning for clips and offsets (they read the source
+    live, but their keys may no longer point at the intended poses)."""
+    from .files import sha256
+    from .stage import take_state
+    out = []
+    for layer in stage.GetUsedLayers():
+        record = layer.customLayerData.get("mocap2usd", {}).get("retime") if \
+            layer.customLayerData else None
+        if not record or "source" not in record:
+            continue
+        where = layer.realPath or layer.identifier
+        source = layer.ComputeAbsolutePath(record["source"])
+        try:
+            now = sha256(source)
+        except OSError:
+            out.append(_error("RetimeSourceMissing", stage,
+                              f"{where}: its source {record['source']} cannot be read"))
+            continue
+        was = record.get("source_sha256")
+        if not was or now == was:
+            continue
+        bake = record.get("mode", "bake") == "bake"
+        details = ""
+        state = record.get("source_state")
+        if state:
+            try:
+                current = take_state(Usd.Stage.Open(source))
+            except Exception:          # unreadable now: the hashes say enough
+                current = {}
+            changed = [f"{k} {state[k]} -> {current[k]}" for k in sorted(state)
+                       if k in current and current[k] != state[k] and k != "joints_sha256"]
+            if current and current.get("joints_sha256") != state.get("joints_sha256"):
+                changed.insert(0, "the joint list")
+            if changed:
+                details = f"; changed: {', '.join(changed)}"
+        what = ("its baked samples were computed from the old take and no longer match it"
+                if bake else "it reads the source live, but its keys may no longer point at "
+                             "the intended poses")
+        out.append(_error(
+            "StaleRetime", stage,
+            f"{where}: made from {record['source']} with sha256 {was}, which now has sha256 "
+            f"{now}{details}: {what}. Remake it over the current source with "
+            f"'mocap2usd retime --refresh {where}'",
+            UsdValidation.ValidationErrorType.Error if bake
+            else UsdValidation.ValidationErrorType.Warn))
+    return out
+
+
 _PRIM_VALIDATORS = {
     "JointOrder": (check_joint_order, "Skeleton joints are valid paths, parents first."),
     "ArrayLengths": (check_array_lengths, "Joint arrays match the joint count at every "
@@ -259,6 +310,12 @@ def register() -> None:
             name=full, doc="Stage metadata a take needs is authored on the root layer.",
             keywords=[KEYWORD], schemaTypes=[], isTimeDependent=False, isSuite=False),
             check_stage_metadata)
+    full = f"{KEYWORD}:RetimeSource"
+    if not reg.HasValidator(full):
+        reg.RegisterStageValidator(UsdValidation.ValidatorMetadata(
+            name=full, doc="Every retime layer's source is the take it was made from.",
+            keywords=[KEYWORD], schemaTypes=[], isTimeDependent=False, isSuite=False),
+            check_retime_sources)
     _registered = True
 
 

@@ -148,8 +148,8 @@ def test_cli_messages_name_flags_where_the_library_names_parameters(tmp_path, ca
     capsys.readouterr()
     out = tmp_path / "x.usda"
     assert main(["retime", str(take), "-o", str(out), "--key", "150:160", "--key",
-                 "140:200"]) == 2
-    assert "--key 140:200 after 150:160" in capsys.readouterr().err
+                 "140:150"]) == 2
+    assert "--key 140:150 after 150:160" in capsys.readouterr().err
     assert main(["retime", str(take), "-o", str(out), "--key", "150:160", "--curve",
                  "smooth", "--mode", "clips"]) == 2
     err = capsys.readouterr().err

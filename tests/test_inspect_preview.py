@@ -51,7 +51,7 @@ def test_inspect_names_the_layer_that_supplies_the_samples(takes, capsys):
     f = inspect_take(fast)
     assert f["animation_source"]["layer"] == str(take)
     assert f["animation_source"]["layer_offset"]["scale"] == pytest.approx(0.5)
-    assert (f["start"], f["end"]) == (1, (n + 1) // 2)
+    assert (f["start"], f["end"]) == (1, (n + 2) // 2)       # rounded up: the last pose
     c = inspect_take(clips)
     assert c["animation_source"]["kind"] == "value clips"
     assert c["animation_source"]["clip_assets"] == [str(take)]

@@ -98,12 +98,13 @@ def test_new_layer_sublayers_the_source_relatively_and_reauthors_metadata(take, 
     assert layer.pseudoRoot.GetInfo("upAxis") == "Y"
     assert layer.pseudoRoot.GetInfo("metersPerUnit") == pytest.approx(0.01)
     assert layer.defaultPrim == name
-    assert (layer.startTimeCode, layer.endTimeCode) == (1, (n + 1) // 2)
+    # 1 + (n - 1) / 2 rounds up: the last frame holds the source's last pose
+    assert (layer.startTimeCode, layer.endTimeCode) == (1, (n + 2) // 2)
     stage = Usd.Stage.Open(str(out))
     assert stage.GetTimeCodesPerSecond() == 120      # no silent 24 fps fallback
     # twice as fast: output 101 shows source 201
-    np.testing.assert_allclose(joint_world(stage, [101]),
-                               joint_world(Usd.Stage.Open(str(take)), [201]), atol=1e-9)
+    np.testing.assert_allclose(joint_world(stage, [101, (n + 2) // 2]),
+                               joint_world(Usd.Stage.Open(str(take)), [201, n]), atol=1e-9)
     # the folders move together: copy both, the relative path still resolves
     moved = tmp_path / "moved"
     (moved / "shots" / "sh010").mkdir(parents=True)
@@ -133,7 +134,7 @@ def test_clips_evaluate_like_bake_at_every_frame(take, tmp_path):
     before = sha(take)
     retime(take, bake, keys=keys, mode="bake")
     retime(take, clips, keys=keys, mode="clips")
-    assert clips.stat().st_size < 10_000
+    assert clips.stat().st_size < min(20_000, bake.stat().st_size / 20)     # a few kB
     frames = list(range(1, n + 1))
     a = joint_world(Usd.Stage.Open(str(bake)), frames)
     b = joint_world(Usd.Stage.Open(str(clips)), frames)
@@ -227,7 +228,7 @@ def test_smooth_curve_is_monotone_c1_and_hits_keys():
 
 
 @pytest.mark.parametrize("kwargs,words", [
-    (dict(keys=[(150, 160), (140, 200)]), "keys 140:200 after 150:160"),
+    (dict(keys=[(150, 160), (140, 150)]), "keys 140:150 after 150:160"),
     (dict(keys=[(150, 160), (200, 150)]), "keys 200:150 after 150:160"),
     (dict(keys=[(500, 160)]), "source frame 500 is outside the take"),
     (dict(keys=[(150, 460)]), "ends kept"),
