@@ -287,22 +287,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _key(text):
-    try:
-        src, dst = text.split(":")
-        return float(src), float(dst)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not SRC:DST (two frame numbers, "
-                                         f"like 150:160)") from None
+def _pair(form: str, example: str):
+    """An argparse type for ``A:B`` pairs of numbers, named ``form`` in its messages."""
+    def parse(text):
+        try:
+            a, b = text.split(":")
+            return float(a), float(b)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not {form} (like {example})") \
+                from None
+    return parse
 
 
-def _hold(text):
-    try:
-        frame, count = text.split(":")
-        return float(frame), float(count)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not FRAME:COUNT (a source frame and a "
-                                         f"number of frames, like 150:20)") from None
+_key = _pair("SRC:DST (a source and an output frame)", "150:160")
+_hold = _pair("FRAME:COUNT (a source frame and a number of frames)", "150:20")
+_range = _pair("A:B (two frame numbers)", "100:200")
 
 
 def _frame_list(text):
@@ -325,14 +324,6 @@ def _size(text):
     if w < 16 or h < 16 or w > 20000 or h > 20000:
         raise argparse.ArgumentTypeError(f"'{text}': sizes from 16 to 20000 pixels")
     return w, h
-
-
-def _range(text):
-    try:
-        a, b = text.split(":")
-        return float(a), float(b)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not A:B (two frame numbers)") from None
 
 
 def cmd_retime(args) -> int:

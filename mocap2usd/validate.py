@@ -289,6 +289,12 @@ _PRIM_VALIDATORS = {
                                                         "restTransforms composed."),
     "AnimationBinding": (check_binding, "SkelBindingAPI and skel:animationSource are set."),
 }
+_STAGE_VALIDATORS = {
+    "StageMetadata": (check_stage_metadata, "Stage metadata a take needs is authored on the "
+                                            "root layer."),
+    "RetimeSource": (check_retime_sources, "Every retime layer's source is the take it was "
+                                           "made from."),
+}
 _registered = False
 
 
@@ -298,24 +304,14 @@ def register() -> None:
     if _registered:
         return
     reg = UsdValidation.ValidationRegistry()
-    for name, (fn, doc) in _PRIM_VALIDATORS.items():
-        full = f"{KEYWORD}:{name}"
-        if not reg.HasValidator(full):
-            reg.RegisterPrimValidator(UsdValidation.ValidatorMetadata(
-                name=full, doc=doc, keywords=[KEYWORD], schemaTypes=[],
-                isTimeDependent=False, isSuite=False), fn)
-    full = f"{KEYWORD}:StageMetadata"
-    if not reg.HasValidator(full):
-        reg.RegisterStageValidator(UsdValidation.ValidatorMetadata(
-            name=full, doc="Stage metadata a take needs is authored on the root layer.",
-            keywords=[KEYWORD], schemaTypes=[], isTimeDependent=False, isSuite=False),
-            check_stage_metadata)
-    full = f"{KEYWORD}:RetimeSource"
-    if not reg.HasValidator(full):
-        reg.RegisterStageValidator(UsdValidation.ValidatorMetadata(
-            name=full, doc="Every retime layer's source is the take it was made from.",
-            keywords=[KEYWORD], schemaTypes=[], isTimeDependent=False, isSuite=False),
-            check_retime_sources)
+    for table, add in ((_PRIM_VALIDATORS, reg.RegisterPrimValidator),
+                       (_STAGE_VALIDATORS, reg.RegisterStageValidator)):
+        for name, (fn, doc) in table.items():
+            full = f"{KEYWORD}:{name}"
+            if not reg.HasValidator(full):
+                add(UsdValidation.ValidatorMetadata(
+                    name=full, doc=doc, keywords=[KEYWORD], schemaTypes=[],
+                    isTimeDependent=False, isSuite=False), fn)
     _registered = True
 
 
