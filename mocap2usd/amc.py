@@ -22,25 +22,34 @@ from numpy.lib.stride_tricks import as_strided
 
 from .errors import ParseError, UsageError, located_warning
 from .model import ROTATION_DOFS, Motion, Skeleton
-from .options import MISSING_POLICIES
+from .options import GAP_POLICIES, MISSING_POLICIES
 from .text import decode_text
 
 __all__ = ["read_amc", "parse_amc"]
 
-_FRAME_NUMBER = re.compile(rb"\d+")
+_FRAME_NUMBER = re.compile(rb"-?\d+")
+#: Frame numbers beyond this are not exact as time codes (float64): refused.
+MAX_FRAME_NUMBER = 2 ** 53
+#: A number token as the fast path reads it (no underscores, no Unicode spaces).
+_NUMBER = re.compile(rb"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|infinity|nan)",
+                     re.IGNORECASE)
+#: Bytes below 32 that may separate tokens; any other control byte is an error.
+_SEPARATORS = (9, 10, 11, 12, 13)
 _KNOWN_KEYWORDS = (":FULLY-SPECIFIED", ":DEGREES", ":RADIANS", ":FORCE-ALL-JOINTS-BE-3DOF")
 
 
-def read_amc(path, skeleton: Skeleton, missing: str = "error") -> Motion:
+def read_amc(path, skeleton: Skeleton, missing: str = "error", gaps: str = "error") -> Motion:
     """Read an AMC file against ``skeleton``.
 
     ``missing`` says what to do with a bone absent from a frame: ``"error"`` (default),
     ``"hold"`` (previous frame's value; leading gaps take the first value present) or
-    ``"rest"`` (zeros). Filled counts are in ``Motion.missing``.
+    ``"rest"`` (zeros). Filled counts are in ``Motion.missing``. ``gaps`` says what to do
+    with frame numbers that skip: ``"error"`` (default), ``"hold"`` (repeat the frame before
+    the gap) or ``"interpolate"`` (linearly, per dof value), with a warning naming the gap.
     """
     with open(path, "rb") as fh:
         data = fh.read()
-    return parse_amc(data, skeleton, path, missing=missing)
+    return parse_amc(data, skeleton, path, missing=missing, gaps=gaps)
 
 
 def _channels_for(skeleton: Skeleton, force_3dof: bool):
@@ -57,7 +66,8 @@ def _channels_for(skeleton: Skeleton, force_3dof: bool):
     return dofs, compose
 
 
-def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "error") -> Motion:
+def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "error",
+              gaps: str = "error") -> Motion:
     """Parse AMC bytes against ``skeleton``; ``path`` is only used in messages.
 
     Steps: header (keywords up to the first frame number) -> scan (the body tokenised in
@@ -69,6 +79,8 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
     if missing not in MISSING_POLICIES:
         raise UsageError(f"<<missing>> must be one of {', '.join(MISSING_POLICIES)}, not "
                          f"{missing!r}")
+    if gaps not in GAP_POLICIES:
+        raise UsageError(f"<<gaps>> must be one of {', '.join(GAP_POLICIES)}, not {gaps!r}")
 
     def error(line, msg, token=None):
         return ParseError(path, line, msg, token)
@@ -78,16 +90,19 @@ def parse_amc(data: bytes, skeleton: Skeleton, path="<amc>", missing: str = "err
     radians, force_3dof = _angle_mode(head, skeleton, path, error)
     dofs, compose = _channels_for(skeleton, force_3dof)
     width = np.array([len(d) for d in dofs], dtype=np.int64)
-    tokens_of = _LineLookup(data).tokens
+    tokens_of = _LineLookup(data)
 
     body = _scan_body(data, head, skeleton, error, tokens_of)
-    _check_frame_numbers(body, error)
+    gap_at = _check_frame_numbers(body, error, gaps)
     _resolve_bone_names(body, skeleton, error, tokens_of)
     _check_value_counts(body, width, dofs, skeleton, error, tokens_of)
     _check_finite(body, skeleton, error, tokens_of)
     out, missing_counts = _assemble(body, width, skeleton, missing, error)
 
     warn_list = head["warnings"]
+    if gap_at is not None:
+        body["frame_numbers"], out = _fill_gaps(body["frame_numbers"], out, gaps)
+        warn_list.append(located_warning(path, gap_at[0], gap_at[1]))
     if missing_counts:
         total = sum(missing_counts.values())
         warn_list.append(located_warning(path, None, f"filled {total} missing bone line"
@@ -189,6 +204,11 @@ def _scan_body(data, head, skeleton, error, tokens_of) -> dict:
         scan = _scan(chunk, names)
         scan["line"] = scan.pop("line_index") + line_offset
         scan["vstart"] += value_offset
+        if scan["bad_marker"] is not None:
+            line = int(scan["bad_marker"]) + line_offset
+            tok = tokens_of(line)[0]
+            raise error(line, f"frame number {tok} is too large (time codes are exact only "
+                              f"below 2^53)", tok)
         if scan["values"] is None:
             _raise_bad_number(error, scan, tokens_of, skeleton)
         value_offset += len(scan["values"])
@@ -204,16 +224,43 @@ def _scan_body(data, head, skeleton, error, tokens_of) -> dict:
 
 # --- step 3: checks --------------------------------------------------------------------------
 
-def _check_frame_numbers(body, error):
+def _check_frame_numbers(body, error, policy="error"):
+    """None, or (line, warning) for frame numbers that skip under a filling policy."""
     frame_numbers, lines = body["frame_numbers"], body["line"]
-    gaps = np.flatnonzero(np.diff(frame_numbers) != 1)
-    if len(gaps):
-        g = int(gaps[0])
-        a, b = int(frame_numbers[g]), int(frame_numbers[g + 1])
-        what = "repeats" if b == a else ("goes back to" if b < a else "skips to")
-        raise error(int(lines[body["markers"][g + 1]]), f"frame number {b} after frame {a}: "
-                                                        f"the take {what} {b} (frames must "
-                                                        f"increase by one)", str(b))
+    step = np.diff(frame_numbers)
+    back = np.flatnonzero(step < 1)
+    skips = np.flatnonzero(step > 1)
+    for bad in (back, skips if policy == "error" else back[:0]):
+        if len(bad):
+            g = int(bad[0])
+            a, b = int(frame_numbers[g]), int(frame_numbers[g + 1])
+            what = "repeats" if b == a else ("goes back to" if b < a else "skips to")
+            hint = "" if b <= a else " (use <<gaps=hold>> or <<gaps=interpolate>> to fill)"
+            raise error(int(lines[body["markers"][g + 1]]), f"frame number {b} after frame "
+                                                            f"{a}: the take {what} {b} (frames "
+                                                            f"must increase by one){hint}",
+                        str(b))
+    if not len(skips):
+        return None
+    g = int(skips[0])
+    a, b = int(frame_numbers[g]), int(frame_numbers[g + 1])
+    total = int((step[skips] - 1).sum())
+    how = "holding the frame before" if policy == "hold" else "interpolating linearly"
+    return (int(lines[body["markers"][g + 1]]),
+            f"frames {a + 1}-{b - 1} are missing after frame {a} ({total} missing frame"
+            f"{'s' if total != 1 else ''} in {len(skips)} gap{'s' if len(skips) != 1 else ''}"
+            f"): filled by {how} (gaps='{policy}')")
+
+
+def _fill_gaps(frames: np.ndarray, values: np.ndarray, policy: str):
+    """(every frame number from first to last, (F, C) values with the gaps filled)."""
+    full = np.arange(int(frames[0]), int(frames[-1]) + 1, dtype=np.int64)
+    if policy == "hold":
+        return full, values[np.searchsorted(frames, full, side="right") - 1]
+    out = np.empty((len(full), values.shape[1]))
+    for c in range(values.shape[1]):
+        out[:, c] = np.interp(full, frames, values[:, c])
+    return full, out
 
 
 def _resolve_bone_names(body, skeleton, error, tokens_of):
@@ -313,6 +360,10 @@ def _assemble(body, width, skeleton, missing, error):
         k = int(width[b])
         cols = slice(int(offsets[b]), int(offsets[b]) + k)
         out[frame_of[sel], cols] = values[vstart[sel][:, None] + np.arange(k)]
+        if missing == "hold" and absent[:, b].all():
+            raise error(None, f"bone '{skeleton.bones[b].name}' has no line in any frame: "
+                              f"<<missing=hold>> has nothing to hold (use <<missing=rest>> to "
+                              f"keep it at rest)", skeleton.bones[b].name)
         if missing == "hold" and absent[:, b].any():
             present = ~absent[:, b]
             idx = np.where(present, np.arange(nframes), -1)
@@ -324,7 +375,7 @@ def _assemble(body, width, skeleton, missing, error):
 
 
 CHUNK_BYTES = 8 << 20
-_MARKER_LINE = re.compile(rb"\n[ \t]*\d+[ \t\r]*(?=\n|$)")
+_MARKER_LINE = re.compile(rb"\n[ \t]*-?\d+[ \t\r]*(?=\n|$)")
 
 
 def _chunks(data: bytes, start: int):
@@ -347,11 +398,18 @@ class _LineLookup:
         self.data = data
         self.lines = None
 
-    def tokens(self, line):
+    def raw(self, line) -> bytes:
+        """The bytes of one file line, comment cut."""
         if self.lines is None:
             self.lines = self.data.split(b"\n")
-        raw = self.lines[line - 1].split(b"#", 1)[0]
-        return decode_text(raw).split()
+        return self.lines[line - 1].split(b"#", 1)[0]
+
+    def tokens(self, line):
+        """The tokens of one line as the fast path sees them (any byte <= 32 separates)."""
+        raw = self.raw(line).strip(bytes(range(33)))
+        return [decode_text(t) for t in re.split(rb"[\x00-\x20]+", raw)] if raw else []
+
+    __call__ = tokens
 
 
 class _NameTable:
@@ -418,8 +476,13 @@ def _scan(chunk: bytes, names: _NameTable) -> dict:
     single = np.flatnonzero(ntok == 1)
     single_tok = [chunk[tok_start[t]:tok_end[t]] for t in first[single].tolist()]
     is_marker = np.zeros(len(line_index), dtype=bool)
-    is_marker[single] = [t.isdigit() for t in single_tok]
-    frame_numbers = np.array([int(t) for t in single_tok if t.isdigit()], dtype=np.int64)
+    marks = [bool(_FRAME_NUMBER.fullmatch(t)) for t in single_tok]
+    is_marker[single] = marks
+    numbers = [int(t) for t, m in zip(single_tok, marks) if m]
+    huge = [k for k, n in enumerate(numbers) if abs(n) >= MAX_FRAME_NUMBER]
+    bad_marker = int(line_index[single[np.flatnonzero(marks)[huge[0]]]]) if huge else None
+    frame_numbers = np.array([0 if abs(n) >= MAX_FRAME_NUMBER else n for n in numbers],
+                             dtype=np.int64)
     bone_lines = np.flatnonzero(~is_marker)
     name_tok = first[bone_lines]
     bone_of = names.match(bb, tok_start[name_tok], tok_end[name_tok])
@@ -428,7 +491,8 @@ def _scan(chunk: bytes, names: _NameTable) -> dict:
                       len(tok_start) - len(bone_lines))
     return {"line_index": line_index, "is_marker": is_marker, "frame_numbers": frame_numbers,
             "bone_of": bone_of, "nvals": ntok[bone_lines] - 1,
-            "vstart": name_tok + 1 - names_before, "values": values}
+            "vstart": name_tok + 1 - names_before, "values": values,
+            "bad_marker": bad_marker}
 
 
 def _numbers(bb, starts, ends, expected):
@@ -437,6 +501,9 @@ def _numbers(bb, starts, ends, expected):
     # byte offsets of every name character, without a pass over the whole buffer
     offsets = np.repeat(starts - (np.cumsum(lengths) - lengths), lengths) + \
         np.arange(int(lengths.sum()))
+    control = bb < 32
+    if control.any() and not np.isin(bb[control], _SEPARATORS).all():
+        return None                     # a stray control byte: the slow path names it
     buf = bb.copy()
     buf[offsets] = 32
     del offsets
@@ -450,19 +517,23 @@ def _numbers(bb, starts, ends, expected):
 
 
 def _raise_bad_number(error, scan, tokens_of, skeleton):
-    """Slow path, only on bad input: find the first token that is not a number."""
+    """Slow path, only on bad input: find the first byte or token that is not a number,
+    tokenising exactly as the fast path does (any byte <= 32 separates)."""
     bone_lines = np.flatnonzero(~scan["is_marker"])
     for i, li in enumerate(bone_lines.tolist()):
         line = int(scan["line"][li])
-        toks = tokens_of(line)
+        raw = tokens_of.raw(line)
+        bad = [c for c in raw if c < 32 and c not in _SEPARATORS]
+        b = int(scan["bone_of"][i])
+        toks = re.split(rb"[\x00-\x20]+", raw.strip(bytes(range(33))))
+        name = skeleton.bones[b].name if b >= 0 else decode_text(toks[0])
+        if bad:
+            raise error(line, f"bone '{name}': unexpected control byte 0x{bad[0]:02x} "
+                              f"(not a number, not white space)", f"\\x{bad[0]:02x}")
         for tok in toks[1:]:
-            try:
-                float(tok)
-                ok = "_" not in tok
-            except ValueError:
-                ok = False
-            if not ok:
-                b = int(scan["bone_of"][i])
-                name = skeleton.bones[b].name if b >= 0 else toks[0]
-                raise error(line, f"bone '{name}': '{tok}' is not a finite number", tok)
-    raise error(None, "could not read the numbers (unexpected token)")
+            if not _NUMBER.fullmatch(tok):
+                text = decode_text(tok)
+                raise error(line, f"bone '{name}': {text!r} is not a finite number", text)
+    first = int(scan["line"][0]) if len(scan["line"]) else None
+    raise error(first, "could not read the numbers of the frames from here on (unexpected "
+                       "token)")

@@ -31,15 +31,26 @@ _ANGLE_WORDS = {"deg": False, "degree": False, "degrees": False,
 _BONE_KEYS = {"id", "name", "direction", "length", "axis", "dof", "limits", "bodymass", "cofmass"}
 
 
+_LINE_END = re.compile(r"\r\n|\r|\n")
+_BLANK = re.compile(r"[ \t\x0b\x0c]+")
+#: A number as the ASF reader takes it: no underscores, no Unicode spaces.
+_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|infinity|nan)",
+                     re.IGNORECASE)
+
+
 def _lines(text):
-    """Yield (line_number, tokens) for every line that has tokens once comments are cut."""
-    for n, raw in enumerate(text.splitlines(), start=1):
+    """Yield (line_number, tokens) for every line that has tokens once comments are cut.
+
+    Lines end only at CR, LF or CRLF (not at the other breaks Python's ``splitlines``
+    knows: a form feed or byte 0x85 in a comment must not shift the line numbers), and
+    tokens are separated by ASCII blanks only."""
+    for n, raw in enumerate(_LINE_END.split(text), start=1):
         cut = raw.find("#")
         if cut >= 0:
             raw = raw[:cut]
-        toks = raw.split()
-        if toks:
-            yield n, toks
+        raw = raw.strip(" \t\x0b\x0c")
+        if raw:
+            yield n, _BLANK.split(raw)
 
 
 class _Reader:
@@ -54,10 +65,9 @@ class _Reader:
         self.warnings.append(located_warning(self.path, line, msg))
 
     def number(self, line, tok, what, allow_inf=False):
-        try:
-            v = float(tok)
-        except ValueError:
-            raise self.error(line, f"{what}: '{tok}' is not a number", tok) from None
+        if not _NUMBER.fullmatch(tok):
+            raise self.error(line, f"{what}: '{tok}' is not a number", tok)
+        v = float(tok)
         if math.isnan(v) or (math.isinf(v) and not allow_inf):
             raise self.error(line, f"{what}: '{tok}' is not a finite number", tok)
         return v
@@ -223,6 +233,12 @@ def _bone_line(r, sec, n, toks):
         bone["limits_text"].append((n, " ".join(toks)))
         return
     sec.in_limits = False
+    if key in _ONCE and key in bone.get("seen", {}):
+        label = f"'{bone['name']}'" if "name" in bone else f"opened at line {bone['line']}"
+        raise r.error(n, f"bone {label} gives '{toks[0]}' twice (lines {bone['seen'][key]} "
+                         f"and {n}); which one is meant?", toks[0])
+    if key in _ONCE:
+        bone.setdefault("seen", {})[key] = n
     if key == "end":
         sec.bones.append(_finish_bone(r, bone))
         sec.bone = None
@@ -270,6 +286,9 @@ def _hierarchy_line(r, sec, n, toks):
     for child in toks[1:]:
         sec.edges.append((n, toks[0], child))
 
+
+#: Bone keys that may appear once per bone block.
+_ONCE = {"id", "name", "direction", "length", "axis", "dof", "limits", "bodymass", "cofmass"}
 
 _LINE_READERS = {"units": _units_line, "root": _root_line, "bonedata": _bone_line,
                  "hierarchy": _hierarchy_line}

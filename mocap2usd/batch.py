@@ -14,6 +14,7 @@ function to a Dask cluster (``mocap2usd[dask]``). Outputs mirror the input tree.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -23,13 +24,15 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .errors import UsageError
-from .files import atomic_output, sha256
+from .errors import ConversionError, UsageError
+from .files import atomic_output, sha256, sweep_dead_temporaries
 from .options import FORMATS, ConvertOptions
 
 __all__ = ["batch", "BatchReport", "TakeReport", "Job", "plan", "pair_asf", "run_job"]
 
 _SUBJECT = re.compile(r"^(\d+)_")
+#: Seconds to wait for a Dask scheduler to answer.
+DASK_TIMEOUT = 10
 
 
 @dataclass
@@ -140,8 +143,9 @@ def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc") -> list:
     if fallback is not None and not fallback.is_file():
         raise UsageError(f"<<asf>> {asf}: no such file")
     jobs = []
-    for amc in sorted(p for p in input_dir.rglob("*") if p.is_file()
-                      and p.suffix.lower() == ".amc"):
+    # symlinks count too, dangling or looping ones included: they are reported, not dropped
+    for amc in sorted(p for p in input_dir.rglob("*") if p.suffix.lower() == ".amc"
+                      and (p.is_file() or p.is_symlink())):
         rel = amc.relative_to(input_dir)
         skel, rule = pair_asf(amc, fallback)
         out = (output_dir / rel).with_suffix(ext)
@@ -176,6 +180,10 @@ def run_job(job: Job, options: ConvertOptions, force: bool = False) -> TakeRepor
     t0 = time.perf_counter()
     if job.asf is None:
         return TakeReport(name=job.name, status="unpaired", error=job.rule)
+    if not Path(job.amc).is_file():
+        why = "a dangling or looping symlink" if Path(job.amc).is_symlink() else "not a file"
+        return TakeReport(name=job.name, status="failed", asf=job.asf, output=job.output,
+                          error=f"{job.amc}: cannot read: {why}")
     try:
         done = None if force else up_to_date(job, options)
         if done is not None:
@@ -240,12 +248,8 @@ class _Progress:
 
 
 def _sweep_temporaries(output_dir: Path):
-    """Remove temporary files an interrupted worker may have left (``.name.*.tmp.usd*``)."""
-    for p in output_dir.rglob(".*.tmp.usd*"):
-        try:
-            p.unlink()
-        except OSError:
-            pass
+    """Remove temporary files that dead workers left (a live concurrent run's stay)."""
+    sweep_dead_temporaries(output_dir, recursive=True)
 
 
 def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str = "usdc",
@@ -300,25 +304,103 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
     return report
 
 
+def _worker_init(main_pid: int):
+    """In each worker: end with the batch's main process, cleaning up on the way.
+
+    A pool worker's parent is the forkserver, which lives as long as any worker does, so
+    the worker watches the main process itself (a pidfd where the system has one, else a
+    poll) and sends itself SIGTERM when it is gone; SIGTERM unwinds like an exception, so
+    the take being written loses its temporary file."""
+    import signal
+    import threading
+
+    def terminate(signum, frame):
+        # unwind now (atomic writes remove their temporary file), and make sure the
+        # process really ends: multiprocessing's exit handlers can wait forever on queues
+        # whose other end is gone
+        timer = threading.Timer(5.0, os._exit, args=(128 + signum,))
+        timer.daemon = True
+        timer.start()
+        raise SystemExit(128 + signum)
+    signal.signal(signal.SIGTERM, terminate)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the main process handles Ctrl-C
+
+    def watch():
+        try:
+            import select
+            fd = os.pidfd_open(main_pid)
+            select.select([fd], [], [])           # readable once the process has exited
+        except (AttributeError, OSError):
+            while True:
+                try:
+                    os.kill(main_pid, 0)
+                except ProcessLookupError:
+                    break
+                except PermissionError:
+                    pass
+                time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGTERM)
+    threading.Thread(target=watch, name="mocap2usd-main-watch", daemon=True).start()
+
+
+def _hide_main_script():
+    """Keep pool workers from importing the caller's main script again.
+
+    Workers started by multiprocessing import ``__main__`` by its file, which runs a script's
+    top-level code again, ``batch()`` call included, unless the script guards it with
+    ``if __name__ == "__main__":``. The workers only need mocap2usd, so while the pool runs
+    the main module's file name is hidden from them (a module run with ``-m`` is imported by
+    name, whose ``__main__`` guard holds). Returns the function that puts it back."""
+    main = sys.modules.get("__main__")
+    if main is None or getattr(main, "__spec__", None) is not None or \
+            not hasattr(main, "__file__"):
+        return lambda: None
+    path = main.__file__
+    del main.__file__
+
+    def restore():
+        main.__file__ = path
+    return restore
+
+
+_MAIN_GUARD = ("a worker process died before it could report (killed, or out of memory?); "
+               "the takes it held are not written. Run again (finished takes are "
+               "skipped), or use <<jobs=1>> to see the take that fails")
+
+
 def _run_pool(n_jobs, work, results, bar):
     import multiprocessing as mp
+    from concurrent.futures.process import BrokenProcessPool
     # forkserver: workers start from a clean process (no USD state forked from this one)
     ctx = mp.get_context("forkserver" if sys.platform != "win32" else "spawn")
     if sys.platform != "win32":
         ctx.set_forkserver_preload(["mocap2usd.convert"])
-    pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(),))
+    graceful = True
+    hidden = _hide_main_script()
     try:
         futures = {pool.submit(run_job, *w): w[0] for w in work}
         for fut in as_completed(futures):
             rep = fut.result()
             results[rep.name] = rep
             bar.update(rep)
+    except BrokenProcessPool:
+        raise ConversionError(_MAIN_GUARD) from None
     except KeyboardInterrupt:
-        # stop handing out takes; running ones finish (their files appear whole or not at all)
-        pool.shutdown(wait=True, cancel_futures=True)
+        # Ctrl-C: stop handing out takes; running ones finish (whole files or none)
+        raise
+    except BaseException:
+        # SIGTERM (SystemExit) or an error: stop the workers now; each removes its own
+        # temporary file as it goes, and the sweep after the run takes the rest
+        graceful = False
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            with contextlib.suppress(Exception):
+                proc.terminate()
         raise
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=graceful, cancel_futures=True)
+        hidden()
 
 
 def _run_dask(address, work, results, bar):
@@ -327,7 +409,18 @@ def _run_dask(address, work, results, bar):
     except ImportError:
         raise UsageError("<<dask_scheduler>> needs Dask: pip install 'mocap2usd[dask]'") \
             from None
-    with Client(address) as client:
+    if not isinstance(address, str) or "://" not in address and ":" not in address:
+        raise UsageError(f"<<dask_scheduler>> {address!r} is not a scheduler address like "
+                         f"tcp://host:8786")
+    try:
+        client = Client(address, timeout=DASK_TIMEOUT)
+    except (ValueError, TypeError) as e:
+        raise UsageError(f"<<dask_scheduler>> {address!r} is not a scheduler address like "
+                         f"tcp://host:8786 ({e})") from None
+    except (OSError, TimeoutError) as e:
+        raise ConversionError(f"cannot reach the Dask scheduler at {address} within "
+                              f"{DASK_TIMEOUT} s ({type(e).__name__}: {e})") from None
+    with client:
         futures = client.map(_run_job_tuple, work, pure=False)
         for fut in dask_completed(futures):
             rep = fut.result()

@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from ._version import __version__
 from .errors import ConversionError, ParseError, UsageError
-from .options import (CURVES, DEFAULT_FPS, FORMATS, JOINT_ORIENTS, MISSING_POLICIES, MODES,
-                      PURPOSES, UNITS, UP_AXES, VIEWS, ConvertOptions)
+from .options import (CURVES, DEFAULT_FPS, FORMATS, GAP_POLICIES, JOINT_ORIENTS,
+                      MISSING_POLICIES, MODES, PURPOSES, UNITS, UP_AXES, VIEWS,
+                      ConvertOptions)
 
 __all__ = ["main", "build_parser", "FLAGS"]
 
@@ -95,6 +97,11 @@ def _add_convert_options(p):
     p.add_argument("--missing", choices=list(MISSING_POLICIES), default=_DEFAULTS.missing,
                    help="a bone absent from a frame: error (default), hold the previous "
                         "frame's value, or rest (zero)")
+    p.add_argument("--gaps", choices=list(GAP_POLICIES), default=_DEFAULTS.gaps,
+                   help="frame numbers that skip (101 after 99): error (default), hold the "
+                        "frame before the gap, or interpolate the dof values linearly; a "
+                        "warning names the gap. Repeated or decreasing numbers are always an "
+                        "error")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
 
@@ -363,7 +370,7 @@ def _report(args, result, text):
 
 def _convert_options(args) -> ConvertOptions:
     return ConvertOptions(fps=args.fps, units=args.units, meters_per_unit=args.meters_per_unit,
-                          proxy=args.proxy, missing=args.missing,
+                          proxy=args.proxy, missing=args.missing, gaps=args.gaps,
                           proxy_purpose=args.proxy_purpose, joint_orient=args.joint_orient,
                           rate=args.rate, start_frame=args.start_frame,
                           up_axis=args.up_axis, ground=args.ground, origin=args.origin)
@@ -381,8 +388,9 @@ def cmd_convert(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from pathlib import Path
     from .validate import validate_file
+    if Path(args.file).is_dir():
+        raise IsADirectoryError(21, "Is a directory", args.file)
     if not Path(args.file).is_file():
         raise FileNotFoundError(2, "No such file or directory", args.file)
     findings = validate_file(args.file, ours_only=args.ours_only)
@@ -442,9 +450,32 @@ def cmd_preview(args) -> int:
                                  f"{result.view} view")
 
 
+def _silence_stdout():
+    """After a closed pipe (``mocap2usd inspect … | head``): send the rest to /dev/null so
+    the interpreter's final flush does not complain."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def _on_sigterm(signum, frame):
+    # unwind like Ctrl-C, so every temporary file is removed on the way out
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
+    """Run the command line; returns the exit code (0 done, 1 bad input or a failed result,
+    2 unusable arguments; 130/143 when interrupted or terminated)."""
+    import signal
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:                 # not the main thread: leave signals alone
+        previous = None
     try:
         return args.func(args)
     except UsageError as e:
@@ -456,10 +487,23 @@ def main(argv=None) -> int:
     except ConversionError as e:
         print(f"mocap2usd {args.command}: error: {e.for_cli(FLAGS)}", file=sys.stderr)
         return EXIT_INPUT
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_OK
+    except OSError as e:
         name = e.filename if getattr(e, "filename", None) else str(e)
-        print(f"mocap2usd {args.command}: error: cannot read {name}: "
-              f"{e.strerror or type(e).__name__}", file=sys.stderr)
+        what = e.strerror or type(e).__name__
+        if isinstance(e, IsADirectoryError) or (name and Path(str(name)).is_dir()):
+            what = "is a directory, not a file"
+        print(f"mocap2usd {args.command}: error: cannot read {name}: {what}", file=sys.stderr)
+        return EXIT_INPUT
+    except UnicodeDecodeError:
+        print(f"mocap2usd {args.command}: error: USD reported a problem in a message that is "
+              f"not text (a damaged file?)", file=sys.stderr)
+        return EXIT_INPUT
+    except MemoryError:
+        print(f"mocap2usd {args.command}: error: out of memory (is the take, or the retime "
+              f"asked for, very long?)", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
         print("mocap2usd: interrupted", file=sys.stderr)
@@ -471,3 +515,6 @@ def main(argv=None) -> int:
         from .stage import usd_error_text
         print(f"mocap2usd {args.command}: error: USD: {usd_error_text(e)}", file=sys.stderr)
         return EXIT_INPUT
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, UsdUtils
+from pxr import Gf, Sdf, Tf, UsdUtils
 
 from ._version import __version__
 from .amc import read_amc
@@ -18,8 +18,9 @@ from .files import check_target, output_format, scratch_dir
 from .joints import joint_layout, make_identifier
 from .kinematics import joint_arrays
 from .placement import place
-from .options import HEIGHT_RANGE_M, ConvertOptions
+from .options import HEIGHT_RANGE_M, MAX_FRAMES, ConvertOptions
 from .proxy import proxy_mesh
+from .stage import usd_error_text
 from .sampling import rate_positions, resample_joint_arrays
 from .validate import validated_output
 
@@ -86,7 +87,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
 
     t = time.perf_counter()
     skel = read_asf(asf)
-    motion = read_amc(amc, skel, missing=opts.missing)
+    motion = read_amc(amc, skel, missing=opts.missing, gaps=opts.gaps)
     timings["read"] = time.perf_counter() - t
     warnings = list(skel.warnings) + list(motion.warnings)
 
@@ -96,18 +97,17 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
 
     t = time.perf_counter()
     layout = joint_layout(skel)
-    arrays = joint_arrays(motion, layout, scale=src_mpu / out_mpu, orient=opts.joint_orient)
-    arrays, placed = place(arrays, layout, up_axis=opts.up_axis, ground=opts.ground,
-                           origin=opts.origin)
-    rate = float(opts.rate) if opts.rate is not None else float(opts.fps)
-    if rate != float(opts.fps):
-        arrays = resample_joint_arrays(arrays, rate_positions(len(motion), opts.fps, rate))
-    start = float(opts.start_frame) if opts.start_frame is not None \
-        else float(motion.first_frame)
-    times = start + np.arange(len(arrays.rotations), dtype=np.float64)
-    mesh = proxy_mesh(skel, layout, arrays.bind) if opts.proxy else None
-    pad = mesh.radius if mesh is not None else 0.0
-    extents = (arrays.bounds + [[-pad], [pad]]).astype("float32")
+    # values too large for float32 become inf here; _check_finite reports them by name
+    with np.errstate(over="ignore", invalid="ignore"):
+        arrays, placed, mesh, more = _take_arrays(motion, layout, skel, opts, src_mpu,
+                                                  out_mpu, asf, amc)
+        warnings += more
+        rate = float(opts.rate) if opts.rate is not None else float(opts.fps)
+        start = float(opts.start_frame) if opts.start_frame is not None \
+            else float(motion.first_frame)
+        times = start + np.arange(len(arrays.rotations), dtype=np.float64)
+        pad = mesh.radius if mesh is not None else 0.0
+        extents = (arrays.bounds + [[-pad], [pad]]).astype("float32")
     timings["kinematics"] = time.perf_counter() - t
     # the rest figure's height: its bind pose holds every joint, bone starts and tips alike
     height_m = arrays.rest_height * out_mpu
@@ -138,6 +138,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
         "capture_frames": len(motion),
         "joints": len(layout),
         "missing_policy": opts.missing,
+        "gap_policy": opts.gaps,
         "missing_counts": {k: int(v) for k, v in motion.missing.items()},
         "proxy": bool(opts.proxy),
         "proxy_purpose": opts.proxy_purpose,
@@ -153,15 +154,15 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
                           f"{Path(amc).name}, captured at {opts.fps:g} fps"
                           + (f", resampled to {rate:g} fps" if rate != opts.fps else ""))
 
-    with validated_output(out, validate=validate) as tmp:
+    with validated_output(out, validate=validate, force=force) as tmp:
         if fmt == "usdz":
             with scratch_dir(out) as scratch:
                 inner = scratch / (out.stem + ".usdc")
-                _write_layer(inner, "usdc", take, timings)
+                _write_layer(inner, "usdc", take, timings, out)
                 if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(inner)), str(tmp)):
                     raise ConversionError(f"{out}: could not package the take as usdz")
         else:
-            _write_layer(tmp, fmt, take, timings)
+            _write_layer(tmp, fmt, take, timings, out)
         del take, arrays            # the arrays are on disk now; validation reads them back
         t = time.perf_counter()
     if validate:
@@ -175,14 +176,64 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
                          seconds=time.perf_counter() - t0, timings=timings)
 
 
-def _write_layer(path, fmt, take, timings):
+def _take_arrays(motion, layout, skel, opts, src_mpu, out_mpu, asf, amc):
+    """(joint arrays, placement record, figure mesh or None, warnings) of a take: FK in
+    output units and joint frames, placed (up axis, ground, origin), resampled to the
+    output rate, checked finite."""
+    warnings = []
+    arrays = joint_arrays(motion, layout, scale=src_mpu / out_mpu, orient=opts.joint_orient)
+    arrays, placed = place(arrays, layout, up_axis=opts.up_axis, ground=opts.ground,
+                           origin=opts.origin)
+    rate = float(opts.rate) if opts.rate is not None else float(opts.fps)
+    if rate != float(opts.fps):
+        n_out = (len(motion) - 1) * rate / float(opts.fps) + 1
+        if n_out > MAX_FRAMES:
+            raise UsageError(f"<<rate>> {rate:g} would make {n_out:,.0f} frames of this "
+                             f"{len(motion)}-frame take (at most {MAX_FRAMES:,})")
+        arrays = resample_joint_arrays(arrays, rate_positions(len(motion), opts.fps, rate))
+    _check_finite(arrays, layout, amc, src_mpu, out_mpu)
+    mesh = proxy_mesh(skel, layout, arrays.bind) if opts.proxy else None
+    if mesh is not None and not len(mesh.points):
+        mesh = None
+        warnings.append(located_warning(asf, None, "no bone has a length, so the take has no "
+                                                   "figure mesh (only its joints)"))
+    return arrays, placed, mesh, warnings
+
+
+def _check_finite(arrays, layout, amc, src_mpu, out_mpu):
+    """ConversionError naming the first joint and frame whose values are not finite in the
+    float32 USD stores (huge AMC values, a huge ``length`` or ``meters_per_unit``)."""
+    for what, values in (("rotation", arrays.rotations), ("translation", arrays.translations),
+                         ("position", arrays.bounds.astype(np.float32)),
+                         ("rest transform", arrays.rest), ("bind transform", arrays.bind)):
+        bad = ~np.isfinite(values)
+        if bad.any():
+            where = np.argwhere(bad)[0]
+            if what in ("rotation", "translation"):
+                at = f"joint '{layout.names[int(where[1])]}' at frame {int(where[0]) + 1}"
+            elif what == "position":
+                at = f"frame {int(where[0]) + 1}"
+            else:
+                at = f"joint '{layout.names[int(where[0])]}'"
+            raise ConversionError(
+                f"{amc}: the take's {what} of {at} is not a finite number once in output "
+                f"units (float32 holds at most ~3.4e38): a value in the files is too large "
+                f"for the unit ({src_mpu:.6g} m per source unit, {out_mpu:g} m per output "
+                f"unit); check the AMC values, the ASF lengths and --meters-per-unit")
+
+
+def _write_layer(path, fmt, take, timings, out):
+    """Author and save ``take`` at ``path`` (a temporary file; messages name ``out``)."""
     t = time.perf_counter()
-    layer = Sdf.Layer.CreateNew(str(path), {"format": fmt} if fmt == "usdc" else {})
-    if layer is None:
-        raise ConversionError(f"{path}: could not create a USD layer there")
-    write_take(layer, take)
-    timings["author"] = time.perf_counter() - t
-    t = time.perf_counter()
-    if not layer.Save():
-        raise ConversionError(f"{path}: could not save the layer")
+    try:
+        layer = Sdf.Layer.CreateNew(str(path), {"format": fmt} if fmt == "usdc" else {})
+        if layer is None:
+            raise ConversionError(f"{out}: cannot write a USD layer there")
+        write_take(layer, take)
+        timings["author"] = time.perf_counter() - t
+        t = time.perf_counter()
+        if not layer.Save():
+            raise ConversionError(f"{out}: cannot write: saving the layer failed")
+    except Tf.ErrorException as e:
+        raise ConversionError(f"{out}: cannot write: {usd_error_text(e)}") from None
     timings["save"] = time.perf_counter() - t

@@ -24,7 +24,9 @@ def render(message: str, flags: dict | None = None) -> str:
         if flags is None:
             if value is None:
                 return name
-            return f"{name}={value}" if value in ("True", "False") else f"{name}='{value}'"
+            if value in ("True", "False") or re.fullmatch(r"-?\d+(\.\d+)?", value):
+                return f"{name}={value}"
+            return f"{name}='{value}'"
         if value is not None and f"{name}={value}" in flags:
             return flags[f"{name}={value}"]
         flag = flags.get(name, "--" + name.replace("_", "-"))

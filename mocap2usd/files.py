@@ -1,18 +1,32 @@
-"""Files: atomic writes next to the target, no silent overwrites, sources untouched."""
+"""Files: atomic writes next to the target, no silent overwrites, sources untouched.
+
+Temporary files are named ``.<stem>.<pid>.<random>.tmp<ext>`` beside their target: the
+process id says whose they are, so a run removes its own and those of dead runs (killed
+with SIGKILL, say) and never a live concurrent run's. Without ``force`` the final step is a
+hard link, which fails if the target appeared meanwhile: a file that was not checked is
+never replaced.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
 
-from .errors import UsageError
+from .errors import ConversionError, UsageError
 from .options import FORMATS
 
-__all__ = ["sha256", "output_format", "check_target", "atomic_output", "scratch_dir"]
+__all__ = ["sha256", "output_format", "check_target", "atomic_output", "scratch_dir",
+           "sweep_dead_temporaries", "TEMP_PATTERN"]
+
+#: Our temporary files: ``.<stem>.<pid>.<random>.tmp<ext>`` (and scratch folders).
+TEMP_PATTERN = re.compile(r"^\.(?:.*)\.(\d+)\.[^.]+\.tmp(\.[A-Za-z]+)?$|"
+                          r"^\.mocap2usd-(\d+)-[^.]+$")
 
 
 def sha256(path) -> str:
@@ -39,25 +53,74 @@ def check_target(out, sources=(), force=False) -> Path:
     for src in sources:
         if src is not None and Path(src).exists() and Path(src).resolve() == target:
             raise UsageError(f"{out}: refusing to write over the source file {src}")
-    if out.exists() and not force:
-        raise UsageError(f"{out}: already exists (use <<force=True>> to overwrite)")
-    if out.exists() and out.is_dir():
+    if out.is_dir():
         raise UsageError(f"{out}: is a directory")
-    if not out.parent.exists():
-        raise UsageError(f"{out}: folder {out.parent} does not exist")
+    if (out.exists() or out.is_symlink()) and not force:
+        raise UsageError(f"{out}: already exists (use <<force=True>> to overwrite)")
+    parent = out.parent
+    if not parent.exists():
+        raise UsageError(f"{out}: folder {parent} does not exist")
+    if not parent.is_dir():
+        raise UsageError(f"{out}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{out}: folder {parent} is not writable")
     return out
 
 
-@contextlib.contextmanager
-def atomic_output(out):
-    """Yield a temporary path beside ``out`` with the same extension; rename on success.
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:           # someone else's live process
+        return True
+    return True
 
-    Anything that raises inside the block leaves no file behind, and ``out`` is replaced
-    in one rename, so readers never see a half-written layer.
+
+def sweep_dead_temporaries(folder, recursive: bool = False) -> int:
+    """Remove our temporary files (and scratch folders) in ``folder`` whose process is
+    gone; a live process's are left alone. Returns how many were removed."""
+    folder = Path(folder)
+    removed = 0
+    try:
+        entries = folder.rglob(".*") if recursive else folder.glob(".*")
+        for p in list(entries):
+            m = TEMP_PATTERN.match(p.name)
+            if not m:
+                continue
+            pid = int(m.group(1) or m.group(3))
+            if _alive(pid):
+                continue
+            with contextlib.suppress(OSError):
+                if p.is_dir() and not p.is_symlink():
+                    shutil.rmtree(p)
+                else:
+                    p.unlink()
+                removed += 1
+    except OSError:
+        pass
+    return removed
+
+
+@contextlib.contextmanager
+def atomic_output(out, force: bool = True):
+    """Yield a temporary path beside ``out`` with the same extension; put it in place when
+    the block succeeds.
+
+    Anything that raises inside the block (KeyboardInterrupt and SystemExit too) leaves no
+    file behind. With ``force`` ``out`` is replaced in one rename; without, the file is
+    linked into place only if ``out`` still does not exist (no check-then-replace race).
+    Dead runs' temporary files beside ``out`` are removed first.
     """
     out = Path(out)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=f".tmp{out.suffix}",
-                               dir=out.parent)
+    sweep_dead_temporaries(out.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.{os.getpid()}.",
+                                   suffix=f".tmp{out.suffix}", dir=out.parent)
+    except OSError as e:
+        raise ConversionError(f"{out}: cannot write there: {e.strerror}") from None
     os.close(fd)
     tmp = Path(tmp)
     try:
@@ -66,17 +129,40 @@ def atomic_output(out):
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, out)
+        _put_in_place(tmp, out, force)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
 
 
+def _put_in_place(tmp: Path, out: Path, force: bool):
+    try:
+        if force:
+            os.replace(tmp, out)
+            return
+        try:
+            os.link(tmp, out)              # fails if ``out`` exists: never replaces
+        except FileExistsError:
+            raise UsageError(f"{out}: appeared while this run was writing it; left as it "
+                             f"is (use <<force=True>> to overwrite)") from None
+        except OSError as e:
+            if e.errno not in (errno.EPERM, errno.EXDEV, errno.ENOTSUP, errno.EOPNOTSUPP):
+                raise
+            if out.exists():               # no hard links here: check as late as we can
+                raise UsageError(f"{out}: appeared while this run was writing it; left as "
+                                 f"it is (use <<force=True>> to overwrite)") from None
+            os.replace(tmp, out)
+            return
+        tmp.unlink()
+    except OSError as e:
+        raise ConversionError(f"{out}: cannot write: {e.strerror}") from None
+
+
 @contextlib.contextmanager
 def scratch_dir(near):
     """A temporary folder beside ``near`` (same file system), removed afterwards."""
-    d = tempfile.mkdtemp(prefix=".mocap2usd-", dir=Path(near).parent)
+    d = tempfile.mkdtemp(prefix=f".mocap2usd-{os.getpid()}-", dir=Path(near).parent)
     try:
         yield Path(d)
     finally:

@@ -10,9 +10,9 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from .errors import UsageError
 
-__all__ = ["ConvertOptions", "DEFAULT_FPS", "UNITS", "MISSING_POLICIES", "FORMATS",
+__all__ = ["ConvertOptions", "DEFAULT_FPS", "UNITS", "MISSING_POLICIES", "GAP_POLICIES", "FORMATS",
            "HEIGHT_RANGE_M", "CURVES", "MODES", "VIEWS", "PURPOSES", "JOINT_ORIENTS",
-           "UP_AXES"]
+           "UP_AXES", "MAX_FRAMES", "RATE_RANGE", "METERS_PER_UNIT_RANGE"]
 
 #: CMU's capture rate; no AMC file states its own.
 DEFAULT_FPS = 120.0
@@ -20,8 +20,17 @@ DEFAULT_FPS = 120.0
 UNITS = {"cm": 0.01, "m": 1.0, "mm": 0.001, "source": None}
 #: What to do with a bone absent from a frame: stop, hold the previous value, or zero.
 MISSING_POLICIES = ("error", "hold", "rest")
+#: What to do with frame numbers that skip: stop, hold the frame before, or interpolate.
+GAP_POLICIES = ("error", "hold", "interpolate")
 #: Output formats by extension: the Sdf file format used to write the layer.
 FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdz"}
+#: The most frames a take (or a retimed or resampled take) may have: beyond it the numbers
+#: are a mistake (``--speed 1e-6``), not a take, and would exhaust memory.
+MAX_FRAMES = 10_000_000
+#: Plausible ranges for rates (frames per second) and metres per unit; outside them a
+#: value is refused rather than turned into infinities or denormals.
+RATE_RANGE = (1e-3, 1e6)
+METERS_PER_UNIT_RANGE = (1e-9, 1e9)
 #: A rest figure outside this height (metres) gets a warning about the source unit.
 HEIGHT_RANGE_M = (0.5, 2.5)
 #: Retime: time-map curves between keys, and how the new layer expresses the warp.
@@ -42,6 +51,10 @@ def _positive(value) -> bool:
             and math.isfinite(value) and value > 0)
 
 
+def _within(value, bounds) -> bool:
+    return _positive(value) and bounds[0] <= value <= bounds[1]
+
+
 @dataclass(frozen=True)
 class ConvertOptions:
     """What shapes a converted take (all recorded in its provenance).
@@ -49,7 +62,8 @@ class ConvertOptions:
     ``fps``: capture rate, written as timeCodesPerSecond and framesPerSecond.
     ``units``: output length unit (a key of :data:`UNITS`). ``meters_per_unit``: metres per
     ASF unit, overriding ``:units length`` (None: from the file). ``missing``: the AMC
-    reader's missing-bone policy (:data:`MISSING_POLICIES`). ``proxy``: write the figure
+    reader's missing-bone policy (:data:`MISSING_POLICIES`); ``gaps`` its policy for frame
+    numbers that skip (:data:`GAP_POLICIES`). ``proxy``: write the figure
     mesh; ``proxy_purpose``: its purpose (:data:`PURPOSES`; "default" shows in every
     consumer). ``joint_orient``: joint frames (:data:`JOINT_ORIENTS`): "bone" points each
     joint's +Y along its bone (how Blender draws bones), "asf" keeps the ASF axis frames.
@@ -66,6 +80,7 @@ class ConvertOptions:
     units: str = "cm"
     meters_per_unit: float | None = None
     missing: str = "error"
+    gaps: str = "error"
     proxy: bool = True
     proxy_purpose: str = "default"
     joint_orient: str = "bone"
@@ -76,16 +91,22 @@ class ConvertOptions:
     origin: bool = False
 
     def __post_init__(self):
-        if not _positive(self.fps):
-            raise UsageError(f"<<fps>> must be a positive number, not {self.fps!r}")
+        if not _within(self.fps, RATE_RANGE):
+            raise UsageError(f"<<fps>> must be a number of frames per second from "
+                             f"{RATE_RANGE[0]:g} to {RATE_RANGE[1]:g}, not {self.fps!r}")
         if self.units not in UNITS:
             raise UsageError(f"<<units>> must be one of {', '.join(UNITS)}, not {self.units!r}")
-        if self.meters_per_unit is not None and not _positive(self.meters_per_unit):
-            raise UsageError(f"<<meters_per_unit>> must be a positive number, not "
-                             f"{self.meters_per_unit!r}")
+        if self.meters_per_unit is not None and not _within(self.meters_per_unit,
+                                                            METERS_PER_UNIT_RANGE):
+            raise UsageError(f"<<meters_per_unit>> must be a number from "
+                             f"{METERS_PER_UNIT_RANGE[0]:g} to {METERS_PER_UNIT_RANGE[1]:g} "
+                             f"(metres per ASF unit), not {self.meters_per_unit!r}")
         if self.missing not in MISSING_POLICIES:
             raise UsageError(f"<<missing>> must be one of {', '.join(MISSING_POLICIES)}, not "
                              f"{self.missing!r}")
+        if self.gaps not in GAP_POLICIES:
+            raise UsageError(f"<<gaps>> must be one of {', '.join(GAP_POLICIES)}, not "
+                             f"{self.gaps!r}")
         if not isinstance(self.proxy, bool):
             raise UsageError(f"<<proxy>> must be True or False, not {self.proxy!r}")
         if self.proxy_purpose not in PURPOSES:
@@ -94,9 +115,9 @@ class ConvertOptions:
         if self.joint_orient not in JOINT_ORIENTS:
             raise UsageError(f"<<joint_orient>> must be one of {', '.join(JOINT_ORIENTS)}, "
                              f"not {self.joint_orient!r}")
-        if self.rate is not None and not _positive(self.rate):
-            raise UsageError(f"<<rate>> must be a positive number of frames per second, not "
-                             f"{self.rate!r}")
+        if self.rate is not None and not _within(self.rate, RATE_RANGE):
+            raise UsageError(f"<<rate>> must be a number of frames per second from "
+                             f"{RATE_RANGE[0]:g} to {RATE_RANGE[1]:g}, not {self.rate!r}")
         if self.start_frame is not None and not (
                 isinstance(self.start_frame, (int, float)) and not isinstance(
                     self.start_frame, bool) and math.isfinite(self.start_frame)
@@ -141,7 +162,7 @@ class ConvertOptions:
                            else float(self.start_frame),
                            "up_axis": self.up_axis, "ground": self.ground,
                            "origin": self.origin,
-                           "missing": self.missing}, sort_keys=True)
+                           "missing": self.missing, "gaps": self.gaps}, sort_keys=True)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
-from .errors import UsageError
+from .errors import ConversionError, UsageError
 from .files import atomic_output, check_target
 from .options import VIEWS
 from .stage import find_take, open_stage
@@ -157,6 +157,11 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
         raise UsageError("no frames to draw")
 
     main = evaluate(stage, times)
+    if not np.isfinite(main.positions).all():
+        t = times[int(np.argwhere(~np.isfinite(main.positions))[0][0])]
+        raise ConversionError(f"{take}: the take holds joint positions that are not finite "
+                              f"numbers (first at time {t:g}); 'mocap2usd validate' says "
+                              f"which values")
     other = evaluate(open_stage(compare), times) if compare else None
     trail_pts = None
     if trail:
@@ -220,7 +225,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
                        fontsize=9, color="black") if title else None
         return figs, text
 
-    with atomic_output(out) as tmp:
+    with atomic_output(out, force=force) as tmp:
         if kind == "png":
             for k in np.arange(len(times)):
                 r, c = divmod(int(k), cols)
@@ -327,7 +332,7 @@ def preview_timemap(layer, out, *, size=None, force: bool = False) -> PreviewRes
     data = {"keys": [tuple(map(float, p)) for p in keyline.get_xydata()] if keys else [],
             "curve": [t.tolist(), s.tolist()],
             "spans": [(a, b, k) for a, b, k in spans]}
-    with atomic_output(out) as tmp:
+    with atomic_output(out, force=force) as tmp:
         fig.savefig(str(tmp), format="png", dpi=100)
     return PreviewResult(output=str(out), kind="timemap", frames=[], width=width,
                          height=height, view="timemap", data=data)

@@ -28,8 +28,9 @@ from .author import write_stage_metadata
 from .errors import ConversionError, UsageError
 from .files import check_target, output_format, sha256
 from .sampling import resample
-from .stage import animated_attributes, find_take, open_stage, take_state
-from .options import CURVES, MODES
+from .stage import (animated_attributes, attribute_samples, find_take, open_stage,
+                    take_state)
+from .options import CURVES, MAX_FRAMES, MODES, RATE_RANGE
 from .timewarp import TimeMap, build_time_map
 from .validate import validated_output
 
@@ -61,9 +62,9 @@ class RetimeResult:
 
 def read_samples(attr: Usd.Attribute):
     """(times (S,), values (S, ...) array) of a composed attribute's time samples."""
-    times = np.array(attr.GetTimeSamples(), dtype=np.float64)
-    query = Usd.AttributeQuery(attr)       # resolves once, not once per sample
-    vals = [np.asarray(query.Get(t)) for t in times.tolist()]
+    times, values = attribute_samples(attr)
+    times = np.array(times, dtype=np.float64)
+    vals = [np.asarray(v) for v in values]
     shapes = {v.shape for v in vals}
     if len(shapes) != 1:
         raise ConversionError(f"{attr.GetPath()}: time samples have different array lengths "
@@ -127,9 +128,10 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
                          "clips interpolate linearly between their times); use <<mode=bake>> "
                          "for <<curve=smooth>>")
     if rate is not None:
-        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-            raise UsageError(f"<<rate>> must be a positive number of frames per second, not "
-                             f"{rate!r}")
+        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and
+                RATE_RANGE[0] <= rate <= RATE_RANGE[1]):
+            raise UsageError(f"<<rate>> must be a number of frames per second from "
+                             f"{RATE_RANGE[0]:g} to {RATE_RANGE[1]:g}, not {rate!r}")
         if (keys or speed is not None or offset is not None or range is not None or holds
                 or reverse):
             raise UsageError("<<rate>> changes only the frame rate (the same instants, R "
@@ -175,6 +177,11 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         start = math.floor(tmap.start + 1e-9)
         end = math.ceil(tmap.end - 1e-9)
     timings["analyse"] = time.perf_counter() - t
+    if not (math.isfinite(tmap.start) and math.isfinite(tmap.end)) or \
+            tmap.end - tmap.start + 1 > MAX_FRAMES:
+        raise UsageError(f"the retimed take would span {tmap.end - tmap.start + 1:,.6g} "
+                         f"frames ({tmap.start:g}-{tmap.end:g}); at most {MAX_FRAMES:,} "
+                         f"(is <<speed>> or <<rate>> what you meant?)")
     inside = math.floor(tmap.end + 1e-9) - math.ceil(tmap.start - 1e-9) + 1
     if inside < 2 and not allow_single_frame:
         raise UsageError(f"the retimed take would hold {inside} frame "
@@ -226,7 +233,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
 
     rel = record["source"]
     out_frames = np.arange(start, end + 1, dtype=np.float64)
-    with validated_output(out, what="retimed take") as tmp:
+    with validated_output(out, what="retimed take", force=force) as tmp:
         layer = Sdf.Layer.CreateNew(str(tmp), {"format": "usdc"}
                                     if output_format(out) == "usdc" else {})
         if layer is None:
@@ -374,7 +381,10 @@ def retime_record(layer_path) -> dict:
     path = Path(layer_path)
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
-    layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    except Exception:              # Tf.ErrorException, or a message that is not even text
+        layer = None
     if layer is None:
         raise ConversionError(f"{path}: cannot be opened as USD")
     record = dict(layer.customLayerData.get("mocap2usd", {}).get("retime") or {})

@@ -10,13 +10,17 @@ from pxr import Sdf, Tf, Usd, UsdSkel
 from .errors import ConversionError
 
 __all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes",
-           "take_state"]
+           "take_state", "attribute_samples"]
 
 
 def usd_error_text(exc) -> str:
     """The useful part of a ``Tf.ErrorException``: USD's own messages, without C++ paths."""
-    found = re.findall(r": '([^']*)'\s*$", str(exc), flags=re.M)
-    return "; ".join(found) if found else str(exc).strip()
+    try:
+        text = str(exc)
+    except UnicodeError:
+        return "(USD's message is not text)"
+    found = re.findall(r": '([^']*)'\s*$", text, flags=re.M)
+    return "; ".join(found) if found else text.strip()
 
 
 def open_stage(path, complete: bool = True) -> Usd.Stage:
@@ -24,6 +28,8 @@ def open_stage(path, complete: bool = True) -> Usd.Stage:
     USD cannot read it (USD raises Tf.ErrorException; callers get one clear message) or,
     with ``complete``, if a sublayer in its stack cannot be found."""
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(21, "Is a directory", str(path))
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
     try:
@@ -31,6 +37,9 @@ def open_stage(path, complete: bool = True) -> Usd.Stage:
     except Tf.ErrorException as e:
         raise ConversionError(f"{path}: cannot be opened as USD: {usd_error_text(e)}") \
             from None
+    except UnicodeError:
+        raise ConversionError(f"{path}: cannot be opened as USD (a damaged file: USD's "
+                              f"message about it is not even text)") from None
     if stage is None:
         raise ConversionError(f"{path}: cannot be opened as USD")
     if complete:
@@ -100,3 +109,27 @@ def take_state(stage: Usd.Stage) -> dict:
             "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
             "up_axis": str(UsdGeom.GetStageUpAxis(stage)),
             "start": float(stage.GetStartTimeCode()), "end": float(stage.GetEndTimeCode())}
+
+
+def attribute_samples(attr: Usd.Attribute):
+    """(times, values) of an attribute's composed time samples, read fast where exact.
+
+    When the samples come straight from one layer's spec (no layer offset or scale, no
+    value clips; the composed sample times equal the spec's), they are that spec's values,
+    read in one ``GetInfo("timeSamples")`` call; otherwise one ``Get`` per sample."""
+    times = attr.GetTimeSamples()
+    if not times:
+        return [], []
+    at = Usd.TimeCode(times[0])
+    if attr.GetResolveInfo(at).GetSource() == Usd.ResolveInfoSourceTimeSamples:
+        for spec in attr.GetPropertyStack(at):
+            n = spec.layer.GetNumTimeSamplesForPath(spec.path)
+            if not n:
+                continue
+            if n == len(times):
+                samples = spec.GetInfo("timeSamples")
+                if sorted(samples) == list(times):
+                    return times, [samples[t] for t in times]
+            break
+    query = Usd.AttributeQuery(attr)
+    return times, [query.Get(t) for t in times]

@@ -206,11 +206,12 @@ def build_time_map(first: float, last: float, keys=(), *, speed: float | None = 
         src, dst, at = _insert_hold(src, dst, float(frame), float(count), lo, hi)
         key_dst[key_dst > at] += float(count)
     if speed is not None:
-        if not (np.isfinite(speed) and speed > 0):
-            raise UsageError(f"<<speed>> must be a positive number, not {speed!r}")
+        if not (np.isfinite(speed) and 1e-6 <= speed <= 1e6):
+            raise UsageError(f"<<speed>> must be a number from 1e-06 to 1e+06 (times as "
+                             f"fast), not {speed!r}")
         dst = dst[0] + (dst - dst[0]) / speed
     if offset is not None:
-        if not np.isfinite(offset):
+        if not (np.isfinite(offset) and abs(offset) < 2 ** 52):
             raise UsageError(f"<<offset>> must be a finite number, not {offset!r}")
         dst = dst + offset
     tmap = TimeMap(dst=dst, src=src, curve=curve, key_times=tuple(key_dst.tolist()))

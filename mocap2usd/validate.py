@@ -15,7 +15,7 @@ from pxr import Sdf, Usd, UsdSkel, UsdValidation
 
 from .errors import ConversionError
 from .files import atomic_output
-from .stage import open_stage
+from .stage import attribute_samples, open_stage
 
 __all__ = ["Finding", "validate_file", "validate_stage", "validated_output", "register",
            "KEYWORD"]
@@ -55,9 +55,9 @@ def _error(name, obj, message, kind=UsdValidation.ValidationErrorType.Error):
 
 def _samples(attr):
     """(times, values) of an attribute: its time samples, else its default as one sample."""
-    times = attr.GetTimeSamples()
+    times, values = attribute_samples(attr)
     if times:
-        return times, [attr.Get(t) for t in times]
+        return times, values
     value = attr.Get()
     return ([Usd.TimeCode.Default()], [value]) if value is not None else ([], [])
 
@@ -152,6 +152,38 @@ def check_quaternions(prim, _range=None):
                               f"rotation of joint {j} flips sign between times {times[s]:g} "
                               f"and {times[s + 1]:g} ({len(flips)} flips in all); consumers "
                               f"that do not slerp will spin the joint"))
+    return out
+
+
+_FLOAT_SCALARS = ("float", "double", "half", "point", "vector", "normal", "color", "quat",
+                  "matrix", "texCoord")
+
+
+def check_finite(prim, _range=None):
+    """Every authored floating-point value of the take's prims, at every time sample, is a
+    finite number (float32 overflows to inf; a NaN passes a unit-length test)."""
+    if not (prim.IsA(UsdSkel.Skeleton) or prim.IsA(UsdSkel.Animation) or
+            prim.IsA(UsdSkel.Root) or prim.GetTypeName() == "Mesh"):
+        return []
+    out = []
+    for attr in prim.GetAttributes():
+        if not attr.HasAuthoredValue():
+            continue
+        type_name = attr.GetTypeName()
+        scalar = str(type_name.scalarType if type_name.isArray else type_name)
+        if not scalar.startswith(_FLOAT_SCALARS):
+            continue
+        times, values = _samples(attr)
+        for t, value in zip(times, values):
+            if value is None:
+                continue
+            arr = np.asarray(value, dtype=np.float64)
+            if arr.size and not np.isfinite(arr).all():
+                when = "its default" if t == Usd.TimeCode.Default() else f"time {t:g}"
+                out.append(_error("NonFinite", prim,
+                                  f"{attr.GetName()} holds a value that is not a finite "
+                                  f"number at {when}"))
+                break
     return out
 
 
@@ -288,6 +320,8 @@ _PRIM_VALIDATORS = {
     "BindIsRestComposed": (check_bind_is_rest_composed, "bindTransforms equal "
                                                         "restTransforms composed."),
     "AnimationBinding": (check_binding, "SkelBindingAPI and skel:animationSource are set."),
+    "Finite": (check_finite, "Every authored floating-point value is finite at every "
+                             "sample."),
 }
 _STAGE_VALIDATORS = {
     "StageMetadata": (check_stage_metadata, "Stage metadata a take needs is authored on the "
@@ -345,14 +379,15 @@ def validate_file(path, ours_only: bool = False) -> list:
 
 
 @contextlib.contextmanager
-def validated_output(out, *, validate: bool = True, what: str = "take"):
+def validated_output(out, *, validate: bool = True, what: str = "take", force: bool = True):
     """Yield a temporary path beside ``out``; once the block has written it, validate it
     (unless ``validate`` is False) and only then rename it onto ``out``.
 
     A failed validation raises ConversionError naming every error, and like any other
-    failure inside the block leaves nothing behind.
+    failure inside the block leaves nothing behind. Without ``force`` a file that appeared
+    at ``out`` meanwhile is left as it is (see :func:`~mocap2usd.files.atomic_output`).
     """
-    with atomic_output(out) as tmp:
+    with atomic_output(out, force=force) as tmp:
         yield tmp
         if validate:
             errors = [f for f in validate_file(tmp) if f.is_error]
