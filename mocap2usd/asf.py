@@ -366,7 +366,10 @@ def _make_bones(r, root, order, by_name, parent_of, radians) -> list:
     for name in order[1:]:
         b = by_name[name]
         d = np.asarray(b["direction"], dtype=np.float64)
-        norm = float(np.linalg.norm(d))
+        big = float(np.abs(d).max())
+        if big > 0:                  # scale first: the norm of 1e308 would overflow
+            d = d / big
+        norm = float(np.linalg.norm(d)) * big
         if norm == 0.0:
             if b["length"] > 0:
                 raise r.error(b["line"], f"bone '{name}' has length {b['length']:g} "
@@ -374,7 +377,7 @@ def _make_bones(r, root, order, by_name, parent_of, radians) -> list:
         else:
             if abs(norm - 1.0) > 1e-3 and bad_norm is None:
                 bad_norm = (b["dir_line"], name, norm)
-            d = d / norm
+            d = d / np.linalg.norm(d)
         limits = _limits(r, b, radians)
         out.append(Bone(name=name, parent=index[parent_of[name][0]], dofs=b["dofs"],
                         direction=d, length=float(b["length"]), axis=to_rad(b["axis"]),

@@ -90,7 +90,28 @@ def check_joint_order(prim, _range=None):
     return out
 
 
+#: The value type UsdSkel needs for each joint array.
+_TYPES = {"joints": "token[]", "jointNames": "token[]", "restTransforms": "matrix4d[]",
+          "bindTransforms": "matrix4d[]", "translations": "float3[]", "rotations": "quatf[]",
+          "scales": "half3[]"}
+
+
+def _wrong_types(prim) -> list:
+    out = []
+    for name, want in _TYPES.items():
+        attr = prim.GetAttribute(name)
+        if attr and attr.HasAuthoredValue() and str(attr.GetTypeName()) != want:
+            out.append(_error(f"Type_{name}", prim, f"{name} has type "
+                                                    f"{attr.GetTypeName()}; UsdSkel needs "
+                                                    f"{want}"))
+    return out
+
+
 def check_array_lengths(prim, _range=None):
+    if prim.IsA(UsdSkel.Skeleton) or prim.IsA(UsdSkel.Animation):
+        wrong = _wrong_types(prim)
+        if wrong:
+            return wrong
     out = []
     if prim.IsA(UsdSkel.Skeleton):
         skel = UsdSkel.Skeleton(prim)
@@ -99,6 +120,8 @@ def check_array_lengths(prim, _range=None):
                             ("restTransforms", skel.GetRestTransformsAttr()),
                             ("bindTransforms", skel.GetBindTransformsAttr())):
             value = attr.Get()
+            if value is not None and not hasattr(value, "__len__"):
+                value = [value]               # a single value where an array belongs
             if value is None:
                 out.append(_error(f"Missing_{label}", prim,
                                   f"{label} is not authored (UsdSkel needs it for all "
@@ -119,11 +142,12 @@ def check_array_lengths(prim, _range=None):
                                   f"and scales the animation is silently ignored"))
                 continue
             for t, v in zip(times, values):
-                if v is None or len(v) != n:
+                if v is None or not hasattr(v, "__len__") or len(v) != n:
                     when = "default" if t == Usd.TimeCode.Default() else f"time {t:g}"
                     out.append(_error(f"Length_{label}", prim,
                                       f"{label} at {when} has "
-                                      f"{0 if v is None else len(v)} entries for {n} joints"))
+                                      f"{len(v) if hasattr(v, '__len__') else 0} entries "
+                                      f"for {n} joints"))
                     break
     return out
 
@@ -132,9 +156,15 @@ def check_quaternions(prim, _range=None):
     if not prim.IsA(UsdSkel.Animation):
         return []
     times, values = _samples(UsdSkel.Animation(prim).GetRotationsAttr())
-    if not values or any(v is None for v in values) or len({len(v) for v in values}) != 1:
+    if not values or any(v is None or not hasattr(v, "__len__") for v in values) or \
+            len({len(v) for v in values}) != 1:
         return []          # reported by check_array_lengths
-    q = np.stack([np.asarray(v, dtype=np.float64) for v in values])   # (S, J, 4) x y z w
+    try:
+        q = np.stack([np.asarray(v, dtype=np.float64) for v in values])   # (S, J, 4) xyzw
+    except (TypeError, ValueError):
+        return []          # not quaternions at all: reported by check_array_lengths
+    if q.ndim != 3 or q.shape[-1] != 4:
+        return []
     out = []
     norm = np.linalg.norm(q, axis=-1)
     bad = np.argwhere(np.abs(norm - 1.0) > UNIT_TOLERANCE)
@@ -177,7 +207,10 @@ def check_finite(prim, _range=None):
         for t, value in zip(times, values):
             if value is None:
                 continue
-            arr = np.asarray(value, dtype=np.float64)
+            try:
+                arr = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError):
+                continue   # a value of another type: the type checks report it
             if arr.size and not np.isfinite(arr).all():
                 when = "its default" if t == Usd.TimeCode.Default() else f"time {t:g}"
                 out.append(_error("NonFinite", prim,
@@ -332,6 +365,19 @@ _STAGE_VALIDATORS = {
 _registered = False
 
 
+def _guarded(name, fn):
+    """``fn``, turning anything it did not expect (a damaged file's values of another type)
+    into an error finding instead of an exception out of the validation."""
+    def check(obj, time_range=None):
+        try:
+            return fn(obj, time_range)
+        except Exception as e:           # noqa: BLE001 (the finding names it)
+            return [_error("Unreadable", obj, f"{name} could not check this: its values are "
+                                              f"not of the types a take has "
+                                              f"({type(e).__name__}: {e})")]
+    return check
+
+
 def register() -> None:
     """Register our validators with the UsdValidation registry (idempotent)."""
     global _registered
@@ -345,7 +391,7 @@ def register() -> None:
             if not reg.HasValidator(full):
                 add(UsdValidation.ValidatorMetadata(
                     name=full, doc=doc, keywords=[KEYWORD], schemaTypes=[],
-                    isTimeDependent=False, isSuite=False), fn)
+                    isTimeDependent=False, isSuite=False), _guarded(name, fn))
     _registered = True
 
 
