@@ -387,3 +387,33 @@ def test_killing_batch_leaves_no_workers_and_no_temporary_files(tmp_path, sig):
     from mocap2usd import batch
     report = batch(lib, out, jobs=2, quiet=True)
     assert report.ok and not list(out.rglob(".*.tmp*"))
+
+
+def test_two_batches_into_one_folder_both_finish(tmp_path):
+    lib = _big_library(tmp_path, copies=6)
+    out = tmp_path / "out"
+    procs = [subprocess.Popen([sys.executable, "-m", "mocap2usd", "batch", str(lib), "-o",
+                               str(out), "--jobs", "2", "--quiet", "--force"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    assert len(list(out.rglob("*.usdc"))) == 6 and not list(out.rglob(".*.tmp*"))
+    for p in out.rglob("*.usdc"):
+        assert not [f for f in validate_file(p) if f.is_error]
+
+
+def test_a_failed_write_names_the_output_not_the_temporary_file(tmp_path, capsys,
+                                                                monkeypatch):
+    conv = sys.modules["mocap2usd.convert"]
+
+    class NoLayers:
+        @staticmethod
+        def CreateNew(*args, **kwargs):
+            return None
+    monkeypatch.setattr(conv.Sdf, "Layer", NoLayers)
+    out = tmp_path / "walk.usdc"
+    code, err = _run(["convert", SAMPLE_ASF, SAMPLE_AMC, "-o", out], capsys)
+    assert code == 1 and f"{out}: cannot write" in err and ".tmp" not in err
+    assert not list(tmp_path.iterdir())
