@@ -304,3 +304,20 @@ def test_no_proxy_leaves_the_mesh_out(tmp_path):
     convert(SAMPLE_ASF, SAMPLE_AMC, out, proxy=False)
     stage = Usd.Stage.Open(str(out))
     assert not [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+
+
+def test_extent_is_the_joints_bounds_padded_by_the_figures_radius(walk):
+    """Two-sided: the extent is exactly the box of the evaluated joints, grown by the
+    figure's widest bipyramid (0.12 of the longest bone, from the ASF itself)."""
+    from mocap2usd import read_asf
+    out, result, facts = walk
+    stage = Usd.Stage.Open(str(out))
+    skel = read_asf(facts["asf"])
+    pad = 0.12 * max(b.length for b in skel.bones) * CM_PER_UNIT
+    times = list(range(1, facts["frames"] + 1, 23))
+    pos = joint_world(stage, times)[:, :, 3, :3]
+    root = stage.GetDefaultPrim()
+    for k, t in enumerate(times):
+        lo, hi = np.array(root.GetAttribute("extent").Get(t))
+        np.testing.assert_allclose(lo, pos[k].min(axis=0) - pad, atol=1e-3)
+        np.testing.assert_allclose(hi, pos[k].max(axis=0) + pad, atol=1e-3)

@@ -11,6 +11,8 @@ from mocap2usd import ParseError, read_amc, read_asf
 from mocap2usd.amc import parse_amc
 from mocap2usd.asf import parse_asf
 
+from mocap2usd.rotations import axis_matrix, euler_matrix
+
 from conftest import SAMPLE_AMC, SAMPLE_ASF, shared
 from variants import TINY_AMC, TINY_ASF, VARIANTS
 
@@ -96,8 +98,8 @@ def test_spec_equivalent_variants_give_identical_arrays(original, variant):
         perm = [("root", d) for d in ("rx", "tx", "rz", "ty", "ry", "tz")]
         assert got["channels"][:6] == perm
         for (b, d), col in zip(perm, range(6)):
-            np.testing.assert_array_equal(got["values"][:, col], motion.channel("root", d))
-            np.testing.assert_array_equal(motion.channel("root", d),
+            # the value under each dof is the one the original file gave that dof
+            np.testing.assert_array_equal(got["values"][:, col],
                                           base["values"][:, base["channels"].index((b, d))])
         np.testing.assert_array_equal(got["values"][:, 6:], base["values"][:, 6:])
         return
@@ -115,7 +117,16 @@ def test_root_order_is_honoured_in_forward_kinematics(original):
     a = forward_kinematics(_read_text(*original)[1])
     from variants import root_order_permuted
     b = forward_kinematics(_read_text(*root_order_permuted(*original))[1])
-    # rotations now compose in the order RX, RZ, RY: a different figure from XYZ
+    # rotations now compose in the order RX, RZ, RY: the root's G is Ry · Rz · Rx (first
+    # letter first, fixed axes), computed here from the file's own values
+    motion = _read_text(*root_order_permuted(*original))[1]
+    skel = motion.skeleton
+    c = euler_matrix(skel.bones[0].axis, skel.bones[0].axis_order)
+    rx, ry, rz = (motion.channel("root", d) for d in ("rx", "ry", "rz"))
+    m = axis_matrix("y", ry) @ axis_matrix("z", rz) @ axis_matrix("x", rx)
+    np.testing.assert_allclose(b.world[:, 0], c @ m @ c.T, atol=1e-12)
+    m_xyz = axis_matrix("z", rz) @ axis_matrix("y", ry) @ axis_matrix("x", rx)
+    np.testing.assert_allclose(a.world[:, 0], c @ m_xyz @ c.T, atol=1e-12)
     assert not np.allclose(a.ends, b.ends, atol=1e-3)
     np.testing.assert_allclose(a.starts[:, 0], b.starts[:, 0])
 

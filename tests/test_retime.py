@@ -328,3 +328,86 @@ def test_clip_times_put_a_knot_on_every_source_sample_on_the_same_map(take, tmp_
         assert times[list(times[:, 1]).index(src), 0] == dst
     np.testing.assert_array_equal(clip_times(build_time_map(1, n, keys), np.arange(1, n + 1)),
                                   times)
+
+
+def _plain_pchip(x, y, t):
+    """Fritsch–Carlson monotone cubic, written out knot by knot from the 1984 paper's
+    recipe (weighted harmonic mean of the secants inside, the three-point end formula with
+    its two corrections), evaluated at each t: a reference the vectorised one must match."""
+    n = len(x)
+    h = [x[i + 1] - x[i] for i in range(n - 1)]
+    d = [(y[i + 1] - y[i]) / h[i] for i in range(n - 1)]
+    m = [0.0] * n
+    for i in range(1, n - 1):
+        if d[i - 1] * d[i] > 0:
+            w1 = 2 * h[i] + h[i - 1]           # weights the secant on the left
+            w2 = h[i] + 2 * h[i - 1]           # weights the secant on the right
+            m[i] = (w1 + w2) / (w1 / d[i - 1] + w2 / d[i])
+
+    def end(h0, h1, d0, d1):
+        e = ((2 * h0 + h1) * d0 - h0 * d1) / (h0 + h1)
+        if e * d0 <= 0:
+            return 0.0
+        if d0 * d1 <= 0 and abs(e) > abs(3 * d0):
+            return 3 * d0
+        return e
+    m[0] = end(h[0], h[1], d[0], d[1])
+    m[-1] = end(h[-1], h[-2], d[-1], d[-2])
+    out = []
+    for tv in t:
+        k = max(i for i in range(n - 1) if x[i] <= tv) if tv < x[-1] else n - 2
+        s = (tv - x[k]) / h[k]
+        h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s
+        h01, h11 = -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
+        out.append(h00 * y[k] + h10 * h[k] * m[k] + h01 * y[k + 1] + h11 * h[k] * m[k + 1])
+    return np.array(out)
+
+
+def test_smooth_curve_is_the_fritsch_carlson_cubic_on_uneven_knots():
+    keys = [(40, 30), (150, 160), (170, 175), (400, 330)]      # uneven spacing: the
+    tmap = build_time_map(1, 450, keys, curve="smooth")       # slope weights matter
+    x, y = list(tmap.dst), list(tmap.src)
+    assert x == [1, 30, 160, 175, 330, 450] and y == [1, 40, 150, 170, 400, 450]
+    t = np.linspace(1, 450, 997)
+    np.testing.assert_allclose(tmap(t), _plain_pchip(x, y, t), rtol=0, atol=1e-9)
+
+
+def test_no_keep_ends_runs_on_at_speed_one_beyond_the_outer_keys():
+    tmap = build_time_map(1, 450, [(100, 80), (300, 320)], keep_ends=False)
+    # before the first key: frame 1 plays 99 frames earlier; after the last: 150 later
+    np.testing.assert_array_equal(tmap.src, [1, 100, 300, 450])
+    np.testing.assert_array_equal(tmap.dst, [-19, 80, 320, 470])
+
+
+def test_a_smooth_bake_plays_the_smooth_curve_not_the_linear_one(take, tmp_path):
+    keys = [(100, 60), (150, 160)]
+    lin, smo = tmp_path / "lin.usda", tmp_path / "smooth.usda"
+    retime(take, lin, keys=keys)
+    retime(take, smo, keys=keys, curve="smooth")
+    n = _last(take)
+    x, y = [1, 60, 160, n], [1, 100, 150, n]
+    frames = [30, 90, 200]
+    want_src = _plain_pchip(x, y, frames)
+    lin_src = np.interp(frames, x, y)
+    assert np.abs(want_src - lin_src).min() > 0.5            # the two curves differ here
+    got = joint_world(Usd.Stage.Open(str(smo)), frames)
+    src_stage = Usd.Stage.Open(str(take))
+    want = joint_world(src_stage, list(want_src))
+    other = joint_world(src_stage, list(lin_src))
+    h = float(np.ptp(want[0, :, 3, 1]))
+    assert np.abs(got - want)[..., 3, :3].max() <= 1e-4 * h
+    assert np.abs(got - other)[..., 3, :3].max() > 1e-3 * h
+
+
+def test_bake_samples_are_at_hand_computed_source_times(take, tmp_path):
+    out = tmp_path / "k.usda"
+    retime(take, out, keys=[(150, 160)])
+    n = _last(take)
+    src_stage, warped = Usd.Stage.Open(str(take)), Usd.Stage.Open(str(out))
+    rot_s, rot_w = _anim(src_stage).GetAttribute("rotations"), _anim(warped).GetAttribute(
+        "rotations")
+    for t in (2, 80, 159, 161, 300, n - 1):
+        # piecewise linear through (1, 1), (160, 150), (n, n), written out
+        s = 1 + (t - 1) * 149 / 159 if t <= 160 else 150 + (t - 160) * (n - 150) / (n - 160)
+        ok, err = _same_quats(rot_w.Get(t), rot_s.Get(s), 1e-6)
+        assert ok, (t, s, err)

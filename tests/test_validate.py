@@ -95,6 +95,32 @@ def _bad_bind(layer):
     spec.default = Vt.Matrix4dArray.FromNumpy(m)
 
 
+def _short_late_sample(layer):
+    """The translations of one late sample lose a joint (the first samples are fine)."""
+    path = Sdf.Path(_prim(layer, "Animation") + ".translations")
+    times = layer.ListTimeSamplesForPath(path)
+    t = times[len(times) - 2]
+    v = np.array(layer.QueryTimeSample(path, t))[:-1]
+    layer.SetTimeSample(path, t, Vt.Vec3fArray.FromNumpy(v.astype(np.float32)))
+
+
+def _duplicate_joint(layer):
+    for prim in ("Skeleton", "Animation"):
+        spec = layer.GetAttributeAtPath(f"{_prim(layer, prim)}.joints")
+        joints = list(spec.default)
+        joints[2] = joints[1]                 # lhipjoint listed twice, lfemur gone
+        spec.default = Vt.TokenArray(joints)
+
+
+def _bind_rotated(layer):
+    """One bind transform turned 10 degrees, its translation untouched."""
+    spec = layer.GetAttributeAtPath(_prim(layer, "Skeleton") + ".bindTransforms")
+    m = np.array(spec.default)
+    c, s_ = np.cos(np.radians(10)), np.sin(np.radians(10))
+    m[4, :3, :3] = m[4, :3, :3] @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])
+    spec.default = Vt.Matrix4dArray.FromNumpy(m)
+
+
 def _no_metadata(layer):
     layer.pseudoRoot.ClearInfo("metersPerUnit")
     layer.pseudoRoot.ClearInfo("timeCodesPerSecond")
@@ -109,6 +135,9 @@ def _no_metadata(layer):
     (_bad_token, "mocap2usd:JointOrder.InvalidJointPath"),
     (_bad_bind, "mocap2usd:BindIsRestComposed.BindNotRestComposed"),
     (_no_metadata, "mocap2usd:StageMetadata.Missing_metersPerUnit"),
+    (_short_late_sample, "mocap2usd:ArrayLengths.Length_translations"),
+    (_duplicate_joint, "mocap2usd:JointOrder.DuplicateJoint"),
+    (_bind_rotated, "mocap2usd:BindIsRestComposed.BindNotRestComposed"),
 ], ids=lambda v: getattr(v, "__name__", "")[1:] if callable(v) else "")
 def test_each_break_is_caught(good, tmp_path, edit, expected, capsys):
     assert not [f for f in validate_file(good) if f.is_error]
