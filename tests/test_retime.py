@@ -351,8 +351,11 @@ def _plain_pchip(x, y, t):
         if d0 * d1 <= 0 and abs(e) > abs(3 * d0):
             return 3 * d0
         return e
-    m[0] = end(h[0], h[1], d[0], d[1])
-    m[-1] = end(h[-1], h[-2], d[-1], d[-2])
+    if n == 2:                                   # one segment: the straight line
+        m = [d[0], d[0]]
+    else:
+        m[0] = end(h[0], h[1], d[0], d[1])
+        m[-1] = end(h[-1], h[-2], d[-1], d[-2])
     out = []
     for tv in t:
         k = max(i for i in range(n - 1) if x[i] <= tv) if tv < x[-1] else n - 2
@@ -411,3 +414,46 @@ def test_bake_samples_are_at_hand_computed_source_times(take, tmp_path):
         s = 1 + (t - 1) * 149 / 159 if t <= 160 else 150 + (t - 160) * (n - 150) / (n - 160)
         ok, err = _same_quats(rot_w.Get(t), rot_s.Get(s), 1e-6)
         assert ok, (t, s, err)
+
+
+@pytest.mark.parametrize("x,y", [
+    ([1, 100], [1, 300]),                                        # two knots: a line
+    ([1, 10, 20, 30, 40], [1, 50, 40, 60, 10]),                  # turns at every knot
+    ([1, 5, 40, 45], [1, 30, 31, 0]),                            # steep ends that reverse
+    ([1, 3, 50, 52, 90], [1, 1, 1, 20, 20]),                     # holds at both ends
+    ([1, 2, 60, 61], [0, 10, 11, 30]),                           # end slopes clamped to 3d
+])
+def test_smooth_maps_match_the_plain_fritsch_carlson_in_every_branch(x, y):
+    from mocap2usd.timewarp import TimeMap
+    tmap = TimeMap(dst=x, src=y, curve="smooth")
+    t = np.linspace(x[0], x[-1], 1999)
+    np.testing.assert_allclose(tmap(t), _plain_pchip(x, y, t), rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(tmap(np.array(x, dtype=float)), y)   # every knot exactly
+    # outside the knots the map holds its ends
+    np.testing.assert_array_equal(tmap([x[0] - 5, x[-1] + 5]), [y[0], y[-1]])
+
+
+@pytest.mark.parametrize("dst,src,words", [
+    ([1], [1], "at least two knots"), ([1, 2], [1], "at least two knots"),
+    ([1, 1], [1, 2], "increase strictly in output time"),
+    ([2, 1], [1, 2], "increase strictly in output time"),
+])
+def test_unusable_time_maps_say_why(dst, src, words):
+    from mocap2usd import UsageError
+    from mocap2usd.timewarp import TimeMap
+    with pytest.raises(UsageError) as e:
+        TimeMap(dst=dst, src=src)
+    assert str(e.value) == {"at least two knots": "a time map needs at least two knots"}.get(
+        words, "time map knots must increase strictly in output time")
+    with pytest.raises(UsageError, match="curve must be one of linear, smooth, not 'cubic'"):
+        TimeMap(dst=[1, 2], src=[1, 2], curve="cubic")
+
+
+def test_time_maps_take_whole_numbers_and_classify_their_spans():
+    from mocap2usd.timewarp import TimeMap
+    tmap = TimeMap(dst=[1, 11, 21, 31], src=[1, 21, 21, 11])      # ints in, floats out
+    assert tmap.dst.dtype == np.float64 and tmap.src.dtype == np.float64
+    assert tmap(6) == 11.0 and tmap(16) == 21.0 and tmap(26) == 16.0
+    assert [k for _, _, k in tmap.spans()] == ["forward", "hold", "reverse"]
+    assert tmap._slopes is None                       # linear maps need no cubic slopes
+    assert not tmap.is_uniform and not tmap.is_identity
