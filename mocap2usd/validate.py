@@ -189,6 +189,31 @@ _FLOAT_SCALARS = ("float", "double", "half", "point", "vector", "normal", "color
                   "matrix", "texCoord")
 
 
+def _first_non_finite(values):
+    """Index of the first sample holding a non-finite number, or None. All samples are
+    checked in one numpy pass when they stack (the usual case), one by one otherwise."""
+    if not values:
+        return None
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+        if arr.dtype == object:
+            raise ValueError
+        finite = np.isfinite(arr.reshape(len(values), -1)).all(axis=1)
+        return None if finite.all() else int(np.argmin(finite))
+    except (TypeError, ValueError):
+        pass
+    for i, value in enumerate(values):
+        if value is None:
+            continue
+        try:
+            one = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            continue        # a value of another type: the type checks report it
+        if one.size and not np.isfinite(one).all():
+            return i
+    return None
+
+
 def check_finite(prim, _range=None):
     """Every authored floating-point value of the take's prims, at every time sample, is a
     finite number (float32 overflows to inf; a NaN passes a unit-length test)."""
@@ -204,19 +229,12 @@ def check_finite(prim, _range=None):
         if not scalar.startswith(_FLOAT_SCALARS):
             continue
         times, values = _samples(attr)
-        for t, value in zip(times, values):
-            if value is None:
-                continue
-            try:
-                arr = np.asarray(value, dtype=np.float64)
-            except (TypeError, ValueError):
-                continue   # a value of another type: the type checks report it
-            if arr.size and not np.isfinite(arr).all():
-                when = "its default" if t == Usd.TimeCode.Default() else f"time {t:g}"
-                out.append(_error("NonFinite", prim,
-                                  f"{attr.GetName()} holds a value that is not a finite "
-                                  f"number at {when}"))
-                break
+        bad = _first_non_finite(values)
+        if bad is not None:
+            t = times[bad]
+            when = "its default" if t == Usd.TimeCode.Default() else f"time {t:g}"
+            out.append(_error("NonFinite", prim, f"{attr.GetName()} holds a value that is not "
+                                                 f"a finite number at {when}"))
     return out
 
 
