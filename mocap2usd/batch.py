@@ -37,13 +37,18 @@ DASK_TIMEOUT = 10
 
 @dataclass
 class Job:
-    """One take to convert; paths are absolute, ``name`` is the AMC relative to the input."""
+    """One take to convert; paths are absolute, ``name`` is the motion file (.amc or .bvh)
+    relative to the input. A BVH take has no ASF (``rule`` is "bvh")."""
 
     name: str
     amc: str
     asf: str | None
     output: str
     rule: str = ""
+
+    @property
+    def bvh(self) -> bool:
+        return self.rule == "bvh"
 
 
 @dataclass
@@ -144,9 +149,14 @@ def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc") -> list:
         raise UsageError(f"<<asf>> {asf}: no such file")
     jobs = []
     # symlinks count too, dangling or looping ones included: they are reported, not dropped
-    for amc in sorted(p for p in input_dir.rglob("*") if p.suffix.lower() == ".amc"
+    for amc in sorted(p for p in input_dir.rglob("*") if p.suffix.lower() in (".amc", ".bvh")
                       and (p.is_file() or p.is_symlink())):
         rel = amc.relative_to(input_dir)
+        if amc.suffix.lower() == ".bvh":
+            out = (output_dir / rel).with_suffix(ext)
+            jobs.append(Job(name=rel.as_posix(), amc=str(amc.resolve()), asf=None,
+                            output=str(out.resolve()), rule="bvh"))
+            continue
         skel, rule = pair_asf(amc, fallback)
         out = (output_dir / rel).with_suffix(ext)
         jobs.append(Job(name=rel.as_posix(), amc=str(amc.resolve()),
@@ -168,9 +178,13 @@ def up_to_date(job: Job, options: ConvertOptions) -> dict | None:
         data = dict(layer.customLayerData.get("mocap2usd", {})) if layer else {}
     except Exception:
         return None
-    same = (data.get("options") == options.signature()
-            and data.get("amc_sha256") == sha256(job.amc)
-            and data.get("asf_sha256") == sha256(job.asf))
+    if job.bvh:
+        same = (data.get("options") == options.signature()
+                and data.get("bvh_sha256") == sha256(job.amc))
+    else:
+        same = (data.get("options") == options.signature()
+                and data.get("amc_sha256") == sha256(job.amc)
+                and data.get("asf_sha256") == sha256(job.asf))
     return data if same else None
 
 
@@ -178,7 +192,7 @@ def run_job(job: Job, options: ConvertOptions, force: bool = False) -> TakeRepor
     """Convert one take; never raises for a bad take (the error goes in the report)."""
     from .convert import convert
     t0 = time.perf_counter()
-    if job.asf is None:
+    if job.asf is None and not job.bvh:
         return TakeReport(name=job.name, status="unpaired", error=job.rule)
     if not Path(job.amc).is_file():
         why = "a dangling or looping symlink" if Path(job.amc).is_symlink() else "not a file"
@@ -193,7 +207,8 @@ def run_job(job: Job, options: ConvertOptions, force: bool = False) -> TakeRepor
                               bytes=Path(job.output).stat().st_size,
                               seconds=time.perf_counter() - t0)
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
-        r = convert(job.asf, job.amc, job.output, options, force=True)
+        r = convert(job.amc, None, job.output, options, force=True) if job.bvh else \
+            convert(job.asf, job.amc, job.output, options, force=True)
         return TakeReport(name=job.name, status="converted", asf=job.asf, output=r.output,
                           frames=r.frames, joints=r.joints, seconds=time.perf_counter() - t0,
                           bytes=Path(r.output).stat().st_size, warnings=list(r.warnings))
@@ -272,9 +287,10 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
         raise UsageError(f"<<jobs>> must be at least 1, not {n_jobs}")
     stream = progress if progress is not None else sys.stderr
     if dry_run:
-        reps = [TakeReport(name=j.name, status="planned" if j.asf else "unpaired", asf=j.asf,
-                           output=j.output, error=None if j.asf else j.rule)
-                for j in job_list]
+        paired = [bool(j.asf or j.bvh) for j in job_list]
+        reps = [TakeReport(name=j.name, status="planned" if ok else "unpaired", asf=j.asf,
+                           output=j.output, error=None if ok else j.rule)
+                for j, ok in zip(job_list, paired)]
         return BatchReport(input=str(input_dir), output=str(output_dir), takes=reps,
                            seconds=time.perf_counter() - t0, jobs=n_jobs)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -462,15 +478,19 @@ def write_index(report: BatchReport, index: Path, fps: float):
             n = f"{base}_{k}"
         used.add(n)
         names.append(n)
-    starts, ends, mpus = [], [], []
+    starts, ends, mpus, rates = [], [], [], []
     for t in takes:
         layer = Sdf.Layer.OpenAsAnonymous(t.output)
         starts.append(layer.startTimeCode)
         ends.append(layer.endTimeCode)
         mpus.append(layer.pseudoRoot.GetInfo(UsdGeom.Tokens.metersPerUnit))
+        rates.append(layer.timeCodesPerSecond)
     with atomic_output(index) as tmp:
         layer = Sdf.Layer.CreateNew(str(tmp))
-        write_stage_metadata(layer, default_prim="Library", fps=fps, start=min(starts),
+        # takes at another rate play right in seconds: USD rescales their time codes
+        common = max(set(rates), key=rates.count)
+        write_stage_metadata(layer, default_prim="Library", fps=fps or common,
+                             start=min(starts),
                              end=max(ends), meters_per_unit=mpus[0])
         stage = Usd.Stage.Open(layer)
         prim = stage.DefinePrim("/Library")

@@ -50,10 +50,11 @@ def _whole(text):
 
 def _add_convert_options(p):
     """Options shared by convert and batch (defaults from ConvertOptions)."""
-    p.add_argument("--fps", type=_positive_float, default=DEFAULT_FPS,
-                   help=f"capture rate of the AMC (default {DEFAULT_FPS:g}, the CMU rate: AMC "
-                        f"files do not state one); without --rate it is also the take's "
-                        f"timeCodesPerSecond and framesPerSecond")
+    p.add_argument("--fps", type=_positive_float, default=None,
+                   help=f"capture rate (default: {DEFAULT_FPS:g} for AMC, the CMU rate, since "
+                        f"AMC files state none; a BVH's own Frame Time, snapped to the common "
+                        f"rate it rounds: 0.0333333 is 30); without --rate it is also the "
+                        f"take's timeCodesPerSecond and framesPerSecond")
     p.add_argument("--rate", type=_positive_float, default=None, metavar="R",
                    help="resample to R frames per second, one sample per output frame "
                         "(rotations slerped the short way, translations and extents "
@@ -79,8 +80,9 @@ def _add_convert_options(p):
                    help="output length unit; metersPerUnit is written to match "
                         "(default cm; 'source' keeps the ASF unit)")
     p.add_argument("--meters-per-unit", type=_positive_float, default=None, metavar="M",
-                   help="metres per ASF length unit, overriding ':units length' (default: "
-                        "0.0254 / length, the CMU/Vicon meaning: 0.45 gives 0.0564444)")
+                   help="metres per source length unit, overriding ':units length' "
+                        "(default: 0.0254 / length, the CMU/Vicon meaning: 0.45 gives "
+                        "0.0564444; BVH, which has no unit: 0.01, centimetres)")
     p.add_argument("--no-proxy", dest="proxy", action="store_false",
                    help="leave out the figure mesh (usdview then shows only the guide bones)")
     p.add_argument("--proxy-purpose", choices=list(PURPOSES), default=_DEFAULTS.proxy_purpose,
@@ -115,14 +117,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    p = sub.add_parser("convert", help="ASF + AMC -> one UsdSkel take",
-                       description="Read an ASF/AMC pair, run forward kinematics and write a "
+    p = sub.add_parser("convert", help="ASF + AMC, or BVH -> one UsdSkel take",
+                       description="Read an ASF/AMC pair (or a BVH file), run forward "
+                                   "kinematics and write a "
                                    "UsdSkel take (SkelRoot, Skeleton, SkelAnimation, figure "
                                    "mesh). The output format follows the extension: .usda, "
                                    ".usdc, .usd (crate) or .usdz. The file appears only once "
                                    "written and validated.")
-    p.add_argument("asf", help="skeleton (.asf)")
-    p.add_argument("amc", help="motion (.amc)")
+    p.add_argument("asf", metavar="SOURCE",
+                   help="skeleton (.asf), or a .bvh file (skeleton and motion in one)")
+    p.add_argument("amc", metavar="MOTION", nargs="?", default=None,
+                   help="motion (.amc) for an .asf skeleton; none for a .bvh")
     p.add_argument("-o", "--output", required=True, help="output take (.usda/.usdc/.usd/.usdz)")
     p.add_argument("--name", default=None,
                    help="name of the take's root prim (the defaultPrim; its Skeleton, "
@@ -419,7 +424,8 @@ def cmd_batch(args) -> int:
         print(json.dumps(report.to_dict(), indent=2))
     elif args.dry_run:
         for t in report.takes:
-            print(f"{t.name}\t{t.asf or '-'}\t{t.output if t.asf else 'unpaired: ' + t.error}")
+            print(f"{t.name}\t{t.asf or '-'}\t"
+                  f"{t.output if t.status == 'planned' else 'unpaired: ' + str(t.error)}")
     else:
         for t in report.takes:
             if t.status in ("failed", "unpaired"):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +11,7 @@ from pxr import Gf, Sdf, Tf, UsdUtils
 
 from ._version import __version__
 from .amc import read_amc
+from .bvh import read_bvh
 from .asf import read_asf
 from .author import Take, write_take
 from .errors import ConversionError, UsageError, located_warning
@@ -18,7 +19,7 @@ from .files import check_target, output_format, scratch_dir
 from .joints import joint_layout, make_identifier
 from .kinematics import joint_arrays
 from .placement import place
-from .options import HEIGHT_RANGE_M, MAX_FRAMES, ConvertOptions
+from .options import DEFAULT_FPS, HEIGHT_RANGE_M, MAX_FRAMES, ConvertOptions
 from .proxy import proxy_mesh
 from .stage import usd_error_text
 from .sampling import rate_positions, resample_joint_arrays
@@ -52,6 +53,11 @@ class ConvertResult:
         return asdict(self)
 
 
+def is_bvh(path) -> bool:
+    """True for a .bvh file name."""
+    return Path(path).suffix.lower() == ".bvh"
+
+
 def take_name(amc) -> str:
     """The SkelRoot (defaultPrim) name for a take: its AMC stem as a valid identifier."""
     return make_identifier(Path(amc).stem, prefix="take_")
@@ -68,7 +74,8 @@ def check_prim_name(name) -> str:
 
 def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool = False,
             validate: bool = True, name: str | None = None, **overrides) -> ConvertResult:
-    """Convert one ASF/AMC pair to a UsdSkel take at ``out`` (.usda, .usdc, .usd, .usdz).
+    """Convert one ASF/AMC pair, or one BVH file (``asf`` the .bvh, ``amc`` None), to a
+    UsdSkel take at ``out`` (.usda, .usdc, .usd, .usdz).
 
     ``options`` (a :class:`~mocap2usd.options.ConvertOptions`) or its fields as keywords
     (``fps``, ``units``, ``meters_per_unit``, ``missing``, ``proxy``) shape the take; time
@@ -79,6 +86,10 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     """
     t0 = time.perf_counter()
     opts = ConvertOptions.make(options, **overrides)
+    signature = opts.signature()           # as asked: what batch compares
+    bvh = is_bvh(asf) and amc is None
+    if amc is None and not bvh:
+        raise UsageError(f"{asf}: give the AMC motion too (or a .bvh file on its own)")
     if name is not None:
         check_prim_name(name)
     fmt = output_format(out)
@@ -86,8 +97,14 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     timings = {}
 
     t = time.perf_counter()
-    skel = read_asf(asf)
-    motion = read_amc(amc, skel, missing=opts.missing, gaps=opts.gaps)
+    if bvh:
+        skel, motion = read_bvh(asf)
+        amc = asf                          # the motion's file, in messages and names
+    else:
+        skel = read_asf(asf)
+        motion = read_amc(amc, skel, missing=opts.missing, gaps=opts.gaps)
+    if opts.fps is None:                   # the capture rate: the file's, or CMU's
+        opts = replace(opts, fps=float(motion.fps) if bvh else DEFAULT_FPS)
     timings["read"] = time.perf_counter() - t
     warnings = list(skel.warnings) + list(motion.warnings)
 
@@ -121,10 +138,13 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     take = Take(name=take_root, layout=layout, times=times, joints=arrays,
                 extents=extents, fps=rate, meters_per_unit=out_mpu, proxy=mesh,
                 proxy_purpose=opts.proxy_purpose, up_axis=opts.up_axis)
+    sources = ({"bvh": Path(asf).name, "bvh_sha256": motion.sha256,
+                "frame_time": float(motion.frame_time)} if bvh else
+               {"asf": Path(asf).name, "asf_sha256": skel.sha256,
+                "amc": Path(amc).name, "amc_sha256": motion.sha256})
     take.custom_data = {"mocap2usd": {
         "version": __version__,
-        "asf": Path(asf).name, "asf_sha256": skel.sha256,
-        "amc": Path(amc).name, "amc_sha256": motion.sha256,
+        **sources,
         "fps": float(opts.fps),
         "rate": rate,
         "source_meters_per_unit": src_mpu,
@@ -148,10 +168,11 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
         "origin": placed["origin"],
         "placement_translation": Gf.Vec3d(*placed["translation"]),
         "force_3dof": bool(motion.force_3dof),
-        "options": opts.signature(),
+        "options": signature,
     }}
-    take.documentation = (f"Converted by mocap2usd {__version__} from {Path(asf).name} + "
-                          f"{Path(amc).name}, captured at {opts.fps:g} fps"
+    take.documentation = (f"Converted by mocap2usd {__version__} from "
+                          f"{Path(asf).name if bvh else Path(asf).name + ' + ' + Path(amc).name}"
+                          f", captured at {opts.fps:g} fps"
                           + (f", resampled to {rate:g} fps" if rate != opts.fps else ""))
 
     with validated_output(out, validate=validate, force=force) as tmp:

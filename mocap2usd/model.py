@@ -142,6 +142,11 @@ class Motion:
     missing: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     sha256: str = ""
+    #: (C,) values of the rest pose, when the source defines one (BVH: the offsets)
+    rest_values: np.ndarray | None = None
+    #: the source's own rate (BVH: from Frame Time) and exact frame time, where it has one
+    fps: float | None = None
+    frame_time: float | None = None
 
     def __len__(self):
         return int(self.frames.shape[0])
@@ -155,7 +160,11 @@ class Motion:
         return replace(self, frames=self.frames[start:stop], values=self.values[start:stop])
 
     def zero_pose(self) -> "Motion":
-        """One frame of the ASF zero pose: no rotation, the root at the ASF position."""
+        """One frame of the rest pose: the source's own (``rest_values``, a BVH's offsets),
+        else the ASF zero pose: no rotation, the root at the ASF position."""
+        if self.rest_values is not None:
+            return replace(self, frames=self.frames[:1].copy(),
+                           values=np.asarray(self.rest_values, dtype=np.float64)[None])
         values = np.zeros((1, self.values.shape[1]))
         for c, (b, dof) in enumerate(self.channels):
             if b == 0 and dof in ("tx", "ty", "tz"):

@@ -59,7 +59,8 @@ def _within(value, bounds) -> bool:
 class ConvertOptions:
     """What shapes a converted take (all recorded in its provenance).
 
-    ``fps``: capture rate, written as timeCodesPerSecond and framesPerSecond.
+    ``fps``: capture rate (None: from the source, 120 for AMC, which states none, and the
+    Frame Time for BVH).
     ``units``: output length unit (a key of :data:`UNITS`). ``meters_per_unit``: metres per
     ASF unit, overriding ``:units length`` (None: from the file). ``missing``: the AMC
     reader's missing-bone policy (:data:`MISSING_POLICIES`); ``gaps`` its policy for frame
@@ -76,7 +77,7 @@ class ConvertOptions:
     the origin of the ground plane.
     """
 
-    fps: float = DEFAULT_FPS
+    fps: float | None = None
     units: str = "cm"
     meters_per_unit: float | None = None
     missing: str = "error"
@@ -91,7 +92,7 @@ class ConvertOptions:
     origin: bool = False
 
     def __post_init__(self):
-        if not _within(self.fps, RATE_RANGE):
+        if self.fps is not None and not _within(self.fps, RATE_RANGE):
             raise UsageError(f"<<fps>> must be a number of frames per second from "
                              f"{RATE_RANGE[0]:g} to {RATE_RANGE[1]:g}, not {self.fps!r}")
         if self.units not in UNITS:
@@ -152,7 +153,8 @@ class ConvertOptions:
 
     def signature(self) -> str:
         """The options as the stable string a take's provenance records (batch compares it)."""
-        return json.dumps({"fps": float(self.fps), "units": self.units,
+        return json.dumps({"fps": None if self.fps is None else float(self.fps),
+                           "units": self.units,
                            "meters_per_unit": None if self.meters_per_unit is None
                            else float(self.meters_per_unit), "proxy": bool(self.proxy),
                            "proxy_purpose": self.proxy_purpose,

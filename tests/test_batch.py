@@ -58,8 +58,9 @@ def _shared_library(lib: Path) -> Library:
     shutil.copytree(DATA, lib)
     for p in lib.rglob("*"):
         p.chmod(0o755 if p.is_dir() else 0o644)
-    return Library(lib, takes=12, frames=2751 + 597 + 517 + 141 + 1086 + 3261 + 343 + 450 +
-                   148 + 1 + 7 + 202, single=("nctu-case/Skeleton.asf",
+    # twelve Acclaim takes and the two BVH files, which need no pairing
+    return Library(lib, takes=14, frames=2751 + 597 + 517 + 141 + 1086 + 3261 + 343 + 450 +
+                   148 + 1 + 7 + 202 + 69 + 455, single=("nctu-case/Skeleton.asf",
                                               "nctu-case/punch_kick.amc"),
                    bad="cmu-usc-csci520/09_06-run.amc", unpaired="dm-control/zeros.amc",
                    edit="nctu-case/running.amc", fallback="cmu-usc-csci520/07-walk.asf",
@@ -194,6 +195,7 @@ def test_dask_local_cluster_gives_the_same_outputs(library, tmp_path):
         assert other.read_bytes() == Path(t.output).read_bytes()
 
 
+@pytest.mark.processes
 def test_interrupt_leaves_no_partial_outputs_and_rerun_continues(tmp_path):
     if not DATA.is_dir():
         pytest.skip(f"shared test data not found at {DATA}")

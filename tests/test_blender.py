@@ -291,3 +291,30 @@ def test_a_z_up_take_needs_no_axis_conversion_in_blender(tmp_path):
     assert height > 1.3                                   # standing along +Z, in metres
     assert np.abs(got - want).max() <= 1e-5 * height
     assert abs(got[..., 2].min()) < 0.02                  # and on Blender's ground
+
+
+# --- BVH: our reading of it against Blender's own BVH importer ---------------------------------
+
+BVH_FILES = ["mixamo-freebvh.bvh", "mocapbank.bvh"]
+
+
+@pytest.mark.parametrize("name", BVH_FILES)
+def test_a_bvh_take_evaluates_like_blenders_bvh_import(tmp_path, name):
+    src = data_path(f"bvh/{name}")
+    out = tmp_path / "take.usdc"
+    r = convert(src, None, out)
+    frames = list(range(1, r.frames + 1, 10))
+    res = run_blender([{"file": str(src), "frames": frames,
+                        "import": {"global_scale": 1.0, "rotate_mode": "NATIVE",
+                                   "axis_forward": "-Z", "axis_up": "Y",
+                                   "update_scene_fps": False}}], tmp_path)[0]
+    stage = Usd.Stage.Open(str(out))
+    ours = to_blender(joint_world(stage, [float(f) for f in frames])[:, :, 3, :3], 1.0)
+    names = joint_names(stage)
+    shared_bones = [b for b in res["bones"] if b in names]
+    assert len(shared_bones) == len(res["bones"]), set(res["bones"]) - set(names)
+    got = np.array(res["heads"])[:, [res["bones"].index(b) for b in shared_bones]]
+    want = ours[:, [names.index(b) for b in shared_bones]]
+    height = float(np.ptp(want[0, :, 2]))
+    assert height > 100                                    # centimetres: a person
+    assert np.abs(got - want).max() <= 1e-5 * height, np.abs(got - want).max() / height

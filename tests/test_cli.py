@@ -16,6 +16,7 @@ from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, shared
 
 
 
+@pytest.mark.processes
 def test_python_dash_m_runs_the_sample(tmp_path):
     out = tmp_path / "walk.usdc"
     proc = subprocess.run([sys.executable, "-m", "mocap2usd", "convert", str(SAMPLE_ASF),

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from pxr import Sdf
 
-from mocap2usd import ParseError, convert, read_amc, read_asf
+from mocap2usd import ParseError, convert
 from mocap2usd.amc import parse_amc
 from mocap2usd.asf import parse_asf
 from mocap2usd.cli import main
@@ -197,7 +197,7 @@ def test_validate_catches_a_non_finite_value(sample_take, tmp_path):
     layer = Sdf.Layer.FindOrOpen(str(sample_take))
     layer.Export(str(bad))
     layer = Sdf.Layer.FindOrOpen(str(bad))
-    path = Sdf.Path(f"/walk/walk_Animation.translations")
+    path = Sdf.Path("/walk/walk_Animation.translations")
     v = np.array(layer.QueryTimeSample(path, 5))
     v[3, 1] = np.nan
     layer.SetTimeSample(path, 5, Vt.Vec3fArray.FromNumpy(v.astype(np.float32)))
@@ -236,6 +236,7 @@ def test_file_system_oddities_get_a_message(tmp_path, capsys, case):
         assert code == 1 and "is a directory" in err
 
 
+@pytest.mark.processes
 def test_a_closed_pipe_ends_quietly(sample_take, tmp_path):
     cmd = (f"{sys.executable} -m mocap2usd inspect {sample_take} | head -1; "
            f"echo \"${{PIPESTATUS[0]}}\"")
@@ -258,6 +259,7 @@ def test_a_bad_dask_scheduler_is_a_message(tmp_path, capsys, monkeypatch, addres
     assert got == code and "scheduler" in err
 
 
+@pytest.mark.processes
 def test_batch_from_an_unguarded_script_just_works(tmp_path):
     lib = tmp_path / "lib"
     lib.mkdir()
@@ -359,6 +361,7 @@ def _big_library(tmp_path, copies=16):
     return lib
 
 
+@pytest.mark.processes
 @pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs /proc")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_killing_batch_leaves_no_workers_and_no_temporary_files(tmp_path, sig):
@@ -389,6 +392,7 @@ def test_killing_batch_leaves_no_workers_and_no_temporary_files(tmp_path, sig):
     assert report.ok and not list(out.rglob(".*.tmp*"))
 
 
+@pytest.mark.processes
 def test_two_batches_into_one_folder_both_finish(tmp_path):
     lib = _big_library(tmp_path, copies=6)
     out = tmp_path / "out"

@@ -4,7 +4,8 @@ with Blender's own importer and write what it built as JSON.
     python blender_dump.py JOB.json OUT.json
 
 JOB is a list of {"file": path or [paths], "frames": [time codes] or "keys",
-"import": {usd_import options}}: several files are imported into one scene; "keys" asks for
+"import": {importer options}} (.bvh files go through Blender's BVH importer, the rest
+through its USD importer): several files are imported into one scene; "keys" asks for
 the pose at every key time of the (first) armature's action.
 For each file OUT holds: the objects (name, type, parent, data name, action), the scene's
 fps and frame range, for the (first) armature its bones' rest heads and tails and, at each
@@ -29,7 +30,10 @@ def dump(job):
     files = job["file"] if isinstance(job["file"], list) else [job["file"]]
     result = set()
     for f in files:
-        result |= bpy.ops.wm.usd_import(filepath=f, **job.get("import", {}))
+        if f.lower().endswith(".bvh"):         # Blender's own BVH importer
+            result |= bpy.ops.import_anim.bvh(filepath=f, **job.get("import", {}))
+        else:
+            result |= bpy.ops.wm.usd_import(filepath=f, **job.get("import", {}))
     scene = bpy.context.scene
     out = {"result": sorted(result), "fps": scene.render.fps,
            "fps_base": scene.render.fps_base,
