@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ._version import __version__
 from .errors import ConversionError, ParseError, UsageError
+
 from .options import (CURVES, DEFAULT_FPS, FORMATS, GAP_POLICIES, JOINT_ORIENTS,
                       MISSING_POLICIES, MODES, PURPOSES, UNITS, UP_AXES, VIEWS,
                       ConvertOptions)
@@ -26,6 +27,8 @@ FLAGS = {"keys": "--key", "holds": "--hold", "keep_ends=False": "--no-keep-ends"
          "proxy=False": "--no-proxy", "allow_single_frame=True": "--allow-single-frame",
          "fmt": "--format", "trim": "--range", "input_dir": "INPUT_DIR"}
 _DEFAULTS = ConvertOptions()
+#: BVH rotation channel orders (kept here so --help needs no USD import)
+ROTATION_ORDERS_ = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 
 
 def _positive_float(text):
@@ -250,6 +253,24 @@ def build_parser() -> argparse.ArgumentParser:
     _add_convert_options(p)
     p.set_defaults(func=cmd_batch)
 
+    p = sub.add_parser("export", help="write what a composed take plays as BVH",
+                       description="Evaluate TAKE (a take, or any retime layer over one) "
+                                   "through UsdSkel at every whole frame and write it as "
+                                   "BVH: the bind pose as the rest pose with world-aligned "
+                                   "joint frames, the root's (and any moving joint's) "
+                                   "position channels, rotation channels in --order, Frame "
+                                   "Time from the stage rate.")
+    p.add_argument("take", help="a take, or a retime layer over one")
+    p.add_argument("-o", "--output", required=True, help="the BVH file to write (.bvh)")
+    p.add_argument("--order", type=str.upper, choices=list(ROTATION_ORDERS_), default="ZXY",
+                   help="rotation channel order, BVH's listed-matrix convention (ZXY is "
+                        "Rz · Rx · Ry; default ZXY, the most widely read)")
+    p.add_argument("--meters-per-unit", type=_positive_float, default=0.01, metavar="M",
+                   help="the BVH's length unit in metres (default 0.01: centimetres)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.set_defaults(func=cmd_export)
+
     p = sub.add_parser("inspect", help="what a take or retime layer holds",
                        description="Print the layer stack (and which layer supplies the "
                                    "animation samples), frame range, fps, units and figure "
@@ -432,6 +453,15 @@ def cmd_batch(args) -> int:
                 print(f"{t.status}: {t.name}: {t.error}", file=sys.stderr)
         print(report.summary_line())
     return EXIT_OK if report.ok else EXIT_INPUT
+
+
+def cmd_export(args) -> int:
+    from .export import export_bvh
+    result = export_bvh(args.take, args.output, order=args.order,
+                        meters_per_unit=args.meters_per_unit, force=args.force)
+    return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
+                                 f"{result.joints} joints, {result.fps:g} fps, "
+                                 f"{result.order} rotations, {result.seconds:.2f} s")
 
 
 def cmd_inspect(args) -> int:
