@@ -253,18 +253,29 @@ def build_parser() -> argparse.ArgumentParser:
     _add_convert_options(p)
     p.set_defaults(func=cmd_batch)
 
-    p = sub.add_parser("export", help="write what a composed take plays as BVH",
+    p = sub.add_parser("export", help="write what a composed take plays as BVH or AMC",
                        description="Evaluate TAKE (a take, or any retime layer over one) "
                                    "through UsdSkel at every whole frame and write it as "
-                                   "BVH: the bind pose as the rest pose with world-aligned "
-                                   "joint frames, the root's (and any moving joint's) "
-                                   "position channels, rotation channels in --order, Frame "
-                                   "Time from the stage rate.")
+                                   "BVH (the bind pose as the rest pose with world-aligned "
+                                   "joint frames, the root's and any moving joint's position "
+                                   "channels, rotation channels in --order, Frame Time from "
+                                   "the stage rate) or, for a take converted from Acclaim, "
+                                   "as AMC for its ASF (--asf).")
     p.add_argument("take", help="a take, or a retime layer over one")
-    p.add_argument("-o", "--output", required=True, help="the BVH file to write (.bvh)")
-    p.add_argument("--order", type=str.upper, choices=list(ROTATION_ORDERS_), default="ZXY",
+    p.add_argument("-o", "--output", required=True,
+                   help="the file to write: .bvh, or .amc for a take converted from "
+                        "Acclaim (with --asf)")
+    p.add_argument("--asf", default=None, metavar="SKELETON.asf",
+                   help=".amc: the ASF skeleton the take was converted from; each bone's "
+                        "own dofs are written, in its dof order")
+    p.add_argument("--drop", action="store_true",
+                   help=".amc: where a pose turns a bone about an axis its dofs lack (after "
+                        "a retarget or an edit), write what its dofs can express instead of "
+                        "refusing")
+    p.add_argument("--order", type=str.upper, choices=list(ROTATION_ORDERS_), default=None,
                    help="rotation channel order, BVH's listed-matrix convention (ZXY is "
-                        "Rz · Rx · Ry; default ZXY, the most widely read)")
+                        "Rz · Rx · Ry; default: the source BVH's own order when the take "
+                        "came from BVH, else ZXY, the most widely read)")
     p.add_argument("--meters-per-unit", type=_positive_float, default=0.01, metavar="M",
                    help="the BVH's length unit in metres (default 0.01: centimetres)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
@@ -456,7 +467,14 @@ def cmd_batch(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .export import export_bvh
+    from .export import export_amc, export_bvh
+    if Path(args.output).suffix.lower() == ".amc":
+        if args.asf is None:
+            raise UsageError("an .amc export needs --asf, the skeleton the take came from")
+        result = export_amc(args.take, args.output, asf=args.asf, drop=args.drop,
+                            force=args.force)
+        return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
+                                     f"{result.joints} bones, {result.seconds:.2f} s")
     result = export_bvh(args.take, args.output, order=args.order,
                         meters_per_unit=args.meters_per_unit, force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.frames} frames, "

@@ -53,6 +53,12 @@ class ConvertResult:
         return asdict(self)
 
 
+def _common_order(motion) -> str:
+    """The BVH rotation channel order (listed, e.g. "ZXY") most of a take's joints use."""
+    orders = ["".join(d[1].upper() for d in reversed(c)) for c in motion.compose if len(c) == 3]
+    return max(set(orders), key=orders.count) if orders else "ZXY"
+
+
 def is_bvh(path) -> bool:
     """True for a .bvh file name."""
     return Path(path).suffix.lower() == ".bvh"
@@ -139,7 +145,9 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
                 extents=extents, fps=rate, meters_per_unit=out_mpu, proxy=mesh,
                 proxy_purpose=opts.proxy_purpose, up_axis=opts.up_axis)
     sources = ({"bvh": Path(asf).name, "bvh_sha256": motion.sha256,
-                "frame_time": float(motion.frame_time)} if bvh else
+                "frame_time": float(motion.frame_time),
+                # the rotation channel order most joints use, for export back to BVH
+                "bvh_rotation_order": _common_order(motion)} if bvh else
                {"asf": Path(asf).name, "asf_sha256": skel.sha256,
                 "amc": Path(amc).name, "amc_sha256": motion.sha256})
     take.custom_data = {"mocap2usd": {

@@ -27,7 +27,7 @@ from .errors import UsageError
 from .files import atomic_output, check_target
 from .stage import find_take, open_stage
 
-__all__ = ["export_bvh", "ExportResult", "ROTATION_ORDERS", "euler_from_matrices"]
+__all__ = ["export_bvh", "export_amc", "ExportResult", "ROTATION_ORDERS", "euler_from_matrices"]
 
 ROTATION_ORDERS = tuple("".join(p) for p in itertools.permutations("XYZ"))
 
@@ -75,12 +75,18 @@ def _matrices(order: str, angles: np.ndarray) -> np.ndarray:
     return out
 
 
-def export_bvh(take, out, *, order: str = "ZXY", meters_per_unit: float = 0.01,
+def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 0.01,
                force: bool = False) -> ExportResult:
     """Write the composed take ``take`` (a USD file) to ``out`` (.bvh); see the module
-    docstring. ``order`` is the rotation channel order (one of :data:`ROTATION_ORDERS`),
+    docstring. ``order`` is the rotation channel order (one of :data:`ROTATION_ORDERS`;
+    None: the source BVH's own when the take came from one, else ZXY),
     ``meters_per_unit`` the BVH's length unit (0.01: centimetres)."""
     t0 = time.perf_counter()
+    if order is None:
+        from pxr import Sdf
+        layer = Sdf.Layer.OpenAsAnonymous(str(take)) if Path(take).is_file() else None
+        order = (dict(layer.customLayerData).get("mocap2usd", {}).get(
+            "bvh_rotation_order") if layer else None) or "ZXY"
     order = str(order).upper()
     if order not in ROTATION_ORDERS:
         raise UsageError(f"<<order>> must be one of {', '.join(ROTATION_ORDERS)}, not "
@@ -180,3 +186,133 @@ def export_bvh(take, out, *, order: str = "ZXY", meters_per_unit: float = 0.01,
         tmp.write_text("\n".join(lines) + "\n" + body + "\n")
     return ExportResult(output=str(out), source=str(take), frames=len(times), joints=nj,
                         fps=float(fps), order=order, seconds=time.perf_counter() - t0)
+
+
+def _fit_dofs(m: np.ndarray, axes: list):
+    """((F, k) angles, (F,) residual) of rotations (F, 3, 3) written with one or two fixed
+    axes applied in order (``axes`` like ["x", "z"]: M = Rz(θ1) · Rx(θ0)), solved axis by
+    axis (well conditioned at any angle); the residual is the largest matrix element the
+    dofs cannot reach."""
+    from .rotations import axis_matrix
+    eye = np.eye(3)
+    e = [eye["xyz".index(a)] for a in axes]
+
+    def angle_about(rot, axis):
+        v = eye[(int(np.argmax(axis)) + 1) % 3]            # a vector across the axis
+        w = np.cross(axis, v)
+        rv = rot @ v
+        return np.arctan2(rv @ w, rv @ v)
+    if len(axes) == 1:
+        th = [angle_about(m, e[0])]
+    else:
+        # the second rotation takes the first axis where M takes it
+        u = m @ e[0]
+        th2 = np.arctan2(u @ np.cross(e[1], e[0]), u @ e[0])
+        first = np.swapaxes(axis_matrix(axes[1], th2), -1, -2) @ m
+        th = [angle_about(first, e[0]), th2]
+    ang = np.stack(th, axis=1)
+    rebuilt = np.broadcast_to(eye, m.shape).copy()
+    for n, a in enumerate(axes):
+        rebuilt = axis_matrix(a, ang[:, n]) @ rebuilt
+    return ang, np.abs(rebuilt - m).max(axis=(1, 2))
+
+
+def export_amc(take, out, *, asf, drop: bool = False, force: bool = False) -> ExportResult:
+    """Write the composed take ``take`` as an AMC file for the Acclaim skeleton ``asf`` (the
+    ASF it was converted from): each bone's own rotation dofs, in its dof order, the root's
+    translation, angles as the ASF says (degrees unless ``angle rad``), frame numbers = the
+    stage's time codes. A pose a bone's dofs cannot express (a 1-dof knee turned about
+    another axis, after a retarget or an edit) is refused naming the joint and frame, unless
+    ``drop``: then the rotation the dofs can express is written and the rest dropped."""
+    from .asf import read_asf
+    from .kinematics import axis_matrices, joint_frames
+    from .rotations import quat_to_matrix
+    t0 = time.perf_counter()
+    out = Path(out)
+    if out.suffix.lower() != ".amc":
+        raise UsageError(f"{out}: export_amc writes .amc")
+    check_target(out, sources=[take, asf], force=force)
+    stage = open_stage(take)
+    prov = dict(stage.GetRootLayer().customLayerData).get("mocap2usd", {})
+    if "asf" not in prov:
+        raise UsageError(f"{take}: the take did not come from an Acclaim ASF/AMC pair (its "
+                         f"provenance names no ASF); export it as BVH instead")
+    skel = read_asf(asf)
+    _root, skel_prim, _anim = find_take(stage)
+    usd_skel = UsdSkel.Skeleton(skel_prim)
+    names = list(usd_skel.GetJointNamesAttr().Get() or [])
+    missing = [b.name for b in skel.bones if b.name not in names]
+    if missing:
+        raise UsageError(f"{asf}: bone '{missing[0]}' is not a joint of {take} (is this the "
+                         f"take's skeleton?)")
+    for b in skel.bones[1:]:
+        if any(d in ("tx", "ty", "tz", "l") for d in b.dofs):
+            raise UsageError(f"{asf}: bone '{b.name}' has translation or length dofs, which "
+                             f"AMC export does not write back yet")
+    cache = UsdSkel.Cache()
+    cache.Populate(UsdSkel.Root(skel_prim.GetParent()), Usd.TraverseInstanceProxies())
+    query = cache.GetSkelQuery(usd_skel)
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    times = np.arange(np.floor(start + 1e-9), np.ceil(end - 1e-9) + 1)
+    local = np.stack([np.array(query.ComputeJointLocalTransforms(Usd.TimeCode(float(t))))
+                      for t in times]).transpose(0, 1, 3, 2)          # column-vector
+    j_of = [names.index(b.name) for b in skel.bones]
+    c = axis_matrices(skel)
+    r = quat_to_matrix(joint_frames(skel, prov.get("joint_orient", "asf")))
+    src_mpu = float(prov.get("source_meters_per_unit", skel.meters_per_unit))
+    scale = src_mpu / UsdGeom.GetStageMetersPerUnit(stage)
+    q = np.eye(3)
+    if prov.get("up_axis", "Y") == "Z":
+        q = _matrices("X", np.radians([[90.0]]))[0]
+    shift = np.array(list(prov.get("placement_translation", (0.0, 0.0, 0.0))), dtype=float)
+    degrees = not skel.radians
+    lines = ["#!OML:ASF " + Path(asf).name, f"# written by mocap2usd from {Path(take).name}",
+             ":FULLY-SPECIFIED", ":DEGREES" if degrees else ":RADIANS"]
+    values = {}
+    for bi, bone in enumerate(skel.bones):
+        rot_dofs = [d for d in bone.dofs if d.startswith("r")]
+        lb = local[:, j_of[bi], :3, :3]
+        if bi == 0:
+            m = c[0].T @ q.T @ lb @ r[0].T
+        else:
+            p = bone.parent
+            m = c[bi].T @ c[p] @ r[p] @ lb @ r[bi].T
+        cols = {}
+        if rot_dofs:
+            if len(rot_dofs) == 3:
+                listed = "".join(d[1].upper() for d in reversed(rot_dofs))
+                ang = euler_from_matrices(m, listed)[:, ::-1]      # back in dof order
+                rest = np.zeros(len(times))
+            else:
+                ang, rest = _fit_dofs(m, [d[1] for d in rot_dofs])
+            off = np.flatnonzero(rest > 1e-5)
+            if len(off) and not drop:
+                f = int(off[0])
+                raise UsageError(f"{take}: joint '{bone.name}' at frame {times[f]:g} turns "
+                                 f"about {np.degrees(np.arcsin(min(rest[f], 1.0))):.3g} "
+                                 f"degrees about an axis its dofs ({' '.join(bone.dofs)}) "
+                                 f"cannot express; use <<drop=True>> to write what they can")
+            ang = np.unwrap(ang, axis=0)
+            for n, d in enumerate(rot_dofs):
+                cols[d] = np.degrees(ang[:, n]) if degrees else ang[:, n]
+        elif bi:
+            if np.abs(m - np.eye(3)).max() > 1e-5 and not drop:
+                raise UsageError(f"{take}: joint '{bone.name}' turns, but has no dofs in "
+                                 f"{Path(asf).name}; use <<drop=True>> to leave it at rest")
+        if bi == 0:
+            tr = local[:, j_of[0], :3, 3]
+            pos = (tr - shift) @ q / scale          # undo placement and units: ASF units
+            for n, d in enumerate(("tx", "ty", "tz")):
+                cols[d] = pos[:, n]
+        values[bone.name] = [cols[d] for d in bone.dofs] if bone.dofs else []
+    body = []
+    for f, t in enumerate(times):
+        body.append(f"{int(t)}")
+        for bone in skel.bones:
+            if bone.dofs:
+                body.append(bone.name + " " + " ".join(f"{v[f]:.6g}" for v in values[bone.name]))
+    with atomic_output(out, force=force) as tmp:
+        tmp.write_text("\n".join(lines + body) + "\n")
+    return ExportResult(output=str(out), source=str(take), frames=len(times),
+                        joints=len(skel), fps=float(stage.GetTimeCodesPerSecond()),
+                        order="asf", seconds=time.perf_counter() - t0)

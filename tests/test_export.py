@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pxr import Usd
@@ -10,7 +12,7 @@ from mocap2usd import convert, retime
 from mocap2usd.cli import main
 from mocap2usd.export import ROTATION_ORDERS, _matrices, euler_from_matrices, export_bvh
 
-from conftest import SAMPLE_AMC, SAMPLE_ASF, data_path, shared
+from conftest import PAIRS, SAMPLE_AMC, SAMPLE_ASF, data_path, shared
 from usdeval import joint_names, joint_world
 
 
@@ -88,11 +90,102 @@ def test_export_writes_what_a_retime_plays_and_blender_reads_it(tmp_path):
 
 
 def test_export_refuses_what_it_cannot_do(sample_take, tmp_path, capsys):
-    assert main(["export", str(sample_take), "-o", str(tmp_path / "x.amc")]) == 2
+    assert main(["export", str(sample_take), "-o", str(tmp_path / "x.txt")]) == 2
     assert "writes .bvh" in capsys.readouterr().err
+    assert main(["export", str(sample_take), "-o", str(tmp_path / "x.amc")]) == 2
+    assert "needs --asf" in capsys.readouterr().err
     out = tmp_path / "x.bvh"
     assert main(["export", str(sample_take), "-o", str(out)]) == 0
     assert main(["export", str(sample_take), "-o", str(out)]) == 2       # no --force
     assert "already exists" in capsys.readouterr().err
     head = out.read_text().split("\n")
     assert head[0] == "HIERARCHY" and "Frame Time: 0.0083333" in out.read_text()
+
+
+def test_a_take_from_bvh_exports_in_its_own_rotation_order(tmp_path):
+    src = data_path("bvh/mixamo-freebvh.bvh")              # Zrotation Yrotation Xrotation
+    take = tmp_path / "m.usdc"
+    convert(src, None, take)
+    out = tmp_path / "m.bvh"
+    assert export_bvh(take, out).order == "ZYX"
+    assert "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation" in \
+        out.read_text()
+    walk = tmp_path / "w.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, walk)
+    assert export_bvh(walk, tmp_path / "w.bvh").order == "ZXY"
+    assert export_bvh(walk, tmp_path / "w2.bvh", order="xyz").order == "XYZ"
+
+
+def _plain_amc(path):
+    """A plain per-frame AMC reader: {frame number: {bone: [values]}}."""
+    frames, cur = {}, None
+    for raw in open(path, encoding="latin-1"):
+        toks = raw.split()
+        if not toks or toks[0].startswith((":", "#")):
+            continue
+        if len(toks) == 1 and toks[0].lstrip("-").isdigit():
+            cur = frames.setdefault(int(toks[0]), {})
+        else:
+            cur[toks[0]] = [float(x) for x in toks[1:]]
+    return frames
+
+
+AMC_TAKES = [("walk-sample", None, None)] + [(Path(amc).stem, asf, amc)
+                                              for asf, amc, _n in PAIRS]
+PLACED = {"joint_orient": "asf", "up_axis": "Z", "ground": True, "origin": True, "units": "m"}
+
+
+@pytest.mark.parametrize("opts", [{}, PLACED], ids=["defaults", "placed"])
+@pytest.mark.parametrize("source,asf,amc", AMC_TAKES, ids=[t[0] for t in AMC_TAKES])
+def test_amc_round_trips_reproduce_the_joints(tmp_path, source, asf, amc, opts):
+    from mocap2usd import read_amc, read_asf
+    from mocap2usd.export import export_amc
+    if opts and source not in ("walk-sample", "07_05-walk", "HDM_dg_06-03_03_120"):
+        pytest.skip("placement round trips: three takes are enough")
+    asf, amc = (SAMPLE_ASF, SAMPLE_AMC) if asf is None else (data_path(asf), data_path(amc))
+    first = tmp_path / "a.usdc"
+    r = convert(asf, amc, first, **opts)
+    out = tmp_path / "a.amc"
+    export_amc(first, out, asf=asf)
+    again = tmp_path / "b.usdc"
+    convert(asf, out, again, **opts)
+    frames = [float(f) for f in np.unique(np.linspace(r.start, r.end, 7).round())]
+    assert _same_joints(first, again, frames) <= 1e-6
+    # our reader and a plain one read the same numbers
+    ours = read_amc(out, read_asf(asf))
+    plain = _plain_amc(out)
+    assert sorted(plain) == list(ours.frames)
+    k = list(ours.frames).index(int(frames[len(frames) // 2]))
+    for bone, vals in plain[int(ours.frames[k])].items():
+        got = ours.bone_values(bone)[k]
+        want = np.radians(vals) if bone != "root" else np.r_[vals[:3], np.radians(vals[3:])]
+        np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_a_pose_the_dofs_cannot_express_is_refused_or_dropped(tmp_path, capsys):
+    from pxr import Sdf, Vt
+    take = tmp_path / "w.usda"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take, joint_orient="asf")
+    layer = Sdf.Layer.FindOrOpen(str(take))
+    path = Sdf.Path("/walk/walk_Animation.rotations")
+    joints = list(layer.GetAttributeAtPath("/walk/walk_Animation.joints").default)
+    j = [i for i, p in enumerate(joints) if p.endswith("/ltibia")][0]
+    q = np.array(layer.QueryTimeSample(path, 10))
+    q[j] = [0.0, 0.0, np.sin(0.3), np.cos(0.3)]            # the knee (rx only) turns about z
+    layer.SetTimeSample(path, 10, Vt.QuatfArray.FromNumpy(q.astype(np.float32)))
+    layer.Save()
+    out = tmp_path / "w.amc"
+    assert main(["export", str(take), "-o", str(out), "--asf", str(SAMPLE_ASF)]) == 2
+    err = capsys.readouterr().err
+    assert "joint 'ltibia' at frame 10" in err and "--drop" in err and not out.exists()
+    assert main(["export", str(take), "-o", str(out), "--asf", str(SAMPLE_ASF),
+                 "--drop"]) == 0
+    assert out.exists()
+
+
+def test_a_bvh_take_is_not_exported_as_amc(tmp_path, capsys):
+    take = tmp_path / "m.usdc"
+    convert(data_path("bvh/mocapbank.bvh"), None, take)
+    assert main(["export", str(take), "-o", str(tmp_path / "m.amc"), "--asf",
+                 str(SAMPLE_ASF)]) == 2
+    assert "export it as BVH" in capsys.readouterr().err
