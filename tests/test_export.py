@@ -44,15 +44,19 @@ def _same_joints(a, b, frames):
     return float(np.abs(wa[:, ia] - wb[:, ib]).max()) / height
 
 
-@pytest.mark.parametrize("source", ["walk-sample", "07_05-walk", "punch_kick", "hdm05",
-                                    "mixamo-freebvh.bvh", "mocapbank.bvh"])
+BVH_ROUND_TRIPS = (["walk-sample", "mixamo-freebvh.bvh", "mocapbank.bvh"] +
+                   [f"{asf}|{amc}" for asf, amc, _n in PAIRS])
+
+
+@pytest.mark.parametrize("source", BVH_ROUND_TRIPS,
+                         ids=[s.split("|")[-1].rsplit("/", 1)[-1] for s in BVH_ROUND_TRIPS])
 def test_round_trips_through_bvh_reproduce_the_joints(tmp_path, source):
     if source == "walk-sample":
         args = (SAMPLE_ASF, SAMPLE_AMC)
     elif source.endswith(".bvh"):
         args = (data_path(f"bvh/{source}"), None)
     else:
-        args = shared(source)
+        args = tuple(data_path(p) for p in source.split("|"))
     first = tmp_path / "a.usdc"
     r = convert(*args, first)
     bvh = tmp_path / "a.bvh"
@@ -189,3 +193,20 @@ def test_a_bvh_take_is_not_exported_as_amc(tmp_path, capsys):
     assert main(["export", str(take), "-o", str(tmp_path / "m.amc"), "--asf",
                  str(SAMPLE_ASF)]) == 2
     assert "export it as BVH" in capsys.readouterr().err
+
+
+def test_a_bvh_take_retimes_validates_inspects_and_previews_like_any_take(tmp_path):
+    from mocap2usd import inspect_take, validate_file
+    take = tmp_path / "m.usdc"
+    convert(data_path("bvh/mocapbank.bvh"), None, take)
+    late = tmp_path / "late.usda"
+    retime(take, late, keys=[(100, 120)])
+    assert not [f for f in validate_file(late) if f.is_error]
+    info = inspect_take(late)
+    assert info["provenance"]["bvh"] == "mocapbank.bvh" and info["time_codes_per_second"] == 30
+    np.testing.assert_allclose(joint_world(Usd.Stage.Open(str(late)), [120.0]),
+                               joint_world(Usd.Stage.Open(str(take)), [100.0]), atol=1e-6)
+    pytest.importorskip("matplotlib")
+    from mocap2usd import preview
+    r = preview(late, tmp_path / "p.png", frames=[1, 120])
+    assert r.frames == [1.0, 120.0]
