@@ -231,19 +231,35 @@ def _frame_values(r, rows, width) -> np.ndarray:
 
 def _assemble(path, data, joints, raw, frame_time):
     bones, channels, columns, compose, cols = [], [], [], [], []
+    kids = [[c for c, k in enumerate(joints) if k["parent"] == j] for j in range(len(joints))]
+    # a joint with one child (which has no position channels) is the Acclaim bone from it to
+    # that child: its length and direction are the child's OFFSET, which the child then no
+    # longer needs as a translation
+    absorbed = set()
+    for j, k in enumerate(joints):
+        if len(kids[j]) == 1 and k["end"] is None:
+            c = kids[j][0]
+            if not any(d.startswith("t") for d in joints[c]["channels"]) and \
+                    np.linalg.norm(joints[c]["offset"]) > 0:
+                absorbed.add(c)
     for b, j in enumerate(joints):
         rot = [d for d in j["channels"] if d.startswith("r")]
         has_pos = any(d.startswith("t") for d in j["channels"])
-        dofs = tuple(j["channels"]) if b == 0 else (
-            tuple(j["channels"]) if has_pos else ("tx", "ty", "tz") + tuple(rot))
+        dofs = tuple(j["channels"]) if b == 0 or has_pos or b in absorbed else \
+            ("tx", "ty", "tz") + tuple(rot)
         end = j["end"]
+        if end is None and len(kids[b]) == 1 and kids[b][0] in absorbed:
+            end = joints[kids[b][0]]["offset"]
         length = float(np.linalg.norm(end)) if end is not None else 0.0
         direction = np.asarray(end, dtype=np.float64) / length if length > 0 else np.zeros(3)
+        # several children: no bone to lie along; aim the joint frame at their mean
+        aim = np.mean([joints[c]["offset"] for c in kids[b]], axis=0) \
+            if len(kids[b]) > 1 else None
         bones.append(Bone(name=j["name"], parent=j["parent"], dofs=dofs, direction=direction,
                           length=length, axis=np.zeros(3), axis_order="XYZ",
-                          limits=[], line=j["line"]))
+                          limits=[], line=j["line"], aim=aim))
     skel = Skeleton(path=path, bones=bones, name=os.path.basename(path),
-                    units={"length": "cm"},  # BVH_METERS_PER_UNIT root_position=np.asarray(joints[0]["offset"]),
+                    units={"length": "cm"}, root_position=np.asarray(joints[0]["offset"]),
                     radians=False, sha256=hashlib.sha256(data).hexdigest())
     # the (F, C) values: file columns for real channels, constants for offsets
     file_col = 0

@@ -145,7 +145,8 @@ def joint_frames(skeleton: Skeleton, orient: str = "bone") -> np.ndarray:
     end (``R_b · e_y = C_b⁻¹ · direction_b``); the twist about it keeps the frame's X axis as
     close as possible to the ASF frame's X (X is the ASF X projected onto the plane across
     the bone), or, for a bone along X, Z as close as possible to the ASF Z. The root and
-    bones of length 0 have no bone to point along and keep the ASF axis frame. A bone along
+    bones of length 0 have no bone to point along and keep the ASF axis frame, unless the
+    bone has an ``aim`` (a BVH joint with several children: their mean offset). A bone along
     −Y (most CMU limbs) thus turns 180° about X: rx dofs stay rotations about +X.
     """
     if orient not in JOINT_ORIENTS:
@@ -158,9 +159,13 @@ def joint_frames(skeleton: Skeleton, orient: str = "bone") -> np.ndarray:
     dirs = local_directions(skeleton)
     lengths = skeleton.lengths
     eye = np.eye(3)
+    c_axes = axis_matrices(skeleton)
     for b in range(1, nb):
         d = dirs[b]
-        if not lengths[b] > 0 or not np.linalg.norm(d) > 0:
+        aim = skeleton.bones[b].aim
+        if not lengths[b] > 0 and aim is not None and np.linalg.norm(aim) > 0:
+            d = c_axes[b].T @ np.asarray(aim, dtype=np.float64)   # in the bone's axes
+        elif not lengths[b] > 0 or not np.linalg.norm(d) > 0:
             continue
         y = d / np.linalg.norm(d)
         x = eye[0] - (eye[0] @ y) * y

@@ -50,6 +50,9 @@ class Bone:
     bodymass: float | None = None
     cofmass: float | None = None
     line: int | None = None
+    #: for a bone of length 0: where its children lie on average (BVH joints with several
+    #: children), so its joint frame can still point along something; None otherwise
+    aim: np.ndarray | None = None
 
 
 @dataclass

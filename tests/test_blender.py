@@ -318,3 +318,27 @@ def test_a_bvh_take_evaluates_like_blenders_bvh_import(tmp_path, name):
     height = float(np.ptp(want[0, :, 2]))
     assert height > 100                                    # centimetres: a person
     assert np.abs(got - want).max() <= 1e-5 * height, np.abs(got - want).max() / height
+
+
+@pytest.mark.parametrize("name", BVH_FILES)
+def test_blender_bones_of_a_bvh_take_point_at_their_child(tmp_path, name):
+    """Converted from BVH, a joint with one child is the bone to that child, so Blender's
+    bone (along the joint's +Y) ends on the child's head, at rest and in motion."""
+    out = tmp_path / "take.usdc"
+    convert(data_path(f"bvh/{name}"), None, out)
+    res = run_blender([{"file": str(out), "frames": [1, 30]}], tmp_path)[0]
+    stage = Usd.Stage.Open(str(out))
+    prim = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    paths = [str(j) for j in UsdSkel.Skeleton(prim).GetJointsAttr().Get()]
+    names = [p.rsplit("/", 1)[-1] for p in paths]       # Blender names bones by the path
+    heads, tails = np.array(res["heads"]), np.array(res["tails"])
+    height = float(np.ptp(heads[0, :, 2]))
+    checked = 0
+    for k, bone in enumerate(res["bones"]):
+        j = names.index(bone)
+        kids = [c for c, p in enumerate(paths) if p.rsplit("/", 1)[0] == paths[j] and "/" in p]
+        if len(kids) == 1 and names[kids[0]] in res["bones"]:
+            child = res["bones"].index(names[kids[0]])
+            assert np.abs(tails[:, k] - heads[:, child]).max() <= 1e-5 * height, bone
+            checked += 1
+    assert checked >= 10
