@@ -192,3 +192,25 @@ def test_an_asf_without_its_amc_is_refused(tmp_path, capsys):
     from conftest import SAMPLE_ASF
     assert main(["convert", str(SAMPLE_ASF), "-o", str(tmp_path / "x.usda")]) == 2
     assert "give the AMC" in capsys.readouterr().err
+
+
+def test_a_root_without_position_channels_sits_at_its_offset(tmp_path):
+    text = TINY.replace("CHANNELS 6 Zrotation Xposition Yposition Zposition Xrotation Yrotation",
+                        "CHANNELS 3 Zrotation Xrotation Yrotation")
+    rows = text.split("Frame Time: 0.0416667\r\n")
+    frames = [ln.split() for ln in rows[1].split("\r\n") if ln.strip()]
+    body = "\r\n".join(" ".join([f[0]] + f[4:]) for f in frames) + "\r\n"
+    text = rows[0] + "Frame Time: 0.0416667\r\n" + body
+    src = tmp_path / "fixed.bvh"
+    src.write_bytes(text.encode())
+    out = tmp_path / "fixed.usda"
+    convert(src, None, out, units="source")
+    stage = Usd.Stage.Open(str(out))
+    world = joint_world(stage, [1, 2, 3])[:, :, 3, :3]
+    np.testing.assert_allclose(world[:, joint_names(stage).index("my:Hips")], [[1, 2, 3]] * 3,
+                               atol=1e-6)
+    want = plain_bvh_positions(text)
+    names = joint_names(stage)
+    for k in range(3):
+        for name, p in want[k].items():
+            np.testing.assert_allclose(world[k, names.index(name)], p, atol=1e-4)
