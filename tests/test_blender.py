@@ -296,6 +296,9 @@ def test_a_z_up_take_needs_no_axis_conversion_in_blender(tmp_path):
 # --- BVH: our reading of it against Blender's own BVH importer ---------------------------------
 
 BVH_FILES = ["mixamo-freebvh.bvh", "mocapbank.bvh"]
+#: Blender's BVH importer as set for comparisons: no scale, Y up turned to Z up as for USD
+BVH_IMPORT = {"global_scale": 1.0, "rotate_mode": "NATIVE", "axis_forward": "-Z",
+              "axis_up": "Y", "update_scene_fps": False}
 
 
 @pytest.mark.parametrize("name", BVH_FILES)
@@ -305,9 +308,7 @@ def test_a_bvh_take_evaluates_like_blenders_bvh_import(tmp_path, name):
     r = convert(src, None, out)
     frames = list(range(1, r.frames + 1, 10))
     res = run_blender([{"file": str(src), "frames": frames,
-                        "import": {"global_scale": 1.0, "rotate_mode": "NATIVE",
-                                   "axis_forward": "-Z", "axis_up": "Y",
-                                   "update_scene_fps": False}}], tmp_path)[0]
+                        "import": BVH_IMPORT}], tmp_path)[0]
     stage = Usd.Stage.Open(str(out))
     ours = to_blender(joint_world(stage, [float(f) for f in frames])[:, :, 3, :3], 1.0)
     names = joint_names(stage)

@@ -69,7 +69,7 @@ def test_round_trips_through_bvh_reproduce_the_joints(tmp_path, source):
 
 
 def test_export_writes_what_a_retime_plays_and_blender_reads_it(tmp_path):
-    from test_blender import run_blender, to_blender
+    from test_blender import BVH_IMPORT, run_blender, to_blender
     take = tmp_path / "pk.usdc"
     convert(*shared("punch_kick"), take)
     late = tmp_path / "late.usda"
@@ -78,9 +78,7 @@ def test_export_writes_what_a_retime_plays_and_blender_reads_it(tmp_path):
     export_bvh(late, bvh)
     frames = list(range(1, 451))
     res = run_blender([{"file": str(bvh), "frames": frames,
-                        "import": {"global_scale": 1.0, "rotate_mode": "NATIVE",
-                                   "axis_forward": "-Z", "axis_up": "Y",
-                                   "update_scene_fps": False}}], tmp_path)[0]
+                        "import": BVH_IMPORT}], tmp_path)[0]
     stage = Usd.Stage.Open(str(late))
     want = to_blender(joint_world(stage, [float(f) for f in frames])[:, :, 3, :3], 1.0)
     names = [n.replace(" ", "_") for n in joint_names(stage)]
