@@ -65,7 +65,7 @@ def resample(times: np.ndarray, values: np.ndarray, s: np.ndarray, kind: str) ->
         out[exact] = a[exact]
         # a source whose samples flip sign would flip the output too; a sign-continuous
         # source is left exactly as it is
-        return sign_continuous(out, axis=0)
+        return sign_continuous(out, axis=0).astype(out.dtype)   # sign flips are exact
     if kind == "linear":
         shape = (-1,) + (1,) * (values.ndim - 1)
         out = a + (b - a) * u.reshape(shape)
