@@ -137,13 +137,17 @@ AMC_TAKES = [("walk-sample", None, None)] + [(Path(amc).stem, asf, amc)
 PLACED = {"joint_orient": "asf", "up_axis": "Z", "ground": True, "origin": True, "units": "m"}
 
 
-@pytest.mark.parametrize("opts", [{}, PLACED], ids=["defaults", "placed"])
-@pytest.mark.parametrize("source,asf,amc", AMC_TAKES, ids=[t[0] for t in AMC_TAKES])
-def test_amc_round_trips_reproduce_the_joints(tmp_path, source, asf, amc, opts):
+ROUND_TRIPS = [(t, {}) for t in AMC_TAKES] + [(t, PLACED) for t in AMC_TAKES
+                                               if t[0] in ("walk-sample", "07_05-walk",
+                                                           "HDM_dg_06-03_03_120")]
+
+
+@pytest.mark.parametrize("take,opts", ROUND_TRIPS,
+                         ids=[f"{t[0]}-{'placed' if o else 'defaults'}" for t, o in ROUND_TRIPS])
+def test_amc_round_trips_reproduce_the_joints(tmp_path, take, opts):
     from mocap2usd import read_amc, read_asf
     from mocap2usd.export import export_amc
-    if opts and source not in ("walk-sample", "07_05-walk", "HDM_dg_06-03_03_120"):
-        pytest.skip("placement round trips: three takes are enough")
+    source, asf, amc = take
     asf, amc = (SAMPLE_ASF, SAMPLE_AMC) if asf is None else (data_path(asf), data_path(amc))
     first = tmp_path / "a.usdc"
     r = convert(asf, amc, first, **opts)
