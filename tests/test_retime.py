@@ -457,3 +457,58 @@ def test_time_maps_take_whole_numbers_and_classify_their_spans():
     assert [k for _, _, k in tmap.spans()] == ["forward", "hold", "reverse"]
     assert tmap._slopes is None                       # linear maps need no cubic slopes
     assert not tmap.is_uniform and not tmap.is_identity
+
+
+def test_time_map_boundaries_are_where_the_docs_say():
+    from mocap2usd import UsageError
+    # a range may run to the take's own ends; an empty or reversed one is refused
+    m = build_time_map(1, 450, trim=(1, 450), offset=5)
+    assert (m.src[0], m.src[-1], m.dst[0]) == (1, 450, 6)
+    for bad in ((100, 100), (0, 450), (1, 451)):
+        with pytest.raises(UsageError):
+            build_time_map(1, 450, trim=bad, offset=1)
+    # keys on the first and last frames themselves need no extra pinned knot
+    m = build_time_map(1, 450, [(1, 1), (150, 160), (450, 450)])
+    np.testing.assert_array_equal(m.src, [1, 150, 450])
+    m = build_time_map(1, 450, [(1, 10), (450, 460)], keep_ends=False)
+    np.testing.assert_array_equal(m.src, [1, 450])
+    np.testing.assert_array_equal(m.dst, [10, 460])
+    # speeds at the bounds are accepted, beyond them refused; offsets below 2**52 only
+    assert build_time_map(1, 450, speed=1e6).end == pytest.approx(1 + 449e-6)
+    assert build_time_map(1, 450, speed=1e-6).end == pytest.approx(1 + 449e6)
+    for speed in (0.99e-6, 1.01e6):
+        with pytest.raises(UsageError, match="from 1e-06 to 1e\\+06"):
+            build_time_map(1, 450, speed=speed)
+    with pytest.raises(UsageError, match="offset must be a finite number"):
+        build_time_map(1, 450, offset=2.0 ** 52)
+    with pytest.raises(UsageError, match="single frame"):
+        build_time_map(1, 1, speed=2)
+
+
+def test_holds_apply_in_source_order_at_any_frame():
+    a = build_time_map(1, 100, holds=[(60, 5), (20, 3)])
+    b = build_time_map(1, 100, holds=[(20, 3), (60, 5)])
+    np.testing.assert_array_equal(a.dst, b.dst)
+    np.testing.assert_array_equal(a.src, b.src)
+    # frame 20 holds on output 20..23, frame 60 on 63..68, the end on 108
+    assert a(21.5) == 20 and a(65) == 60 and a.end == 108 and a(108) == 100
+    # a hold of one frame on the first and on the last frame
+    m = build_time_map(1, 100, holds=[(1, 1), (100, 1)])
+    np.testing.assert_array_equal(m.dst, [1, 2, 101, 102])
+    np.testing.assert_array_equal(m.src, [1, 1, 100, 100])
+    # a hold on a key's own frame freezes the pose the key put there
+    m = build_time_map(1, 100, [(50, 40)], holds=[(50, 10)])
+    assert m(40) == 50 and m(50) == 50 and m(51) > 50 and list(m.key_times) == [40]
+
+
+def test_recorded_maps_keep_their_curve_and_stack():
+    from mocap2usd.timewarp import composed_map, record_map
+    smooth = {"knots": [(1, 1), (30, 40), (100, 100)], "curve": "smooth"}
+    assert record_map(smooth).curve == "smooth"
+    assert record_map({"knots": [(1, 1), (9, 5)]}).curve == "linear"
+    a = {"knots": [(1, 1), (100, 100)], "curve": "linear"}
+    b = {"knots": [(11, 1), (110, 100)], "previous": a}           # offset 10 over a
+    c = {"knots": [(1, 11), (50.5, 110)], "previous": b}          # twice as fast over b
+    t, s = composed_map(c)
+    assert s[list(t).index(1.0)] == 1 and s[list(t).index(50.5)] == 100
+    np.testing.assert_allclose(s[list(t).index(25.75)], 50.5)
