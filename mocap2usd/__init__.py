@@ -13,8 +13,10 @@ from ._version import __version__
 from .amc import read_amc
 from .asf import read_asf
 from .batch import BatchReport, batch
+from .bvh import read_bvh
 from .convert import ConvertResult, convert
 from .errors import ConversionError, ParseError, UsageError
+from .export import ExportResult, export_amc, export_bvh
 from .inspection import inspect_take
 from .kinematics import Pose, forward_kinematics
 from .model import Bone, Motion, Skeleton
@@ -26,5 +28,6 @@ from .validate import Finding, validate_file, validate_stage
 __all__ = ["read_asf", "read_amc", "forward_kinematics", "Pose", "convert", "ConvertOptions",
            "ConvertResult", "retime", "RetimeResult", "batch", "BatchReport", "inspect_take",
            "preview", "PreviewResult", "validate_file", "validate_stage", "Finding",
+           "export_bvh", "export_amc", "ExportResult", "read_bvh",
            "ParseError", "ConversionError", "UsageError", "Skeleton", "Motion", "Bone",
            "__version__"]
