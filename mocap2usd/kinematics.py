@@ -393,6 +393,7 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
     # a tip carries its bone's frame (identity local rotation), whatever the orientation
     inv_frame, own = _reorient(layout, skel, frames)
     reoriented = orient != "asf"
+    inv_matrix = quat_to_matrix(inv_frame)          # (J, 3, 3): one product per frame
     rot_cf = np.zeros((nj, 4, nf))                 # component-first: contiguous over time
     rot_cf[:, 3] = 1.0
     translations = np.empty((nf, nj, 3), dtype=np.float32)
@@ -407,7 +408,7 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
             local = _multiply_cf(_multiply_cf(inv_frame[bone_joint].T[:, :, None],
                                               local.transpose(1, 0, 2)),
                                  own[bone_joint].T[:, :, None]).transpose(1, 0, 2)
-            trans = quat_rotate(inv_frame[None], trans)
+            trans = np.einsum("jab,fjb->fja", inv_matrix, trans)
         rot_cf[bone_joint, :, a:b] = local
         translations[a:b] = trans
         starts, ends = fk["starts"], fk["ends"]
