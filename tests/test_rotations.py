@@ -69,3 +69,27 @@ def test_quat_rotate_matches_the_rotation_matrix():
     # a quarter turn about z takes x to y (column vectors)
     np.testing.assert_allclose(quat_rotate(axis_quat("z", np.pi / 2), [1, 0, 0]), [0, 1, 0],
                                atol=1e-15)
+
+
+def test_sign_continuity_on_one_two_and_many_samples_along_any_axis():
+    q = RNG.normal(size=(3, 5, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    one = sign_continuous(q[:1], axis=0)
+    np.testing.assert_array_equal(one, q[:1])
+    assert one is not q and one.dtype == np.float64
+    flip = np.stack([q[0], -q[0]])                 # two samples, the second flipped
+    np.testing.assert_array_equal(sign_continuous(flip, axis=0), [q[0], q[0]])
+    # time along axis 1: the same answer as along axis 0, transposed
+    along1 = sign_continuous(np.swapaxes(q, 0, 1), axis=1)
+    np.testing.assert_array_equal(np.swapaxes(along1, 0, 1), sign_continuous(q, axis=0))
+    # a zero dot (orthogonal samples) is not a flip
+    a = np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(sign_continuous(a, axis=0), a)
+    # the inputs are taken as float64 whatever they come as
+    assert sign_continuous(q.astype(np.float32), axis=0).dtype == np.float64
+
+
+def test_axis_rotations_take_whole_numbers_of_radians():
+    np.testing.assert_allclose(axis_matrix("x", 1), axis_matrix("x", 1.0), atol=0)
+    np.testing.assert_allclose(axis_quat("y", 2), axis_quat("y", 2.0), atol=0)
+    assert axis_matrix("z", np.array([1, 2])).shape == (2, 3, 3)
