@@ -34,8 +34,9 @@ _BONE_KEYS = {"id", "name", "direction", "length", "axis", "dof", "limits", "bod
 _LINE_END = re.compile(r"\r\n|\r|\n")
 _BLANK = re.compile(r"[ \t\x0b\x0c]+")
 #: A number as the ASF reader takes it: no underscores, no Unicode spaces.
-_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|infinity|nan)",
-                     re.IGNORECASE)
+# [0-9], not \d: \d would take Arabic-Indic and other Unicode digits, which float() reads
+_NUMBER = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|"
+                     r"[+-]?(inf|infinity|nan)", re.IGNORECASE)
 
 
 def _lines(text):

@@ -41,7 +41,8 @@ COMMON_RATES = (8, 10, 12, 15, 20, 23.976, 24, 25, 29.97, 30, 48, 50, 59.94, 60,
 BVH_METERS_PER_UNIT = 0.01
 _CHANNELS = {"xposition": "tx", "yposition": "ty", "zposition": "tz",
              "xrotation": "rx", "yrotation": "ry", "zrotation": "rz"}
-_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+# [0-9], not \d: \d would take Arabic-Indic and other Unicode digits, which float() reads
+_NUMBER = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
 _LINE_END = re.compile(r"\r\n|\r|\n")
 
 
@@ -107,7 +108,8 @@ def parse_bvh(data: bytes, path="<bvh>"):
     if toks[0].upper() != "MOTION":
         raise r.error(n, f"expected MOTION after the hierarchy, got '{toks[0]}'", toks[0])
     n, toks = r.next("Frames:")
-    if toks[0].lower() != "frames:" or len(toks) != 2 or not toks[1].isdigit():
+    if toks[0].lower() != "frames:" or len(toks) != 2 or not (toks[1].isascii() and
+                                                              toks[1].isdigit()):
         raise r.error(n, "expected 'Frames: N'", toks[-1])
     frames = int(toks[1])
     n, toks = r.next("Frame Time:")
@@ -183,7 +185,7 @@ def _offset(r, n, toks):
 
 
 def _channels(r, n, toks, root):
-    if len(toks) < 2 or not toks[1].isdigit():
+    if len(toks) < 2 or not (toks[1].isascii() and toks[1].isdigit()):
         raise r.error(n, "CHANNELS needs a count and the channel names", toks[-1])
     count = int(toks[1])
     names = toks[2:]
@@ -211,13 +213,16 @@ def _frame_values(r, rows, width) -> np.ndarray:
         n, toks = rows[int(bad[0])]
         raise r.error(n, f"a frame needs {width} values (one per channel), this one has "
                          f"{len(toks)}", toks[width] if len(toks) > width else None)
-    flat = " ".join(" ".join(t) for _, t in rows)
+    tokens = [tok for _, t in rows for tok in t]
+    # numpy parses the numbers in C; it also takes '1_0' and non-ASCII digits, which the
+    # strict grammar refuses, so only plain ASCII without '_' skips the token-by-token check
+    joined = " ".join(tokens)
+    plain = joined.isascii() and "_" not in joined
     try:
-        values = np.array(flat.split(), dtype=np.float64)
-        ok = all(_NUMBER.fullmatch(tok) for _, t in rows for tok in t)
+        values = np.array(tokens, dtype=np.float64)
     except ValueError:
-        ok = False
-    if not ok:
+        plain = False
+    if not plain:
         for n, toks in rows:
             for tok in toks:
                 r.number(n, tok, "frame value")

@@ -15,8 +15,8 @@ from ._version import __version__
 from .errors import ConversionError, ParseError, UsageError
 
 from .options import (CURVES, DEFAULT_FPS, FORMATS, GAP_POLICIES, JOINT_ORIENTS,
-                      MISSING_POLICIES, MODES, PURPOSES, UNITS, UP_AXES, VIEWS,
-                      ConvertOptions)
+                      MISSING_POLICIES, MODES, PURPOSES, ROTATION_ORDERS, UNITS, UP_AXES,
+                      VIEWS, ConvertOptions)
 
 __all__ = ["main", "build_parser", "FLAGS"]
 
@@ -27,8 +27,6 @@ FLAGS = {"keys": "--key", "holds": "--hold", "keep_ends=False": "--no-keep-ends"
          "proxy=False": "--no-proxy", "allow_single_frame=True": "--allow-single-frame",
          "fmt": "--format", "trim": "--range", "input_dir": "INPUT_DIR"}
 _DEFAULTS = ConvertOptions()
-#: BVH rotation channel orders (kept here so --help needs no USD import)
-ROTATION_ORDERS_ = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 
 
 def _positive_float(text):
@@ -272,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=".amc: where a pose turns a bone about an axis its dofs lack (after "
                         "a retarget or an edit), write what its dofs can express instead of "
                         "refusing")
-    p.add_argument("--order", type=str.upper, choices=list(ROTATION_ORDERS_), default=None,
+    p.add_argument("--order", type=str.upper, choices=list(ROTATION_ORDERS), default=None,
                    help="rotation channel order, BVH's listed-matrix convention (ZXY is "
                         "Rz · Rx · Ry; default: the source BVH's own order when the take "
                         "came from BVH, else ZXY, the most widely read)")

@@ -124,13 +124,13 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     with np.errstate(over="ignore", invalid="ignore"):
         arrays, placed, mesh, more = _take_arrays(motion, layout, skel, opts, src_mpu,
                                                   out_mpu, asf, amc)
-        warnings += more
-        rate = float(opts.rate) if opts.rate is not None else float(opts.fps)
-        start = float(opts.start_frame) if opts.start_frame is not None \
-            else float(motion.first_frame)
-        times = start + np.arange(len(arrays.rotations), dtype=np.float64)
-        pad = mesh.radius if mesh is not None else 0.0
-        extents = (arrays.bounds + [[-pad], [pad]]).astype("float32")
+    warnings += more
+    rate = float(opts.take_rate)
+    start = float(opts.start_frame) if opts.start_frame is not None \
+        else float(motion.first_frame)
+    times = start + np.arange(len(arrays.rotations), dtype=np.float64)
+    pad = mesh.radius if mesh is not None else 0.0
+    extents = (arrays.bounds + [[-pad], [pad]]).astype("float32")
     timings["kinematics"] = time.perf_counter() - t
     # the rest figure's height: its bind pose holds every joint, bone starts and tips alike
     height_m = arrays.rest_height * out_mpu
@@ -213,7 +213,7 @@ def _take_arrays(motion, layout, skel, opts, src_mpu, out_mpu, asf, amc):
     arrays = joint_arrays(motion, layout, scale=src_mpu / out_mpu, orient=opts.joint_orient)
     arrays, placed = place(arrays, layout, up_axis=opts.up_axis, ground=opts.ground,
                            origin=opts.origin)
-    rate = float(opts.rate) if opts.rate is not None else float(opts.fps)
+    rate = float(opts.take_rate)
     if rate != float(opts.fps):
         n_out = (len(motion) - 1) * rate / float(opts.fps) + 1
         if n_out > MAX_FRAMES:

@@ -15,7 +15,6 @@ are written in centimetres (``meters_per_unit`` changes that); ``Frame Time`` is
 
 from __future__ import annotations
 
-import itertools
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -24,12 +23,13 @@ import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
 from .errors import UsageError
+from .options import ROTATION_ORDERS
 from .files import atomic_output, check_target
+from .rotations import axis_matrix, euler_matrix
 from .stage import find_take, open_stage
 
 __all__ = ["export_bvh", "export_amc", "ExportResult", "ROTATION_ORDERS", "euler_from_matrices"]
 
-ROTATION_ORDERS = tuple("".join(p) for p in itertools.permutations("XYZ"))
 
 
 @dataclass
@@ -67,12 +67,9 @@ def euler_from_matrices(m: np.ndarray, order: str) -> np.ndarray:
 
 
 def _matrices(order: str, angles: np.ndarray) -> np.ndarray:
-    from .rotations import axis_matrix
-    out = None
-    for n, axis in enumerate(order):
-        r = axis_matrix(axis.lower(), angles[..., n])
-        out = r if out is None else out @ r
-    return out
+    """``R_a(θ0) · R_b(θ1) · R_c(θ2)`` for ``order = "abc"`` (BVH's listed-matrix order):
+    the fixed-axis rotations of ``euler_matrix`` applied in the reverse order."""
+    return euler_matrix(np.asarray(angles)[..., ::-1], order[::-1])
 
 
 def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 0.01,
@@ -193,7 +190,6 @@ def _fit_dofs(m: np.ndarray, axes: list):
     axes applied in order (``axes`` like ["x", "z"]: M = Rz(θ1) · Rx(θ0)), solved axis by
     axis (well conditioned at any angle); the residual is the largest matrix element the
     dofs cannot reach."""
-    from .rotations import axis_matrix
     eye = np.eye(3)
     e = [eye["xyz".index(a)] for a in axes]
 
@@ -211,9 +207,7 @@ def _fit_dofs(m: np.ndarray, axes: list):
         first = np.swapaxes(axis_matrix(axes[1], th2), -1, -2) @ m
         th = [angle_about(first, e[0]), th2]
     ang = np.stack(th, axis=1)
-    rebuilt = np.broadcast_to(eye, m.shape).copy()
-    for n, a in enumerate(axes):
-        rebuilt = axis_matrix(a, ang[:, n]) @ rebuilt
+    rebuilt = euler_matrix(ang, "".join(axes).upper())
     return ang, np.abs(rebuilt - m).max(axis=(1, 2))
 
 
@@ -226,6 +220,7 @@ def export_amc(take, out, *, asf, drop: bool = False, force: bool = False) -> Ex
     ``drop``: then the rotation the dofs can express is written and the rest dropped."""
     from .asf import read_asf
     from .kinematics import axis_matrices, joint_frames
+    from .placement import turn_to_up_axis
     from .rotations import quat_to_matrix
     t0 = time.perf_counter()
     out = Path(out)
@@ -261,9 +256,7 @@ def export_amc(take, out, *, asf, drop: bool = False, force: bool = False) -> Ex
     r = quat_to_matrix(joint_frames(skel, prov.get("joint_orient", "asf")))
     src_mpu = float(prov.get("source_meters_per_unit", skel.meters_per_unit))
     scale = src_mpu / UsdGeom.GetStageMetersPerUnit(stage)
-    q = np.eye(3)
-    if prov.get("up_axis", "Y") == "Z":
-        q = _matrices("X", np.radians([[90.0]]))[0]
+    q = quat_to_matrix(turn_to_up_axis(prov.get("up_axis", "Y")))    # placement's turn
     shift = np.array(list(prov.get("placement_translation", (0.0, 0.0, 0.0))), dtype=float)
     degrees = not skel.radians
     lines = ["#!OML:ASF " + Path(asf).name, f"# written by mocap2usd from {Path(take).name}",

@@ -12,7 +12,8 @@ from .errors import UsageError
 
 __all__ = ["ConvertOptions", "DEFAULT_FPS", "UNITS", "MISSING_POLICIES", "GAP_POLICIES", "FORMATS",
            "HEIGHT_RANGE_M", "CURVES", "MODES", "VIEWS", "PURPOSES", "JOINT_ORIENTS",
-           "UP_AXES", "MAX_FRAMES", "RATE_RANGE", "METERS_PER_UNIT_RANGE"]
+           "UP_AXES", "ROTATION_ORDERS", "MAX_FRAMES", "RATE_RANGE", "METERS_PER_UNIT_RANGE",
+           "check_rate"]
 
 #: CMU's capture rate; no AMC file states its own.
 DEFAULT_FPS = 120.0
@@ -44,6 +45,8 @@ PURPOSES = ("default", "proxy", "render", "guide")
 JOINT_ORIENTS = ("bone", "asf")
 #: Stage up axes a take can be written for (see mocap2usd.placement).
 UP_AXES = ("Y", "Z")
+#: BVH rotation channel orders (listed-matrix convention: ZXY is Rz · Rx · Ry).
+ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 
 
 def _positive(value) -> bool:
@@ -53,6 +56,14 @@ def _positive(value) -> bool:
 
 def _within(value, bounds) -> bool:
     return _positive(value) and bounds[0] <= value <= bounds[1]
+
+
+def check_rate(value, name: str):
+    """UsageError unless ``value`` is a frame rate within RATE_RANGE (``name`` in the
+    message, marked as a parameter)."""
+    if not _within(value, RATE_RANGE):
+        raise UsageError(f"<<{name}>> must be a number of frames per second from "
+                         f"{RATE_RANGE[0]:g} to {RATE_RANGE[1]:g}, not {value!r}")
 
 
 @dataclass(frozen=True)
@@ -92,46 +103,32 @@ class ConvertOptions:
     origin: bool = False
 
     def __post_init__(self):
-        if self.fps is not None and not _within(self.fps, RATE_RANGE):
-            raise UsageError(f"<<fps>> must be a number of frames per second from "
-                             f"{RATE_RANGE[0]:g} to {RATE_RANGE[1]:g}, not {self.fps!r}")
-        if self.units not in UNITS:
-            raise UsageError(f"<<units>> must be one of {', '.join(UNITS)}, not {self.units!r}")
+        if self.fps is not None:
+            check_rate(self.fps, "fps")
+        if self.rate is not None:
+            check_rate(self.rate, "rate")
         if self.meters_per_unit is not None and not _within(self.meters_per_unit,
                                                             METERS_PER_UNIT_RANGE):
             raise UsageError(f"<<meters_per_unit>> must be a number from "
                              f"{METERS_PER_UNIT_RANGE[0]:g} to {METERS_PER_UNIT_RANGE[1]:g} "
                              f"(metres per ASF unit), not {self.meters_per_unit!r}")
-        if self.missing not in MISSING_POLICIES:
-            raise UsageError(f"<<missing>> must be one of {', '.join(MISSING_POLICIES)}, not "
-                             f"{self.missing!r}")
-        if self.gaps not in GAP_POLICIES:
-            raise UsageError(f"<<gaps>> must be one of {', '.join(GAP_POLICIES)}, not "
-                             f"{self.gaps!r}")
-        if not isinstance(self.proxy, bool):
-            raise UsageError(f"<<proxy>> must be True or False, not {self.proxy!r}")
-        if self.proxy_purpose not in PURPOSES:
-            raise UsageError(f"<<proxy_purpose>> must be one of {', '.join(PURPOSES)}, not "
-                             f"{self.proxy_purpose!r}")
-        if self.joint_orient not in JOINT_ORIENTS:
-            raise UsageError(f"<<joint_orient>> must be one of {', '.join(JOINT_ORIENTS)}, "
-                             f"not {self.joint_orient!r}")
-        if self.rate is not None and not _within(self.rate, RATE_RANGE):
-            raise UsageError(f"<<rate>> must be a number of frames per second from "
-                             f"{RATE_RANGE[0]:g} to {RATE_RANGE[1]:g}, not {self.rate!r}")
+        for field_name, allowed in (("units", UNITS), ("missing", MISSING_POLICIES),
+                                    ("gaps", GAP_POLICIES), ("proxy_purpose", PURPOSES),
+                                    ("joint_orient", JOINT_ORIENTS), ("up_axis", UP_AXES)):
+            value = getattr(self, field_name)
+            if value not in allowed:
+                raise UsageError(f"<<{field_name}>> must be one of {', '.join(allowed)}, "
+                                 f"not {value!r}")
+        for flag in ("proxy", "ground", "origin"):
+            if not isinstance(getattr(self, flag), bool):
+                raise UsageError(f"<<{flag}>> must be True or False, not "
+                                 f"{getattr(self, flag)!r}")
         if self.start_frame is not None and not (
                 isinstance(self.start_frame, (int, float)) and not isinstance(
                     self.start_frame, bool) and math.isfinite(self.start_frame)
                 and float(self.start_frame).is_integer() and abs(self.start_frame) < 2**52):
             raise UsageError(f"<<start_frame>> must be a whole frame number, not "
                              f"{self.start_frame!r}")
-        if self.up_axis not in UP_AXES:
-            raise UsageError(f"<<up_axis>> must be one of {', '.join(UP_AXES)}, not "
-                             f"{self.up_axis!r}")
-        for flag in ("ground", "origin"):
-            if not isinstance(getattr(self, flag), bool):
-                raise UsageError(f"<<{flag}>> must be True or False, not "
-                                 f"{getattr(self, flag)!r}")
 
     @classmethod
     def make(cls, options: "ConvertOptions | None" = None, **overrides) -> "ConvertOptions":
@@ -145,6 +142,11 @@ class ConvertOptions:
         if not isinstance(base, cls):
             raise UsageError(f"options must be a ConvertOptions, not {type(base).__name__}")
         return replace(base, **overrides) if overrides else base
+
+    @property
+    def take_rate(self) -> float | None:
+        """The take's own rate: ``rate`` if given, else the capture rate ``fps``."""
+        return self.fps if self.rate is None else self.rate
 
     def output_meters_per_unit(self, source_meters_per_unit: float) -> float:
         """Metres per output unit, given the source's."""

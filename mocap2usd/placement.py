@@ -21,7 +21,7 @@ from .kinematics import JointArrays, compose_transforms
 from .options import UP_AXES  # noqa: F401  (re-exported)
 from .rotations import axis_quat, quat_multiply, quat_rotate, quat_to_matrix
 
-__all__ = ["place", "up_index", "UP_AXES"]
+__all__ = ["place", "up_index", "turn_to_up_axis", "UP_AXES"]
 
 
 def up_index(up_axis: str) -> int:
@@ -29,7 +29,7 @@ def up_index(up_axis: str) -> int:
     return "XYZ".index(up_axis)
 
 
-def _turn(up_axis: str) -> np.ndarray:
+def turn_to_up_axis(up_axis: str) -> np.ndarray:
     """Quaternion from the ASF Y-up world to a world with ``up_axis`` up."""
     return axis_quat("x", np.pi / 2) if up_axis == "Z" else np.array([0.0, 0.0, 0.0, 1.0])
 
@@ -39,7 +39,7 @@ def place(arrays: JointArrays, layout: JointLayout, *, up_axis: str = "Y",
     """(moved JointArrays, record): the take turned to ``up_axis`` and, optionally, moved
     onto the ground and to the origin. The record says what was done (``translation`` is
     ``T`` in output units), for the provenance."""
-    q = _turn(up_axis)
+    q = turn_to_up_axis(up_axis)
     m = quat_to_matrix(q)
     root = int(np.flatnonzero(layout.parents < 0)[0])
     # bounds: Q is a signed permutation, so a turned box is a box

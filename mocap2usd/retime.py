@@ -30,7 +30,7 @@ from .files import check_target, output_format, sha256
 from .sampling import resample
 from .stage import (animated_attributes, attribute_samples, find_take, open_stage,
                     take_state)
-from .options import CURVES, MAX_FRAMES, MODES, RATE_RANGE
+from .options import CURVES, MAX_FRAMES, MODES, check_rate
 from .timewarp import TimeMap, build_time_map
 from .validate import validated_output
 
@@ -128,10 +128,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
                          "clips interpolate linearly between their times); use <<mode=bake>> "
                          "for <<curve=smooth>>")
     if rate is not None:
-        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and
-                RATE_RANGE[0] <= rate <= RATE_RANGE[1]):
-            raise UsageError(f"<<rate>> must be a number of frames per second from "
-                             f"{RATE_RANGE[0]:g} to {RATE_RANGE[1]:g}, not {rate!r}")
+        check_rate(rate, "rate")
         if (keys or speed is not None or offset is not None or range is not None or holds
                 or reverse):
             raise UsageError("<<rate>> changes only the frame rate (the same instants, R "

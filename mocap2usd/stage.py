@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import re
 from pathlib import Path
 
-from pxr import Sdf, Tf, Usd, UsdSkel
+from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel
 
 from .errors import ConversionError
 
@@ -98,9 +99,6 @@ def take_state(stage: Usd.Stage) -> dict:
     """What a layer made over this take depends on: a hash of its joint list, its joint
     count, and the stage metadata that shapes it (a retime records it; validation compares
     it with the source as it resolves now)."""
-    import hashlib
-
-    from pxr import UsdGeom
     _root, skel, _anim = find_take(stage)
     joints = [str(j) for j in UsdSkel.Skeleton(skel).GetJointsAttr().Get() or []]
     return {"joints_sha256": hashlib.sha256("\n".join(joints).encode()).hexdigest(),

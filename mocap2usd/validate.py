@@ -8,7 +8,6 @@ quaternions, bind transforms that are not the rest pose composed, missing stage 
 from __future__ import annotations
 
 import contextlib
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,30 +53,13 @@ def _error(name, obj, message, kind=UsdValidation.ValidationErrorType.Error):
     return UsdValidation.ValidationError(name, kind, [site], message)
 
 
-#: Samples read during one validate_stage call, shared by the validators that read the same
-#: attribute (rotations are checked by three); (stage id, attribute path) -> (times, values)
-_SAMPLES: dict = {}
-_SAMPLES_LOCK = threading.Lock()
-
-
 def _samples(attr):
     """(times, values) of an attribute: its time samples, else its default as one sample."""
-    key = (id(attr.GetStage()), str(attr.GetPath()))
-    with _SAMPLES_LOCK:
-        hit = _SAMPLES.get(key)
-    if hit is not None:
-        return hit
     times, values = attribute_samples(attr)
-    if not times:
-        value = attr.Get()
-        times, values = ([Usd.TimeCode.Default()], [value]) if value is not None else ([], [])
-    with _SAMPLES_LOCK:
-        if _CACHING[0]:
-            _SAMPLES[key] = (times, values)
-    return times, values
-
-
-_CACHING = [False]
+    if times:
+        return times, values
+    value = attr.Get()
+    return ([Usd.TimeCode.Default()], [value]) if value is not None else ([], [])
 
 
 # --- the validators ------------------------------------------------------------------------
@@ -440,15 +422,7 @@ def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
         validators = reg.GetOrLoadValidatorsByName(names)
     else:
         validators = reg.GetOrLoadAllValidators()
-    with _SAMPLES_LOCK:
-        _SAMPLES.clear()
-        _CACHING[0] = True
-    try:
-        errors = UsdValidation.ValidationContext(validators).Validate(stage)
-    finally:
-        with _SAMPLES_LOCK:
-            _CACHING[0] = False
-            _SAMPLES.clear()
+    errors = UsdValidation.ValidationContext(validators).Validate(stage)
     out = []
     for e in errors:
         sites = [str(s.GetPrim().GetPath()) if s.IsPrim() else "/" for s in e.GetSites()]

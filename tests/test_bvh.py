@@ -13,7 +13,7 @@ from mocap2usd.cli import main
 from mocap2usd.validate import validate_file
 
 from conftest import data_path
-from usdeval import joint_names, joint_world
+from usdeval import joint_names, joint_world, plain_rotation
 
 # tabs, CRLF, blank lines, a tab after Frames:, names that are not identifiers, channels
 # in odd orders, position channels on a joint, a channelled joint with only an End Site
@@ -34,14 +34,6 @@ TINY = (
     "\r\n"
     "-5 2 92 4 0 0 0 0 0 0 9 1 0 0 0 -7 8 9\r\n"
 )
-
-
-def _r(axis, deg):
-    a = np.radians(deg)
-    c, s = np.cos(a), np.sin(a)
-    return {"X": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
-            "Y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
-            "Z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
 
 
 def plain_bvh_positions(text):
@@ -84,7 +76,7 @@ def plain_bvh_positions(text):
             rot = np.eye(3)
             for c in j["channels"]:
                 if c.endswith("rotation"):
-                    rot = rot @ _r(c[0], vals[c])
+                    rot = rot @ plain_rotation(c[0], vals[c])
             m = np.eye(4)
             m[:3, :3] = rot
             m[:3, 3] = tr
@@ -162,6 +154,8 @@ def _line(text, piece):
                      "0 1 91 2 -20 30 -40 10 5 1 8 2 -10 20 30 4 5"), "0 1 91 2",
      "a frame needs 18 values"),
     (lambda t: _edit(t, "-5 2 92", "-5 2 9x2"), "9x2", "'9x2' is not a number"),
+    (lambda t: _edit(t, "-5 2 92", "-5 2 9_2"), "9_2", "'9_2' is not a number"),
+    (lambda t: _edit(t, "-5 2 92", "-5 2 \u0669\u0662"), "\u0669\u0662", "is not a number"),
     (lambda t: _edit(t, "OFFSET 5 -10 0", "OFFSET 5 -10"), "OFFSET 5 -10",
      "OFFSET needs 3 numbers"),
     (lambda t: _edit(t, "JOINT spine", "JOINT left leg"), "JOINT left leg\r\n\t{\r\n\t\tOFFSET 0 8",

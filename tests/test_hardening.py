@@ -128,6 +128,7 @@ def test_odd_line_breaks_in_asf_comments_keep_the_line_numbers(breaker):
     (lambda t: t.replace("     length 7.2\n", "     length 7.2\n     length 9\n", 1), "twice"),
     (lambda t: t.replace("length 7.2", "length 7_2", 1), "'7_2' is not a number"),
     (lambda t: t.replace("length 7.2", "length 7.2\u00a0", 1), "is not a number"),
+    (lambda t: t.replace("length 7.2", "length \u0667.\u0662", 1), "is not a number"),
     (lambda t: t.replace("     axis 0 0 20  XYZ", "     axis 0 0 20  XYZ\n     axis 0 0 0", 1),
      "twice"),
 ])

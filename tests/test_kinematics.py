@@ -3,7 +3,6 @@ against UsdSkel's evaluation of the written take."""
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ from mocap2usd.amc import parse_amc
 from mocap2usd.asf import parse_asf
 from mocap2usd.convert import convert
 
-from usdeval import expected_joint_axes, joint_names, joint_world
+from usdeval import expected_joint_axes, joint_names, joint_world, plain_rotation
 
 ODD_ASF = """\
 :units
@@ -62,18 +61,10 @@ ODD_ASF = """\
 """
 
 
-def _rot(axis, deg):
-    a = math.radians(deg)
-    c, s = math.cos(a), math.sin(a)
-    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
-            "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
-            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
-
-
 def _euler(angles, order):
     m = np.eye(3)
     for a, ax in zip(angles, order.lower()):
-        m = _rot(ax, a) @ m
+        m = plain_rotation(ax, a) @ m
     return m
 
 
@@ -85,7 +76,7 @@ def plain_fk(bones, root, frame):
     m = np.eye(3)
     for d in root["order"]:
         if d.startswith("r"):
-            m = _rot(d[1], vals[d]) @ m
+            m = plain_rotation(d[1], vals[d]) @ m
     g = c_root @ m @ c_root.T
     start = np.array(root["position"], dtype=float)
     out["root"] = (g, start, start, g @ c_root)
@@ -96,7 +87,7 @@ def plain_fk(bones, root, frame):
         m = np.eye(3)
         for d in dofs:
             if d.startswith("r"):
-                m = _rot(d[1], v[d]) @ m
+                m = plain_rotation(d[1], v[d]) @ m
         g = gp @ c @ m @ c.T
         t = np.array([v.get("tx", 0), v.get("ty", 0), v.get("tz", 0)])
         start = end_p + gp @ c @ t

@@ -1,4 +1,5 @@
-"""Evaluate a written take through UsdSkel, as any consumer would."""
+"""Test helpers: a written take evaluated through UsdSkel, as any consumer would, and the
+plain references the tests compare against."""
 
 from __future__ import annotations
 
@@ -54,3 +55,12 @@ def expected_joint_axes(axes, start, end, orient: str) -> np.ndarray:
         z /= np.linalg.norm(z)
         x = np.cross(y, z)
     return np.stack([x, y, z], axis=1)
+
+
+def plain_rotation(axis: str, deg: float) -> np.ndarray:
+    """The 3x3 rotation by ``deg`` degrees about ``axis`` (x, y or z), written out."""
+    a = np.radians(deg)
+    c, s = np.cos(a), np.sin(a)
+    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+            "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis.lower()]
