@@ -1,4 +1,5 @@
-"""mocap2usd: Acclaim ASF/AMC motion capture to OpenUSD UsdSkel takes, and retimed layers.
+"""mocap2usd: Acclaim ASF/AMC and BVH motion capture to OpenUSD UsdSkel takes, and retimed and
+edited layers over them.
 
 Public API (the conventions are in :mod:`mocap2usd.conventions`)::
 
@@ -15,6 +16,7 @@ from .asf import read_asf
 from .batch import BatchReport, batch
 from .bvh import read_bvh
 from .convert import ConvertResult, convert
+from .edit import EditResult, edit
 from .errors import ConversionError, ParseError, UsageError
 from .export import ExportResult, export_amc, export_bvh
 from .inspection import inspect_take
@@ -28,6 +30,6 @@ from .validate import Finding, validate_file, validate_stage
 __all__ = ["read_asf", "read_amc", "forward_kinematics", "Pose", "convert", "ConvertOptions",
            "ConvertResult", "retime", "RetimeResult", "batch", "BatchReport", "inspect_take",
            "preview", "PreviewResult", "validate_file", "validate_stage", "Finding",
-           "export_bvh", "export_amc", "ExportResult", "read_bvh",
+           "export_bvh", "export_amc", "ExportResult", "read_bvh", "edit", "EditResult",
            "ParseError", "ConversionError", "UsageError", "Skeleton", "Motion", "Bone",
            "__version__"]

@@ -14,7 +14,7 @@ from pathlib import Path
 from ._version import __version__
 from .errors import ConversionError, ParseError, UsageError
 
-from .options import (CURVES, DEFAULT_FPS, FORMATS, GAP_POLICIES, JOINT_ORIENTS,
+from .options import (CURVES, DEFAULT_FPS, FORMATS, GAP_POLICIES, IN_PLACE_MODES, JOINT_ORIENTS,
                       MISSING_POLICIES, MODES, PURPOSES, ROTATION_ORDERS, UNITS, UP_AXES,
                       VIEWS, ConvertOptions)
 
@@ -25,7 +25,8 @@ EXIT_OK, EXIT_INPUT, EXIT_USAGE = 0, 1, 2
 #: (``<<name=value>>`` entries for flags that stand for one value).
 FLAGS = {"keys": "--key", "holds": "--hold", "keep_ends=False": "--no-keep-ends",
          "proxy=False": "--no-proxy", "allow_single_frame=True": "--allow-single-frame",
-         "fmt": "--format", "trim": "--range", "input_dir": "INPUT_DIR"}
+         "fmt": "--format", "trim": "--range", "input_dir": "INPUT_DIR",
+         "loop=auto": "--loop auto"}
 _DEFAULTS = ConvertOptions()
 
 
@@ -109,6 +110,19 @@ def _add_convert_options(p):
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
 
 
+def _add_layer_arguments(p, kind: str, record: str):
+    """TAKE, -o and --refresh: what every command writing a layer over a take takes."""
+    p.add_argument("take", nargs="?", default=None,
+                   help="a take, or any layer whose stage holds one (retime and edit layers "
+                        "stack)")
+    p.add_argument("-o", "--output", default=None,
+                   help="the new layer (.usda/.usdc/.usd); required unless --refresh")
+    p.add_argument("--refresh", default=None, metavar="LAYER",
+                   help=f"remake the {kind} layer LAYER from its own record {record} over "
+                        f"its source as it is now, in place and atomically; takes no other "
+                        f"option")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mocap2usd",
@@ -170,14 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
                               "nothing, or leaves fewer than 2 frames, is refused.\n\n"
                               "remake a layer over a source that changed since:\n"
                               "  mocap2usd retime --refresh punch_kick.late.usda")
-    p.add_argument("take", nargs="?", default=None,
-                   help="a take, or any layer whose stage holds one (a retime layer stacks)")
-    p.add_argument("-o", "--output", default=None,
-                   help="the new layer (.usda/.usdc/.usd); required unless --refresh")
-    p.add_argument("--refresh", default=None, metavar="LAYER",
-                   help="remake the retime layer LAYER from its own record (source, keys, "
-                        "curve, mode, options) over its source as it is now, in place and "
-                        "atomically; takes no other option")
+    _add_layer_arguments(p, "retime", "(source, keys, curve, mode, options)")
     p.add_argument("--key", action="append", default=[], metavar="SRC:DST", type=_key,
                    help="the pose at source frame SRC plays at output frame DST; repeat for "
                         "more keys, increasing in both")
@@ -215,6 +222,83 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     p.set_defaults(func=cmd_retime)
+
+    p = sub.add_parser("edit", help="loop, mirror, find foot contacts or put a take in place, "
+                                    "as a new layer over it",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Write a new layer that sublayers TAKE (by a relative "
+                                   "path) and holds the edited take, baked at every frame. "
+                                   "TAKE (any take, retime or edit layer) is never modified.",
+                       epilog="the operations apply in this order, whichever are given:\n"
+                              "  1. --loop (and --cycles) picks and repeats the cycle\n"
+                              "  2. --mirror reflects it and swaps left and right\n"
+                              "  3. --contacts finds foot contacts on the world motion\n"
+                              "  4. --in-place removes the root's travel (--root-motion "
+                              "keeps it)\n\n"
+                              "examples:\n"
+                              "  mocap2usd edit walk.usdc -o walk.cycle.usda --loop auto "
+                              "--cycles 3\n"
+                              "  mocap2usd edit catch.usdc -o catch.left.usda --mirror\n"
+                              "  mocap2usd edit walk.usdc -o walk.inplace.usda --in-place "
+                              "xz+yaw --root-motion --contacts\n\n"
+                              "the root motion is on /<Take>/<Take>_RootMotion (xformOp:"
+                              "translate,\nxformOp:rotateY or rotateZ), in the skeleton's "
+                              "space; contacts are the\nbool attributes "
+                              "mocap2usd:contact:left and :right on the Skeleton.\n\n"
+                              "remake a layer over a source that changed since:\n"
+                              "  mocap2usd edit --refresh walk.cycle.usda")
+    _add_layer_arguments(p, "edit", "(its steps and their options; an auto loop searches "
+                                    "again)")
+    p.add_argument("--in-place", nargs="?", const="xz", default=None,
+                   choices=list(IN_PLACE_MODES),
+                   help="remove the root's travel over the ground plane (xz, the default "
+                        "when the flag is given alone; the ground plane whatever the up "
+                        "axis), or with xz+yaw also its heading about the up axis, smoothed "
+                        "(the figure then faces its rest direction); joints relative to the "
+                        "root are untouched")
+    p.add_argument("--root-motion", action="store_true",
+                   help="with --in-place, write the removed motion as a time-sampled "
+                        "transform on /<Take>/<Take>_RootMotion: that transform composed with "
+                        "the in-place take gives the original world motion")
+    p.add_argument("--yaw-smooth", type=float, default=None, metavar="S",
+                   help="with --in-place xz+yaw: sigma of the Gaussian that smooths the "
+                        "heading, in seconds, so the hips keep their sway (default 0.5; 0: "
+                        "remove the heading exactly)")
+    p.add_argument("--mirror", action="store_true",
+                   help="reflect the take across the skeleton's sagittal plane (through the "
+                        "origin, normal to its left-right axis at rest) and swap left and "
+                        "right joints: l/r prefixes (CMU/Acclaim), Left/Right, .L/.R, _L/_R "
+                        "pair by name")
+    p.add_argument("--mirror-map", default=None, metavar="FILE",
+                   help="a JSON file whose \"pairs\" object maps left joints to right ones "
+                        "(joints it leaves out are central), for skeletons named otherwise")
+    p.add_argument("--mirror-axis", choices=["auto", "x", "y", "z"], default="auto",
+                   help="the skeleton-space axis to reflect (default auto: from the paired "
+                        "joints at rest, snapped to the nearest axis)")
+    p.add_argument("--loop", type=_loop, default=None, metavar="A:B|auto",
+                   help="make frames A..B a seamless cycle: frame B becomes frame A's pose, "
+                        "the last --blend frames blend towards the pose the take had one "
+                        "cycle earlier, the root's travel per cycle is kept. auto picks the "
+                        "window of 0.5-4 s whose ends are closest in joint rotations, joint "
+                        "angular velocities (x 0.1 s) and root height, and says which")
+    p.add_argument("--blend", type=int, default=None, metavar="N",
+                   help="frames the loop's seam is blended over (default 0.2 s, at most half "
+                        "the cycle)")
+    p.add_argument("--cycles", type=int, default=1, metavar="K",
+                   help="with --loop, play the cycle K times, the root advancing by the "
+                        "cycle's travel each time (default 1)")
+    p.add_argument("--contacts", action="store_true",
+                   help="find foot contacts and write them as per-foot bool time samples on "
+                        "the Skeleton: a foot touches where one of its joints is within "
+                        "1.5%% of the figure's height of its ground (the lowest it gets within "
+                        "1 s) and slower than 15%% of the height per second; inspect lists "
+                        "them, preview marks them")
+    p.add_argument("--feet", type=_two_names, default=None, metavar="LEFT,RIGHT",
+                   help="the two foot (ankle) joints; their joints below count too (default: "
+                        "the joints named *foot* or *ankle* on each side)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.set_defaults(func=cmd_edit)
 
     p = sub.add_parser("batch", help="convert every AMC below a folder",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -346,6 +430,20 @@ _hold = _pair("FRAME:COUNT (a source frame and a number of frames)", "150:20")
 _range = _pair("A:B (two frame numbers)", "100:200")
 
 
+def _loop(text):
+    if text.strip().lower() == "auto":
+        return "auto"
+    return _pair("A:B (two frames) or auto", "100:292")(text)
+
+
+def _two_names(text):
+    names = [n.strip() for n in text.split(",")]
+    if len(names) != 2 or not all(names):
+        raise argparse.ArgumentTypeError(f"'{text}' is not two joint names LEFT,RIGHT (like "
+                                         f"lfoot,rfoot)")
+    return tuple(names)
+
+
 def _frame_list(text):
     try:
         frames = [float(f) for f in text.split(",") if f.strip()]
@@ -393,6 +491,51 @@ def cmd_retime(args) -> int:
     return _report(args, result, f"wrote {result.output}: {result.mode} ({result.curve}) over "
                                  f"{result.source}, frames {result.start:g}-{result.end:g} "
                                  f"({result.frames}), {result.seconds:.2f} s")
+
+
+def cmd_edit(args) -> int:
+    from .edit import edit, refresh
+    if args.refresh is not None:
+        given = [flag for flag, used in (
+            ("TAKE", args.take is not None), ("--output", args.output is not None),
+            ("--in-place", args.in_place is not None), ("--root-motion", args.root_motion),
+            ("--yaw-smooth", args.yaw_smooth is not None), ("--mirror", args.mirror),
+            ("--mirror-map", args.mirror_map is not None),
+            ("--mirror-axis", args.mirror_axis != "auto"), ("--loop", args.loop is not None),
+            ("--blend", args.blend is not None), ("--cycles", args.cycles != 1),
+            ("--contacts", args.contacts), ("--feet", args.feet is not None)) if used]
+        if given:
+            raise UsageError(f"--refresh remakes a layer from its own record; it takes no "
+                             f"{given[0]}")
+        result = refresh(args.refresh)
+    else:
+        if args.take is None or args.output is None:
+            raise UsageError("give TAKE and -o OUTPUT (or --refresh LAYER)")
+        result = edit(args.take, args.output, in_place=args.in_place,
+                      root_motion=args.root_motion, yaw_smooth=args.yaw_smooth,
+                      mirror=args.mirror, mirror_map=args.mirror_map,
+                      mirror_axis=args.mirror_axis, loop=args.loop, blend=args.blend,
+                      cycles=args.cycles, contacts=args.contacts, feet=args.feet,
+                      force=args.force)
+    lines = [f"wrote {result.output}: {', '.join(result.operations)} over {result.source}, "
+             f"frames {result.start:g}-{result.end:g} ({result.frames}), "
+             f"{result.seconds:.2f} s"]
+    if result.loop:
+        lp = result.loop
+        lines.append(f"loop: frames {lp['start']:g}-{lp['end']:g} ({lp['frames']} frames, "
+                     f"{lp['seconds']:.2f} s{', chosen by --loop auto' if lp['request'] == 'auto' else ''}"
+                     f"; distance {lp['distance']:.4g}), blend {lp['blend']} frames "
+                     f"({lp['method']}), {lp['cycles']} cycle{'s' if lp['cycles'] != 1 else ''}")
+    if result.mirror:
+        lines.append(f"mirror: across the plane normal to {result.mirror['axis']}, "
+                     f"{result.mirror['pairs']} joint pairs")
+    if result.contacts:
+        for side, spans in result.contacts.items():
+            lines.append(f"contacts {side}: " + (", ".join(f"{a:g}-{b:g}" for a, b in spans)
+                                                   or "none"))
+    if result.root_motion:
+        lines.append(f"root motion: {result.root_motion}")
+    return _report(args, result, "\n".join(lines))
 
 
 def _report(args, result, text):

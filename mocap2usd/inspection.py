@@ -1,4 +1,4 @@
-"""inspect: what a take (or a retime layer over one) holds, as a dict and as text."""
+"""inspect: what a take (or a retime or edit layer over one) holds, as a dict and as text."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
-from .stage import animated_attributes, find_take, layer_stack, open_stage
+from .stage import animated_attributes, attribute_samples, find_take, layer_stack, open_stage
 
 __all__ = ["inspect_take", "format_report", "sample_source", "joint_tree"]
 
@@ -124,11 +124,29 @@ def inspect_take(path) -> dict:
         "attributes": attrs,
         "provenance": data.get("mocap2usd", {}),
         "retime": data.get("mocap2usd", {}).get("retime"),
+        "edit": data.get("mocap2usd", {}).get("edit"),
+        "contacts": _contacts(skel_prim),
         "time_map": _time_map_rows(stage.GetRootLayer().customLayerData),
         "validation": {"errors": sum(f.is_error for f in findings),
                        "warnings": sum(f.severity == "warning" for f in findings),
                        "findings": [str(f) for f in findings]},
     }
+
+
+def _contacts(skel_prim) -> dict:
+    """{"left": [(first, last) time codes], ...} of the contact attributes ``edit
+    --contacts`` writes on the Skeleton, or {} when there are none."""
+    from .edit import CONTACT_ATTRS, contact_intervals
+    out = {}
+    for side, name in CONTACT_ATTRS.items():
+        attr = skel_prim.GetAttribute(name)
+        if not attr or not attr.GetNumTimeSamples():
+            continue
+        times, values = attribute_samples(attr)
+        t = np.asarray(times, dtype=np.float64)
+        out[side] = [(float(t[a]), float(t[b]))
+                     for a, b in contact_intervals(np.asarray(values, dtype=bool))]
+    return out
 
 
 def _time_map_rows(custom: dict) -> list:
@@ -181,16 +199,23 @@ def format_report(info: dict) -> str:
         lines.append(f"  {a['attribute']}: {a['samples']} ({a['first']:g}-{a['last']:g})"
                      if a["samples"] else f"  {a['attribute']}: none")
     lines += ["", f"joints ({info['joints']}):"] + ["  " + j for j in info["joint_tree"]]
-    prov = {k: v for k, v in info["provenance"].items() if k != "retime"}
+    prov = {k: v for k, v in info["provenance"].items() if k not in ("retime", "edit")}
     if prov:
         lines += ["", "provenance:"] + [f"  {k}: {v}" for k, v in sorted(prov.items())]
-    rec = info["retime"]
+    rec = info.get("edit") or info["retime"]
     depth = 0
     while rec:
-        lines += ["", "retime:" if depth == 0 else f"earlier retime ({depth}):"]
-        lines += [f"  {k}: {v}" for k, v in sorted(rec.items()) if k != "previous"]
+        kind = rec.get("operation", "retime" if "knots" in rec else "edit")
+        lines += ["", f"{kind}:" if depth == 0 else f"earlier {kind} ({depth}):"]
+        lines += [f"  {k}: {v}" for k, v in sorted(rec.items())
+                  if k not in ("previous", "operation")]
         rec = rec.get("previous")
         depth += 1
+    if info.get("contacts"):
+        lines += ["", "foot contacts (time codes):"]
+        for side, spans in info["contacts"].items():
+            lines.append(f"  {side}: " + (", ".join(f"{a:g}-{b:g}" for a, b in spans)
+                                          or "none"))
     if info.get("time_map"):
         lines += ["", "time map (output frame -> source frame of the original take; the span "
                       "that starts there):"]

@@ -36,7 +36,7 @@ from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate
 
 __all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
            "rest_local_quats", "local_directions", "root_translation", "joint_frames",
-           "compose_transforms",
+           "compose_transforms", "homogeneous",
            "JOINT_ORIENTS"]
 
 #: Below this, a vector is taken as parallel to an axis (the frame falls back to another).
@@ -350,8 +350,9 @@ def _joint_translations(motion: Motion, layout: JointLayout) -> np.ndarray:
     return out
 
 
-def _homogeneous(rot_xyzw, trans) -> np.ndarray:
-    """(N, 4, 4) column-vector transforms from rotations and translations."""
+def homogeneous(rot_xyzw, trans) -> np.ndarray:
+    """(..., 4, 4) column-vector transforms from rotations (..., 4) (x, y, z, w) and
+    translations (..., 3)."""
     m = np.zeros(rot_xyzw.shape[:-1] + (4, 4))
     m[..., :3, :3] = quat_to_matrix(rot_xyzw)
     m[..., :3, 3] = trans
@@ -360,11 +361,12 @@ def _homogeneous(rot_xyzw, trans) -> np.ndarray:
 
 
 def compose_transforms(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
-    """(J, 4, 4) skeleton-space transforms from joint-local ones (column-vector, parents
-    first)."""
+    """(..., J, 4, 4) skeleton-space transforms from joint-local ones (column-vector,
+    parents first; any leading axes, e.g. frames, are a batch)."""
     world = np.empty_like(local)
     for j, p in enumerate(parents):
-        world[j] = local[j] if p < 0 else world[p] @ local[j]
+        world[..., j, :, :] = local[..., j, :, :] if p < 0 else \
+            world[..., p, :, :] @ local[..., j, :, :]
     return world
 
 
@@ -427,6 +429,6 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
                                                            rest_rot[bone_joint]),
                                              own[bone_joint])
         rest_trans = quat_rotate(inv_frame, rest_trans)
-    rest = _homogeneous(rest_rot, rest_trans)
+    rest = homogeneous(rest_rot, rest_trans)
     return JointArrays(rotations=rotations, translations=translations, bounds=bounds,
                        rest=rest, bind=compose_transforms(rest, layout.parents))

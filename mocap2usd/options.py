@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from .errors import UsageError
 
 __all__ = ["ConvertOptions", "DEFAULT_FPS", "UNITS", "MISSING_POLICIES", "GAP_POLICIES", "FORMATS",
-           "HEIGHT_RANGE_M", "CURVES", "MODES", "VIEWS", "PURPOSES", "JOINT_ORIENTS",
+           "HEIGHT_RANGE_M", "CURVES", "MODES", "IN_PLACE_MODES", "VIEWS", "PURPOSES", "JOINT_ORIENTS",
            "UP_AXES", "ROTATION_ORDERS", "MAX_FRAMES", "RATE_RANGE", "METERS_PER_UNIT_RANGE",
            "check_rate"]
 
@@ -37,6 +37,8 @@ HEIGHT_RANGE_M = (0.5, 2.5)
 #: Retime: time-map curves between keys, and how the new layer expresses the warp.
 CURVES = ("linear", "smooth")
 MODES = ("bake", "clips", "offset")
+#: edit --in-place: the ground plane's travel, or that and the heading.
+IN_PLACE_MODES = ("xz", "xz+yaw")
 #: Preview cameras.
 VIEWS = ("front", "side", "top", "persp")
 #: Purposes the figure mesh may have (see mocap2usd.author), and joint-frame orientations

@@ -21,7 +21,8 @@ from .stage import find_take, open_stage
 
 __all__ = ["preview", "preview_timemap", "PreviewResult", "evaluate", "VIEWS"]
 
-COLOURS = {"figure": "#1f5fbf", "compare": "#e8491d", "trail": "#2a9d3a", "grid": "#c8c8c8"}
+COLOURS = {"figure": "#1f5fbf", "compare": "#e8491d", "trail": "#2a9d3a", "grid": "#c8c8c8",
+           "contact": "#d62728"}
 PANEL = 320
 GIF_SIZE = 480
 
@@ -51,6 +52,7 @@ class _Take:
     fps: float
     mpu: float
     up: str
+    contacts: list = None          # [(joint indices, (T,) bool)] per foot, if any
 
 
 def evaluate(stage: Usd.Stage, times) -> _Take:
@@ -69,11 +71,19 @@ def evaluate(stage: Usd.Stage, times) -> _Take:
     skel = UsdSkel.Skeleton(skel_prim)
     paths = [str(j) for j in skel.GetJointsAttr().Get()]
     names = list(skel.GetJointNamesAttr().Get() or [p.rsplit("/", 1)[-1] for p in paths])
+    contacts = []
+    from .edit import CONTACT_ATTRS
+    for name in CONTACT_ATTRS.values():
+        attr = skel_prim.GetAttribute(name)
+        if attr and attr.GetNumTimeSamples():
+            joints = [names.index(n) for n in (attr.GetCustomDataByKey("joints") or [])
+                      if n in names]
+            contacts.append((joints, np.array([bool(attr.Get(float(t))) for t in times])))
     return _Take(positions=np.stack(pos) if pos else np.zeros((0, len(paths), 3)),
                  parents=np.array(query.GetTopology().GetParentIndices()), names=names,
                  paths=paths, start=stage.GetStartTimeCode(), end=stage.GetEndTimeCode(),
                  fps=stage.GetTimeCodesPerSecond(), mpu=UsdGeom.GetStageMetersPerUnit(stage),
-                 up=UsdGeom.GetStageUpAxis(stage))
+                 up=UsdGeom.GetStageUpAxis(stage), contacts=contacts)
 
 
 def _to_y_up(p: np.ndarray, up: str) -> np.ndarray:
@@ -203,6 +213,14 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
         kids = np.flatnonzero(main.parents >= 0)
         return np.stack([p[kids], p[main.parents[kids]]], axis=1)
 
+    marks = []
+
+    def contact_marks(k):
+        js = [j for joints, on in (main.contacts or []) if on[k] for j in joints]
+        if not js:
+            return np.zeros((0, 2))
+        return project(pos[k][js], view, centre, extent)
+
     def panel(ax, k, title=True):
         ax.set_xlim(mid[0] - half, mid[0] + half)
         ax.set_ylim(mid[1] - half, mid[1] + half)
@@ -221,6 +239,9 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
                                    colors=COLOURS["figure"], linewidths=2.0))
         for coll in figs:
             ax.add_collection(coll)
+        # feet touching the ground (edit --contacts): a dot on each of the foot's joints
+        marks.append(ax.scatter(*contact_marks(k).T, s=18, color=COLOURS["contact"],
+                                zorder=5))
         text = ax.text(0.03, 0.97, f"frame {times[k]:g}", transform=ax.transAxes, va="top",
                        fontsize=9, color="black") if title else None
         return figs, text
@@ -242,6 +263,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
                     if opos is not None:
                         figs[0].set_segments(project(segments(opos[k]), view, centre, extent))
                     figs[-1].set_segments(project(segments(pos[k]), view, centre, extent))
+                    marks[0].set_offsets(contact_marks(k))
                     text.set_text(f"frame {times[k]:g}")
                 canvas.draw()
                 rgb = np.asarray(canvas.buffer_rgba())[..., :3].copy()

@@ -15,7 +15,6 @@ Stage metadata is re-authored (it is read only from the root layer). Time codes 
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,10 +25,10 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 from ._version import __version__
 from .author import write_stage_metadata
 from .errors import ConversionError, UsageError
-from .files import check_target, output_format, sha256
+from .layering import (check_layer_target, create_layer, derived_provenance, layer_record,
+                       sample_kind, source_record, write_samples)
 from .sampling import resample
-from .stage import (animated_attributes, attribute_samples, find_take, open_stage,
-                    take_state)
+from .stage import animated_attributes, attribute_samples, find_take, open_stage
 from .options import CURVES, MAX_FRAMES, MODES, check_rate
 from .timewarp import TimeMap, build_time_map
 from .validate import validated_output
@@ -72,31 +71,7 @@ def read_samples(attr: Usd.Attribute):
     return times, np.stack(vals)
 
 
-def _kind(type_name: Sdf.ValueTypeName) -> str:
-    t = str(type_name.scalarType if type_name.isArray else type_name)
-    if t.startswith("quat"):
-        return "quat"
-    if t.startswith(("float", "double", "half", "point", "vector", "normal", "color",
-                     "texCoord", "matrix", "int")):
-        return "linear"
-    return "held"
-
-
 # --- the new layer ---------------------------------------------------------------------------
-
-def _relative_asset(target: Path, anchor_dir: Path) -> str:
-    rel = os.path.relpath(target.resolve(), anchor_dir.resolve()).replace(os.sep, "/")
-    return rel if rel.startswith("../") else "./" + rel
-
-
-def _stack_paths(stage: Usd.Stage) -> set:
-    """Real paths of every layer the source's stage uses (its stack and clip assets)."""
-    paths = set()
-    for layer in stage.GetUsedLayers():
-        if layer.realPath:
-            paths.add(Path(layer.realPath).resolve())
-    return paths
-
 
 def retime(source, out, keys=(), *, speed: float | None = None, offset: float | None = None,
            range=None, keep_ends: bool = True, curve: str = "linear", mode: str = "bake",
@@ -135,15 +110,9 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
                              "samples a second); make the rate change and the timing change "
                              "as two retimes, one layered over the other")
     source = Path(source)
-    if output_format(out) == "usdz":
-        raise UsageError(f"{out}: a retime layer refers to its source by a relative path, "
-                         f"which a .usdz package cannot carry; write .usda, .usdc or .usd")
     out = Path(out)
     src = open_stage(source)
-    if out.resolve() == source.resolve() or out.resolve() in _stack_paths(src):
-        raise UsageError(f"{out}: refusing to write over the source or a layer of its stack "
-                         f"(even with <<force=True>>)")
-    check_target(out, sources=[source], force=force)
+    check_layer_target(source, out, src, "retime", force)
 
     t = time.perf_counter()
     root, skel, anim = find_take(src)
@@ -202,8 +171,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
                                  f"itself (value clips read only the clip file's own "
                                  f"samples); use <<mode=bake>>")
 
-    record = {"source": _relative_asset(source, out.parent), "source_sha256": sha256(source),
-              "source_state": take_state(src),
+    record = {**source_record(source, out, src),
               "keys": Vt.Vec2dArray([tuple(map(float, k)) for k in keys]),
               "knots": Vt.Vec2dArray(list(zip(tmap.dst.tolist(), tmap.src.tolist()))),
               "curve": curve, "mode": mode, "keep_ends": bool(keep_ends),
@@ -223,19 +191,12 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         record["reverse"] = True
     if range is not None:
         record["range"] = Vt.Vec2dArray([tuple(map(float, range))])
-    provenance = dict(src.GetRootLayer().customLayerData.get("mocap2usd", {}))
-    if "retime" in provenance:
-        record["previous"] = provenance.pop("retime")
-    provenance["retime"] = record
+    provenance = derived_provenance(src, "retime", record)
 
     rel = record["source"]
     out_frames = np.arange(start, end + 1, dtype=np.float64)
     with validated_output(out, what="retimed take", force=force) as tmp:
-        layer = Sdf.Layer.CreateNew(str(tmp), {"format": "usdc"}
-                                    if output_format(out) == "usdc" else {})
-        if layer is None:
-            raise ConversionError(f"{out}: could not create a layer there")
-        layer.subLayerPaths.append(rel)
+        layer = create_layer(tmp, out, rel)
         write_stage_metadata(layer, default_prim=root.GetName(), fps=out_rate,
                              frames_per_second=src.GetFramesPerSecond() if rate is None
                              else out_rate, start=start, end=end,
@@ -249,7 +210,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
             timings["read"] = time.perf_counter() - t
             t = time.perf_counter()
             s_times = tmap(out_frames)
-            baked = [(a, resample(times, values, s_times, _kind(a.GetTypeName())))
+            baked = [(a, resample(times, values, s_times, sample_kind(a.GetTypeName())))
                      for a, times, values in source_samples]
             del source_samples
             timings["resample"] = time.perf_counter() - t
@@ -277,38 +238,8 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
 
 def _write_bake(layer: Sdf.Layer, baked, frames: np.ndarray):
     """``over`` specs with the resampled time samples, written inside one ChangeBlock."""
-    specs = []
-    for attr, values in baked:
-        prim_spec = Sdf.CreatePrimInLayer(layer, attr.GetPrim().GetPath())
-        spec = Sdf.AttributeSpec(prim_spec, attr.GetName(), attr.GetTypeName(),
-                                 attr.GetVariability())
-        specs.append((spec.path, _converter(attr.GetTypeName()), values))
-    times = frames.tolist()
-    with Sdf.ChangeBlock():
-        for path, convert, values in specs:
-            for f, t in enumerate(times):
-                layer.SetTimeSample(path, t, convert(values[f]))
-
-
-def _numpy_dtype(scalar: str):
-    """numpy dtype of one component of a USD value type (quatf -> float32, matrix4d ->
-    float64, half3 -> float16, int -> int32, ...)."""
-    for prefix, dtype in (("float", np.float32), ("double", np.float64), ("half", np.float16),
-                          ("int", np.int32), ("uint", np.uint32)):
-        if scalar.startswith(prefix):
-            return dtype
-    return {"f": np.float32, "d": np.float64, "h": np.float16}.get(scalar[-1], np.float64)
-
-
-def _converter(type_name):
-    """A function turning one numpy sample into the Vt/Gf value of ``type_name``."""
-    py = type_name.type.pythonClass
-    if type_name.isArray:
-        dtype = _numpy_dtype(str(type_name.scalarType))
-        return lambda v: py.FromNumpy(np.ascontiguousarray(v, dtype=dtype))
-    if py in (float, int, bool):
-        return lambda v: py(v.item())
-    return lambda v: py(v.tolist())
+    write_samples(layer, [(a.GetPrim().GetPath(), a.GetName(), a.GetTypeName(),
+                           a.GetVariability(), values) for a, values in baked], frames)
 
 
 def clip_times(tmap: TimeMap, sample_times) -> np.ndarray:
@@ -375,19 +306,7 @@ _RECORDED = {"keys": "keys", "speed": "speed", "offset": "offset", "range": "ran
 def retime_record(layer_path) -> dict:
     """The retime record a layer holds (``customLayerData["mocap2usd"]["retime"]``), or
     ConversionError if it holds none."""
-    path = Path(layer_path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file or directory", str(path))
-    try:
-        layer = Sdf.Layer.OpenAsAnonymous(str(path))
-    except Exception:              # Tf.ErrorException, or a message that is not even text
-        layer = None
-    if layer is None:
-        raise ConversionError(f"{path}: cannot be opened as USD")
-    record = dict(layer.customLayerData.get("mocap2usd", {}).get("retime") or {})
-    if not record:
-        raise ConversionError(f"{path}: is not a retime layer (it records no retime)")
-    return record
+    return layer_record(layer_path, "retime")
 
 
 def refresh(layer_path) -> RetimeResult:

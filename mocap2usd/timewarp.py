@@ -265,6 +265,18 @@ def composed_map(record: dict, per_frame: int = 4):
     s = outer(t)
     inner = record.get("previous")
     while inner:
-        s = record_map(inner)(s)
+        s = _edit_map(inner, s) if inner.get("operation") == "edit" else record_map(inner)(s)
         inner = inner.get("previous")
     return t, s
+
+
+def _edit_map(record: dict, s: np.ndarray) -> np.ndarray:
+    """Source frames of an edit layer's output frames ``s``: the same frames, except that a
+    loop plays its window A..B over and over from A."""
+    loop = record.get("loop")
+    if not loop:
+        return s
+    a, period = float(loop["start"]), float(loop["frames"])
+    u = np.asarray(s, dtype=np.float64) - a
+    cycle = np.clip(np.floor(u / period), 0, int(loop.get("cycles", 1)) - 1)
+    return a + u - cycle * period

@@ -313,54 +313,60 @@ def check_stage_metadata(stage, _range=None):
 
 
 def check_retime_sources(stage, _range=None):
-    """Each retime layer the stage uses against its source as it resolves now: a source
-    whose bytes changed since the layer was made is an error for a bake (its samples were
-    computed from the old take) and a warning for clips and offsets (they read the source
-    live, but their keys may no longer point at the intended poses)."""
+    """Each layer made over a take (retime, edit) that the stage uses, against its source
+    as it resolves now: a source whose bytes changed since the layer was made is an error
+    for baked samples (retime bake, every edit: they were computed from the old take) and a
+    warning for retime clips and offsets (they read the source live, but their keys may no
+    longer point at the intended poses)."""
     from .files import sha256
+    from .layering import LAYER_KINDS
     from .stage import take_state
     out = []
     for layer in stage.GetUsedLayers():
-        record = layer.customLayerData.get("mocap2usd", {}).get("retime") if \
-            layer.customLayerData else None
-        if not record or "source" not in record:
-            continue
-        where = layer.realPath or layer.identifier
-        source = layer.ComputeAbsolutePath(record["source"])
-        try:
-            now = sha256(source)
-        except OSError:
-            out.append(_error("RetimeSourceMissing", stage,
-                              f"{where}: its source {record['source']} cannot be read"))
-            continue
-        was = record.get("source_sha256")
-        if not was or now == was:
-            continue
-        bake = record.get("mode", "bake") == "bake"
-        details = ""
-        state = record.get("source_state")
-        if state:
-            try:
-                current = take_state(Usd.Stage.Open(source))
-            except Exception:          # unreadable now: the hashes say enough
-                current = {}
-            changed = [f"{k} {state[k]} -> {current[k]}" for k in sorted(state)
-                       if k in current and current[k] != state[k] and k != "joints_sha256"]
-            if current and current.get("joints_sha256") != state.get("joints_sha256"):
-                changed.insert(0, "the joint list")
-            if changed:
-                details = f"; changed: {', '.join(changed)}"
-        what = ("its baked samples were computed from the old take and no longer match it"
-                if bake else "it reads the source live, but its keys may no longer point at "
-                             "the intended poses")
-        out.append(_error(
-            "StaleRetime", stage,
-            f"{where}: made from {record['source']} with sha256 {was}, which now has sha256 "
-            f"{now}{details}: {what}. Remake it over the current source with "
-            f"'mocap2usd retime --refresh {where}'",
-            UsdValidation.ValidationErrorType.Error if bake
-            else UsdValidation.ValidationErrorType.Warn))
+        data = layer.customLayerData.get("mocap2usd", {}) if layer.customLayerData else {}
+        for kind in LAYER_KINDS:
+            record = data.get(kind)
+            if record and "source" in record:
+                out += _stale_finding(stage, layer, kind, record, sha256, take_state)
     return out
+
+
+def _stale_finding(stage, layer, kind, record, sha256, take_state):
+    where = layer.realPath or layer.identifier
+    title = kind.capitalize()
+    source = layer.ComputeAbsolutePath(record["source"])
+    try:
+        now = sha256(source)
+    except OSError:
+        return [_error(f"{title}SourceMissing", stage,
+                       f"{where}: its source {record['source']} cannot be read")]
+    was = record.get("source_sha256")
+    if not was or now == was:
+        return []
+    bake = record.get("mode", "bake") == "bake"
+    details = ""
+    state = record.get("source_state")
+    if state:
+        try:
+            current = take_state(Usd.Stage.Open(source))
+        except Exception:          # unreadable now: the hashes say enough
+            current = {}
+        changed = [f"{k} {state[k]} -> {current[k]}" for k in sorted(state)
+                   if k in current and current[k] != state[k] and k != "joints_sha256"]
+        if current and current.get("joints_sha256") != state.get("joints_sha256"):
+            changed.insert(0, "the joint list")
+        if changed:
+            details = f"; changed: {', '.join(changed)}"
+    what = ("its baked samples were computed from the old take and no longer match it"
+            if bake else "it reads the source live, but its keys may no longer point at "
+                         "the intended poses")
+    return [_error(
+        f"Stale{title}", stage,
+        f"{where}: made from {record['source']} with sha256 {was}, which now has sha256 "
+        f"{now}{details}: {what}. Remake it over the current source with "
+        f"'mocap2usd {kind} --refresh {where}'",
+        UsdValidation.ValidationErrorType.Error if bake
+        else UsdValidation.ValidationErrorType.Warn)]
 
 
 _PRIM_VALIDATORS = {
@@ -377,8 +383,8 @@ _PRIM_VALIDATORS = {
 _STAGE_VALIDATORS = {
     "StageMetadata": (check_stage_metadata, "Stage metadata a take needs is authored on the "
                                             "root layer."),
-    "RetimeSource": (check_retime_sources, "Every retime layer's source is the take it was "
-                                           "made from."),
+    "RetimeSource": (check_retime_sources, "Every retime or edit layer's source is the take "
+                                           "it was made from."),
 }
 _registered = False
 

@@ -1,0 +1,911 @@
+"""edit: loops, mirror, foot contacts, in place and root motion, as a new layer over a take.
+
+The source is never modified: like a retime bake, the new layer sublayers it by a relative
+path and holds ``over`` time samples at every output frame for every time-varying attribute
+under the take. The operations asked for apply in this order:
+
+1. **loop** frames A..B (``auto``: the window found by :func:`find_loop`) into a seamless
+   cycle and repeat it ``cycles`` times;
+2. **mirror** across the skeleton's sagittal plane, left and right joints swapped;
+3. **contacts**: foot contacts found on the world motion (before it is made in place);
+4. **in place**: the root's travel over the ground plane (and with ``+yaw`` its heading)
+   removed; **root motion** writes what was removed on a prim of its own.
+
+Every function below works on a :class:`Figure`: batch-first numpy arrays, joint-local,
+column-vector transforms, quaternions (x, y, z, w), stage units, time codes = frames.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+from ._version import __version__
+from .author import write_stage_metadata
+from .errors import ConversionError, ParseError, UsageError
+from .jointmaps import check_joints, read_joint_map
+from .kinematics import compose_transforms, homogeneous
+from .options import IN_PLACE_MODES
+from .layering import (create_layer, check_layer_target, derived_provenance, layer_record,
+                       relative_asset, sample_kind, source_record, write_samples)
+from .rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_multiply,
+                        quat_to_matrix, sign_continuous)
+from .sampling import resample, slerp
+from .stage import animated_attributes, attribute_samples, find_take, open_stage
+from .files import sha256
+from .validate import validated_output
+
+__all__ = ["edit", "refresh", "EditResult", "Figure", "read_figure", "mirror_pairs",
+           "lateral_axis", "mirror_figure", "loop_distance", "find_loop", "make_loop",
+           "foot_points", "detect_contacts", "contact_intervals", "heading",
+           "remove_root_motion",
+           "IN_PLACE_MODES", "CONTACT_ATTRS", "ROOT_MOTION_SUFFIX", "LOOP_SEARCH"]
+
+#: Per-foot contact attributes on the Skeleton (bool, one sample per frame).
+CONTACT_ATTRS = {"left": "mocap2usd:contact:left", "right": "mocap2usd:contact:right"}
+#: The root-motion prim is ``/<Take>/<Take>`` + this: an Xform with ``xformOp:translate``
+#: and ``xformOp:rotateY`` (``rotateZ`` on a Z-up stage), in the skeleton's space.
+ROOT_MOTION_SUFFIX = "_RootMotion"
+#: ``--loop auto`` search: cycle lengths (seconds), the velocity time constant (seconds),
+#: the coarse search rate (frames per second) and the least motion a window must have
+#: (its mean joint angular speed as a fraction of the take's median).
+LOOP_SEARCH = {"min_seconds": 0.5, "max_seconds": 4.0, "tau": 0.1, "coarse_fps": 30.0,
+               "min_motion": 0.25}
+#: Contact thresholds as fractions of the figure's height (height, and speed per second),
+#: the half-baseline speeds are measured over (seconds), the factor both grow by while a contact lasts, the half-width of the window a point's ground is found in and the shortest contact kept
+#: (seconds).
+CONTACT_RULE = {"height": 0.015, "speed": 0.15, "speed_seconds": 0.03, "hold": 1.25,
+                "window_seconds": 1.0, "min_seconds": 0.05}
+
+
+@dataclass
+class Figure:
+    """A take's joint motion in skeleton space.
+
+    ``times`` (F,) time codes; ``rotations`` (F, J, 4) float64 (x, y, z, w) and
+    ``translations`` (F, J, 3) float64 joint-local, stage units; ``parents`` (J,) (-1: a
+    root); ``names``/``paths`` (J,); ``rest`` (J, 4, 4) joint-local rest transforms,
+    column-vector; ``up`` the up axis index (1: Y, 2: Z); ``fps`` time codes per second.
+    """
+
+    times: np.ndarray
+    rotations: np.ndarray
+    translations: np.ndarray
+    parents: np.ndarray
+    names: list
+    paths: list
+    rest: np.ndarray
+    up: int
+    fps: float
+    meters_per_unit: float
+
+    def world(self) -> np.ndarray:
+        """(F, J, 4, 4) skeleton-space joint transforms."""
+        return compose_transforms(homogeneous(self.rotations, self.translations),
+                                  self.parents)
+
+    def rest_world(self) -> np.ndarray:
+        """(J, 4, 4) skeleton-space rest transforms."""
+        return compose_transforms(self.rest, self.parents)
+
+    @property
+    def height(self) -> float:
+        """The rest figure's extent along the up axis, stage units."""
+        return float(np.ptp(self.rest_world()[:, self.up, 3])) or 1.0
+
+    @property
+    def root(self) -> int:
+        return int(np.flatnonzero(self.parents < 0)[0])
+
+
+@dataclass
+class EditResult:
+    output: str
+    source: str
+    operations: list
+    start: float
+    end: float
+    frames: int
+    loop: dict | None = None
+    mirror: dict | None = None
+    contacts: dict | None = None
+    root_motion: str | None = None
+    warnings: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# --- reading the take ------------------------------------------------------------------------
+
+def _frames(stage: Usd.Stage) -> np.ndarray:
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    return np.arange(math.ceil(start - 1e-9), math.floor(end + 1e-9) + 1, dtype=np.float64)
+
+
+def _samples_at(attr, frames: np.ndarray, kind: str) -> np.ndarray:
+    times, values = attribute_samples(attr)
+    if not times:
+        value = attr.Get()
+        if value is None:
+            raise ConversionError(f"{attr.GetPath()}: has no value")
+        return np.repeat(np.asarray(value)[None], len(frames), axis=0)
+    vals = [np.asarray(v) for v in values]
+    if len({v.shape for v in vals}) != 1:
+        raise ConversionError(f"{attr.GetPath()}: time samples have different array lengths")
+    return resample(np.asarray(times, dtype=np.float64), np.stack(vals), frames, kind)
+
+
+def read_figure(stage: Usd.Stage) -> tuple:
+    """(Figure, (SkelRoot, Skeleton, SkelAnimation prims)) of the composed take, sampled at
+    every whole frame of the stage's range (rotations slerped as USD does)."""
+    root, skel_prim, anim_prim = find_take(stage)
+    if anim_prim is None:
+        raise ConversionError(f"{skel_prim.GetPath()}: the Skeleton has no animation to edit")
+    skel = UsdSkel.Skeleton(skel_prim)
+    anim = UsdSkel.Animation(anim_prim)
+    paths = [str(j) for j in skel.GetJointsAttr().Get() or []]
+    if not paths:
+        raise ConversionError(f"{skel_prim.GetPath()}: the Skeleton has no joints")
+    if [str(j) for j in anim.GetJointsAttr().Get() or []] != paths:
+        raise ConversionError(f"{anim_prim.GetPath()}: edit needs an animation that holds "
+                              f"every joint of {skel_prim.GetPath()} in the same order")
+    names = list(skel.GetJointNamesAttr().Get() or [p.rsplit("/", 1)[-1] for p in paths])
+    topo = UsdSkel.Topology(Vt.TokenArray(paths))
+    ok, why = topo.Validate()
+    if not ok:
+        raise ConversionError(f"{skel_prim.GetPath()}: its joints are not a valid "
+                              f"hierarchy: {why}")
+    frames = _frames(stage)
+    if len(frames) < 1:
+        raise ConversionError(f"{root.GetPath()}: the stage's range holds no whole frame")
+    rot = _samples_at(anim.GetRotationsAttr(), frames, "quat").astype(np.float64)
+    trans = _samples_at(anim.GetTranslationsAttr(), frames, "linear").astype(np.float64)
+    scales = _samples_at(anim.GetScalesAttr(), frames[:1], "linear") \
+        if anim.GetScalesAttr().HasValue() else np.ones((1, len(paths), 3))
+    if rot.shape[1:] != (len(paths), 4) or trans.shape[1:] != (len(paths), 3):
+        raise ConversionError(f"{anim_prim.GetPath()}: rotations and translations do not "
+                              f"hold one value per joint; validate the take")
+    if anim.GetScalesAttr().GetNumTimeSamples() > 1 or \
+            np.abs(np.asarray(scales, dtype=np.float64) - 1).max() > 1e-3:
+        raise ConversionError(f"{anim_prim.GetPath()}: edit handles takes whose joint "
+                              f"scales are 1 (as every capture's are)")
+    rest = np.array(skel.GetRestTransformsAttr().Get() or [], dtype=np.float64)
+    if rest.shape != (len(paths), 4, 4):
+        raise ConversionError(f"{skel_prim.GetPath()}: restTransforms do not hold one "
+                              f"transform per joint")
+    up = "XYZ".index(UsdGeom.GetStageUpAxis(stage))
+    figure = Figure(times=frames, rotations=rot, translations=trans,
+                    parents=np.array(topo.GetParentIndices()), names=names, paths=paths,
+                    rest=rest.transpose(0, 2, 1), up=up, fps=stage.GetTimeCodesPerSecond(),
+                    meters_per_unit=UsdGeom.GetStageMetersPerUnit(stage))
+    if not (np.isfinite(rot).all() and np.isfinite(trans).all()):
+        raise ConversionError(f"{anim_prim.GetPath()}: holds values that are not finite "
+                              f"numbers; 'mocap2usd validate' says which")
+    return figure, (root, skel_prim, anim_prim)
+
+
+def _locals_from_world(fig: Figure, world: np.ndarray) -> Figure:
+    """``fig`` with its local rotations and translations remade from skeleton-space
+    transforms (F, J, 4, 4); quaternions sign-continuous in time."""
+    local = world.copy()
+    for j, p in enumerate(fig.parents):
+        if p >= 0:
+            local[:, j] = np.linalg.inv(world[:, p]) @ world[:, j]
+    rot = sign_continuous(matrix_to_quat(local[..., :3, :3]), axis=0)
+    return replace(fig, rotations=rot, translations=local[..., :3, 3])
+
+
+# --- mirror ----------------------------------------------------------------------------------
+
+#: Left/right name forms, tried in order: (pattern around the side token {s}, left token,
+#: right token). The first form whose counterpart is a joint of the skeleton pairs the two.
+_SIDE_FORMS = [
+    (r"^{s}(?=[a-z])", "l", "r"), (r"^{s}(?=[A-Z])", "L", "R"),     # CMU/Acclaim: lfemur
+    (r"{s}", "Left", "Right"), (r"{s}", "left", "right"),            # Mixamo: LeftUpLeg
+    (r"{s}", "LEFT", "RIGHT"),
+    (r"\.{s}(?=$|[._\-\d])", "L", "R"), (r"\.{s}(?=$|[._\-\d])", "l", "r"),  # thigh.L
+    (r"_{s}(?=$|[._\-\d])", "L", "R"), (r"_{s}(?=$|[._\-\d])", "l", "r"),
+    (r"^{s}_", "L", "R"), (r"^{s}_", "l", "r"), (r"^{s}\.", "L", "R"),
+    (r"-{s}$", "L", "R"), (r" {s}$", "L", "R"),
+]
+
+
+def _counterparts(name: str):
+    """(side, the name with the other side's token) for every form ``name`` matches."""
+    for template, left, right in _SIDE_FORMS:
+        for side, token, other in (("left", left, right), ("right", right, left)):
+            pattern = template.format(s=re.escape(token))
+            if re.search(pattern, name):
+                yield side, re.sub(pattern, lambda m: m.group(0).replace(token, other), name,
+                                   count=1)
+
+
+def mirror_pairs(names, mirror_map=None) -> tuple:
+    """((J,) index of each joint's mirror joint (itself for a central joint), (J,) side
+    "left"/"right"/"" of each joint).
+
+    Without a map, joints pair by name (:data:`_SIDE_FORMS`: ``l``/``r`` prefixes,
+    ``Left``/``Right``, ``.L``/``.R``, ``_L``/``_R``, ...). ``mirror_map``: a JSON file whose
+    ``"pairs"`` object maps left joints to right ones; joints it does not name are central.
+    """
+    names = list(names)
+    index = {n: i for i, n in enumerate(names)}
+    partner = np.arange(len(names))
+    side = [""] * len(names)
+    if mirror_map is not None:
+        entries, _data = read_joint_map(mirror_map, "pairs", "mirror map")
+        check_joints(mirror_map, entries, names, "key", "the take's skeleton")
+        check_joints(mirror_map, entries, names, "value", "the take's skeleton")
+        for e in entries:
+            a, b = index[e.key], index[e.value]
+            if a == b or partner[a] != a or partner[b] != b:
+                raise ParseError(mirror_map, e.line, f"joint {e.key!r} pairs with "
+                                 f"{e.value!r}, but "
+                                 + ("a joint cannot pair with itself" if a == b else
+                                    "one of them is already paired"), token=e.key)
+            partner[a], partner[b] = b, a
+            side[a], side[b] = "left", "right"
+        return partner, side
+    for i, n in enumerate(names):
+        if partner[i] != i:
+            continue
+        for s, other in _counterparts(n):
+            j = index.get(other)
+            if j is not None and j != i and partner[j] == j:
+                partner[i], partner[j] = j, i
+                side[i], side[j] = s, "right" if s == "left" else "left"
+                break
+    return partner, side
+
+
+def lateral_axis(fig: Figure, partner: np.ndarray, side) -> int:
+    """The skeleton-space axis (0, 1, 2) from right to left at rest: the mean direction
+    from each right joint to its left partner, snapped to the nearest axis. ConversionError
+    when there are no pairs or the direction is more than 30° from every axis."""
+    pos = fig.rest_world()[:, :3, 3]
+    lefts = [j for j in range(len(partner)) if side[j] == "left"]
+    if not lefts:
+        raise ConversionError("no left and right joints pair by name (lfemur/rfemur, "
+                              "LeftArm/RightArm, thigh.L/thigh.R); give a mirror map "
+                              "(<<mirror_map>>) naming the pairs")
+    d = sum(pos[j] - pos[partner[j]] for j in lefts)
+    n = float(np.linalg.norm(d))
+    axis = int(np.argmax(np.abs(d)))
+    if n == 0 or abs(d[axis]) / n < math.cos(math.radians(30)):
+        raise ConversionError("the left and right joints do not lie across one axis at rest; "
+                              "give the mirror axis (<<mirror_axis>>)")
+    return axis
+
+
+def mirror_figure(fig: Figure, partner: np.ndarray, axis: int) -> Figure:
+    """The take reflected across the skeleton-space plane through the origin normal to
+    ``axis``, each joint playing its partner's motion: world W'_j = S · W_m(j) · C_j with S
+    the reflection and C_j = W⁰_m(j)ᵀ · S · W⁰_j (W⁰: rest), so the rest pose maps onto
+    itself, mirroring twice is the identity and each joint's position is the reflection of
+    its partner's."""
+    s = np.eye(3)
+    s[axis, axis] = -1.0
+    rest = fig.rest_world()[:, :3, :3]
+    c = np.swapaxes(rest[partner], -1, -2) @ s @ rest              # (J, 3, 3), improper
+    world = fig.world()[:, partner]
+    out = np.zeros_like(world)
+    out[..., :3, :3] = s @ world[..., :3, :3] @ c
+    out[..., :3, 3] = world[..., :3, 3] * np.diag(s)
+    out[..., 3, 3] = 1.0
+    return _locals_from_world(fig, out)
+
+
+# --- loop ------------------------------------------------------------------------------------
+
+def _rotation_vectors(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) (axis × angle, radians) of quaternions (..., 4), the
+    short way."""
+    q = np.where(q[..., 3:] < 0, -q, q)
+    v = q[..., :3]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2 * np.arctan2(s, q[..., 3:])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(s > 1e-12, v / s * angle, 2 * v)
+
+
+def _velocities(rot: np.ndarray, fps: float) -> np.ndarray:
+    """(F, J, 3) joint angular velocities (rad/s, joint-local), forward differences; the
+    last frame repeats the one before."""
+    if len(rot) < 2:
+        return np.zeros(rot.shape[:-1] + (3,))
+    w = _rotation_vectors(quat_multiply(rot[1:], quat_conjugate(rot[:-1]))) * fps
+    return np.concatenate([w, w[-1:]], axis=0)
+
+
+def loop_distance(fig: Figure, a, b) -> np.ndarray:
+    """The pose-and-velocity distance between frames ``a`` and ``b`` (index arrays):
+    mean over joints of θ² + (τ·|ω_a − ω_b|)², θ the angle between the two local
+    rotations, ω the angular velocity (rad/s), τ = ``LOOP_SEARCH["tau"]`` s, plus the
+    squared difference of root heights as a fraction of the figure's height."""
+    rot, vel = fig.rotations, _velocities(fig.rotations, fig.fps)
+    return _distance(rot, vel, fig.translations[:, fig.root, fig.up] / fig.height,
+                     np.asarray(a), np.asarray(b))
+
+
+def _distance(rot, vel, lift, a, b):
+    dot = np.abs(np.sum(rot[a] * rot[b], axis=-1)).clip(0, 1)
+    theta = 2 * np.arccos(dot)
+    dv = LOOP_SEARCH["tau"] * np.linalg.norm(vel[a] - vel[b], axis=-1)
+    return np.mean(theta ** 2 + dv ** 2, axis=-1) + (lift[a] - lift[b]) ** 2
+
+
+def find_loop(fig: Figure) -> tuple:
+    """(a, b, distance): frame indices of the window whose ends are closest in pose and
+    velocity (:func:`loop_distance`), over windows of ``LOOP_SEARCH`` min..max seconds that
+    move (mean angular speed at least ``min_motion`` of the take's median). Searched at
+    about ``coarse_fps`` frames per second, then refined frame by frame."""
+    nf = len(fig.times)
+    step = max(1, int(round(fig.fps / LOOP_SEARCH["coarse_fps"])))
+    shortest = max(2, int(math.ceil(LOOP_SEARCH["min_seconds"] * fig.fps)))
+    longest = min(nf - 1, int(LOOP_SEARCH["max_seconds"] * fig.fps))
+    if longest < shortest:
+        raise UsageError(f"the take is {(nf - 1) / fig.fps:.2f} s long; <<loop=auto>> looks "
+                         f"for cycles of {LOOP_SEARCH['min_seconds']:g}-"
+                         f"{LOOP_SEARCH['max_seconds']:g} s, so give the window (A:B)")
+    rot = fig.rotations
+    vel = _velocities(rot, fig.fps)
+    lift = fig.translations[:, fig.root, fig.up] / fig.height
+    speed = np.linalg.norm(vel, axis=-1).mean(axis=-1)           # (F,) mean over joints
+    cum = np.concatenate([[0.0], np.cumsum(speed)])
+    floor = LOOP_SEARCH["min_motion"] * float(np.median(speed))
+    best = (np.inf, 0, 0)
+    grid = np.arange(0, nf, step)
+    for lag in range(int(math.ceil(shortest / step)), longest // step + 1):
+        a = grid[grid + lag * step < nf]
+        if not len(a):
+            break
+        b = a + lag * step
+        d = _distance(rot, vel, lift, a, b)
+        d[(cum[b] - cum[a]) / (b - a) < floor] = np.inf
+        k = int(np.argmin(d))
+        if d[k] < best[0]:
+            best = (float(d[k]), int(a[k]), int(b[k]))
+    if not np.isfinite(best[0]):
+        raise UsageError("<<loop=auto>> found no window that moves; give the window (A:B)")
+    _, a0, b0 = best
+    da = np.arange(-step + 1, step)
+    a = np.clip(a0 + da[:, None] + 0 * da[None], 0, nf - 1).ravel()
+    b = np.clip(b0 + da[None] + 0 * da[:, None], 0, nf - 1).ravel()
+    ok = (b - a >= shortest) & (b - a <= longest)
+    d = np.where(ok, _distance(rot, vel, lift, a, b), np.inf)
+    k = int(np.argmin(d))
+    return int(a[k]), int(b[k]), float(d[k])
+
+
+def _smoothstep(u):
+    return u * u * (3 - 2 * u)
+
+
+def make_loop(fig: Figure, a: int, b: int, blend: int, cycles: int) -> tuple:
+    """(Figure of ``cycles`` cycles, (F,) index of the source frame each output frame
+    shows, method): frames a..b (indices) made a seamless cycle, repeated.
+
+    Over the last ``blend`` frames of the cycle each joint's rotation is slerped (the
+    short way, smoothstep weights 0 → 1) towards the pose the take had one cycle earlier
+    (frames a−blend..a, the *pre-roll*), so the cycle ends on frame a's pose arriving with
+    the take's own velocity; the root's translation blends towards the pre-roll's plus the
+    cycle's travel D (the root's displacement a → b over the ground plane). Without
+    ``blend`` frames of pre-roll, each joint instead turns by the share w of the seam's
+    difference (q_a · q_b⁻¹). Cycle k (0-based) plays the cycle moved by k·D.
+    """
+    period = b - a
+    rot = fig.rotations[a:b + 1].copy()
+    trans = fig.translations[a:b + 1].copy()
+    r = fig.root
+    travel = fig.translations[b, r] - fig.translations[a, r]
+    travel[fig.up] = 0.0
+    method = "pre-roll" if a - blend >= 0 else "seam difference"
+    if blend:
+        k = np.arange(blend + 1)
+        w = _smoothstep(k / blend)
+        t = period - blend + k                     # cycle-relative frames being blended
+        if method == "pre-roll":
+            target_rot = fig.rotations[a - blend + k]
+            target_trans = fig.translations[a - blend + k].copy()
+            target_trans[:, r] += travel
+        else:
+            seam = quat_multiply(fig.rotations[a], quat_conjugate(fig.rotations[b]))
+            target_rot = quat_multiply(seam[None], rot[t])
+            shift = fig.translations[a] - fig.translations[b]
+            shift[r] += travel
+            target_trans = trans[t] + shift[None]
+        rot[t] = slerp(rot[t], target_rot, w).astype(np.float64)
+        trans[t] = trans[t] + w[:, None, None] * (target_trans - trans[t])
+    # the end pose is the start pose exactly (slerp's float32 aside)
+    rot[period] = fig.rotations[a]
+    trans[period] = fig.translations[a]
+    trans[period, r] += travel
+    u = np.arange(cycles * period + 1)
+    c = np.minimum(u // period, cycles - 1)
+    local = u - c * period
+    out_rot = sign_continuous(rot[local], axis=0)
+    out_trans = trans[local]
+    out_trans[:, r] += c[:, None] * travel[None]
+    times = fig.times[a] + u.astype(np.float64)
+    return (replace(fig, times=times, rotations=out_rot, translations=out_trans),
+            a + local, method)
+
+
+# --- contacts --------------------------------------------------------------------------------
+
+def foot_points(fig: Figure, side, feet=None) -> dict:
+    """{"left": [joint indices], "right": [...]}: each foot's contact points, the foot
+    joint and every joint below it (ankle, ball, toe tip). ``feet`` (left, right) names the
+    two foot joints; by default the topmost joint on each side whose name has ``foot`` or
+    ``ankle`` in it."""
+    children = {j: [] for j in range(len(fig.parents))}
+    for j, p in enumerate(fig.parents):
+        if p >= 0:
+            children[int(p)].append(j)
+
+    def below(j):
+        out = [j]
+        for c in children[j]:
+            out += below(c)
+        return out
+
+    found = {}
+    for n, want in enumerate(("left", "right")):
+        if feet is not None:
+            name = feet[n]
+            hits = [j for j, nm in enumerate(fig.names) if nm == name]
+            if not hits:
+                raise UsageError(f"<<feet>>: {name!r} is not a joint of the take")
+        else:
+            hits = [j for j, nm in enumerate(fig.names)
+                    if side[j] == want and ("foot" in nm.lower() or "ankle" in nm.lower())]
+            hits = [j for j in hits if not any(_is_below(fig.parents, j, h)
+                                               for h in hits if h != j)]
+            if len(hits) != 1:
+                raise UsageError(f"cannot tell the {want} foot joint by name (found "
+                                 f"{[fig.names[j] for j in hits] or 'none'}); name both with "
+                                 f"<<feet>>")
+        found[want] = below(hits[0])
+    return found
+
+
+def _is_below(parents, j, ancestor) -> bool:
+    p = parents[j]
+    while p >= 0:
+        if p == ancestor:
+            return True
+        p = parents[p]
+    return False
+
+
+def detect_contacts(fig: Figure, points: dict, positions=None) -> tuple:
+    """({"left": (F,) bool, "right": ...}, rule): a foot's contact starts at a frame where
+    one of its points is within ``CONTACT_RULE["height"]`` × figure height of that point's
+    ground and moves slower than ``speed`` × height per second (over ±``speed_seconds``), and
+    lasts while one is within ``hold`` times both; contacts shorter than ``min_seconds``
+    are dropped.
+
+    A point's ground is the lowest it gets within ``window_seconds`` either side: captured
+    floors slope and drift by centimetres over a take, and markers put the two feet's
+    toes at different heights, so one level for the whole take would not do; a window
+    longer than a stride always holds the point's own last or next step."""
+    pos = fig.world()[..., :3, 3] if positions is None else positions
+    mpu = fig.meters_per_unit
+    height_m = fig.height * mpu
+    every = sorted({j for js in points.values() for j in js})
+    h = pos[:, every, fig.up] * mpu                              # (F, P) metres
+    r = max(1, int(round(CONTACT_RULE["window_seconds"] * fig.fps)))
+    padded = np.pad(h, ((r, r), (0, 0)), mode="edge")
+    ground = np.lib.stride_tricks.sliding_window_view(padded, 2 * r + 1, axis=0).min(axis=-1)
+    speed = _speeds(pos[:, every], max(1, int(round(CONTACT_RULE["speed_seconds"] * fig.fps)))
+                    ) * fig.fps * mpu
+    rule = {"height_m": CONTACT_RULE["height"] * height_m,
+            "speed_m_per_s": CONTACT_RULE["speed"] * height_m,
+            "window_frames": r,
+            "min_frames": max(1, int(round(CONTACT_RULE["min_seconds"] * fig.fps)))}
+    lift = h - ground
+    down = (lift < rule["height_m"]) & (speed < rule["speed_m_per_s"])
+    k = CONTACT_RULE["hold"]
+    held = (lift < k * rule["height_m"]) & (speed < k * rule["speed_m_per_s"])
+    out = {}
+    for foot, js in points.items():
+        cols = [every.index(j) for j in js]
+        on = _runs_touching(held[:, cols].any(axis=1), down[:, cols].any(axis=1))
+        for s, e in contact_intervals(on):
+            if e - s + 1 < rule["min_frames"]:
+                on[s:e + 1] = False
+        out[foot] = on
+    return out, rule
+
+
+def _speeds(p: np.ndarray, k: int) -> np.ndarray:
+    """(F, P) speeds in units per frame of points (F, P, 3): |p(t+k) − p(t−k)| / 2k, the
+    ends clamped (a wider baseline than neighbouring frames, which captured noise makes
+    jitter)."""
+    if len(p) < 2:
+        return np.zeros(p.shape[:-1])
+    i = np.arange(len(p))
+    a, b = np.maximum(i - k, 0), np.minimum(i + k, len(p) - 1)
+    return np.linalg.norm(p[b] - p[a], axis=-1) / (b - a)[:, None]
+
+
+def _runs_touching(wide: np.ndarray, strict: np.ndarray) -> np.ndarray:
+    """(F,) bool: the runs of ``wide`` that hold at least one ``strict`` frame (hysteresis:
+    a contact starts on the strict rule and lasts while the wider one holds)."""
+    starts = np.diff(np.concatenate([[False], wide]).astype(np.int8)) == 1
+    run = np.cumsum(starts) * wide                     # 1-based run number, 0 outside
+    hit = np.bincount(run, weights=strict & wide, minlength=run.max() + 1) > 0
+    hit[0] = False
+    return hit[run]
+
+
+def contact_intervals(on: np.ndarray) -> list:
+    """[(first, last)] index ranges where ``on`` (F,) bool is True."""
+    on = np.asarray(on, dtype=bool)
+    edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1).tolist(),
+                    (np.flatnonzero(edges == -1) - 1).tolist()))
+
+
+# --- in place --------------------------------------------------------------------------------
+
+def heading(fig: Figure, forward: int, smooth_seconds: float) -> np.ndarray:
+    """(F,) the root's heading about the up axis, radians, unwrapped and smoothed with a
+    Gaussian of σ = ``smooth_seconds``: the angle, over the ground plane, from the
+    ``forward`` axis to where the root's rest-forward direction points now."""
+    rot = quat_to_matrix(fig.rotations[:, fig.root])               # root: local = skeleton
+    rest = fig.rest[fig.root, :3, :3]
+    e1 = np.eye(3)[forward]
+    e2 = np.cross(np.eye(3)[fig.up], e1)
+    f = rot @ (rest.T @ e1)
+    h = np.unwrap(np.arctan2(f @ e2, f @ e1))
+    sigma = smooth_seconds * fig.fps
+    if sigma > 0 and len(h) > 1:
+        r = int(math.ceil(3 * sigma))
+        k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+        padded = np.concatenate([np.full(r, h[0]), h, np.full(r, h[-1])])
+        h = np.convolve(padded, k / k.sum(), mode="valid")
+    return h
+
+
+def remove_root_motion(fig: Figure, yaw: bool, forward: int, smooth_seconds: float) -> tuple:
+    """(in-place Figure, (F, 3) root-motion translation, (F,) root-motion yaw in radians).
+
+    Root motion G = T(p_h) · Yaw(h): p_h the root's position over the ground plane, h its
+    smoothed heading (0 without ``yaw``). The in-place root is G⁻¹ · root, so its ground
+    position is 0 at every frame, every other joint is untouched relative to the root, and
+    G composed with the in-place take gives the source back."""
+    r = fig.root
+    travel = fig.translations[:, r].copy()
+    travel[:, fig.up] = 0.0
+    h = heading(fig, forward, smooth_seconds) if yaw else np.zeros(len(fig.times))
+    axis = "xyz"[fig.up]
+    rot = fig.rotations.copy()
+    trans = fig.translations.copy()
+    rot[:, r] = sign_continuous(quat_multiply(axis_quat(axis, -h), rot[:, r]), axis=0)
+    trans[:, r] -= travel               # what is left lies along the up axis: Yaw keeps it
+    return replace(fig, rotations=rot, translations=trans), travel, h
+
+
+# --- the edit --------------------------------------------------------------------------------
+
+def _check_options(in_place_mode, root_motion, yaw_smooth, mirror_flag, mirror_map,
+                   mirror_axis, loop, blend, cycles, contacts, feet):
+    if in_place_mode is not None and in_place_mode not in IN_PLACE_MODES:
+        raise UsageError(f"<<in_place>> must be one of {', '.join(IN_PLACE_MODES)}, not "
+                         f"{in_place_mode!r}")
+    if root_motion and not in_place_mode:
+        raise UsageError("<<root_motion>> writes the motion <<in_place>> removes; ask for "
+                         "both")
+    if yaw_smooth is not None and in_place_mode != "xz+yaw":
+        raise UsageError("<<yaw_smooth>> smooths the heading <<in_place=xz+yaw>> removes")
+    if yaw_smooth is not None and not (0 <= yaw_smooth <= 60):
+        raise UsageError(f"<<yaw_smooth>> must be 0 to 60 seconds, not {yaw_smooth!r}")
+    if (mirror_map is not None or mirror_axis != "auto") and not mirror_flag:
+        raise UsageError("<<mirror_map>> and <<mirror_axis>> go with <<mirror>>")
+    if mirror_axis not in ("auto", "x", "y", "z"):
+        raise UsageError(f"<<mirror_axis>> must be auto, x, y or z, not {mirror_axis!r}")
+    if loop is None and (blend is not None or cycles != 1):
+        raise UsageError("<<blend>> and <<cycles>> go with <<loop>>")
+    if not (isinstance(cycles, int) and 1 <= cycles <= 10000):
+        raise UsageError(f"<<cycles>> must be a whole number from 1 to 10000, not {cycles!r}")
+    if blend is not None and not (isinstance(blend, int) and blend >= 0):
+        raise UsageError(f"<<blend>> must be a whole number of frames, 0 or more, not "
+                         f"{blend!r}")
+    if feet is not None and not contacts:
+        raise UsageError("<<feet>> goes with <<contacts>>")
+    if feet is not None and len(feet) != 2:
+        raise UsageError("<<feet>> names two joints: the left foot and the right foot")
+    if not (in_place_mode or mirror_flag or loop is not None or contacts):
+        raise UsageError("nothing to do: ask for <<in_place>>, <<mirror>>, <<loop>> or "
+                         "<<contacts>>")
+
+
+def _loop_window(fig: Figure, loop, source) -> tuple:
+    """(a, b, distance or None) frame indices of the loop window."""
+    if loop == "auto":
+        return find_loop(fig)
+    try:
+        a_t, b_t = (float(v) for v in loop)
+    except (TypeError, ValueError):
+        raise UsageError(f"<<loop>> is 'auto' or two frames (A, B), not {loop!r}") from None
+    first, last = fig.times[0], fig.times[-1]
+    if not (a_t.is_integer() and b_t.is_integer()):
+        raise UsageError(f"<<loop>> {a_t:g}:{b_t:g}: give whole frames")
+    if not first <= a_t < b_t <= last:
+        raise UsageError(f"<<loop>> {a_t:g}:{b_t:g} must be two frames A < B inside the take "
+                         f"({first:g}-{last:g}) of {source}")
+    a, b = int(a_t - first), int(b_t - first)
+    if b - a < 2:
+        raise UsageError(f"<<loop>> {a_t:g}:{b_t:g} holds no motion to cycle (at least 3 "
+                         f"frames)")
+    return a, b, float(loop_distance(fig, [a], [b])[0])
+
+
+def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
+         yaw_smooth: float | None = None, mirror: bool = False, mirror_map=None,
+         mirror_axis: str = "auto", loop=None, blend: int | None = None, cycles: int = 1,
+         contacts: bool = False, feet=None, force: bool = False) -> EditResult:
+    """Write ``out``: a layer over ``source`` holding the edited take (see the module
+    docstring for the order). ``in_place`` "xz" (travel over the ground plane, whatever
+    the up axis) or "xz+yaw" (and the heading, smoothed over ``yaw_smooth`` seconds,
+    default 0.5); ``root_motion`` also writes the removed motion on
+    ``/<Take>/<Take>_RootMotion``. ``mirror`` with ``mirror_map`` (JSON pairs) and
+    ``mirror_axis`` ("auto": the rest skeleton's left-right axis). ``loop`` (A, B) frames
+    or "auto", ``blend`` frames (default 0.2 s, at most half the cycle), ``cycles``
+    repeats. ``contacts`` writes per-foot booleans (:data:`CONTACT_ATTRS`); ``feet``
+    (left, right) names the foot joints. The source is never written."""
+    t0 = time.perf_counter()
+    _check_options(in_place, root_motion, yaw_smooth, mirror, mirror_map, mirror_axis, loop,
+                   blend, cycles, contacts, feet)
+    source, out = Path(source), Path(out)
+    src = open_stage(source)
+    check_layer_target(source, out, src, "edit", force)
+    fig, (root, skel_prim, anim_prim) = read_figure(src)
+    source_fig = fig
+    steps, record, warnings = [], {}, []
+    result = {}
+    src_index = np.arange(len(fig.times))          # the source frame each output frame shows
+
+    if loop is not None:
+        if len(fig.times) < 3:
+            raise UsageError(f"{source}: the take holds {len(fig.times)} frame"
+                             f"{'s' if len(fig.times) != 1 else ''}; there is nothing to loop")
+        a, b, dist = _loop_window(fig, loop, source)
+        n = min(int(round(0.2 * fig.fps)), (b - a) // 2) if blend is None else blend
+        if n > b - a:
+            raise UsageError(f"<<blend>> {n} is longer than the cycle ({b - a} frames)")
+        fig, src_index, method = make_loop(fig, a, b, n, cycles)
+        travel = source_fig.translations[b, fig.root] - source_fig.translations[a, fig.root]
+        travel[fig.up] = 0.0
+        info = {"request": "auto" if loop == "auto" else "window",
+                "start": float(source_fig.times[a]), "end": float(source_fig.times[b]),
+                "frames": b - a, "seconds": (b - a) / fig.fps, "distance": dist, "blend": n,
+                "cycles": int(cycles), "method": method, "travel": Gf.Vec3d(*travel.tolist())}
+        steps.append("loop")
+        record["loop"] = info
+        result["loop"] = {k: (list(v) if k == "travel" else v) for k, v in info.items()}
+        if blend is not None:
+            record["loop"]["blend_given"] = True
+
+    swapped = False
+    if mirror:
+        partner, side = mirror_pairs(fig.names, mirror_map)
+        axis = "xyz".index(mirror_axis) if mirror_axis != "auto" else \
+            lateral_axis(fig, partner, side)
+        for j, p in enumerate(fig.parents):
+            q = fig.parents[partner[j]]
+            if (p < 0) != (q < 0) or (p >= 0 and partner[p] != q):
+                raise ConversionError(f"cannot mirror: {fig.names[j]!r} pairs with "
+                                      f"{fig.names[partner[j]]!r}, but their parents "
+                                      f"{fig.names[p] if p >= 0 else '(none)'!r} and "
+                                      f"{fig.names[q] if q >= 0 else '(none)'!r} are not a "
+                                      f"pair")
+        fig = mirror_figure(fig, partner, axis)
+        swapped = True
+        info = {"axis": "xyz"[axis], "pairs": int(sum(1 for s in side if s == "left"))}
+        if mirror_map is not None:
+            info["map"] = relative_asset(mirror_map, out.parent)
+            info["map_sha256"] = sha256(mirror_map)
+        info["given_axis"] = mirror_axis
+        steps.append("mirror")
+        record["mirror"] = info
+        result["mirror"] = dict(info)
+
+    world = fig.world()
+    contact_values = None
+    if contacts:
+        side = mirror_pairs(fig.names)[1]
+        points = foot_points(fig, side, feet)
+        contact_values, rule = detect_contacts(fig, points, world[..., :3, 3])
+        info = {**rule, "feet": Vt.StringArray([fig.names[points[s][0]]
+                                                for s in ("left", "right")])}
+        if feet is not None:
+            info["feet_given"] = True
+        steps.append("contacts")
+        record["contacts"] = info
+        result["contacts"] = {s: [(float(fig.times[i]), float(fig.times[e]))
+                                  for i, e in contact_intervals(v)]
+                              for s, v in contact_values.items()}
+
+    root_travel = root_yaw = None
+    if in_place:
+        forward = next(i for i in range(3) if i != fig.up and i != _lateral_or(fig))
+        fig, root_travel, root_yaw = remove_root_motion(
+            fig, in_place == "xz+yaw", forward, 0.5 if yaw_smooth is None else yaw_smooth)
+        world = fig.world()
+        record["in_place"] = {"mode": in_place, "root_motion": bool(root_motion),
+                              "yaw_smooth": 0.5 if yaw_smooth is None else float(yaw_smooth),
+                              "forward_axis": "xyz"[forward]}
+        steps.append("in_place")
+
+    # extents: the joints' bounds, padded as the source pads its own
+    pad = _source_pad(src, root, source_fig)
+    pos = world[..., :3, 3]
+    extents = np.stack([pos.min(axis=1) - pad, pos.max(axis=1) + pad], axis=1)
+
+    times = fig.times
+    start, end = float(times[0]), float(times[-1])
+    record.update({**source_record(source, out, src), "mode": "bake", "steps":
+                   Vt.StringArray(steps), "start": start, "end": end,
+                   "version": __version__})
+    provenance = derived_provenance(src, "edit", record)
+    rel = record["source"]
+    take = root.GetName()
+    rm_path = root.GetPath().AppendChild(take + ROOT_MOTION_SUFFIX) if root_motion else None
+
+    with validated_output(out, what="edited take", force=force) as tmp:
+        layer = create_layer(tmp, out, rel)
+        write_stage_metadata(layer, default_prim=take, fps=src.GetTimeCodesPerSecond(),
+                             frames_per_second=src.GetFramesPerSecond(), start=start, end=end,
+                             meters_per_unit=UsdGeom.GetStageMetersPerUnit(src),
+                             up_axis=UsdGeom.GetStageUpAxis(src))
+        layer.customLayerData = {"mocap2usd": provenance}
+        layer.documentation = (f"Edited by mocap2usd {__version__} ({', '.join(steps)}) "
+                               f"over {rel}")
+        T = Sdf.ValueTypeNames
+        series = [
+            (anim_prim.GetPath(), UsdSkel.Tokens.rotations, T.QuatfArray,
+             Sdf.VariabilityVarying, fig.rotations.astype(np.float32)),
+            (anim_prim.GetPath(), UsdSkel.Tokens.translations, T.Float3Array,
+             Sdf.VariabilityVarying, fig.translations.astype(np.float32))]
+        covered = {(anim_prim.GetPath(), UsdSkel.Tokens.rotations),
+                   (anim_prim.GetPath(), UsdSkel.Tokens.translations)}
+        for prim in (root, skel_prim):
+            series.append((prim.GetPath(), UsdGeom.Tokens.extent, T.Float3Array,
+                           Sdf.VariabilityVarying, extents.astype(np.float32)))
+            covered.add((prim.GetPath(), UsdGeom.Tokens.extent))
+        if contact_values is not None:
+            prim_spec = Sdf.CreatePrimInLayer(layer, skel_prim.GetPath())
+            for s, name in CONTACT_ATTRS.items():
+                spec = Sdf.AttributeSpec(prim_spec, name, T.Bool, Sdf.VariabilityVarying,
+                                         declaresCustom=True)
+                spec.documentation = (f"True where the {s} foot touches the ground "
+                                      f"(mocap2usd edit --contacts)")
+                spec.SetInfo("customData", {"joints": Vt.StringArray(
+                    [fig.names[j] for j in points[s]])})
+                series.append((skel_prim.GetPath(), name, T.Bool, Sdf.VariabilityVarying,
+                               contact_values[s]))
+                covered.add((skel_prim.GetPath(), name))
+        # everything else that moves under the take shows the source frame each output
+        # frame plays (mirrored contacts swap sides)
+        src_times = source_fig.times[src_index]
+        for attr in animated_attributes(root):
+            key = (attr.GetPrim().GetPath(), attr.GetName())
+            if key in covered:
+                continue
+            name = attr.GetName()
+            attr_values = attr
+            if swapped and name in CONTACT_ATTRS.values():
+                other = attr.GetPrim().GetAttribute(
+                    next(n for n in CONTACT_ATTRS.values() if n != name))
+                if other and other.GetNumTimeSamples():
+                    attr_values = other
+            t_s, v_s = attribute_samples(attr_values)
+            series.append((key[0], name, attr.GetTypeName(), attr.GetVariability(),
+                           resample(np.asarray(t_s, dtype=np.float64),
+                                    np.stack([np.asarray(v) for v in v_s]), src_times,
+                                    sample_kind(attr.GetTypeName()))))
+        if rm_path is not None:
+            _write_root_motion(layer, rm_path, fig.up, times, root_travel, root_yaw)
+        write_samples(layer, series, times)
+        if not layer.Save():
+            raise ConversionError(f"{out}: could not save the layer")
+        del layer
+    return EditResult(output=str(out), source=str(source), operations=steps, start=start,
+                      end=end, frames=len(times), loop=result.get("loop"),
+                      mirror=result.get("mirror"), contacts=result.get("contacts"),
+                      root_motion=str(rm_path) if rm_path is not None else None,
+                      warnings=warnings, seconds=time.perf_counter() - t0)
+
+
+
+def _lateral_or(fig: Figure) -> int:
+    """The rest skeleton's left-right axis, or the first horizontal axis when its joints
+    do not pair by name."""
+    partner, side = mirror_pairs(fig.names)
+    try:
+        return lateral_axis(fig, partner, side)
+    except ConversionError:
+        return next(i for i in range(3) if i != fig.up)
+
+
+def _source_pad(stage, root, fig: Figure) -> float:
+    """How far the source's extent reaches beyond its joints (the figure mesh's radius),
+    the most at any frame; 0 without an authored extent."""
+    attr = UsdGeom.Boundable(root).GetExtentAttr()
+    if not attr or not attr.GetNumTimeSamples():
+        return 0.0
+    ext = _samples_at(attr, fig.times, "linear").astype(np.float64)
+    pos = fig.world()[..., :3, 3]
+    lo = pos.min(axis=1) - ext[:, 0]
+    hi = ext[:, 1] - pos.max(axis=1)
+    return float(max(0.0, np.max(lo), np.max(hi)))
+
+
+def _write_root_motion(layer, path, up: int, times, travel, yaw):
+    T = Sdf.ValueTypeNames
+    prim = Sdf.CreatePrimInLayer(layer, path)
+    prim.specifier = Sdf.SpecifierDef
+    prim.typeName = "Xform"
+    rotate = f"xformOp:rotate{'XYZ'[up]}"
+    order = Sdf.AttributeSpec(prim, UsdGeom.Tokens.xformOpOrder, T.TokenArray,
+                              Sdf.VariabilityUniform)
+    order.default = Vt.TokenArray(["xformOp:translate", rotate])
+    prim.SetInfo("documentation", "Root motion removed by mocap2usd edit --in-place: this "
+                 "transform composed with the in-place skeleton gives the source's world "
+                 "motion")
+    write_samples(layer, [(path, "xformOp:translate", T.Double3, Sdf.VariabilityVarying,
+                           np.asarray(travel, dtype=np.float64)),
+                          (path, rotate, T.Float, Sdf.VariabilityVarying,
+                           np.degrees(np.asarray(yaw, dtype=np.float64)))], times)
+
+
+def _recorded_call(record: dict, layer_dir: Path) -> dict:
+    """The ``edit`` arguments an edit record says made it (for ``refresh``)."""
+    kwargs = {}
+    steps = list(record.get("steps", []))
+    if "loop" in steps:
+        lp = record["loop"]
+        kwargs["loop"] = "auto" if lp.get("request") == "auto" else (lp["start"], lp["end"])
+        if lp.get("blend_given"):
+            kwargs["blend"] = int(lp["blend"])
+        kwargs["cycles"] = int(lp.get("cycles", 1))
+    if "mirror" in steps:
+        m = record["mirror"]
+        kwargs["mirror"] = True
+        kwargs["mirror_axis"] = m.get("given_axis", "auto")
+        if m.get("map"):
+            kwargs["mirror_map"] = (layer_dir / m["map"]).resolve()
+    if "contacts" in steps:
+        kwargs["contacts"] = True
+        if record["contacts"].get("feet_given"):
+            kwargs["feet"] = tuple(record["contacts"]["feet"])
+    if "in_place" in steps:
+        ip = record["in_place"]
+        kwargs["in_place"] = ip["mode"]
+        kwargs["root_motion"] = bool(ip.get("root_motion"))
+        if ip["mode"] == "xz+yaw":
+            kwargs["yaw_smooth"] = float(ip.get("yaw_smooth", 0.5))
+    return kwargs
+
+
+def refresh(layer_path) -> EditResult:
+    """Remake the edit layer ``layer_path`` from its own record against its source as it
+    resolves now (same operations and parameters; ``auto`` loops search again), in place
+    and atomically."""
+    path = Path(layer_path)
+    record = layer_record(path, "edit")
+    source = (path.parent / record["source"]).resolve()
+    if not source.is_file():
+        raise ConversionError(f"{path}: its source {record['source']} cannot be found "
+                              f"(resolved to {source})")
+    return edit(source, path, force=True, **_recorded_call(record, path.parent))

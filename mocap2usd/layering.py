@@ -1,0 +1,158 @@
+"""What every layer made over a take shares (retime, edit): the relative reference to its
+source, the refusal to write over any layer of the source's stack, the provenance chain, and
+baked time samples written through the Sdf API.
+
+A derived layer's record sits in ``customLayerData["mocap2usd"][kind]`` (kind ``retime`` or
+``edit``) with ``source`` (relative to the layer), ``source_sha256`` and ``source_state``;
+the source's own record, if it is a derived layer too, moves to ``record["previous"]`` so
+each layer in a stack holds exactly one record, resolved against its own folder.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Usd
+
+from .errors import ConversionError, UsageError
+from .files import check_target, output_format, sha256
+from .stage import take_state
+
+__all__ = ["LAYER_KINDS", "relative_asset", "check_layer_target", "source_record",
+           "derived_provenance", "create_layer", "converter", "write_samples", "layer_record",
+           "sample_kind"]
+
+#: The kinds of derived layer, each with the command that remakes one (``--refresh``).
+LAYER_KINDS = ("retime", "edit")
+
+
+def relative_asset(target: Path, anchor_dir: Path) -> str:
+    """``target`` as an asset path relative to ``anchor_dir`` (``./x.usda`` or ``../x``)."""
+    rel = os.path.relpath(Path(target).resolve(), Path(anchor_dir).resolve()).replace(
+        os.sep, "/")
+    return rel if rel.startswith("../") else "./" + rel
+
+
+def _stack_paths(stage: Usd.Stage) -> set:
+    """Real paths of every layer the source's stage uses (its stack and clip assets)."""
+    return {Path(layer.realPath).resolve() for layer in stage.GetUsedLayers()
+            if layer.realPath}
+
+
+def check_layer_target(source: Path, out: Path, stage: Usd.Stage, what: str,
+                       force: bool) -> None:
+    """Refuse an output that cannot be a layer over ``source``: a .usdz (it cannot carry
+    a relative sublayer), the source itself or any layer of its stack (even with force),
+    or an existing file without ``force``."""
+    if output_format(out) == "usdz":
+        raise UsageError(f"{out}: a{'n' if what[0] in 'aeiou' else ''} {what} layer refers to "
+                         f"its source by a relative path, which a .usdz package cannot "
+                         f"carry; write .usda, .usdc or .usd")
+    if Path(out).resolve() == Path(source).resolve() or \
+            Path(out).resolve() in _stack_paths(stage):
+        raise UsageError(f"{out}: refusing to write over the source or a layer of its stack "
+                         f"(even with <<force=True>>)")
+    check_target(out, sources=[source], force=force)
+
+
+def source_record(source: Path, out: Path, stage: Usd.Stage) -> dict:
+    """The part of a record that ties a layer to its source: the relative path, the
+    source's sha256 and the state of the take it resolves to (see ``take_state``)."""
+    return {"source": relative_asset(source, Path(out).parent), "source_sha256": sha256(source),
+            "source_state": take_state(stage)}
+
+
+def derived_provenance(stage: Usd.Stage, kind: str, record: dict) -> dict:
+    """The provenance of a new ``kind`` layer over ``stage``'s root layer: the source's
+    own (conversion facts), its derived-layer record moved into ``record["previous"]``."""
+    provenance = dict(stage.GetRootLayer().customLayerData.get("mocap2usd", {}))
+    for k in LAYER_KINDS:
+        if k in provenance:
+            previous = dict(provenance.pop(k))
+            previous.setdefault("operation", k)
+            record["previous"] = previous
+    record["operation"] = kind
+    provenance[kind] = record
+    return provenance
+
+
+def layer_record(layer_path, kind: str) -> dict:
+    """The ``kind`` record a layer holds, or ConversionError if it holds none."""
+    path = Path(layer_path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    except Exception:              # Tf.ErrorException, or a message that is not even text
+        layer = None
+    if layer is None:
+        raise ConversionError(f"{path}: cannot be opened as USD")
+    record = dict(layer.customLayerData.get("mocap2usd", {}).get(kind) or {})
+    if not record:
+        raise ConversionError(f"{path}: is not a{'n' if kind[0] in 'aeiou' else ''} {kind} "
+                              f"layer (it records no {kind})")
+    return record
+
+
+def create_layer(tmp: Path, out: Path, source_rel: str) -> Sdf.Layer:
+    """A new empty layer at ``tmp`` (in ``out``'s format) that sublayers ``source_rel``."""
+    layer = Sdf.Layer.CreateNew(str(tmp), {"format": "usdc"}
+                                if output_format(out) == "usdc" else {})
+    if layer is None:
+        raise ConversionError(f"{out}: could not create a layer there")
+    layer.subLayerPaths.append(source_rel)
+    return layer
+
+
+def sample_kind(type_name: Sdf.ValueTypeName) -> str:
+    """How samples of this type resample: "quat" (slerp), "linear", or "held" (bool,
+    token, string: the earlier sample)."""
+    t = str(type_name.scalarType if type_name.isArray else type_name)
+    if t.startswith("quat"):
+        return "quat"
+    if t.startswith(("float", "double", "half", "point", "vector", "normal", "color",
+                     "texCoord", "matrix", "int")):
+        return "linear"
+    return "held"
+
+
+def _numpy_dtype(scalar: str):
+    """numpy dtype of one component of a USD value type (quatf -> float32, matrix4d ->
+    float64, half3 -> float16, int -> int32, ...)."""
+    for prefix, dtype in (("float", np.float32), ("double", np.float64), ("half", np.float16),
+                          ("int", np.int32), ("uint", np.uint32)):
+        if scalar.startswith(prefix):
+            return dtype
+    return {"f": np.float32, "d": np.float64, "h": np.float16}.get(scalar[-1], np.float64)
+
+
+def converter(type_name: Sdf.ValueTypeName):
+    """A function turning one numpy sample into the Vt/Gf value of ``type_name``."""
+    py = type_name.type.pythonClass
+    if type_name.isArray:
+        dtype = _numpy_dtype(str(type_name.scalarType))
+        return lambda v: py.FromNumpy(np.ascontiguousarray(v, dtype=dtype))
+    if py is None:                   # bool, int, float, double, half, token, string
+        return lambda v: np.asarray(v).item()
+    if py in (float, int, bool):
+        return lambda v: py(v.item())
+    return lambda v: py(v.tolist())
+
+
+def write_samples(layer: Sdf.Layer, series, times) -> None:
+    """Author time samples: ``series`` is [(prim path, attribute name, Sdf type name,
+    variability, values (T, ...))], each written at ``times`` (T,) as ``over`` specs (a
+    ``def`` already in the layer is kept), inside one ChangeBlock."""
+    specs = []
+    for prim_path, name, type_name, variability, values in series:
+        prim_spec = Sdf.CreatePrimInLayer(layer, prim_path)
+        spec = prim_spec.attributes.get(name) or Sdf.AttributeSpec(
+            prim_spec, name, type_name, variability)
+        specs.append((spec.path, converter(type_name), values))
+    times = [float(t) for t in times]
+    with Sdf.ChangeBlock():
+        for path, convert, values in specs:
+            for f, t in enumerate(times):
+                layer.SetTimeSample(path, t, convert(values[f]))
