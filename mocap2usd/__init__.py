@@ -24,6 +24,7 @@ from .kinematics import Pose, forward_kinematics
 from .model import Bone, Motion, Skeleton
 from .options import ConvertOptions
 from .preview import PreviewResult, preview
+from .retarget import RetargetResult, retarget
 from .retime import RetimeResult, retime
 from .validate import Finding, validate_file, validate_stage
 
@@ -31,5 +32,6 @@ __all__ = ["read_asf", "read_amc", "forward_kinematics", "Pose", "convert", "Con
            "ConvertResult", "retime", "RetimeResult", "batch", "BatchReport", "inspect_take",
            "preview", "PreviewResult", "validate_file", "validate_stage", "Finding",
            "export_bvh", "export_amc", "ExportResult", "read_bvh", "edit", "EditResult",
+           "retarget", "RetargetResult",
            "ParseError", "ConversionError", "UsageError", "Skeleton", "Motion", "Bone",
            "__version__"]

@@ -300,6 +300,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     p.set_defaults(func=cmd_edit)
 
+    p = sub.add_parser("retarget", help="put a take on a studio character's skeleton, as a "
+                                        "layer over the character asset",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Write a new layer that sublayers the character asset (by "
+                                   "a relative path) and binds a new SkelAnimation, baked at "
+                                   "every frame of TAKE, to the character's Skeleton. Neither "
+                                   "TAKE nor the asset is modified.",
+                       epilog="example (a CMU walk on Blender's Rigify human metarig):\n"
+                              "  mocap2usd retarget walk.usdc -o hero.walk.usda --to "
+                              "hero.usdc --map cmu-rigify\n\n"
+                              "the method: each mapped joint turns so its bone points where "
+                              "the source's bone\npoints (whatever the rest poses) and twists "
+                              "as the source's twists; positions\nfollow the character's "
+                              "proportions; the hips follow the source root's path\nscaled by "
+                              "the ratio of leg lengths; units and up axis become the "
+                              "character's.\n\n"
+                              "a map is JSON: {\"joints\": {\"lfemur\": \"thigh_L\", ...}} "
+                              "(source joint -> character\njoint; other keys are notes); "
+                              "shipped maps: cmu-rigify.\n\n"
+                              "remake a layer whose take, character or map changed:\n"
+                              "  mocap2usd retarget --refresh hero.walk.usda")
+    _add_layer_arguments(p, "retarget", "(take, character, map and skeleton)")
+    p.add_argument("--to", default=None, metavar="CHARACTER",
+                   help="the character asset (.usd/.usda/.usdc/.usdz) holding a SkelRoot and "
+                        "its Skeleton; required unless --refresh")
+    p.add_argument("--skeleton", default=None, metavar="PATH",
+                   help="the character's Skeleton prim, when the asset holds several")
+    p.add_argument("--map", default=None, metavar="MAP",
+                   help="the joint map: a JSON file, or the name of a shipped map "
+                        "(cmu-rigify); required unless --refresh")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.set_defaults(func=cmd_retarget)
+
     p = sub.add_parser("batch", help="convert every AMC below a folder",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        description="Convert every .amc below INPUT_DIR into OUTPUT_DIR, "
@@ -536,6 +570,32 @@ def cmd_edit(args) -> int:
     if result.root_motion:
         lines.append(f"root motion: {result.root_motion}")
     return _report(args, result, "\n".join(lines))
+
+
+def cmd_retarget(args) -> int:
+    from .retarget import refresh, retarget
+    if args.refresh is not None:
+        given = [flag for flag, used in (
+            ("TAKE", args.take is not None), ("--output", args.output is not None),
+            ("--to", args.to is not None), ("--map", args.map is not None),
+            ("--skeleton", args.skeleton is not None)) if used]
+        if given:
+            raise UsageError(f"--refresh remakes a layer from its own record; it takes no "
+                             f"{given[0]}")
+        result = refresh(args.refresh)
+    else:
+        missing = [flag for flag, value in (("TAKE", args.take), ("-o OUTPUT", args.output),
+                                            ("--to CHARACTER", args.to), ("--map MAP", args.map))
+                   if value is None]
+        if missing:
+            raise UsageError(f"give {', '.join(missing)} (or --refresh LAYER)")
+        result = retarget(args.take, args.output, to=args.to, map=args.map,
+                          skeleton=args.skeleton, force=args.force)
+    return _report(args, result, f"wrote {result.output}: {result.take} on {result.skeleton} "
+                                 f"of {result.character} ({result.mapped} of {result.joints} "
+                                 f"joints mapped, legs x{result.leg_ratio:.4g}), frames "
+                                 f"{result.start:g}-{result.end:g} ({result.frames}), "
+                                 f"{result.seconds:.2f} s")
 
 
 def _report(args, result, text):

@@ -125,6 +125,7 @@ def inspect_take(path) -> dict:
         "provenance": data.get("mocap2usd", {}),
         "retime": data.get("mocap2usd", {}).get("retime"),
         "edit": data.get("mocap2usd", {}).get("edit"),
+        "retarget": data.get("mocap2usd", {}).get("retarget"),
         "contacts": _contacts(skel_prim),
         "time_map": _time_map_rows(stage.GetRootLayer().customLayerData),
         "validation": {"errors": sum(f.is_error for f in findings),
@@ -199,10 +200,11 @@ def format_report(info: dict) -> str:
         lines.append(f"  {a['attribute']}: {a['samples']} ({a['first']:g}-{a['last']:g})"
                      if a["samples"] else f"  {a['attribute']}: none")
     lines += ["", f"joints ({info['joints']}):"] + ["  " + j for j in info["joint_tree"]]
-    prov = {k: v for k, v in info["provenance"].items() if k not in ("retime", "edit")}
+    prov = {k: v for k, v in info["provenance"].items()
+            if k not in ("retime", "edit", "retarget")}
     if prov:
         lines += ["", "provenance:"] + [f"  {k}: {v}" for k, v in sorted(prov.items())]
-    rec = info.get("edit") or info["retime"]
+    rec = info.get("retarget") or info.get("edit") or info["retime"]
     depth = 0
     while rec:
         kind = rec.get("operation", "retime" if "knots" in rec else "edit")

@@ -25,7 +25,7 @@ __all__ = ["LAYER_KINDS", "relative_asset", "check_layer_target", "source_record
            "sample_kind"]
 
 #: The kinds of derived layer, each with the command that remakes one (``--refresh``).
-LAYER_KINDS = ("retime", "edit")
+LAYER_KINDS = ("retime", "edit", "retarget")
 
 
 def relative_asset(target: Path, anchor_dir: Path) -> str:

@@ -328,6 +328,29 @@ def check_retime_sources(stage, _range=None):
             record = data.get(kind)
             if record and "source" in record:
                 out += _stale_finding(stage, layer, kind, record, sha256, take_state)
+                out += _stale_inputs(stage, layer, kind, record, sha256)
+    return out
+
+
+def _stale_inputs(stage, layer, kind, record, sha256):
+    """Findings for a record's other inputs (a retarget's take and map) whose bytes
+    changed, or that cannot be read, since the layer was made."""
+    where = layer.realPath or layer.identifier
+    title = kind.capitalize()
+    out = []
+    for name, dep in sorted((record.get("inputs") or {}).items()):
+        try:
+            now = sha256(layer.ComputeAbsolutePath(dep["path"]))
+        except (OSError, KeyError, TypeError):
+            out.append(_error(f"{title}InputMissing", stage,
+                              f"{where}: its {name} {dep.get('path')} cannot be read"))
+            continue
+        if dep.get("sha256") and now != dep["sha256"]:
+            out.append(_error(
+                f"Stale{title}", stage,
+                f"{where}: made from the {name} {dep['path']} with sha256 {dep['sha256']}, "
+                f"which now has sha256 {now}: its baked samples no longer match it. Remake "
+                f"it with 'mocap2usd {kind} --refresh {where}'"))
     return out
 
 
@@ -357,7 +380,9 @@ def _stale_finding(stage, layer, kind, record, sha256, take_state):
             changed.insert(0, "the joint list")
         if changed:
             details = f"; changed: {', '.join(changed)}"
-    what = ("its baked samples were computed from the old take and no longer match it"
+    what = ("its baked samples were computed for the old character and no longer fit it"
+            if kind == "retarget" else
+            "its baked samples were computed from the old take and no longer match it"
             if bake else "it reads the source live, but its keys may no longer point at "
                          "the intended poses")
     return [_error(

@@ -343,3 +343,35 @@ def test_blender_bones_of_a_bvh_take_point_at_their_child(tmp_path, name):
             assert np.abs(tails[:, k] - heads[:, child]).max() <= 1e-5 * height, bone
             checked += 1
     assert checked >= 10
+
+
+def test_a_retargeted_rigify_character_poses_in_blender_as_usdskel_says(tmp_path):
+    """The Rigify metarig exported by Blender, with a CMU walk retargeted onto it: Blender's
+    importer poses every mapped bone along the direction UsdSkel gives that joint's +Y
+    (Blender's bone axis), within 1°, at frames through the walk."""
+    from mocap2usd.retarget import retarget
+    asf, amc = (data_path(p) for p in SHARED_TAKES["07_05-walk"])
+    take = tmp_path / "walk.usdc"
+    convert(asf, amc, take)
+    out = tmp_path / "walk.rigify.usda"
+    retarget(take, out, to=ROOT / "tests" / "data" / "rigify_human_metarig.usdc",
+             map="cmu-rigify")
+    frames = [1.0, 120.0, 260.0, 400.0, 517.0]
+    got = run_blender([{"file": str(out), "frames": frames}], tmp_path)[0]
+    stage = Usd.Stage.Open(str(out))
+    world = joint_world(stage, frames)                       # row-vector, Z up, metres
+    names = [str(j).rsplit("/", 1)[-1] for j in UsdSkel.Skeleton(
+        stage.GetPrimAtPath("/root/metarig/metarig")).GetJointsAttr().Get()]
+    mapped = json.loads((ROOT / "mocap2usd" / "maps" / "cmu-rigify.json").read_text())
+    checked = 0
+    for bone in mapped["joints"].values():
+        b = got["bones"].index(bone)
+        heads, tails = np.array(got["heads"])[:, b], np.array(got["tails"])[:, b]
+        d_blender = tails - heads
+        d_usd = world[:, names.index(bone), 1, :3]
+        cos = np.sum(d_blender * d_usd, axis=1) / (np.linalg.norm(d_blender, axis=1) *
+                                                   np.linalg.norm(d_usd, axis=1))
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 1.0, bone
+        assert np.abs(heads - world[:, names.index(bone), 3, :3]).max() < 1e-3, bone
+        checked += 1
+    assert checked == 27

@@ -1,0 +1,534 @@
+"""retarget: a take's motion on a studio character's skeleton, as a layer over the character.
+
+The new layer sublayers the character asset by a relative path (the asset is never written)
+and adds a SkelAnimation bound to the character's Skeleton (``skel:animationSource``) with the
+character's joint names and order, holding only the joints the map names (UsdSkel gives the
+others their rest transforms), baked at every frame of the composed take.
+
+The transfer, in the character's world (the take turned to its up axis and scaled to its
+units first), for each mapped character joint τ playing source joint s:
+
+* the *rest directions*: τ's bone runs from τ to the nearest mapped joint below it (of
+  several, the one closest to τ's own +Y axis; for an extremity without one, along +Y); s's from s to the source joint mapped there (for
+  an extremity, to its first child). A_τ is the least rotation taking τ's rest direction onto
+  s's rest direction.
+* every frame, τ's world rotation is ΔR_s(t) · A_τ · R⁰_τ: ΔR_s(t) = R_s(t) · R⁰_sᵀ the source
+  joint's world rotation from its rest, R⁰ rest world rotations. So τ's bone points where s's
+  bone points whatever the two rest poses are (A-pose or T-pose), and its twist about the bone
+  follows the source's.
+* positions follow the character's own hierarchy and proportions. The joint mapped from the
+  source's root (the hips) is placed so the character's hip joints' midpoint follows the
+  source's scaled by k = the character's leg length over the source's (thigh plus shin, mean
+  of both legs), about the stage origin: strides keep their length relative to the legs, so
+  feet do not slide. One constant lift then makes the character's lowest foot joint (mapped
+  ankle or toe) follow k times the source's, their median difference over the take 0: the
+  take's floor (height 0) becomes the character's, and feet neither float nor sink.
+* a source bone of no length (CMU's root, where lowerback starts) takes the direction of the
+  next bone down the mapped chain; where unmapped source joints bend a run (CMU's lhand
+  between lwrist and lfingers), τ swings the rest of the way onto it each frame.
+
+Limits: no IK, so a character whose thigh-to-shin or foot proportions differ from the
+source's plants its feet a little off the captured floor; hands are not constrained to what
+they held; joints the map leaves out keep their rest transforms.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+from ._version import __version__
+from .author import write_stage_metadata
+from .edit import read_figure
+from .errors import ConversionError, UsageError
+from .files import sha256
+from .jointmaps import check_joints, read_joint_map
+from .kinematics import compose_transforms
+from .layering import (check_layer_target, create_layer, derived_provenance, layer_record,
+                       relative_asset, source_record, write_samples)
+from .rotations import matrix_to_quat, sign_continuous
+from .stage import open_stage
+from .validate import validated_output
+
+__all__ = ["retarget", "refresh", "RetargetResult", "Character", "read_character",
+           "shipped_maps", "resolve_map", "least_rotation", "leg_length"]
+
+
+@dataclass
+class RetargetResult:
+    output: str
+    take: str
+    character: str
+    skeleton: str
+    animation: str
+    map: str
+    mapped: int
+    joints: int
+    start: float
+    end: float
+    frames: int
+    leg_ratio: float
+    warnings: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Character:
+    """The character's Skeleton: ``paths``/``names`` (J,) (a name is the last element of
+    its path, as Blender and most DCCs name bones), ``parents`` (J,), ``rest`` (J, 4, 4)
+    joint-local rest transforms, column-vector, stage units; ``to_world`` (4, 4) the
+    Skeleton prim's transform to the world; ``up`` axis index; ``meters_per_unit``."""
+
+    root: Usd.Prim
+    skeleton: Usd.Prim
+    paths: list
+    names: list
+    parents: np.ndarray
+    rest: np.ndarray
+    to_world: np.ndarray
+    up: int
+    meters_per_unit: float
+
+
+def shipped_maps() -> dict:
+    """{name: path} of the retarget maps that ship with mocap2usd (``--map NAME``)."""
+    folder = resources.files("mocap2usd") / "maps"
+    return {Path(str(p)).stem: Path(str(p)) for p in folder.iterdir()
+            if str(p).endswith(".json")}
+
+
+def resolve_map(map_arg) -> Path:
+    """A map file: an existing path, or the name of a shipped map."""
+    p = Path(map_arg)
+    if p.is_file():
+        return p
+    maps = shipped_maps()
+    if str(map_arg) in maps:
+        return maps[str(map_arg)]
+    raise UsageError(f"<<map>> {map_arg}: no such file, nor a shipped map (shipped: "
+                     f"{', '.join(sorted(maps))})")
+
+
+def read_character(stage: Usd.Stage, skeleton: str | None = None) -> Character:
+    """The character's Skeleton (``skeleton``: its prim path; default the only one under
+    the default prim, else on the stage)."""
+    if skeleton is not None:
+        prim = stage.GetPrimAtPath(skeleton) if Sdf.Path.IsValidPathString(skeleton) else None
+        if not prim or not prim.IsA(UsdSkel.Skeleton):
+            raise UsageError(f"<<skeleton>> {skeleton}: no Skeleton prim there in "
+                             f"{stage.GetRootLayer().identifier}")
+    else:
+        found = [p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)]
+        if not found:
+            raise ConversionError(f"{stage.GetRootLayer().identifier}: no Skeleton on the "
+                                  f"stage; is this a character asset?")
+        if len(found) > 1:
+            raise UsageError(f"{stage.GetRootLayer().identifier} holds {len(found)} "
+                             f"Skeletons ({', '.join(str(p.GetPath()) for p in found[:4])}); "
+                             f"say which with <<skeleton>>")
+        prim = found[0]
+    root = prim.GetParent()
+    while root and not root.IsA(UsdSkel.Root):
+        root = root.GetParent()
+    if not root:
+        raise ConversionError(f"{prim.GetPath()}: the Skeleton is not under a SkelRoot, so "
+                              f"no consumer would play an animation bound to it")
+    skel = UsdSkel.Skeleton(prim)
+    paths = [str(j) for j in skel.GetJointsAttr().Get() or []]
+    topo = UsdSkel.Topology(Vt.TokenArray(paths))
+    ok, why = topo.Validate()
+    if not paths or not ok:
+        raise ConversionError(f"{prim.GetPath()}: its joints are not a valid hierarchy: "
+                              f"{why or 'none'}")
+    rest = skel.GetRestTransformsAttr().Get()
+    if rest is None or len(rest) != len(paths):
+        raise ConversionError(f"{prim.GetPath()}: restTransforms do not hold one transform "
+                              f"per joint")
+    world = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(
+        Usd.TimeCode.Default())).T
+    return Character(root=root, skeleton=prim, paths=paths,
+                     names=[p.rsplit("/", 1)[-1] for p in paths],
+                     parents=np.array(topo.GetParentIndices()),
+                     rest=np.array(rest).transpose(0, 2, 1), to_world=world,
+                     up="XYZ".index(UsdGeom.GetStageUpAxis(stage)),
+                     meters_per_unit=UsdGeom.GetStageMetersPerUnit(stage))
+
+
+def least_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) the least rotation taking unit vectors ``a`` onto ``b`` (..., 3); for
+    opposite vectors, a half turn about an axis across ``a``."""
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    v = np.cross(a, b)
+    c = np.sum(a * b, axis=-1)
+    k = np.zeros(a.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    k = k - np.swapaxes(k, -1, -2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.eye(3) + k + (k @ k) / (1 + c)[..., None, None]
+    opposite = c < -1 + 1e-9
+    if np.any(opposite):
+        across = np.cross(a[opposite], np.eye(3)[np.argmin(np.abs(a[opposite]), axis=-1)])
+        across /= np.linalg.norm(across, axis=-1, keepdims=True)
+        r[opposite] = 2 * across[..., :, None] * across[..., None, :] - np.eye(3)
+    return r
+
+
+def _up_turn(src_up: int, dst_up: int) -> np.ndarray:
+    """Rotation taking a ``src_up``-up world to a ``dst_up``-up one (Y→Z: +90° about X)."""
+    if src_up == dst_up:
+        return np.eye(3)
+    turn = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])        # +90° about X: Y -> Z
+    return turn if (src_up, dst_up) == (1, 2) else turn.T
+
+
+def leg_length(rest_world: np.ndarray, chain) -> float:
+    """The length of a joint chain at rest (hip -> knee -> ankle: thigh plus shin)."""
+    return _chain_length(rest_world, chain)
+
+
+def _all_mapped_below(parents, mapped: set, j: int, nearest: bool = False) -> list:
+    """Every mapped joint below ``j`` (``nearest``: only the first down each branch)."""
+    kids = _children(parents)
+    out, stack = [], list(kids[j])
+    while stack:
+        c = stack.pop()
+        if c in mapped:
+            out.append(c)
+            if nearest:
+                continue
+        stack.extend(kids[c])
+    return out
+
+
+def _length(world, run) -> float:
+    return float(np.linalg.norm(world[run[1], :3, 3] - world[run[0], :3, 3]))
+
+
+def _chain_length(rest_world, chain) -> float:
+    p = rest_world[list(chain), :3, 3]
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def _legs(src_parents, dst_parents, pairs, src_index, dst_index, joint_map) -> list:
+    """[[(hip, knee, ankle) as (source, target) index pairs]] for each leg the map names:
+    an ankle (``foot`` or ``ankle`` in both names) whose two mapped ancestors are mapped
+    to each other's, in both skeletons."""
+    inverse = {t: s for t, s in pairs.items()}
+    out = []
+    for s_name, t_name in joint_map.items():
+        if not (_is_ankle(s_name) and _is_ankle(t_name)):
+            continue
+        chain = [(src_index[s_name], dst_index[t_name])]
+        t = dst_index[t_name]
+        while len(chain) < 3:
+            t = dst_parents[t]
+            while t >= 0 and t not in inverse:
+                t = dst_parents[t]
+            if t < 0:
+                break
+            chain.append((inverse[t], t))
+        if len(chain) == 3:
+            out.append(chain[::-1])
+    return out
+
+
+def _is_ankle(name: str) -> bool:
+    return "foot" in name.lower() or "ankle" in name.lower()
+
+
+def _children(parents):
+    kids = {j: [] for j in range(len(parents))}
+    for j, p in enumerate(parents):
+        if p >= 0:
+            kids[int(p)].append(j)
+    return kids
+
+
+def _mapped_below(parents, mapped: set, j: int, rest_world: np.ndarray):
+    """The nearest mapped joint below ``j`` (the first mapped one down each branch) that
+    lies closest to ``j``'s own +Y axis at rest (bones point along +Y in Blender, Maya and
+    most DCCs: the hips' next joint is up the spine, not a thigh), or None."""
+    found = _all_mapped_below(parents, mapped, j, nearest=True)
+    if not found:
+        return None
+    axis = rest_world[j, :3, 1]
+
+    def cosine(c):
+        d = rest_world[c, :3, 3] - rest_world[j, :3, 3]
+        n = np.linalg.norm(d) * np.linalg.norm(axis)
+        return float(d @ axis / n) if n > 0 else -2.0
+    return max(sorted(found), key=cosine)
+
+
+def retarget(take, out, *, to, map, skeleton: str | None = None,
+             force: bool = False) -> RetargetResult:
+    """Write ``out``: a layer over the character asset ``to`` whose Skeleton (``skeleton``,
+    or the only one) plays the composed motion of ``take`` (a take, retime or edit layer),
+    through the joint map ``map`` (a JSON file, or a shipped map's name, see
+    :func:`shipped_maps`). See the module docstring for the method. Neither the take nor the
+    character asset is written."""
+    t0 = time.perf_counter()
+    take, character_path, out = Path(take), Path(to), Path(out)
+    map_path = resolve_map(map)
+    char_stage = open_stage(character_path)
+    check_layer_target(character_path, out, char_stage, "retarget", force)
+    take_stage = open_stage(take)
+    if out.resolve() == take.resolve() or out.resolve() in {
+            Path(layer.realPath).resolve() for layer in take_stage.GetUsedLayers()
+            if layer.realPath}:
+        raise UsageError(f"{out}: refusing to write over the take or a layer of its stack "
+                         f"(even with <<force=True>>)")
+    char = read_character(char_stage, skeleton)
+    fig, (take_root, take_skel, _anim) = read_figure(take_stage)
+
+    entries, _data = read_joint_map(map_path, "joints", "retarget map")
+    if not entries:
+        raise UsageError(f"{map_path}: the map names no joints")
+    check_joints(map_path, entries, fig.names, "key", f"the take's skeleton ({take})")
+    check_joints(map_path, entries, char.names, "value",
+                 f"the character's skeleton ({char.skeleton.GetPath()} in {character_path})")
+    seen = {}
+    for e in entries:
+        if e.value in seen:
+            from .errors import ParseError
+            raise ParseError(map_path, e.line, f"joint {e.value!r} of the character is "
+                                               f"mapped twice (from {seen[e.value]!r} and "
+                                               f"{e.key!r})", token=e.value)
+        seen[e.value] = e.key
+    src_index = {n: i for i, n in enumerate(fig.names)}
+    dst_index = {n: i for i, n in enumerate(char.names)}
+    pairs = {dst_index[e.value]: src_index[e.key] for e in entries}      # target -> source
+    root_s = fig.root
+    if root_s not in pairs.values():
+        raise UsageError(f"{map_path}: the map must name the take's root joint "
+                         f"{fig.names[root_s]!r} (its path carries the travel)")
+    hips = next(t for t, s in pairs.items() if s == root_s)
+
+    # the take in the character's world: turned to its up axis, in its units
+    scale = fig.meters_per_unit / char.meters_per_unit
+    turn = np.eye(4)
+    turn[:3, :3] = _up_turn(fig.up, char.up) * scale
+    src_to_world = turn @ _prim_world(take_skel)
+    src_world = src_to_world @ fig.world()                           # (F, J, 4, 4)
+    src_rest = src_to_world @ compose_transforms(fig.rest, fig.parents)
+    rot_world = src_world[..., :3, :3] / scale
+    rot_rest = src_rest[..., :3, :3] / scale
+    dst_rest = char.to_world @ compose_transforms(char.rest, char.parents)
+
+    # the leg ratio: thigh plus shin, from the hip, knee and ankle joints the map names
+    legs = _legs(fig.parents, char.parents, pairs, src_index, dst_index,
+                 {e.key: e.value for e in entries})
+    if not legs:
+        raise UsageError(f"{map_path}: the map names no leg (a hip, knee and ankle joint: "
+                         f"the ankle's name has 'foot' or 'ankle' in it, in both skeletons); "
+                         f"the root's path is scaled by the legs' lengths")
+    src_leg = np.mean([_chain_length(src_rest, [s for s, _ in leg]) for leg in legs])
+    dst_leg = np.mean([_chain_length(dst_rest, [t for _, t in leg]) for leg in legs])
+    if not (src_leg > 0 and dst_leg > 0):
+        raise ConversionError(f"the leg lengths ({src_leg:g}, {dst_leg:g}) are not positive")
+    k = float(dst_leg / src_leg)
+
+    # A_τ: rest direction alignment; the source joints each bone's direction runs between
+    mapped = set(pairs)
+    align, runs = {}, {}
+    src_kids = _children(fig.parents)
+    height = float(np.ptp(src_rest[:, char.up, 3])) or 1.0
+    for t, s in pairs.items():
+        below = _mapped_below(char.parents, mapped, t, dst_rest)
+        run = d_t = None
+        if below is not None:
+            d_t = dst_rest[below, :3, 3] - dst_rest[t, :3, 3]
+            run = (s, pairs[below])
+            # a source bone of no length (CMU's root: lowerback starts where it is) takes
+            # the direction of the next source bone down the mapped chain
+            step = below
+            while _length(src_rest, run) < 1e-9 * height:
+                nxt = _mapped_below(char.parents, mapped, step, dst_rest)
+                if nxt is None:
+                    break
+                run, step = (pairs[step], pairs[nxt]), nxt
+        elif src_kids[s]:
+            d_t = dst_rest[t, :3, 1]
+            run = (s, src_kids[s][0])
+        if run is None or _length(src_rest, run) < 1e-9 * height or \
+                np.linalg.norm(d_t) < 1e-12:
+            align[t] = np.eye(3)
+            continue
+        runs[t] = run
+        align[t] = least_rotation(d_t, src_rest[run[1], :3, 3] - src_rest[run[0], :3, 3])
+
+    nf, nj = len(fig.times), len(char.names)
+    up = char.up
+    src_hips = [s for s, _ in (leg[0] for leg in legs)]
+    dst_hips = [t for _, t in (leg[0] for leg in legs)]
+    # the hips follow the source's hip joints (their midpoint) scaled by k: the character's
+    # hip joints sit where k times the source's do, whatever lies between root and hips
+    hip_mid = k * src_world[:, src_hips][..., :3, 3].mean(axis=1)               # (F, 3)
+    hip_offset = dst_rest[dst_hips, :3, 3].mean(axis=0) - dst_rest[hips, :3, 3]
+
+    dst_dir = {j: (dst_rest[_mapped_below(char.parents, mapped, j, dst_rest), :3, 3]
+                   - dst_rest[j, :3, 3]) if _mapped_below(char.parents, mapped, j, dst_rest)
+               is not None else dst_rest[j, :3, 1] for j in runs}
+
+    def solve(lift):
+        world = np.empty((nf, nj, 4, 4))
+        for j, p in enumerate(char.parents):
+            parent = np.broadcast_to(char.to_world, (nf, 4, 4)) if p < 0 else world[:, p]
+            placed = parent @ char.rest[j]                            # rest, under parent
+            if j in pairs:
+                s = pairs[j]
+                turn = rot_world[:, s] @ rot_rest[s].T @ align[j]       # from its rest
+                if j in runs:
+                    # unmapped source joints inside the run (CMU's lhand between lwrist
+                    # and lfingers) bend it: swing the rest of the way onto it
+                    a, b = runs[j]
+                    now = src_world[:, b, :3, 3] - src_world[:, a, :3, 3]
+                    turn = least_rotation(turn @ (dst_dir[j]), now) @ turn
+                placed = placed.copy()
+                placed[:, :3, :3] = turn @ dst_rest[j, :3, :3]
+                if j == hips:
+                    placed[:, :3, 3] = hip_mid - turn @ hip_offset
+                    placed[:, up, 3] += lift
+            world[:, j] = placed
+        return world
+
+    # one constant lift: the character's lowest foot joint (mapped ankle or toe) each frame
+    # follows k times the source's, their median difference over the take 0, so the take's
+    # floor (height 0) is the character's and its feet touch where the source's did
+    world = solve(0.0)
+    feet = sorted({f for _, t in (leg[-1] for leg in legs)
+                   for f in [t] + _all_mapped_below(char.parents, mapped, t)})
+    src_feet = [pairs[f] for f in feet]
+    scaled = k * src_world[:, src_feet, up, 3].min(axis=1)
+    lift = float(np.median(scaled - world[:, feet, up, 3].min(axis=1)))
+    world = solve(lift)
+    skel_space = np.linalg.inv(char.to_world) @ world
+    anim_joints = sorted(pairs)
+    local = np.empty((nf, len(anim_joints), 4, 4))
+    for n, j in enumerate(anim_joints):
+        p = char.parents[j]
+        local[:, n] = skel_space[:, j] if p < 0 else \
+            np.linalg.inv(skel_space[:, p]) @ skel_space[:, j]
+    rotations = sign_continuous(matrix_to_quat(local[..., :3, :3]), axis=0)
+    translations = local[..., :3, 3]
+    if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
+        raise ConversionError("the retargeted motion is not finite; validate the take")
+
+    # the SkelRoot's extent per frame: joints' bounds, padded as the asset pads its rest
+    pos = world[..., :3, 3]
+    pad = _rest_pad(char, dst_rest)
+    to_root = np.linalg.inv(np.array(UsdGeom.Xformable(char.root).ComputeLocalToWorldTransform(
+        Usd.TimeCode.Default())).T)
+    pos_root = pos @ to_root[:3, :3].T + to_root[:3, 3]
+    extents = np.stack([pos_root.min(axis=1) - pad, pos_root.max(axis=1) + pad], axis=1)
+
+    take_name = take_root.GetName()
+    anim_path = char.root.GetPath().AppendChild(f"{take_name}_Retarget")
+    record = {**source_record(character_path, out, char_stage),
+              "mode": "bake", "skeleton": str(char.skeleton.GetPath()),
+              "inputs": {"take": {"path": relative_asset(take, out.parent),
+                                  "sha256": sha256(take)},
+                         "map": {"path": relative_asset(map_path, out.parent),
+                                 "sha256": sha256(map_path)}},
+              "map_name": map_path.stem, "mapped": len(pairs), "leg_ratio": float(k),
+              "source_leg": float(src_leg), "character_leg": float(dst_leg),
+              "lift": float(lift),
+              "start": float(fig.times[0]), "end": float(fig.times[-1]),
+              "version": __version__}
+    provenance = derived_provenance(char_stage, "retarget", record)
+    rel = record["source"]
+    times = fig.times
+    with validated_output(out, what="retargeted character", force=force) as tmp:
+        layer = create_layer(tmp, out, rel)
+        default = char_stage.GetDefaultPrim()
+        write_stage_metadata(layer, default_prim=default.GetName() if default else
+                             char.root.GetPath().GetPrefixes()[0].name,
+                             fps=take_stage.GetTimeCodesPerSecond(),
+                             frames_per_second=take_stage.GetFramesPerSecond(),
+                             start=float(times[0]), end=float(times[-1]),
+                             meters_per_unit=char.meters_per_unit,
+                             up_axis="XYZ"[char.up])
+        layer.customLayerData = {"mocap2usd": provenance}
+        layer.documentation = (f"Retargeted by mocap2usd {__version__}: {take.name} onto "
+                               f"{character_path.name} through {map_path.name}")
+        T = Sdf.ValueTypeNames
+        anim = Sdf.CreatePrimInLayer(layer, anim_path)
+        anim.specifier = Sdf.SpecifierDef
+        anim.typeName = "SkelAnimation"
+        joints = Sdf.AttributeSpec(anim, UsdSkel.Tokens.joints, T.TokenArray,
+                                   Sdf.VariabilityUniform)
+        joints.default = Vt.TokenArray([char.paths[j] for j in anim_joints])
+        scales = Sdf.AttributeSpec(anim, UsdSkel.Tokens.scales, T.Half3Array)
+        scales.default = Vt.Vec3hArray.FromNumpy(np.ones((len(anim_joints), 3), np.float16))
+        skel_spec = Sdf.CreatePrimInLayer(layer, char.skeleton.GetPath())
+        skel_spec.SetInfo("apiSchemas", Sdf.TokenListOp.Create(
+            prependedItems=["SkelBindingAPI"]))
+        if not UsdSkel.Skeleton(char.skeleton).GetJointNamesAttr().HasAuthoredValue():
+            # optional in UsdSkel, but consumers that read it show these names; they are
+            # the names Blender gives the bones (the last element of each path)
+            names = Sdf.AttributeSpec(skel_spec, UsdSkel.Tokens.jointNames, T.TokenArray,
+                                      Sdf.VariabilityUniform)
+            names.default = Vt.TokenArray(char.names)
+        source_rel = Sdf.RelationshipSpec(skel_spec, UsdSkel.Tokens.skelAnimationSource,
+                                          custom=False)
+        source_rel.targetPathList.explicitItems = [anim_path]
+        write_samples(layer, [
+            (anim_path, UsdSkel.Tokens.rotations, T.QuatfArray, Sdf.VariabilityVarying,
+             rotations.astype(np.float32)),
+            (anim_path, UsdSkel.Tokens.translations, T.Float3Array, Sdf.VariabilityVarying,
+             translations.astype(np.float32)),
+            (char.root.GetPath(), UsdGeom.Tokens.extent, T.Float3Array,
+             Sdf.VariabilityVarying, extents.astype(np.float32))], times)
+        if not layer.Save():
+            raise ConversionError(f"{out}: could not save the layer")
+        del layer
+    return RetargetResult(output=str(out), take=str(take), character=str(character_path),
+                          skeleton=str(char.skeleton.GetPath()), animation=str(anim_path),
+                          map=str(map_path), mapped=len(pairs), joints=nj,
+                          start=float(times[0]), end=float(times[-1]), frames=len(times),
+                          leg_ratio=float(k), seconds=time.perf_counter() - t0)
+
+
+def _prim_world(prim) -> np.ndarray:
+    return np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(
+        Usd.TimeCode.Default())).T
+
+
+def _rest_pad(char: Character, rest_world: np.ndarray) -> float:
+    """How far the asset's rest extent reaches beyond its rest joints, or a tenth of the
+    figure's height when it authors none."""
+    ext = UsdGeom.Boundable(char.root).GetExtentAttr().Get() if \
+        UsdGeom.Boundable(char.root) else None
+    pos = rest_world[:, :3, 3]
+    if ext is None or len(ext) != 2:
+        return 0.1 * float(np.ptp(pos[:, char.up]))
+    ext = np.array(ext)
+    return float(max(0.0, *(pos.min(axis=0) - ext[0]), *(ext[1] - pos.max(axis=0))))
+
+
+def refresh(layer_path) -> RetargetResult:
+    """Remake the retarget layer ``layer_path`` from its record (take, character, map and
+    skeleton as they are now), in place and atomically."""
+    path = Path(layer_path)
+    record = layer_record(path, "retarget")
+    base = path.parent
+    take = (base / record["inputs"]["take"]["path"]).resolve()
+    character = (base / record["source"]).resolve()
+    joint_map = (base / record["inputs"]["map"]["path"]).resolve()
+    if not joint_map.is_file() and record.get("map_name") in shipped_maps():
+        joint_map = shipped_maps()[record["map_name"]]       # mocap2usd moved since
+    for what, p in (("take", take), ("character", character), ("map", joint_map)):
+        if not p.is_file():
+            raise ConversionError(f"{path}: its {what} {p} cannot be found")
+    return retarget(take, path, to=character, map=joint_map, skeleton=record.get("skeleton"),
+                    force=True)
+

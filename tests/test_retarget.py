@@ -1,0 +1,368 @@
+"""retarget: a take on a studio character, as a layer over the character asset, checked
+through UsdSkel's evaluation of the composed character stage (and Blender's importer)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+from pxr import Usd, UsdGeom, UsdSkel, Vt
+
+from conftest import ROOT, shared
+from mocap2usd import convert
+from mocap2usd.cli import main
+from mocap2usd.options import ConvertOptions
+from mocap2usd.retarget import retarget
+from mocap2usd.validate import validate_file
+from usdeval import joint_world
+
+RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+SHIPPED = ROOT / "mocap2usd" / "maps" / "cmu-rigify.json"
+
+#: The bones the test checks on Rigify (joint -> the joint its bone runs to), written out by
+#: hand from the metarig's hierarchy, and the extremities (their own +Y).
+CHAIN = [("spine", "spine_001"), ("spine_001", "spine_002"), ("spine_002", "spine_003"),
+         ("spine_003", "spine_004"), ("spine_004", "spine_005"), ("spine_005", "spine_006")]
+for _s in "LR":
+    CHAIN += [(f"shoulder_{_s}", f"upper_arm_{_s}"), (f"upper_arm_{_s}", f"forearm_{_s}"),
+              (f"forearm_{_s}", f"hand_{_s}"), (f"hand_{_s}", f"f_middle_01_{_s}"),
+              (f"thigh_{_s}", f"shin_{_s}"), (f"shin_{_s}", f"foot_{_s}"),
+              (f"foot_{_s}", f"toe_{_s}")]
+TIPS = {"spine_006": ("head", "head_end")}
+for _s, _c in (("L", "l"), ("R", "r")):
+    TIPS.update({f"toe_{_s}": (f"{_c}toes", f"{_c}toes_end"),
+                 f"f_middle_01_{_s}": (f"{_c}fingers", f"{_c}fingers_end"),
+                 f"thumb_01_{_s}": (f"{_c}thumb", f"{_c}thumb_end")})
+
+
+def _names(stage):
+    skel = next(UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    return [str(j).rsplit("/", 1)[-1] for j in skel.GetJointsAttr().Get()]
+
+
+def _source_world(take, times):
+    """(T, J, 4, 4) the take's joint transforms in a Z-up, metres world (as a column-vector
+    rotation block and position), from UsdSkel, turned +90° about X by hand."""
+    stage = Usd.Stage.Open(str(take))
+    w = joint_world(stage, times).transpose(0, 1, 3, 2)        # column-vector
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    if UsdGeom.GetStageUpAxis(stage) == "Y":
+        turn = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+        w = w.copy()
+        w[..., :3, :3] = turn @ w[..., :3, :3]
+        w[..., :3, 3] = w[..., :3, 3] @ turn.T
+    w[..., :3, 3] *= mpu
+    return w, _names(stage)
+
+
+def _target_world(out, times):
+    stage = Usd.Stage.Open(str(out))
+    w = joint_world(stage, times).transpose(0, 1, 3, 2)
+    w[..., :3, 3] *= UsdGeom.GetStageMetersPerUnit(stage)
+    return w, _names(stage)
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _degrees(a, b):
+    return np.degrees(np.arccos(np.clip(np.sum(_unit(a) * _unit(b), axis=-1), -1, 1)))
+
+
+def _map(path=SHIPPED):
+    return json.loads(path.read_text())["joints"]
+
+
+@pytest.fixture(scope="module")
+def takes(tmp_path_factory):
+    out = {}
+    for name in ("07_05-walk", "punch_kick"):
+        asf, amc = shared(name)
+        path = tmp_path_factory.mktemp(name) / f"{name}.usdc"
+        convert(asf, amc, path)
+        out[name] = path
+    return out
+
+
+@pytest.fixture(scope="module")
+def on_rigify(takes, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rigify")
+    before = hashlib.sha256(RIGIFY.read_bytes()).hexdigest()
+    outs = {}
+    for name, take in takes.items():
+        outs[name] = folder / f"{name}.rigify.usda"
+        retarget(take, outs[name], to=RIGIFY, map="cmu-rigify")
+    return outs, before
+
+
+def _bone_directions(take, out, inverse, chain=CHAIN, tips=TIPS):
+    stage = Usd.Stage.Open(str(out))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    src, src_names = _source_world(take, times)
+    dst, dst_names = _target_world(out, times)
+    pairs = []
+    for a, b in chain:
+        d_t = dst[:, dst_names.index(b), :3, 3] - dst[:, dst_names.index(a), :3, 3]
+        sa, sb = src_names.index(inverse[a]), src_names.index(inverse[b])
+        d_s = src[:, sb, :3, 3] - src[:, sa, :3, 3]
+        if np.linalg.norm(d_s, axis=-1).max() < 1e-9:
+            continue           # CMU's root has no bone: lowerback starts where root is
+        pairs.append((a, d_t, d_s))
+    for a, (sa, sb) in tips.items():
+        d_t = dst[:, dst_names.index(a), :3, 1]
+        d_s = src[:, src_names.index(sb), :3, 3] - src[:, src_names.index(sa), :3, 3]
+        pairs.append((a, d_t, d_s))
+    return pairs, src, dst, src_names, dst_names
+
+
+@pytest.mark.parametrize("name", ["07_05-walk", "punch_kick"])
+def test_every_mapped_bone_points_where_the_source_bone_points(takes, on_rigify, name):
+    outs, _ = on_rigify
+    inverse = {v: k for k, v in _map().items()}
+    pairs, *_ = _bone_directions(takes[name], outs[name], inverse)
+    assert len(pairs) == 5 + 14 + 7         # every chain bone but the root's, and tips
+    for joint, d_t, d_s in pairs:
+        worst = _degrees(d_t, d_s).max()
+        assert worst < 1.0, (joint, worst)
+
+
+def _signed_twist(primary, a, b):
+    """Angle (degrees) from ``a`` to ``b`` about ``primary``, both projected across it."""
+    p = _unit(primary)
+    a = _unit(a - np.sum(a * p, axis=-1, keepdims=True) * p)
+    b = _unit(b - np.sum(b * p, axis=-1, keepdims=True) * p)
+    return np.degrees(np.arctan2(np.sum(np.cross(a, b) * p, axis=-1), np.sum(a * b, axis=-1)))
+
+
+@pytest.mark.parametrize("name", ["07_05-walk", "punch_kick"])
+def test_the_twist_follows_the_source_at_hands_and_feet(takes, on_rigify, name):
+    """A second direction per extremity: the thumb bone for the hand (wrist -> fingers),
+    the toe bone for the foot (ankle -> ball). The angle between the character's and the
+    source's second direction, about the source's bone, stays what it was (within 5°)
+    whatever the source's twist does."""
+    outs, _ = on_rigify
+    stage = Usd.Stage.Open(str(outs[name]))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    src, sn = _source_world(takes[name], times)
+    dst, dn = _target_world(outs[name], times)
+
+    def d(w, names, a, b):
+        return w[:, names.index(b), :3, 3] - w[:, names.index(a), :3, 3]
+    for s, c in (("L", "l"), ("R", "r")):
+        for (ta, tb), (sa, sb, sc) in (
+                ((f"hand_{s}", f"thumb_01_{s}"), (f"{c}wrist", f"{c}fingers", f"{c}thumb")),
+                ((f"foot_{s}", f"toe_{s}"), (f"{c}foot", f"{c}toes", f"{c}toes"))):
+            primary = d(src, sn, sa, sb)
+            second_s = d(src, sn, sc, sc + "_end")
+            second_t = dst[:, dn.index(tb), :3, 1]
+            twist = _signed_twist(primary, second_s, second_t)
+            spread = np.abs(np.angle(np.exp(1j * np.radians(twist - np.median(twist)))))
+            assert np.degrees(spread).max() < 5.0, (ta, np.degrees(spread).max())
+            # the source itself does twist, so the check can fail
+            own = _signed_twist(primary, second_s, np.broadcast_to(
+                np.array([0.0, 0.0, 1.0]), second_s.shape))
+            assert np.ptp(np.unwrap(np.radians(own))) > np.radians(5) or name != "punch_kick"
+
+
+def _leg(world, names, legs):
+    """Thigh plus shin at rest (hip -> knee -> ankle), the mean over the legs, metres."""
+    def length(a, b):
+        return np.linalg.norm(world[names.index(a), :3, 3] - world[names.index(b), :3, 3])
+    return float(np.mean([length(h, k) + length(k, a) for h, k, a in legs]))
+
+
+def _rest_world(path):
+    """(J, 4, 4) bind transforms in a Z-up metres world, column-vector, and the names."""
+    stage = Usd.Stage.Open(str(path))
+    skel = next(UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    bind = np.array(skel.GetBindTransformsAttr().Get()).transpose(0, 2, 1)
+    xf = np.array(UsdGeom.Xformable(skel.GetPrim()).ComputeLocalToWorldTransform(0)).T
+    w = xf @ bind
+    if UsdGeom.GetStageUpAxis(stage) == "Y":
+        turn = np.eye(4)
+        turn[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+        w = turn @ w
+    w[..., :3, 3] *= UsdGeom.GetStageMetersPerUnit(stage)
+    return w, _names(stage)
+
+
+def _root_path_and_feet(take, out, src_root, dst_root, src_feet, dst_feet, src_legs,
+                        dst_legs):
+    src_rest, sn = _rest_world(take)
+    dst_rest, dn = _rest_world(out)
+    k = _leg(dst_rest, dn, dst_legs) / _leg(src_rest, sn, src_legs)
+    stage = Usd.Stage.Open(str(out))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    src, sn = _source_world(take, times)
+    dst, dn = _target_world(out, times)
+    s_path = src[:, sn.index(src_root), :2, 3]
+    t_path = dst[:, dn.index(dst_root), :2, 3]
+    travelled = np.linalg.norm(np.diff(s_path, axis=0), axis=1).sum() * k
+    err = np.linalg.norm((t_path - t_path[0]) - k * (s_path - s_path[0]), axis=1).max()
+    s_low = np.min([src[:, sn.index(j), 2, 3] for j in src_feet], axis=0) * k
+    t_low = np.min([dst[:, dn.index(j), 2, 3] for j in dst_feet], axis=0)
+    return k, err, travelled, np.abs(t_low - s_low).max()
+
+
+def test_the_hips_travel_the_source_path_times_the_leg_ratio_and_feet_stay_down(takes,
+                                                                              on_rigify):
+    outs, _ = on_rigify
+    k, err, travelled, feet = _root_path_and_feet(
+        takes["07_05-walk"], outs["07_05-walk"], "root", "spine",
+        ["lfoot", "ltoes", "rfoot", "rtoes"], ["foot_L", "toe_L", "foot_R", "toe_R"],
+        [("lfemur", "ltibia", "lfoot"), ("rfemur", "rtibia", "rfoot")],
+        [("thigh_L", "shin_L", "foot_L"), ("thigh_R", "shin_R", "foot_R")])
+    assert 1.0 < k < 1.3 and travelled > 3.0
+    assert err < 0.01 * travelled
+    assert feet < 0.02, feet
+
+
+@pytest.fixture(scope="module")
+def renamed_character(tmp_path_factory):
+    """CMU subject 09 (other proportions) as a character asset: its rest skeleton with
+    every joint renamed ``c_<name>``, Z up, metres, no animation; and the map to it."""
+    asf, amc = shared("09_06-run")
+    folder = tmp_path_factory.mktemp("hero")
+    take = folder / "09.usdc"
+    convert(asf, amc, take, ConvertOptions(units="m", up_axis="Z"))
+    src = Usd.Stage.Open(str(take))
+    skel = next(UsdSkel.Skeleton(p) for p in src.Traverse() if p.IsA(UsdSkel.Skeleton))
+    paths = [str(j) for j in skel.GetJointsAttr().Get()]
+    renamed = ["/".join("c_" + e for e in p.split("/")) for p in paths]
+    hero = folder / "hero.usda"
+    stage = Usd.Stage.CreateNew(str(hero))
+    UsdGeom.SetStageUpAxis(stage, "Z")
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdSkel.Root.Define(stage, "/Hero")
+    stage.SetDefaultPrim(root.GetPrim())
+    new = UsdSkel.Skeleton.Define(stage, "/Hero/Rig")
+    UsdSkel.BindingAPI.Apply(new.GetPrim())
+    new.CreateJointsAttr(Vt.TokenArray(renamed))
+    new.CreateRestTransformsAttr(skel.GetRestTransformsAttr().Get())
+    new.CreateBindTransformsAttr(skel.GetBindTransformsAttr().Get())
+    stage.Save()
+    names = [p.rsplit("/", 1)[-1] for p in paths]
+    joints = {n: "c_" + n for n in names if not n.endswith("_end") and n != "lhipjoint"
+              and n != "rhipjoint"}
+    mapping = folder / "to_hero.json"
+    mapping.write_text(json.dumps({"joints": joints}, indent=1))
+    return hero, mapping, joints
+
+
+def test_a_second_cmu_skeleton_renamed_through_a_map_keeps_directions_and_scales_the_path(
+        takes, renamed_character, tmp_path):
+    hero, mapping, joints = renamed_character
+    before = hero.read_bytes()
+    out = tmp_path / "walk.hero.usda"
+    retarget(takes["07_05-walk"], out, to=hero, map=mapping)
+    assert hero.read_bytes() == before
+    inverse = {v: k for k, v in joints.items()}
+    chain = [("c_lfemur", "c_ltibia"), ("c_ltibia", "c_lfoot"), ("c_rfemur", "c_rtibia"),
+             ("c_lhumerus", "c_lradius"), ("c_rradius", "c_rwrist"), ("c_lowerback",
+                                                                      "c_upperback")]
+    pairs, *_ = _bone_directions(takes["07_05-walk"], out, inverse, chain=chain, tips={})
+    for joint, d_t, d_s in pairs:
+        assert _degrees(d_t, d_s).max() < 1.0, joint
+    k, err, travelled, feet = _root_path_and_feet(
+        takes["07_05-walk"], out, "root", "c_root", ["lfoot", "ltoes", "rfoot", "rtoes"],
+        ["c_lfoot", "c_ltoes", "c_rfoot", "c_rtoes"],
+        [("lfemur", "ltibia", "lfoot"), ("rfemur", "rtibia", "rfoot")],
+        [("c_lfemur", "c_ltibia", "c_lfoot"), ("c_rfemur", "c_rtibia", "c_rfoot")])
+    assert abs(k - 1) > 0.02                            # the proportions do differ
+    assert err < 0.01 * travelled and feet < 0.02, (k, err, feet)
+    assert not [f for f in validate_file(out) if f.is_error]
+
+
+def test_the_asset_is_untouched_and_the_layer_binds_a_new_animation(on_rigify):
+    outs, before = on_rigify
+    assert hashlib.sha256(RIGIFY.read_bytes()).hexdigest() == before
+    out = outs["07_05-walk"]
+    stage = Usd.Stage.Open(str(out))
+    layer = stage.GetRootLayer()
+    assert (out.parent / layer.subLayerPaths[0]).resolve() == RIGIFY.resolve()
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/root/metarig/metarig"))
+    anim = UsdSkel.BindingAPI(skel).GetAnimationSourceRel().GetTargets()
+    assert len(anim) == 1
+    animation = UsdSkel.Animation(stage.GetPrimAtPath(anim[0]))
+    joints = [str(j) for j in animation.GetJointsAttr().Get()]
+    all_joints = [str(j) for j in skel.GetJointsAttr().Get()]
+    assert len(joints) == 27 and set(joints) < set(all_joints)
+    assert joints == [j for j in all_joints if j in joints]          # the character's order
+    assert UsdGeom.GetStageUpAxis(stage) == "Z" and UsdGeom.GetStageMetersPerUnit(stage) == 1
+    assert stage.GetTimeCodesPerSecond() == 120
+    record = layer.customLayerData["mocap2usd"]["retarget"]
+    assert record["source_sha256"] == before
+    assert record["inputs"]["map"]["sha256"] == hashlib.sha256(SHIPPED.read_bytes()).hexdigest()
+    assert not [f for f in validate_file(out) if f.is_error]
+    # an unmapped joint keeps its rest transform
+    rest = np.array(skel.GetRestTransformsAttr().Get())
+    times = [stage.GetStartTimeCode(), stage.GetEndTimeCode()]
+    w = joint_world(stage, times)
+    i = [j.rsplit("/", 1)[-1] for j in all_joints].index("heel_02_L")
+    p = all_joints.index(all_joints[i].rsplit("/", 1)[0])
+    local = w[:, i] @ np.linalg.inv(w[:, p])
+    assert np.abs(local - rest[i]).max() < 1e-5
+
+
+def test_an_unknown_joint_in_a_map_exits_1_naming_the_joint_and_its_line(takes, tmp_path,
+                                                                       capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{\n  "joints": {\n    "root": "spine",\n    "lfemur": "thigh.L"\n  }\n}\n')
+    out = tmp_path / "x.usda"
+    code = main(["retarget", str(takes["07_05-walk"]), "-o", str(out), "--to", str(RIGIFY),
+                 "--map", str(bad)])
+    err = capsys.readouterr().err
+    assert code == 1 and f"{bad}:4:" in err and "'thigh.L'" in err
+    assert not out.exists()
+    bad.write_text('{"joints": {"root": "spine", "lfemr": "thigh_L"}}')
+    assert main(["retarget", str(takes["07_05-walk"]), "-o", str(out), "--to", str(RIGIFY),
+                 "--map", str(bad)]) == 1
+    assert "'lfemr'" in capsys.readouterr().err
+
+
+def test_a_changed_take_or_map_is_flagged_and_refresh_remakes_it(tmp_path, capsys):
+    asf, amc = shared("07_05-walk")
+    take = tmp_path / "walk.usdc"
+    convert(asf, amc, take)
+    mapping = tmp_path / "map.json"
+    mapping.write_text(SHIPPED.read_text())
+    out = tmp_path / "walk.rigify.usda"
+    retarget(take, out, to=RIGIFY, map=mapping)
+    assert not [f for f in validate_file(out) if f.is_error]
+    convert(asf, amc, take, ConvertOptions(rate=30), force=True)
+    errors = [str(f) for f in validate_file(out) if f.is_error]
+    assert any("StaleRetarget" in f and "take" in f and "--refresh" in f for f in errors)
+    assert main(["retarget", "--refresh", str(out)]) == 0
+    capsys.readouterr()
+    assert not [f for f in validate_file(out) if f.is_error]
+    assert Usd.Stage.Open(str(out)).GetTimeCodesPerSecond() == 30
+    mapping.write_text(mapping.read_text().replace('"notes"', '"remarks"'))
+    assert any("map" in str(f) for f in validate_file(out) if f.is_error)
+
+
+def test_a_retime_layer_is_retargeted_as_it_plays(takes, tmp_path):
+    from mocap2usd.retime import retime
+    slow = tmp_path / "slow.usda"
+    retime(takes["07_05-walk"], slow, speed=0.5)
+    out = tmp_path / "slow.rigify.usda"
+    retarget(slow, out, to=RIGIFY, map="cmu-rigify")
+    inverse = {v: k for k, v in _map().items()}
+    pairs, *_ = _bone_directions(slow, out, inverse)
+    assert max(_degrees(d_t, d_s).max() for _, d_t, d_s in pairs) < 1.0
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetEndTimeCode() - stage.GetStartTimeCode() > 1000
+
+
+@pytest.mark.parametrize("argv,words", [
+    ([], "--to CHARACTER"),
+    (["--to", str(RIGIFY)], "--map MAP"),
+    (["--to", str(RIGIFY), "--map", "nonesuch"], "shipped"),
+    (["--to", str(RIGIFY), "--map", "cmu-rigify", "--skeleton", "/nope"], "no Skeleton"),
+])
+def test_unusable_arguments_exit_2(takes, tmp_path, capsys, argv, words):
+    code = main(["retarget", str(takes["07_05-walk"]), "-o", str(tmp_path / "x.usda"), *argv])
+    assert code == 2 and words in capsys.readouterr().err
+
