@@ -366,3 +366,16 @@ def test_unusable_arguments_exit_2(takes, tmp_path, capsys, argv, words):
     code = main(["retarget", str(takes["07_05-walk"]), "-o", str(tmp_path / "x.usda"), *argv])
     assert code == 2 and words in capsys.readouterr().err
 
+
+
+def test_a_changed_character_is_flagged(takes, tmp_path):
+    hero = tmp_path / "hero.usdc"
+    hero.write_bytes(RIGIFY.read_bytes())
+    out = tmp_path / "walk.hero.usda"
+    retarget(takes["07_05-walk"], out, to=hero, map="cmu-rigify")
+    assert not [f for f in validate_file(out) if f.is_error]
+    stage = Usd.Stage.Open(str(hero))
+    stage.GetRootLayer().documentation = "the character, edited by a modeller"
+    stage.GetRootLayer().Save()
+    errors = [str(f) for f in validate_file(out) if f.is_error]
+    assert any("StaleRetarget" in f and "character" in f for f in errors), errors
