@@ -23,7 +23,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ["amc", "asf", "kinematics", "rotations", "timewarp", "sampling", "retime", "author",
-        "validate", "joints", "placement"]
+        "validate", "joints", "placement", "edit", "retarget", "layering", "jointmaps"]
 
 
 def results() -> dict:
