@@ -1,0 +1,75 @@
+"""JSON joint maps: each entry's line, and located errors for maps that are not maps."""
+
+from __future__ import annotations
+
+import pytest
+
+from mocap2usd.errors import ParseError
+from mocap2usd.jointmaps import MapEntry, check_joints, read_joint_map
+
+
+def _write(tmp_path, text, name="map.json"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_every_entry_keeps_its_own_line_even_when_a_value_names_a_later_key(tmp_path):
+    p = _write(tmp_path, '{\n "notes": {"a": "b"},\n "pairs": {\n  "lfemur": "rfemur",\n'
+                         '  "rfemur": "lfemur",\n\n  "lhand": "rhand"\n }\n}\n')
+    entries, data = read_joint_map(p, "pairs", "mirror map")
+    assert entries == [MapEntry("lfemur", "rfemur", 4), MapEntry("rfemur", "lfemur", 5),
+                       MapEntry("lhand", "rhand", 7)]
+    assert data["notes"] == {"a": "b"}
+
+
+def test_entries_in_a_list_of_notes_do_not_count(tmp_path):
+    p = _write(tmp_path, '{"history": [{"pairs": "x"}, "y"],\n"pairs": {"a": "b"}}')
+    entries, _ = read_joint_map(p, "pairs", "mirror map")
+    assert entries == [MapEntry("a", "b", 2)]
+
+
+def test_invalid_json_is_located(tmp_path):
+    p = _write(tmp_path, '{\n  "pairs": {\n    "a": "b",\n  }\n}\n')
+    with pytest.raises(ParseError) as e:
+        read_joint_map(p, "pairs", "mirror map")
+    assert e.value.line == 4 and str(e.value).startswith(f"{p}:4: not valid JSON")
+
+
+@pytest.mark.parametrize("text", ['[1, 2]', '{"joints": {}}', '{"pairs": ["a", "b"]}'])
+def test_a_file_without_the_section_says_what_a_map_is(tmp_path, text):
+    p = _write(tmp_path, text)
+    with pytest.raises(ParseError) as e:
+        read_joint_map(p, "pairs", "mirror map")
+    assert e.value.line == 1
+    assert 'a mirror map is a JSON object whose "pairs" object maps joint names' in str(e.value)
+
+
+@pytest.mark.parametrize("value", ['3', '""', '["rfemur"]', 'null'])
+def test_a_value_that_is_not_a_joint_name_is_located(tmp_path, value):
+    p = _write(tmp_path, '{"pairs": {\n"lfemur": ' + value + '}}')
+    with pytest.raises(ParseError) as e:
+        read_joint_map(p, "pairs", "mirror map")
+    assert e.value.line == 2 and e.value.token == "lfemur"
+    assert "joint 'lfemur' maps to" in str(e.value) and "a mirror map maps" in str(e.value)
+
+
+def test_an_unknown_joint_names_the_line_and_suggests_the_right_case(tmp_path):
+    p = _write(tmp_path, '{"joints": {\n"root": "spine",\n"lfemur": "Thigh_L"\n}}')
+    entries, _ = read_joint_map(p, "joints", "retarget map")
+    check_joints(p, entries, ["root", "lfemur"], "key", "the take")
+    with pytest.raises(ParseError) as e:
+        check_joints(p, entries, ["spine", "thigh_L"], "value", "the character")
+    assert e.value.line == 3 and e.value.token == "Thigh_L"
+    assert str(e.value) == (f"{p}:3: joint 'Thigh_L' is not a joint of the character "
+                            f"(did you mean 'thigh_L'?)")
+    with pytest.raises(ParseError) as e:
+        check_joints(p, entries, ["spine"], "value", "the character")
+    assert str(e.value).endswith("joint 'Thigh_L' is not a joint of the character")
+
+
+def test_a_latin1_map_is_read(tmp_path):
+    p = tmp_path / "m.json"
+    p.write_bytes('{"pairs": {"l\xe9g": "r\xe9g"}}'.encode("latin-1"))
+    entries, _ = read_joint_map(p, "pairs", "mirror map")
+    assert entries == [MapEntry("l\xe9g", "r\xe9g", 1)]
