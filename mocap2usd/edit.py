@@ -37,7 +37,7 @@ from .layering import (create_layer, check_layer_target, derived_provenance, lay
 from .rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_multiply,
                         quat_to_matrix, sign_continuous)
 from .sampling import resample, slerp
-from .stage import animated_attributes, attribute_samples, find_take, open_stage
+from .stage import animated_attributes, find_take, open_stage, read_samples
 from .files import sha256
 from .validate import validated_output
 
@@ -57,9 +57,10 @@ ROOT_MOTION_SUFFIX = "_RootMotion"
 #: (its mean joint angular speed as a fraction of the take's median).
 LOOP_SEARCH = {"min_seconds": 0.5, "max_seconds": 4.0, "tau": 0.1, "coarse_fps": 30.0,
                "min_motion": 0.25}
-#: Contact thresholds as fractions of the figure's height (height, and speed per second),
-#: the half-baseline speeds are measured over (seconds), the factor both grow by while a contact lasts, the half-width of the window a point's ground is found in and the shortest contact kept
-#: (seconds).
+#: Contact thresholds as fractions of the figure's height (height, and speed per second);
+#: the half-baseline speeds are measured over, the factor both grow by while a contact
+#: lasts, the half-width of the window a point's ground is found in and the shortest
+#: contact kept (seconds).
 CONTACT_RULE = {"height": 0.015, "speed": 0.15, "speed_seconds": 0.03, "hold": 1.25,
                 "window_seconds": 1.0, "min_seconds": 0.05}
 
@@ -131,16 +132,15 @@ def _frames(stage: Usd.Stage) -> np.ndarray:
 
 
 def _samples_at(attr, frames: np.ndarray, kind: str) -> np.ndarray:
-    times, values = attribute_samples(attr)
-    if not times:
+    """(F, ...) an attribute's values at ``frames``: its samples resampled (``kind`` as
+    :func:`~mocap2usd.sampling.resample`), or its one value repeated."""
+    times, values = read_samples(attr)
+    if not len(times):
         value = attr.Get()
         if value is None:
             raise ConversionError(f"{attr.GetPath()}: has no value")
         return np.repeat(np.asarray(value)[None], len(frames), axis=0)
-    vals = [np.asarray(v) for v in values]
-    if len({v.shape for v in vals}) != 1:
-        raise ConversionError(f"{attr.GetPath()}: time samples have different array lengths")
-    return resample(np.asarray(times, dtype=np.float64), np.stack(vals), frames, kind)
+    return resample(times, values, frames, kind)
 
 
 def read_figure(stage: Usd.Stage) -> tuple:
@@ -285,17 +285,17 @@ def lateral_axis(fig: Figure, partner: np.ndarray, side) -> int:
     return axis
 
 
-def mirror_figure(fig: Figure, partner: np.ndarray, axis: int) -> Figure:
+def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, world=None) -> Figure:
     """The take reflected across the skeleton-space plane through the origin normal to
     ``axis``, each joint playing its partner's motion: world W'_j = S · W_m(j) · C_j with S
     the reflection and C_j = W⁰_m(j)ᵀ · S · W⁰_j (W⁰: rest), so the rest pose maps onto
     itself, mirroring twice is the identity and each joint's position is the reflection of
-    its partner's."""
+    its partner's. ``world``: ``fig.world()``, when the caller has it already."""
     s = np.eye(3)
     s[axis, axis] = -1.0
     rest = fig.rest_world()[:, :3, :3]
     c = np.swapaxes(rest[partner], -1, -2) @ s @ rest              # (J, 3, 3), improper
-    world = fig.world()[:, partner]
+    world = (fig.world() if world is None else world)[:, partner]
     out = np.zeros_like(world)
     out[..., :3, :3] = s @ world[..., :3, :3] @ c
     out[..., :3, 3] = world[..., :3, 3] * np.diag(s)
@@ -376,9 +376,9 @@ def find_loop(fig: Figure) -> tuple:
     if not np.isfinite(best[0]):
         raise UsageError("<<loop=auto>> found no window that moves; give the window (A:B)")
     _, a0, b0 = best
-    da = np.arange(-step + 1, step)
-    a = np.clip(a0 + da[:, None] + 0 * da[None], 0, nf - 1).ravel()
-    b = np.clip(b0 + da[None] + 0 * da[:, None], 0, nf - 1).ravel()
+    da, db = np.meshgrid(np.arange(-step + 1, step), np.arange(-step + 1, step))
+    a = np.clip(a0 + da.ravel(), 0, nf - 1)
+    b = np.clip(b0 + db.ravel(), 0, nf - 1)
     ok = (b - a >= shortest) & (b - a <= longest)
     d = np.where(ok, _distance(rot, vel, lift, a, b), np.inf)
     k = int(np.argmin(d))
@@ -671,6 +671,11 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     check_layer_target(source, out, src, "edit", force)
     fig, (root, skel_prim, anim_prim) = read_figure(src)
     source_fig = fig
+    world = fig.world()
+    # the source's extent beyond its joints (the figure mesh's radius), kept on the edit
+    pad = _source_pad(root, fig.times, world[..., :3, 3])
+    # left/right pairs (names do not change): for the mirror, the feet and the heading
+    partner, side = mirror_pairs(fig.names, mirror_map)
     steps, record, warnings = [], {}, []
     result = {}
     src_index = np.arange(len(fig.times))          # the source frame each output frame shows
@@ -684,6 +689,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         if n > b - a:
             raise UsageError(f"<<blend>> {n} is longer than the cycle ({b - a} frames)")
         fig, src_index, method = make_loop(fig, a, b, n, cycles)
+        world = fig.world()
         travel = source_fig.translations[b, fig.root] - source_fig.translations[a, fig.root]
         travel[fig.up] = 0.0
         info = {"request": "auto" if loop == "auto" else "window",
@@ -698,7 +704,6 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
 
     swapped = False
     if mirror:
-        partner, side = mirror_pairs(fig.names, mirror_map)
         axis = "xyz".index(mirror_axis) if mirror_axis != "auto" else \
             lateral_axis(fig, partner, side)
         for j, p in enumerate(fig.parents):
@@ -709,7 +714,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                                       f"{fig.names[p] if p >= 0 else '(none)'!r} and "
                                       f"{fig.names[q] if q >= 0 else '(none)'!r} are not a "
                                       f"pair")
-        fig = mirror_figure(fig, partner, axis)
+        fig = mirror_figure(fig, partner, axis, world)
+        world = fig.world()
         swapped = True
         info = {"axis": "xyz"[axis], "pairs": int(sum(1 for s in side if s == "left"))}
         if mirror_map is not None:
@@ -720,10 +726,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         record["mirror"] = info
         result["mirror"] = dict(info)
 
-    world = fig.world()
     contact_values = None
     if contacts:
-        side = mirror_pairs(fig.names)[1]
         points = foot_points(fig, side, feet)
         contact_values, rule = detect_contacts(fig, points, world[..., :3, 3])
         info = {**rule, "feet": Vt.StringArray([fig.names[points[s][0]]
@@ -738,7 +742,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
 
     root_travel = root_yaw = None
     if in_place:
-        forward = next(i for i in range(3) if i != fig.up and i != _lateral_or(fig))
+        forward = next(i for i in range(3)
+                       if i != fig.up and i != _lateral_or(fig, partner, side))
         fig, root_travel, root_yaw = remove_root_motion(
             fig, in_place == "xz+yaw", forward, 0.5 if yaw_smooth is None else yaw_smooth)
         world = fig.world()
@@ -748,7 +753,6 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         steps.append("in_place")
 
     # extents: the joints' bounds, padded as the source pads its own
-    pad = _source_pad(src, root, source_fig)
     pos = world[..., :3, 3]
     extents = np.stack([pos.min(axis=1) - pad, pos.max(axis=1) + pad], axis=1)
 
@@ -809,11 +813,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                     next(n for n in CONTACT_ATTRS.values() if n != name))
                 if other and other.GetNumTimeSamples():
                     attr_values = other
-            t_s, v_s = attribute_samples(attr_values)
             series.append((key[0], name, attr.GetTypeName(), attr.GetVariability(),
-                           resample(np.asarray(t_s, dtype=np.float64),
-                                    np.stack([np.asarray(v) for v in v_s]), src_times,
-                                    sample_kind(attr.GetTypeName()))))
+                           _samples_at(attr_values, src_times,
+                                       sample_kind(attr.GetTypeName()))))
         if rm_path is not None:
             _write_root_motion(layer, rm_path, fig.up, times, root_travel, root_yaw)
         write_samples(layer, series, times)
@@ -827,25 +829,23 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                       warnings=warnings, seconds=time.perf_counter() - t0)
 
 
-
-def _lateral_or(fig: Figure) -> int:
+def _lateral_or(fig: Figure, partner, side) -> int:
     """The rest skeleton's left-right axis, or the first horizontal axis when its joints
-    do not pair by name."""
-    partner, side = mirror_pairs(fig.names)
+    do not pair."""
     try:
         return lateral_axis(fig, partner, side)
     except ConversionError:
         return next(i for i in range(3) if i != fig.up)
 
 
-def _source_pad(stage, root, fig: Figure) -> float:
-    """How far the source's extent reaches beyond its joints (the figure mesh's radius),
-    the most at any frame; 0 without an authored extent."""
+def _source_pad(root, times, pos) -> float:
+    """How far the source's extent reaches beyond its joints ``pos`` (F, J, 3) at
+    ``times`` (the figure mesh's radius), the most at any frame; 0 without an authored
+    extent."""
     attr = UsdGeom.Boundable(root).GetExtentAttr()
     if not attr or not attr.GetNumTimeSamples():
         return 0.0
-    ext = _samples_at(attr, fig.times, "linear").astype(np.float64)
-    pos = fig.world()[..., :3, 3]
+    ext = _samples_at(attr, times, "linear").astype(np.float64)
     lo = pos.min(axis=1) - ext[:, 0]
     hi = ext[:, 1] - pos.max(axis=1)
     return float(max(0.0, np.max(lo), np.max(hi)))

@@ -42,19 +42,21 @@ def _stack_paths(stage: Usd.Stage) -> set:
 
 
 def check_layer_target(source: Path, out: Path, stage: Usd.Stage, what: str,
-                       force: bool) -> None:
+                       force: bool, inputs=()) -> None:
     """Refuse an output that cannot be a layer over ``source``: a .usdz (it cannot carry
-    a relative sublayer), the source itself or any layer of its stack (even with force),
-    or an existing file without ``force``."""
+    a relative sublayer), the source itself or any layer of its stack, or of the stack of
+    any other input ``inputs`` [(path, stage)] (even with force), or an existing file
+    without ``force``."""
     if output_format(out) == "usdz":
         raise UsageError(f"{out}: a{'n' if what[0] in 'aeiou' else ''} {what} layer refers to "
                          f"its source by a relative path, which a .usdz package cannot "
                          f"carry; write .usda, .usdc or .usd")
-    if Path(out).resolve() == Path(source).resolve() or \
-            Path(out).resolve() in _stack_paths(stage):
-        raise UsageError(f"{out}: refusing to write over the source or a layer of its stack "
-                         f"(even with <<force=True>>)")
-    check_target(out, sources=[source], force=force)
+    for path, used in [(source, stage), *inputs]:
+        if Path(out).resolve() == Path(path).resolve() or \
+                Path(out).resolve() in _stack_paths(used):
+            raise UsageError(f"{out}: refusing to write over the source {path} or a layer "
+                             f"of its stack (even with <<force=True>>)")
+    check_target(out, sources=[source, *(p for p, _ in inputs)], force=force)
 
 
 def source_record(source: Path, out: Path, stage: Usd.Stage) -> dict:

@@ -45,13 +45,14 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 from ._version import __version__
 from .author import write_stage_metadata
 from .edit import read_figure
-from .errors import ConversionError, UsageError
+from .errors import ConversionError, ParseError, UsageError
 from .files import sha256
 from .jointmaps import check_joints, read_joint_map
 from .kinematics import compose_transforms
 from .layering import (check_layer_target, create_layer, derived_provenance, layer_record,
                        relative_asset, source_record, write_samples)
-from .rotations import matrix_to_quat, sign_continuous
+from .placement import turn_to_up_axis
+from .rotations import matrix_to_quat, quat_to_matrix, sign_continuous
 from .stage import open_stage
 from .validate import validated_output
 
@@ -152,12 +153,10 @@ def read_character(stage: Usd.Stage, skeleton: str | None = None) -> Character:
     if rest is None or len(rest) != len(paths):
         raise ConversionError(f"{prim.GetPath()}: restTransforms do not hold one transform "
                               f"per joint")
-    world = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(
-        Usd.TimeCode.Default())).T
     return Character(root=root, skeleton=prim, paths=paths,
                      names=[p.rsplit("/", 1)[-1] for p in paths],
                      parents=np.array(topo.GetParentIndices()),
-                     rest=np.array(rest).transpose(0, 2, 1), to_world=world,
+                     rest=np.array(rest).transpose(0, 2, 1), to_world=_prim_world(prim),
                      up="XYZ".index(UsdGeom.GetStageUpAxis(stage)),
                      meters_per_unit=UsdGeom.GetStageMetersPerUnit(stage))
 
@@ -183,16 +182,10 @@ def least_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _up_turn(src_up: int, dst_up: int) -> np.ndarray:
-    """Rotation taking a ``src_up``-up world to a ``dst_up``-up one (Y→Z: +90° about X)."""
-    if src_up == dst_up:
-        return np.eye(3)
-    turn = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])        # +90° about X: Y -> Z
-    return turn if (src_up, dst_up) == (1, 2) else turn.T
-
-
-def leg_length(rest_world: np.ndarray, chain) -> float:
-    """The length of a joint chain at rest (hip -> knee -> ankle: thigh plus shin)."""
-    return _chain_length(rest_world, chain)
+    """Rotation taking a ``src_up``-up world to a ``dst_up``-up one (Y→Z: +90° about X,
+    as convert --up-axis Z turns a take)."""
+    y_to = {u: quat_to_matrix(turn_to_up_axis("XYZ"[u])) for u in (src_up, dst_up)}
+    return y_to[dst_up] @ y_to[src_up].T
 
 
 def _all_mapped_below(parents, mapped: set, j: int, nearest: bool = False) -> list:
@@ -213,12 +206,13 @@ def _length(world, run) -> float:
     return float(np.linalg.norm(world[run[1], :3, 3] - world[run[0], :3, 3]))
 
 
-def _chain_length(rest_world, chain) -> float:
+def leg_length(rest_world: np.ndarray, chain) -> float:
+    """The length of a joint chain at rest (hip -> knee -> ankle: thigh plus shin)."""
     p = rest_world[list(chain), :3, 3]
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
-def _legs(src_parents, dst_parents, pairs, src_index, dst_index, joint_map) -> list:
+def _legs(dst_parents, pairs, src_index, dst_index, joint_map) -> list:
     """[[(hip, knee, ankle) as (source, target) index pairs]] for each leg the map names:
     an ankle (``foot`` or ``ankle`` in both names) whose two mapped ancestors are mapped
     to each other's, in both skeletons."""
@@ -280,13 +274,9 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     take, character_path, out = Path(take), Path(to), Path(out)
     map_path = resolve_map(map)
     char_stage = open_stage(character_path)
-    check_layer_target(character_path, out, char_stage, "retarget", force)
     take_stage = open_stage(take)
-    if out.resolve() == take.resolve() or out.resolve() in {
-            Path(layer.realPath).resolve() for layer in take_stage.GetUsedLayers()
-            if layer.realPath}:
-        raise UsageError(f"{out}: refusing to write over the take or a layer of its stack "
-                         f"(even with <<force=True>>)")
+    check_layer_target(character_path, out, char_stage, "retarget", force,
+                       inputs=[(take, take_stage)])
     char = read_character(char_stage, skeleton)
     fig, (take_root, take_skel, _anim) = read_figure(take_stage)
 
@@ -299,7 +289,6 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     seen = {}
     for e in entries:
         if e.value in seen:
-            from .errors import ParseError
             raise ParseError(map_path, e.line, f"joint {e.value!r} of the character is "
                                                f"mapped twice (from {seen[e.value]!r} and "
                                                f"{e.key!r})", token=e.value)
@@ -325,21 +314,21 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     dst_rest = char.to_world @ compose_transforms(char.rest, char.parents)
 
     # the leg ratio: thigh plus shin, from the hip, knee and ankle joints the map names
-    legs = _legs(fig.parents, char.parents, pairs, src_index, dst_index,
+    legs = _legs(char.parents, pairs, src_index, dst_index,
                  {e.key: e.value for e in entries})
     if not legs:
         raise UsageError(f"{map_path}: the map names no leg (a hip, knee and ankle joint: "
                          f"the ankle's name has 'foot' or 'ankle' in it, in both skeletons); "
                          f"the root's path is scaled by the legs' lengths")
-    src_leg = np.mean([_chain_length(src_rest, [s for s, _ in leg]) for leg in legs])
-    dst_leg = np.mean([_chain_length(dst_rest, [t for _, t in leg]) for leg in legs])
+    src_leg = np.mean([leg_length(src_rest, [s for s, _ in leg]) for leg in legs])
+    dst_leg = np.mean([leg_length(dst_rest, [t for _, t in leg]) for leg in legs])
     if not (src_leg > 0 and dst_leg > 0):
         raise ConversionError(f"the leg lengths ({src_leg:g}, {dst_leg:g}) are not positive")
     k = float(dst_leg / src_leg)
 
     # A_τ: rest direction alignment; the source joints each bone's direction runs between
     mapped = set(pairs)
-    align, runs = {}, {}
+    align, runs, dst_dir = {}, {}, {}
     src_kids = _children(fig.parents)
     height = float(np.ptp(src_rest[:, char.up, 3])) or 1.0
     for t, s in pairs.items():
@@ -365,6 +354,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
             continue
         runs[t] = run
         align[t] = least_rotation(d_t, src_rest[run[1], :3, 3] - src_rest[run[0], :3, 3])
+        dst_dir[t] = d_t
 
     nf, nj = len(fig.times), len(char.names)
     up = char.up
@@ -375,28 +365,27 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     hip_mid = k * src_world[:, src_hips][..., :3, 3].mean(axis=1)               # (F, 3)
     hip_offset = dst_rest[dst_hips, :3, 3].mean(axis=0) - dst_rest[hips, :3, 3]
 
-    dst_dir = {j: (dst_rest[_mapped_below(char.parents, mapped, j, dst_rest), :3, 3]
-                   - dst_rest[j, :3, 3]) if _mapped_below(char.parents, mapped, j, dst_rest)
-               is not None else dst_rest[j, :3, 1] for j in runs}
+    # each mapped joint's world rotation from its rest, (F, 3, 3)
+    turns = {}
+    for j, s in pairs.items():
+        turn = rot_world[:, s] @ rot_rest[s].T @ align[j]
+        if j in runs:
+            # unmapped source joints inside the run (CMU's lhand between lwrist and
+            # lfingers) bend it: swing the rest of the way onto it
+            a, b = runs[j]
+            now = src_world[:, b, :3, 3] - src_world[:, a, :3, 3]
+            turn = least_rotation(turn @ dst_dir[j], now) @ turn
+        turns[j] = turn
 
     def solve(lift):
         world = np.empty((nf, nj, 4, 4))
         for j, p in enumerate(char.parents):
             parent = np.broadcast_to(char.to_world, (nf, 4, 4)) if p < 0 else world[:, p]
             placed = parent @ char.rest[j]                            # rest, under parent
-            if j in pairs:
-                s = pairs[j]
-                turn = rot_world[:, s] @ rot_rest[s].T @ align[j]       # from its rest
-                if j in runs:
-                    # unmapped source joints inside the run (CMU's lhand between lwrist
-                    # and lfingers) bend it: swing the rest of the way onto it
-                    a, b = runs[j]
-                    now = src_world[:, b, :3, 3] - src_world[:, a, :3, 3]
-                    turn = least_rotation(turn @ (dst_dir[j]), now) @ turn
-                placed = placed.copy()
-                placed[:, :3, :3] = turn @ dst_rest[j, :3, :3]
+            if j in turns:
+                placed[:, :3, :3] = turns[j] @ dst_rest[j, :3, :3]
                 if j == hips:
-                    placed[:, :3, 3] = hip_mid - turn @ hip_offset
+                    placed[:, :3, 3] = hip_mid - turns[j] @ hip_offset
                     placed[:, up, 3] += lift
             world[:, j] = placed
         return world
@@ -426,8 +415,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     # the SkelRoot's extent per frame: joints' bounds, padded as the asset pads its rest
     pos = world[..., :3, 3]
     pad = _rest_pad(char, dst_rest)
-    to_root = np.linalg.inv(np.array(UsdGeom.Xformable(char.root).ComputeLocalToWorldTransform(
-        Usd.TimeCode.Default())).T)
+    to_root = np.linalg.inv(_prim_world(char.root))
     pos_root = pos @ to_root[:3, :3].T + to_root[:3, 3]
     extents = np.stack([pos_root.min(axis=1) - pad, pos_root.max(axis=1) + pad], axis=1)
 
@@ -499,6 +487,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
 
 
 def _prim_world(prim) -> np.ndarray:
+    """(4, 4) a prim's transform to the world at the default time, column-vector."""
     return np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(
         Usd.TimeCode.Default())).T
 

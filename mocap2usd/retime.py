@@ -28,7 +28,7 @@ from .errors import ConversionError, UsageError
 from .layering import (check_layer_target, create_layer, derived_provenance, layer_record,
                        sample_kind, source_record, write_samples)
 from .sampling import resample
-from .stage import animated_attributes, attribute_samples, find_take, open_stage
+from .stage import animated_attributes, find_take, open_stage, read_samples
 from .options import CURVES, MAX_FRAMES, MODES, check_rate
 from .timewarp import TimeMap, build_time_map
 from .validate import validated_output
@@ -55,20 +55,6 @@ class RetimeResult:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-# --- reading the source ----------------------------------------------------------------------
-
-def read_samples(attr: Usd.Attribute):
-    """(times (S,), values (S, ...) array) of a composed attribute's time samples."""
-    times, values = attribute_samples(attr)
-    times = np.array(times, dtype=np.float64)
-    vals = [np.asarray(v) for v in values]
-    shapes = {v.shape for v in vals}
-    if len(shapes) != 1:
-        raise ConversionError(f"{attr.GetPath()}: time samples have different array lengths "
-                              f"({sorted(s[0] if s else 0 for s in shapes)}); cannot resample")
-    return times, np.stack(vals)
 
 
 # --- the new layer ---------------------------------------------------------------------------

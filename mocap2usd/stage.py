@@ -6,12 +6,13 @@ import hashlib
 import re
 from pathlib import Path
 
+import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel
 
 from .errors import ConversionError
 
 __all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes",
-           "take_state", "attribute_samples"]
+           "take_state", "attribute_samples", "read_samples"]
 
 
 def usd_error_text(exc) -> str:
@@ -131,3 +132,16 @@ def attribute_samples(attr: Usd.Attribute):
             break
     query = Usd.AttributeQuery(attr)
     return times, [query.Get(t) for t in times]
+
+
+def read_samples(attr: Usd.Attribute):
+    """(times (S,) float64, values (S, ...) array) of a composed attribute's time samples
+    (S may be 0); ConversionError when array samples differ in length."""
+    times, values = attribute_samples(attr)
+    times = np.array(times, dtype=np.float64)
+    vals = [np.asarray(v) for v in values]
+    shapes = {v.shape for v in vals}
+    if len(shapes) > 1:
+        raise ConversionError(f"{attr.GetPath()}: time samples have different array lengths "
+                              f"({sorted(s[0] if s else 0 for s in shapes)}); cannot resample")
+    return times, (np.stack(vals) if vals else np.zeros((0,)))
