@@ -1,17 +1,23 @@
 """mocap2usd benchmarks: throughput and ratios against the targets in the issues.
 
-    python benchmarks/bench.py              # every section
+    python benchmarks/bench.py              # every section but million
     python benchmarks/bench.py read fk      # some sections
+    python benchmarks/bench.py process --amc2bvh /path/to/amc2bvh
 
 Sections: read (AMC reader vs a plain line-by-line Python reader), fk, convert (end to end,
-split by stage), memory (peak RSS converting a 100,000-frame take in a child process),
-retime (bake resampling and writing). Timings are best-of-N on one core; nothing here is
-an assertion, the numbers are printed beside their targets.
+split by stage, against a plain per-frame Python reader + FK, and validation's share),
+process (the whole ``mocap2usd convert`` command against the C converter amc2bvh, when
+given), memory (peak RSS of convert, validate and retime of a 100,000-frame take, each in
+its own child process), million (the same at 1,000,000 frames: minutes, and needs ~10 GB
+of disk and several GB of memory), retime (bake resampling and writing, validation's
+share), batch. Timings are best-of-N on one core; nothing here is an assertion, the
+numbers are printed beside their targets.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -36,7 +42,11 @@ TARGETS = {
     "read": ("AMC reading", "frames/s", 50_000, True),
     "fk": ("forward kinematics", "frames/s", 200_000, True),
     "convert": ("convert end to end, no validation", "frames/s", 40_000, True),
+    "plain": ("convert with validation over a plain per-frame reader + FK", "x", 25, True),
+    "share": ("validation's share of the command", "%", 15, False),
+    "amc2bvh": ("whole-process convert over amc2bvh, same take", "x", 3.5, False),
     "memory": ("peak RSS, 100,000-frame convert", "MiB", 1024, False),
+    "million": ("peak RSS, 1,000,000-frame convert", "MiB", 4096, False),
     "resample": ("retime bake resampling", "frames/s", 100_000, True),
     "resample+write": ("retime resampling + writing", "frames/s", 50_000, True),
     "scaling": ("batch scaling, 2 jobs over 1", "x", 1.8, True),
@@ -83,6 +93,61 @@ def naive_read(data: bytes, skeleton):
     return np.array([[v for n in names for v in f[n]] for f in frames])
 
 
+def _rotation(axis: str, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    m = np.eye(3)
+    m[i, i] = m[j, j] = c
+    m[i, j], m[j, i] = -s, s
+    return m
+
+
+def naive_fk(frames: list, skeleton) -> np.ndarray:
+    """What a plain Python FK does (AMCParser's way): per frame, per bone, 3x3 matrices
+    from the dof angles, ``G = G_parent · C · M · C⁻¹``, ``end = start + length · G · d``.
+    ``frames`` are naive_read's per-frame dicts; returns (F, B, 3) bone ends."""
+    from mocap2usd.kinematics import axis_matrices
+    c = axis_matrices(skeleton)
+    c_inv = np.transpose(c, (0, 2, 1))
+    root_dofs = skeleton.bones[0].dofs
+    out = np.empty((len(frames), len(skeleton.bones), 3))
+    for f, frame in enumerate(frames):
+        world, ends = [], []
+        for b, bone in enumerate(skeleton.bones):
+            values = frame.get(bone.name, [])
+            m = np.eye(3)
+            start = np.zeros(3)
+            for dof, v in zip(root_dofs if b == 0 else bone.dofs, values):
+                if dof[0] == "r":              # dofs apply in the order listed
+                    m = _rotation(dof[1], np.radians(v)) @ m
+                elif b == 0:
+                    start["xyz".index(dof[1])] = v
+            g = c[b] @ m @ c_inv[b]
+            if bone.parent >= 0:
+                g = world[bone.parent] @ g
+                start = ends[bone.parent]
+            world.append(g)
+            ends.append(start + bone.length * (g @ bone.direction))
+        out[f] = ends
+    return out
+
+
+def naive_read_frames(data: bytes) -> list:
+    """naive_read's per-frame dicts (bone name -> list of floats)."""
+    frames = []
+    cur = None
+    for raw in data.decode("latin-1").splitlines():
+        toks = raw.split()
+        if not toks or toks[0].startswith((":", "#")):
+            continue
+        if len(toks) == 1 and toks[0].isdigit():
+            cur = {}
+            frames.append(cur)
+        else:
+            cur[toks[0]] = [float(x) for x in toks[1:]]
+    return frames
+
+
 def repeated_amc(path: Path, frames: int, out: Path):
     """Write an AMC of ``frames`` frames by repeating the frames of ``path``."""
     text = path.read_text(encoding="latin-1").split("\n")
@@ -125,6 +190,8 @@ def section_fk():
 def section_convert():
     print("convert: 135_06 to .usdc in process (read + FK + author + save), one core")
     from mocap2usd.convert import convert
+    skel = mocap2usd.read_asf(LONG_ASF)
+    data = LONG_AMC.read_bytes()
     with tempfile.TemporaryDirectory() as d:
         results = []
         for validate in (False, True):
@@ -141,24 +208,94 @@ def section_convert():
         labels = {"kinematics": "kinematics (FK, joint arrays, extents, proxy)"}
         for stage, secs in checked.timings.items():
             line(f"  stage {labels.get(stage, stage)}", checked.frames / secs, "frames/s")
+        line("validation's share of convert", 100 * checked.timings["validate"] /
+             checked.seconds, "%", "share")
+    ours = mocap2usd.forward_kinematics(mocap2usd.read_amc(LONG_AMC, skel)).ends
+    plain_ends = naive_fk(naive_read_frames(data)[:200], skel)
+    agree = float(np.abs(plain_ends - ours[:200]).max())
+    plain = best_of(lambda: naive_fk(naive_read_frames(data), skel), n=2)
+    line("plain per-frame Python reader + FK", checked.frames / plain, "frames/s")
+    print(f"  {'  (its bone ends agree with ours within':44s} {agree:14.1e} ASF units)")
+    line("convert with validation over it", plain / checked.seconds, "x", "plain")
+
+
+def _peak(args) -> tuple:
+    """(seconds, peak RSS MiB) of ``args`` run in its own process."""
+    code = ("import resource, subprocess, sys, time; t = time.perf_counter(); "
+            "p = subprocess.run(sys.argv[1:], capture_output=True, text=True); "
+            "s = time.perf_counter() - t; "
+            "sys.stderr.write(p.stderr[-800:]); "
+            "print(p.returncode, s, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+    proc = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                          text=True, check=True)
+    rc, secs, kb = proc.stdout.split()
+    if int(rc):
+        raise RuntimeError(f"{' '.join(map(str, args))}: exit {rc}: {proc.stderr.strip()}")
+    return float(secs), int(kb) / 1024
+
+
+def section_process():
+    print("process: the whole 'mocap2usd convert' command on 135_06 (best of 7)")
+    cmd = [sys.executable, "-m", "mocap2usd", "convert", str(LONG_ASF), str(LONG_AMC)]
+    with tempfile.TemporaryDirectory() as d:
+        ours = min(_peak(cmd + ["-o", str(Path(d) / "t.usdc"), "--force"])[0]
+                   for _ in range(7))
+        floor_python = min(_peak([sys.executable, "-c", "pass"])[0] for _ in range(7))
+        floor_imports = min(_peak([sys.executable, "-c", "import numpy; from pxr import Sdf, "
+                                   "Usd, UsdGeom, UsdSkel, UsdValidation, Vt"])[0]
+                            for _ in range(7))
+        line("mocap2usd convert (with validation)", ours * 1000, "ms")
+        line("  of which: python starting", floor_python * 1000, "ms")
+        line("  of which: python + importing numpy and pxr", floor_imports * 1000, "ms")
+        if AMC2BVH is None:
+            print("  amc2bvh: skipped (no binary given: --amc2bvh PATH or MOCAP2USD_AMC2BVH; "
+                  "build thcopeland/amc2bvh with its own Makefile)")
+            return
+        theirs = min(_peak([AMC2BVH, LONG_ASF, LONG_AMC, "-o", Path(d) / "t.bvh"])[0]
+                     for _ in range(7))
+        line("amc2bvh (C, writes BVH)", theirs * 1000, "ms")
+        line("mocap2usd convert over amc2bvh", ours / theirs, "x", "amc2bvh")
+        line("  python + numpy + pxr alone over amc2bvh", floor_imports / theirs, "x")
+
+
+def _memory(frames: int, target: str):
+    print(f"memory: peak RSS of each command on a {frames:,}-frame take (135_06 repeated), "
+          f"each in its own process")
+    cli = [sys.executable, "-m", "mocap2usd"]
+    with tempfile.TemporaryDirectory() as d:
+        amc = Path(d) / "long.amc"
+        repeated_amc(LONG_AMC, frames, amc)
+        take = Path(d) / "long.usdc"
+        _s, idle = _peak([sys.executable, "-c", "import mocap2usd.convert"])
+        runs = [("convert", cli + ["convert", LONG_ASF, amc, "-o", take], frames, target),
+                ("validate", cli + ["validate", take], frames, None),
+                ("retime --key (bake, same length)",
+                 cli + ["retime", take, "-o", Path(d) / "k.usdc", "--key",
+                        f"{frames // 2}:{frames // 2 + 100}"], frames, None),
+                ("retime --speed 0.5 (bake, twice the frames)",
+                 cli + ["retime", take, "-o", Path(d) / "s.usdc", "--speed", "0.5"],
+                 2 * frames - 1, None),
+                ("retime --mode clips --speed 0.5",
+                 cli + ["retime", take, "-o", Path(d) / "c.usdc", "--speed", "0.5",
+                        "--mode", "clips"], 2 * frames - 1, None),
+                ("retime --mode offset --speed 0.5",
+                 cli + ["retime", take, "-o", Path(d) / "o.usdc", "--speed", "0.5",
+                        "--mode", "offset"], 2 * frames - 1, None)]
+        line("python importing mocap2usd.convert", idle, "MiB")
+        for label, args, out_frames, goal in runs:
+            secs, peak = _peak(args)
+            line(f"{label}: peak", peak, "MiB", goal)
+            line(f"  per frame above the import (/{out_frames:,})",
+                 (peak - idle) * 1024 * 1024 / out_frames, "bytes")
+            line("  time", secs, "s")
 
 
 def section_memory():
-    print("memory: peak RSS converting a 100,000-frame take (135_06 repeated), child process")
-    with tempfile.TemporaryDirectory() as d:
-        amc = Path(d) / "long.amc"
-        repeated_amc(LONG_AMC, 100_000, amc)
-        code = ("import resource, time; import mocap2usd; "
-                "t=time.perf_counter(); r = mocap2usd.convert(%r, %r, %r); "
-                "print(r.frames, time.perf_counter()-t, "
-                "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-                % (str(LONG_ASF), str(amc), str(Path(d) / "long.usdc")))
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             check=True).stdout.split()
-        frames, secs, rss_kb = int(out[0]), float(out[1]), int(out[2])
-        line("frames converted", frames, "frames")
-        line("throughput", frames / secs, "frames/s")
-        line("peak RSS", rss_kb / 1024, "MiB", "memory")
+    _memory(100_000, "memory")
+
+
+def section_million():
+    _memory(1_000_000, "million")
 
 
 def section_retime():
@@ -180,6 +317,8 @@ def section_retime():
              "resample+write")
         line("end to end (open, analyse, bake, save, validate)", best.frames / best.seconds,
              "frames/s")
+        line("validation's share of retime", 100 * best.timings["validate"] / best.seconds,
+             "%", "share")
 
 
 def _library(root: Path, copies: int, only=None):
@@ -225,19 +364,31 @@ def section_batch():
 
 
 SECTIONS = {"read": section_read, "fk": section_fk, "convert": section_convert,
-            "memory": section_memory, "retime": section_retime,
-            "batch": section_batch}
+            "process": section_process, "memory": section_memory, "retime": section_retime,
+            "batch": section_batch, "million": section_million}
+DEFAULT = [k for k in SECTIONS if k != "million"]
+AMC2BVH = None
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("sections", nargs="*", choices=[[]] + list(SECTIONS),
-                        help="sections to run (default: all)")
+                        help="sections to run (default: all but million)")
+    parser.add_argument("--amc2bvh", metavar="PATH",
+                        default=os.environ.get("MOCAP2USD_AMC2BVH"),
+                        help="an amc2bvh binary (thcopeland/amc2bvh, built with its own "
+                             "Makefile) to time beside the whole convert command "
+                             "(default: $MOCAP2USD_AMC2BVH; skipped when neither is given)")
     args = parser.parse_args()
     if not DATA.is_dir():
         sys.exit(f"benchmarks need the shared takes at {DATA}")
-    for name in args.sections or SECTIONS:
+    global AMC2BVH
+    if args.amc2bvh:
+        if not os.access(args.amc2bvh, os.X_OK):
+            sys.exit(f"--amc2bvh {args.amc2bvh}: not an executable file")
+        AMC2BVH = args.amc2bvh
+    for name in args.sections or DEFAULT:
         SECTIONS[name]()
         print()
 

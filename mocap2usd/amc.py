@@ -214,12 +214,24 @@ def _scan_body(data, head, skeleton, error, tokens_of) -> dict:
         value_offset += len(scan["values"])
         line_offset += chunk.count(b"\n")
         parts.append(scan)
-    body = {k: np.concatenate([p[k] for p in parts])
-            for k in ("line", "is_marker", "frame_numbers", "bone_of", "nvals", "vstart",
-                      "values")}
-    body["markers"] = np.flatnonzero(body["is_marker"])
-    body["bone_lines"] = np.flatnonzero(~body["is_marker"])
+    # one key at a time, freeing the chunks' arrays as it goes: the body is never held twice
+    body = {}
+    for k in ("line", "is_marker", "frame_numbers", "bone_of", "nvals", "vstart", "values"):
+        joined = np.concatenate([p.pop(k) for p in parts])
+        body[k] = joined if k == "frame_numbers" else _narrow(joined)
+    body["markers"] = _narrow(np.flatnonzero(body["is_marker"]))
+    body["bone_lines"] = _narrow(np.flatnonzero(~body["is_marker"]))
     return body
+
+
+def _narrow(a: np.ndarray) -> np.ndarray:
+    """An int64 index array as int32 when its values fit (they do for any take below
+    ~2^31 lines or values), to halve the reader's memory per frame; others unchanged."""
+    if a.dtype != np.int64 or not len(a):
+        return a
+    if -2**31 <= int(a.min()) and int(a.max()) < 2**31:
+        return a.astype(np.int32)
+    return a
 
 
 # --- step 3: checks --------------------------------------------------------------------------
@@ -324,9 +336,11 @@ def _assemble(body, width, skeleton, missing, error):
     lines, markers, bone_lines = body["line"], body["markers"], body["bone_lines"]
     frame_numbers = body["frame_numbers"]
     nframes = len(markers)
-    frame_of = np.cumsum(is_marker)[bone_lines] - 1
+    # int32 where it fits (frames < MAX_FRAMES): these arrays are per bone line
+    frame_of = _narrow(np.cumsum(is_marker, dtype=np.int64)[bone_lines] - 1)
     nb = len(skeleton)
-    occupied = np.bincount(frame_of * nb + bone_of, minlength=nframes * nb).reshape(nframes, nb)
+    occupied = np.bincount(frame_of.astype(np.int64) * nb + bone_of,
+                           minlength=nframes * nb).reshape(nframes, nb)
     dup = np.argwhere(occupied > 1)
     if len(dup):
         f, b = (int(x) for x in dup[0])
@@ -336,6 +350,7 @@ def _assemble(body, width, skeleton, missing, error):
                                    f"{int(where[1])})", skeleton.bones[b].name)
     needs = width > 0
     absent = (occupied == 0) & needs[None, :]
+    del occupied
     missing_counts = {}
     if absent.any():
         f, b = (int(x) for x in np.argwhere(absent)[0])
@@ -353,7 +368,7 @@ def _assemble(body, width, skeleton, missing, error):
 
     offsets = np.concatenate([[0], np.cumsum(width)])
     out = np.zeros((nframes, int(offsets[-1])), dtype=np.float64)
-    order = np.argsort(bone_of, kind="stable")
+    order = _narrow(np.argsort(bone_of, kind="stable"))
     bounds = np.concatenate([[0], np.cumsum(np.bincount(bone_of, minlength=nb))])
     for b in np.flatnonzero(needs).tolist():
         sel = order[bounds[b]:bounds[b + 1]]

@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .errors import ConversionError, UsageError
-from .files import atomic_output, sha256, sweep_dead_temporaries
+from .files import atomic_output, return_freed_memory, sha256, sweep_dead_temporaries
 from .options import FORMATS, ConvertOptions
 
 __all__ = ["batch", "BatchReport", "TakeReport", "Job", "plan", "pair_asf", "run_job"]
@@ -327,6 +327,7 @@ def _worker_init(main_pid: int):
     the worker watches the main process itself (a pidfd where the system has one, else a
     poll) and sends itself SIGTERM when it is gone; SIGTERM unwinds like an exception, so
     the take being written loses its temporary file."""
+    return_freed_memory()
     import signal
     import threading
 

@@ -725,8 +725,10 @@ def main(argv=None) -> int:
     """Run the command line; returns the exit code (0 done, 1 bad input or a failed result,
     2 unusable arguments; 130/143 when interrupted or terminated)."""
     import signal
+    from .files import return_freed_memory
     parser = build_parser()
     args = parser.parse_args(argv)
+    return_freed_memory()
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:                 # not the main thread: leave signals alone

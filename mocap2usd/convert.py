@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Tf, UsdUtils
+from pxr import Gf, Sdf, Tf
 
 from ._version import __version__
 from .amc import read_amc
@@ -185,6 +185,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
 
     with validated_output(out, validate=validate, force=force) as tmp:
         if fmt == "usdz":
+            from pxr import UsdUtils       # only for packaging (a quarter of pxr's import)
             with scratch_dir(out) as scratch:
                 inner = scratch / (out.stem + ".usdc")
                 _write_layer(inner, "usdc", take, timings, out)

@@ -32,7 +32,7 @@ from .joints import JointLayout
 from .model import Motion, Skeleton
 from .options import JOINT_ORIENTS
 from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate,
-                        quat_multiply, quat_rotate, quat_to_matrix)
+                        quat_multiply, quat_rotate, quat_to_matrix, sign_continuous_block)
 
 __all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
            "rest_local_quats", "local_directions", "root_translation", "joint_frames",
@@ -100,10 +100,7 @@ def _sign_continuous_cf(q) -> np.ndarray:
     q = np.asarray(q)
     if q.shape[-1] < 2:
         return q.copy()
-    dots = np.einsum("...ct,...ct->...t", q[..., 1:], q[..., :-1])
-    sign = np.ones(q.shape[:-2] + (q.shape[-1],), dtype=q.dtype)
-    sign[..., 1:] = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=-1)
-    return q * sign[..., None, :]
+    return np.moveaxis(sign_continuous_block(np.moveaxis(q, -1, 0))[0], 0, -1)
 
 
 # --- per-skeleton quantities -------------------------------------------------------------
@@ -396,8 +393,11 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
     inv_frame, own = _reorient(layout, skel, frames)
     reoriented = orient != "asf"
     inv_matrix = quat_to_matrix(inv_frame)          # (J, 3, 3): one product per frame
-    rot_cf = np.zeros((nj, 4, nf))                 # component-first: contiguous over time
-    rot_cf[:, 3] = 1.0
+    # float32 output written chunk by chunk (a tip keeps the identity); the sign of each
+    # chunk's rotations continues from the last sample of the chunk before
+    rotations = np.zeros((nf, nj, 4), dtype=np.float32)
+    rotations[:, ~bone_joint, 3] = 1.0
+    carry = None                                   # (last source sample, its sign)
     translations = np.empty((nf, nj, 3), dtype=np.float32)
     bounds = np.empty((nf, 2, 3))
     for a in range(0, nf, chunk):
@@ -411,13 +411,13 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
                                               local.transpose(1, 0, 2)),
                                  own[bone_joint].T[:, :, None]).transpose(1, 0, 2)
             trans = np.einsum("jab,fjb->fja", inv_matrix, trans)
-        rot_cf[bone_joint, :, a:b] = local
+        # (F, J_bones, 4) views, flipped block by block along time
+        local, carry = sign_continuous_block(local.transpose(2, 0, 1), carry)
+        rotations[a:b, bone_joint] = local
         translations[a:b] = trans
         starts, ends = fk["starts"], fk["ends"]
         bounds[a:b, 0] = (np.minimum(starts.min(axis=0), ends.min(axis=0)) * scale).T
         bounds[a:b, 1] = (np.maximum(starts.max(axis=0), ends.max(axis=0)) * scale).T
-    rotations = np.ascontiguousarray(
-        _sign_continuous_cf(rot_cf).transpose(2, 0, 1), dtype=np.float32)
 
     # the rest pose: M = I, the root at the ASF position
     rest_rot = np.zeros((nj, 4))

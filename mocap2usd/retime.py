@@ -191,20 +191,36 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         layer.customLayerData = {"mocap2usd": provenance}
         layer.documentation = f"Retimed by mocap2usd {__version__} ({mode}, {curve}) over {rel}"
         if mode == "bake":
-            t = time.perf_counter()
-            source_samples = [(a, *read_samples(a)) for a in sampled]
-            timings["read"] = time.perf_counter() - t
-            t = time.perf_counter()
             s_times = tmap(out_frames)
-            baked = [(a, resample(times, values, s_times, sample_kind(a.GetTypeName())))
-                     for a, times, values in source_samples]
-            del source_samples
-            timings["resample"] = time.perf_counter() - t
-            t = time.perf_counter()
-            _write_bake(layer, baked, out_frames)
-            timings["write"] = time.perf_counter() - t
+            timings.update(read=0.0, resample=0.0, write=0.0)
+            # one attribute at a time: only its source and baked arrays are held at once
+            for a in sampled:
+                t = time.perf_counter()
+                times, values = read_samples(a)
+                timings["read"] += time.perf_counter() - t
+                t = time.perf_counter()
+                baked = resample(times, values, s_times, sample_kind(a.GetTypeName()))
+                del values
+                timings["resample"] += time.perf_counter() - t
+                t = time.perf_counter()
+                _write_bake(layer, [(a, baked)], out_frames)
+                del baked
+                timings["write"] += time.perf_counter() - t
         elif mode == "clips":
-            _write_clips(layer, root, rel, clip_times(tmap, all_times))
+            knots = clip_times(tmap, all_times)
+            if len(knots) > CLIP_KNOTS_MAX:
+                # USD lists a clip's time samples in time proportional to knots × samples:
+                # past this, one knot per source frame would make every reader of the
+                # stage (validation, usdview, Blender) take minutes
+                knots = clip_times(tmap, [])
+                warnings.append(
+                    f"{out}: warning: the take has {len(all_times):,} frames, so the clip "
+                    f"times hold only the map's own {len(knots)} knots, not one per source "
+                    f"frame (at most {CLIP_KNOTS_MAX:,}): USD evaluates them exactly, but "
+                    f"consumers that read held samples (Blender's USD importer) may show the "
+                    f"source frame before at some frames. Bake mode (mode='bake', --mode "
+                    f"bake) is exact in every consumer")
+            _write_clips(layer, root, rel, knots)
         else:
             scale = float((tmap.dst[-1] - tmap.dst[0]) / (tmap.src[-1] - tmap.src[0]))
             shift = float(tmap.dst[0] - scale * tmap.src[0])
@@ -212,14 +228,26 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
             # the offset's scale is what remains of the map
             layer.subLayerOffsets[0] = Sdf.LayerOffset(shift, scale * src_rate / out_rate)
             warnings += offset_warnings(out, all_times, shift, scale)
+        t = time.perf_counter()
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
         del layer
+        timings["save"] = time.perf_counter() - t
+        n_attributes = len(sampled)
+        # the source stage keeps what it read of its layer: let it go before validation
+        # reads the output back (it opens the source again, lazily)
+        src = root = skel = anim = sampled = a = specs = None     # noqa: F841
+        t = time.perf_counter()
+    timings["validate"] = time.perf_counter() - t
     return RetimeResult(output=str(out), source=str(source), mode=mode, curve=curve,
                         start=float(start), end=float(end), frames=len(out_frames),
                         knots=list(zip(tmap.dst.tolist(), tmap.src.tolist())),
-                        attributes=len(sampled), warnings=warnings,
+                        attributes=n_attributes, warnings=warnings,
                         seconds=time.perf_counter() - t0, timings=timings)
+
+
+#: Most clip-time knots a clips layer gets (one per source frame below it); see retime.
+CLIP_KNOTS_MAX = 10_000
 
 
 def _write_bake(layer: Sdf.Layer, baked, frames: np.ndarray):

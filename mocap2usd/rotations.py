@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["axis_matrix", "euler_matrix", "axis_quat", "quat_multiply", "quat_conjugate",
-           "quat_rotate", "quat_to_matrix", "matrix_to_quat", "normalize", "sign_continuous"]
+           "quat_rotate", "quat_to_matrix", "matrix_to_quat", "normalize", "sign_continuous",
+           "sign_continuous_block"]
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 
@@ -136,7 +137,22 @@ def sign_continuous(q, axis: int = 0) -> np.ndarray:
     q = np.moveaxis(np.asarray(q, dtype=np.float64), axis, 0)
     if q.shape[0] < 2:
         return np.moveaxis(q.copy(), 0, axis)
-    dots = np.sum(q[1:] * q[:-1], axis=-1)
-    step = np.where(dots < 0, -1.0, 1.0)
-    sign = np.concatenate([np.ones((1,) + step.shape[1:]), np.cumprod(step, axis=0)], axis=0)
-    return np.moveaxis(q * sign[..., None], 0, axis)
+    return np.moveaxis(sign_continuous_block(q)[0], 0, axis)
+
+
+def sign_continuous_block(q, carry=None) -> tuple:
+    """:func:`sign_continuous` along axis 0 of one block (T, ..., 4) of a longer series, as
+    float64, and the carry for the next block. ``carry`` is (the previous block's last
+    sample as given, its sign), or None for the first block; block by block gives the
+    same signs as the whole series at once."""
+    q = np.asarray(q, dtype=np.float64)
+    sign = np.empty(q.shape[:-1])
+    if carry is None:
+        sign[0] = 1.0
+    else:
+        last, last_sign = carry
+        sign[0] = last_sign * np.where(np.sum(q[0] * last, axis=-1) < 0, -1.0, 1.0)
+    if len(q) > 1:
+        step = np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0, -1.0, 1.0)
+        sign[1:] = sign[:1] * np.cumprod(step, axis=0)
+    return q * sign[..., None], (q[-1].copy(), sign[-1].copy())

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rotations import sign_continuous
+from .rotations import sign_continuous_block
 
 __all__ = ["slerp", "resample", "rate_positions", "resample_joint_arrays", "LINEAR_BLEND"]
 
@@ -53,27 +53,44 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     return w0[..., None] * q0 + w1[..., None] * q1
 
 
+#: Output samples resampled per block: the temporaries of a long take stay bounded.
+BLOCK = 8192
+
+
 def resample(times: np.ndarray, values: np.ndarray, s: np.ndarray, kind: str) -> np.ndarray:
-    """Values at source times ``s``: ``kind`` is "quat" (slerp), "linear" or "held"."""
+    """Values at source times ``s``: ``kind`` is "quat" (slerp), "linear" or "held".
+
+    Computed a block of output samples at a time (the result is the same as all at once)."""
     i, u = _bracket(times, s)
     if len(times) == 1:
         return np.repeat(values[:1], len(s), axis=0)
+    if kind == "held":
+        return np.where((u < 1.0).reshape((-1,) + (1,) * (values.ndim - 1)), values[i],
+                        values[i + 1])
+    out, carry = None, None
+    for lo in range(0, len(s), BLOCK):
+        hi = min(lo + BLOCK, len(s))
+        part, carry = _resample_block(values, i[lo:hi], u[lo:hi], kind, carry)
+        if out is None:
+            out = np.empty((len(s),) + part.shape[1:], dtype=part.dtype)
+        out[lo:hi] = part
+    return out if out is not None else values[:0].copy()
+
+
+def _resample_block(values, i, u, kind, carry):
     a, b = values[i], values[i + 1]
     if kind == "quat":
         out = slerp(a, b, u)
         exact = u == 0.0                 # on a source sample: the sample itself, bit for bit
         out[exact] = a[exact]
         # a source whose samples flip sign would flip the output too; a sign-continuous
-        # source is left exactly as it is
-        return sign_continuous(out, axis=0).astype(out.dtype)   # sign flips are exact
-    if kind == "linear":
-        shape = (-1,) + (1,) * (values.ndim - 1)
-        out = a + (b - a) * u.reshape(shape)
-        out[u == 0.0] = a[u == 0.0]
-        return out
-    return np.where((u < 1.0).reshape((-1,) + (1,) * (values.ndim - 1)), a, b)
-
-
+        # source is left exactly as it is (sign flips are exact in any precision)
+        flipped, carry = sign_continuous_block(out, carry)
+        return flipped.astype(out.dtype), carry
+    shape = (-1,) + (1,) * (values.ndim - 1)
+    out = a + (b - a) * u.reshape(shape)
+    out[u == 0.0] = a[u == 0.0]
+    return out, None
 
 
 def rate_positions(frames: int, fps: float, rate: float) -> np.ndarray:

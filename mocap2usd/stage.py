@@ -12,7 +12,7 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel
 from .errors import ConversionError
 
 __all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes",
-           "take_state", "attribute_samples", "read_samples"]
+           "take_state", "attribute_samples", "stack_samples", "read_samples"]
 
 
 def usd_error_text(exc) -> str:
@@ -113,25 +113,70 @@ def take_state(stage: Usd.Stage) -> dict:
 def attribute_samples(attr: Usd.Attribute):
     """(times, values) of an attribute's composed time samples, read fast where exact.
 
-    When the samples come straight from one layer's spec (no layer offset or scale, no
-    value clips; the composed sample times equal the spec's), they are that spec's values,
-    read in one ``GetInfo("timeSamples")`` call; otherwise one ``Get`` per sample."""
+    When the samples resolve from one layer's spec with no time mapping (no value clips;
+    a layer offset or scale would move its first or last sample), they are that spec's
+    values, read in one ``GetInfo("timeSamples")`` call; otherwise one ``Get`` per sample."""
+    earliest = Usd.TimeCode.EarliestTime()
+    if attr.GetResolveInfo(earliest).GetSource() == Usd.ResolveInfoSourceTimeSamples:
+        for spec in attr.GetPropertyStack(earliest):
+            if not spec.layer.GetNumTimeSamplesForPath(spec.path):
+                continue
+            samples = spec.GetInfo("timeSamples")
+            keys = list(samples)
+            # the composed times are the spec's mapped by an affine layer offset: the same
+            # first and last sample means the identity
+            first = attr.GetBracketingTimeSamples(-_FAR)[0]
+            last = attr.GetBracketingTimeSamples(_FAR)[1]
+            if keys and min(keys) == first and max(keys) == last:
+                if all(a < b for a, b in zip(keys, keys[1:])):    # Sdf's order: sorted
+                    return keys, list(samples.values())
+                keys.sort()
+                return keys, [samples[t] for t in keys]
+            break
     times = attr.GetTimeSamples()
     if not times:
         return [], []
-    at = Usd.TimeCode(times[0])
-    if attr.GetResolveInfo(at).GetSource() == Usd.ResolveInfoSourceTimeSamples:
-        for spec in attr.GetPropertyStack(at):
-            n = spec.layer.GetNumTimeSamplesForPath(spec.path)
-            if not n:
-                continue
-            if n == len(times):
-                samples = spec.GetInfo("timeSamples")
-                if sorted(samples) == list(times):
-                    return times, [samples[t] for t in times]
-            break
     query = Usd.AttributeQuery(attr)
     return times, [query.Get(t) for t in times]
+
+
+_FAR = 1e300       # beyond any time code: bracketing it gives the first or last sample
+
+
+def stack_samples(values):
+    """All of an attribute's sample values as one (S, ...) numeric array, or None when they
+    do not stack (different lengths or types, a missing value, tokens or strings).
+
+    Vt arrays and Gf vectors and matrices are joined through their buffers in one copy,
+    which is about twice as fast as ``np.array`` over the list; the array is writable."""
+    if not values or any(v is None for v in values):
+        return None
+    try:
+        views = [memoryview(v) for v in values]
+    except TypeError:                  # Python floats, Gf quaternions: no buffer
+        views = None
+    if views is not None:
+        kinds = {(m.format, m.shape) for m in views}
+        if len(kinds) != 1:
+            return None
+        fmt, shape = kinds.pop()
+        try:
+            dtype = np.dtype(fmt)
+        except TypeError:
+            return None
+        out = np.empty((len(views),) + tuple(shape), dtype=dtype)
+        flat = out.reshape(len(views), -1).view(np.uint8)
+        step = 16384           # joined a block at a time: a long take's samples are not
+        for i in range(0, len(views), step):            # held twice over while copied
+            block = views[i:i + step]
+            flat[i:i + len(block)] = np.frombuffer(b"".join(block), dtype=np.uint8
+                                                   ).reshape(len(block), -1)
+        return out
+    try:
+        stacked = np.array(values)
+    except (TypeError, ValueError):
+        return None
+    return stacked if stacked.dtype.kind in "fiub" else None
 
 
 def read_samples(attr: Usd.Attribute):
@@ -139,9 +184,14 @@ def read_samples(attr: Usd.Attribute):
     (S may be 0); ConversionError when array samples differ in length."""
     times, values = attribute_samples(attr)
     times = np.array(times, dtype=np.float64)
+    if not values:
+        return times, np.zeros((0,))
+    stacked = stack_samples(values)
+    if stacked is not None:
+        return times, stacked
     vals = [np.asarray(v) for v in values]
     shapes = {v.shape for v in vals}
     if len(shapes) > 1:
         raise ConversionError(f"{attr.GetPath()}: time samples have different array lengths "
                               f"({sorted(s[0] if s else 0 for s in shapes)}); cannot resample")
-    return times, (np.stack(vals) if vals else np.zeros((0,)))
+    return times, np.stack(vals)

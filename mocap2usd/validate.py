@@ -8,6 +8,7 @@ quaternions, bind transforms that are not the rest pose composed, missing stage 
 from __future__ import annotations
 
 import contextlib
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +16,7 @@ from pxr import Sdf, Usd, UsdSkel, UsdValidation
 
 from .errors import ConversionError
 from .files import atomic_output
-from .stage import attribute_samples, open_stage
+from .stage import attribute_samples, open_stage, stack_samples
 
 __all__ = ["Finding", "validate_file", "validate_stage", "validated_output", "register",
            "KEYWORD"]
@@ -53,13 +54,138 @@ def _error(name, obj, message, kind=UsdValidation.ValidationErrorType.Error):
     return UsdValidation.ValidationError(name, kind, [site], message)
 
 
-def _samples(attr):
-    """(times, values) of an attribute: its time samples, else its default as one sample."""
+#: One validation's facts about each attribute it reads, so that the validators looking at
+#: the same attribute read it once ({(stage layers, attribute path): _Facts}); None outside
+#: validate_stage. UsdValidation calls the validators from its own worker threads: the lock
+#: also keeps two long attributes from being read at once.
+_cache = None
+_cache_users = 0
+_cache_lock = threading.RLock()
+#: Samples checked per block: a long take's samples are never all copied at once.
+BLOCK = 16384
+
+
+@dataclass
+class _Facts:
+    """What the validators need of one attribute's samples (its time samples, else its
+    default as one sample), computed a block of samples at a time."""
+
+    times: list
+    #: (S,) entries in each sample; -1 where a sample is missing or not an array
+    lengths: np.ndarray
+    #: index of the first sample holding a non-finite number, or None
+    non_finite: int | None
+    #: for (S, J, 4) floating-point samples: ((s, j) of the first non-unit rotation or None,
+    #: its length, how many in all, (s, j) of the first sign flip from s to s + 1 or None,
+    #: how many in all); None for anything else
+    quats: tuple | None
+
+
+def _facts_of(attr) -> _Facts:
     times, values = attribute_samples(attr)
-    if times:
-        return times, values
-    value = attr.Get()
-    return ([Usd.TimeCode.Default()], [value]) if value is not None else ([], [])
+    if not times:
+        value = attr.Get()
+        times, values = ([Usd.TimeCode.Default()], [value]) if value is not None else ([], [])
+    n = len(values)
+    lengths = np.full(n, -1, dtype=np.int64)
+    non_finite, kind = None, None
+    quats = [None, 0.0, 0, None, 0]
+    last = None                            # the previous block's last rotation
+    for i in range(0, n, BLOCK):
+        block = stack_samples(values[i:i + BLOCK])
+        if block is None or kind not in (None, (block.dtype, block.shape[1:])):
+            return _facts_one_by_one(times, values)
+        kind = (block.dtype, block.shape[1:])
+        if block.ndim >= 2:
+            lengths[i:i + len(block)] = block.shape[1]
+        if block.dtype.kind == "f":
+            if non_finite is None:
+                finite = np.isfinite(block.reshape(len(block), -1)).all(axis=1)
+                if not finite.all():
+                    non_finite = i + int(np.argmin(finite))
+            if block.ndim == 3 and block.shape[-1] == 4:
+                _quaternion_facts(block, i, last, quats)
+                last = block[-1]
+    is_quats = kind is not None and kind[0].kind == "f" and len(kind[1]) == 2 and \
+        kind[1][-1] == 4
+    return _Facts(times, lengths, non_finite, tuple(quats) if is_quats else None)
+
+
+def _quaternion_facts(q, offset, last, facts):
+    """Fold one block of (S, J, 4) rotations (samples ``offset``... of the attribute) into
+    ``facts`` (see :class:`_Facts`); ``last`` is the sample before the block, or None."""
+    # float32 sums (quatf's own precision): the tolerance is 1e-4, far above their error;
+    # written out per component, which is several times faster than einsum or sum(-1)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    norm = np.sqrt(x * x + y * y + z * z + w * w)
+    bad = np.argwhere(np.abs(norm - 1.0) > UNIT_TOLERANCE)
+    if len(bad):
+        if facts[0] is None:
+            s, j = (int(v) for v in bad[0])
+            facts[0], facts[1] = (offset + s, j), float(norm[s, j])
+        facts[2] += len(bad)
+    if last is not None:               # the step into the block, then the steps inside it
+        q = np.concatenate([last[None], q])
+        x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+        offset -= 1
+    if len(q) > 1:
+        dots = x[1:] * x[:-1] + y[1:] * y[:-1] + z[1:] * z[:-1] + w[1:] * w[:-1]
+        flips = np.argwhere(dots < 0)
+        if len(flips):
+            if facts[3] is None:
+                s, j = (int(v) for v in flips[0])
+                facts[3] = (offset + s, j)
+            facts[4] += len(flips)
+
+
+def _facts_one_by_one(times, values) -> _Facts:
+    """:class:`_Facts` of samples that do not stack (different lengths or types, missing
+    values): checked one by one; no rotation facts (check_array_lengths reports them)."""
+    lengths = np.array([len(v) if v is not None and hasattr(v, "__len__") else -1
+                        for v in values], dtype=np.int64)
+    non_finite = None
+    for i, value in enumerate(values):
+        if value is None:
+            continue
+        try:
+            one = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            continue        # a value of another type: the type checks report it
+        if one.size and not np.isfinite(one).all():
+            non_finite = i
+            break
+    return _Facts(times, lengths, non_finite, None)
+
+
+def _facts(attr) -> _Facts:
+    """The :class:`_Facts` of ``attr``: read once per attribute per validation."""
+    with _cache_lock:
+        cache = _cache
+        if cache is None:
+            return _facts_of(attr)
+        stage = attr.GetStage()
+        key = (stage.GetRootLayer().identifier, stage.GetSessionLayer().identifier,
+               str(attr.GetPath()))
+        found = cache.get(key)
+        if found is None:
+            found = cache[key] = _facts_of(attr)
+        return found
+
+
+@contextlib.contextmanager
+def _shared_samples():
+    global _cache, _cache_users
+    with _cache_lock:
+        if _cache_users == 0:
+            _cache = {}
+        _cache_users += 1
+    try:
+        yield
+    finally:
+        with _cache_lock:
+            _cache_users -= 1
+            if _cache_users == 0:
+                _cache = None
 
 
 # --- the validators ------------------------------------------------------------------------
@@ -135,83 +261,48 @@ def check_array_lengths(prim, _range=None):
         for label, attr in (("translations", anim.GetTranslationsAttr()),
                             ("rotations", anim.GetRotationsAttr()),
                             ("scales", anim.GetScalesAttr())):
-            times, values = _samples(attr)
-            if not values:
+            facts = _facts(attr)
+            if not len(facts.times):
                 out.append(_error(f"Missing_{label}", prim,
                                   f"{label} is not authored: without translations, rotations "
                                   f"and scales the animation is silently ignored"))
                 continue
-            for t, v in zip(times, values):
-                if v is None or not hasattr(v, "__len__") or len(v) != n:
-                    when = "default" if t == Usd.TimeCode.Default() else f"time {t:g}"
-                    out.append(_error(f"Length_{label}", prim,
-                                      f"{label} at {when} has "
-                                      f"{len(v) if hasattr(v, '__len__') else 0} entries "
-                                      f"for {n} joints"))
-                    break
+            wrong = np.flatnonzero(facts.lengths != n)
+            if len(wrong):
+                t = facts.times[int(wrong[0])]
+                when = "default" if t == Usd.TimeCode.Default() else f"time {t:g}"
+                out.append(_error(f"Length_{label}", prim,
+                                  f"{label} at {when} has "
+                                  f"{max(int(facts.lengths[wrong[0]]), 0)} entries for {n} "
+                                  f"joints"))
     return out
 
 
 def check_quaternions(prim, _range=None):
     if not prim.IsA(UsdSkel.Animation):
         return []
-    times, values = _samples(UsdSkel.Animation(prim).GetRotationsAttr())
-    if not values or any(v is None or not hasattr(v, "__len__") for v in values) or \
-            len({len(v) for v in values}) != 1:
-        return []          # reported by check_array_lengths
-    try:
-        q = np.stack([np.asarray(v, dtype=np.float64) for v in values])   # (S, J, 4) xyzw
-    except (TypeError, ValueError):
-        return []          # not quaternions at all: reported by check_array_lengths
-    if q.ndim != 3 or q.shape[-1] != 4:
-        return []
+    facts = _facts(UsdSkel.Animation(prim).GetRotationsAttr())
+    if facts.quats is None:
+        return []          # missing, of other lengths or not quaternions: check_array_lengths
+    times = facts.times
+    bad, norm, bad_count, flip, flip_count = facts.quats
     out = []
-    norm = np.linalg.norm(q, axis=-1)
-    bad = np.argwhere(np.abs(norm - 1.0) > UNIT_TOLERANCE)
-    if len(bad):
-        s, j = (int(x) for x in bad[0])
+    if bad is not None:
+        s, j = bad
         out.append(_error("NonUnitQuaternion", prim,
                           f"rotation of joint {j} at time {times[s]:g} has length "
-                          f"{norm[s, j]:.6g} ({len(bad)} non-unit in all): it would shear"))
-    if len(q) > 1:
-        dots = np.sum(q[1:] * q[:-1], axis=-1)
-        flips = np.argwhere(dots < 0)
-        if len(flips):
-            s, j = (int(x) for x in flips[0])
-            out.append(_error("SignFlip", prim,
-                              f"rotation of joint {j} flips sign between times {times[s]:g} "
-                              f"and {times[s + 1]:g} ({len(flips)} flips in all); consumers "
-                              f"that do not slerp will spin the joint"))
+                          f"{norm:.6g} ({bad_count} non-unit in all): it would shear"))
+    if flip is not None:
+        s, j = flip
+        out.append(_error("SignFlip", prim,
+                          f"rotation of joint {j} flips sign between times {times[s]:g} "
+                          f"and {times[s + 1]:g} ({flip_count} flips in all); consumers "
+                          f"that do not slerp will spin the joint"))
     return out
 
 
 _FLOAT_SCALARS = ("float", "double", "half", "point", "vector", "normal", "color", "quat",
                   "matrix", "texCoord")
-
-
-def _first_non_finite(values):
-    """Index of the first sample holding a non-finite number, or None. All samples are
-    checked in one numpy pass when they stack (the usual case), one by one otherwise."""
-    if not values:
-        return None
-    try:
-        arr = np.asarray(values, dtype=np.float64)
-        if arr.dtype == object:
-            raise ValueError
-        finite = np.isfinite(arr.reshape(len(values), -1)).all(axis=1)
-        return None if finite.all() else int(np.argmin(finite))
-    except (TypeError, ValueError):
-        pass
-    for i, value in enumerate(values):
-        if value is None:
-            continue
-        try:
-            one = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            continue        # a value of another type: the type checks report it
-        if one.size and not np.isfinite(one).all():
-            return i
-    return None
 
 
 def check_finite(prim, _range=None):
@@ -228,10 +319,10 @@ def check_finite(prim, _range=None):
         scalar = str(type_name.scalarType if type_name.isArray else type_name)
         if not scalar.startswith(_FLOAT_SCALARS):
             continue
-        times, values = _samples(attr)
-        bad = _first_non_finite(values)
+        facts = _facts(attr)
+        bad = facts.non_finite
         if bad is not None:
-            t = times[bad]
+            t = facts.times[bad]
             when = "its default" if t == Usd.TimeCode.Default() else f"time {t:g}"
             out.append(_error("NonFinite", prim, f"{attr.GetName()} holds a value that is not "
                                                  f"a finite number at {when}"))
@@ -453,7 +544,8 @@ def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
         validators = reg.GetOrLoadValidatorsByName(names)
     else:
         validators = reg.GetOrLoadAllValidators()
-    errors = UsdValidation.ValidationContext(validators).Validate(stage)
+    with _shared_samples():
+        errors = UsdValidation.ValidationContext(validators).Validate(stage)
     out = []
     for e in errors:
         sites = [str(s.GetPrim().GetPath()) if s.IsPrim() else "/" for s in e.GetSites()]

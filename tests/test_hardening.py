@@ -3,6 +3,7 @@ take holding a non-finite number; temporary files are owned; signals clean up.""
 
 from __future__ import annotations
 
+import importlib
 import os
 import signal
 import subprocess
@@ -249,7 +250,7 @@ def test_a_closed_pipe_ends_quietly(sample_take, tmp_path):
 @pytest.mark.parametrize("address,code", [("not an address", 2), ("tcp://127.0.0.1:1", 1)])
 def test_a_bad_dask_scheduler_is_a_message(tmp_path, capsys, monkeypatch, address, code):
     pytest.importorskip("dask.distributed")
-    batch_mod = sys.modules["mocap2usd.batch"]
+    batch_mod = importlib.import_module("mocap2usd.batch")   # the module, not the function
     monkeypatch.setattr(batch_mod, "DASK_TIMEOUT", 2)
     lib = tmp_path / "lib"
     lib.mkdir()
@@ -411,7 +412,7 @@ def test_two_batches_into_one_folder_both_finish(tmp_path):
 
 def test_a_failed_write_names_the_output_not_the_temporary_file(tmp_path, capsys,
                                                                 monkeypatch):
-    conv = sys.modules["mocap2usd.convert"]
+    conv = importlib.import_module("mocap2usd.convert")
 
     class NoLayers:
         @staticmethod
