@@ -22,7 +22,7 @@ from .errors import ConversionError, UsageError
 from .options import FORMATS
 
 __all__ = ["sha256", "output_format", "check_target", "atomic_output", "scratch_dir",
-           "sweep_dead_temporaries", "TEMP_PATTERN", "return_freed_memory"]
+           "sweep_dead_temporaries", "TEMP_PATTERN", "return_freed_memory", "trim_heap"]
 
 #: Our temporary files: ``.<stem>.<pid>.<random>.tmp<ext>`` (and scratch folders).
 TEMP_PATTERN = re.compile(r"^\.(?:.*)\.(\d+)\.[^.]+\.tmp(\.[A-Za-z]+)?$|"
@@ -169,16 +169,29 @@ def scratch_dir(near):
         shutil.rmtree(d, ignore_errors=True)
 
 
+def _libc():
+    import ctypes
+    import ctypes.util
+    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+
+
+def trim_heap() -> None:
+    """Give the heap's free pages back to the system (glibc ``malloc_trim``; nothing
+    elsewhere). Between writing a long take and reading it back, the freed samples of the
+    written layer would otherwise stay counted against the process."""
+    try:
+        _libc().malloc_trim(0)
+    except (OSError, AttributeError, TypeError):
+        pass
+
+
 def return_freed_memory() -> bool:
     """For a process of our own (the command line, a batch worker): have glibc serve every
     allocation of 1 MiB or more from its own mapping, so that it goes back to the system
     when freed. By default glibc raises that threshold after the first large free, and a
     long take's temporaries then pile up on the heap: converting 100,000 frames peaked at
     616 MiB that way and at 452 MiB this way. True if set (False off glibc)."""
-    import ctypes
-    import ctypes.util
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        return bool(libc.mallopt(-3, 1 << 20))          # M_MMAP_THRESHOLD, in bytes
+        return bool(_libc().mallopt(-3, 1 << 20))        # M_MMAP_THRESHOLD, in bytes
     except (OSError, AttributeError, TypeError):
         return False

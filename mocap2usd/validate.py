@@ -15,7 +15,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdSkel, UsdValidation
 
 from .errors import ConversionError
-from .files import atomic_output
+from .files import atomic_output, trim_heap
 from .stage import attribute_samples, open_stage, stack_samples
 
 __all__ = ["Finding", "validate_file", "validate_stage", "validated_output", "register",
@@ -577,6 +577,7 @@ def validated_output(out, *, validate: bool = True, what: str = "take", force: b
     with atomic_output(out, force=force) as tmp:
         yield tmp
         if validate:
+            trim_heap()
             errors = [f for f in validate_file(tmp) if f.is_error]
             if errors:
                 raise ConversionError(f"{out}: the written {what} does not validate:\n" +
