@@ -105,3 +105,15 @@ def sample_take(tmp_path_factory):
     out = tmp_path_factory.mktemp("sample") / "walk.usdc"
     convert(SAMPLE_ASF, SAMPLE_AMC, out)
     return out
+
+
+def pytest_sessionfinish(session):
+    """Under mutmut, remove this session's temporary folder as it ends: mutmut runs each
+    mutant's tests in a forked process that leaves without pytest's own clean-up at exit,
+    and thousands of kept folders of written takes fill the disk."""
+    if os.environ.get("MUTANT_UNDER_TEST"):
+        import shutil
+        factory = getattr(session.config, "_tmp_path_factory", None)
+        base = getattr(factory, "_basetemp", None) if factory is not None else None
+        if base is not None:
+            shutil.rmtree(base, ignore_errors=True)
