@@ -64,6 +64,23 @@ def reference_for(asf: str, amc: str):
     return json.loads(p.read_text()) if p.is_file() else None
 
 
+def _under_mutmut() -> bool:
+    return bool(os.environ.get("MUTANT_UNDER_TEST"))
+
+
+def module_scope(fixture_name, config):
+    """Scope of a fixture that writes a take for a module's tests: the module, except under
+    mutmut, where each test makes its own. mutmut runs, for a mutant, the tests that reached
+    the mutated code; a shared take is written during the first test only, so the others
+    that check it would never run against a mutant of the code that wrote it."""
+    return "function" if _under_mutmut() else "module"
+
+
+def session_scope(fixture_name, config):
+    """Like :func:`module_scope`, for a fixture shared by the whole session."""
+    return "function" if _under_mutmut() else "session"
+
+
 @pytest.fixture(params=PAIRS, ids=[Path(p[1]).stem for p in PAIRS])
 def pair(request):
     asf, amc, frames = request.param
@@ -88,7 +105,7 @@ def take_sources(name):
     return data_path(asf), data_path(amc)
 
 
-@pytest.fixture(scope="module", params=list(GENERIC_TAKES))
+@pytest.fixture(scope=module_scope, params=list(GENERIC_TAKES))
 def take(request, tmp_path_factory):
     """A converted take (.usdc) in a folder of its own: the sample, then punch_kick."""
     from mocap2usd import convert
@@ -98,7 +115,7 @@ def take(request, tmp_path_factory):
     return out
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope=session_scope)
 def sample_take(tmp_path_factory):
     """The bundled sample converted with the defaults (.usdc)."""
     from mocap2usd import convert

@@ -22,7 +22,7 @@ from pxr import Usd, UsdGeom, UsdSkel, Vt
 
 from mocap2usd import convert, retime
 
-from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, SHARED_TAKES, data_path, reference_for
+from conftest import module_scope, ROOT, SAMPLE_AMC, SAMPLE_ASF, SHARED_TAKES, data_path, reference_for
 from usdeval import joint_names, joint_world
 
 pytestmark = pytest.mark.blender
@@ -82,7 +82,7 @@ def _skinned_points(stage, times) -> np.ndarray:
 
 # --- the shared takes in every format ---------------------------------------------------------
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def imported(tmp_path_factory):
     """{(take, ext): (file, reference, first frame, blender result)} for the interop takes."""
     _blender_python()
@@ -178,7 +178,7 @@ def test_blender_action_spans_the_takes_time_codes(imported, key):
 
 # --- the ball-catch retime ---------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def catch(tmp_path_factory):
     _blender_python()
     tmp = tmp_path_factory.mktemp("catch")

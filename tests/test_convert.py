@@ -12,7 +12,7 @@ from pxr import Sdf, Usd, UsdGeom
 import mocap2usd
 from mocap2usd.convert import convert
 
-from conftest import PAIRS, SHARED_TAKES, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, data_path, reference_for
+from conftest import module_scope, PAIRS, SHARED_TAKES, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, data_path, reference_for
 from usdeval import expected_joint_axes, joint_names, joint_world
 
 CM_PER_UNIT = 0.0254 / 0.45 * 100       # CMU units in centimetres
@@ -63,7 +63,7 @@ WALKS = {"walk-sample": (SAMPLE_ASF, SAMPLE_AMC, "walk", SAMPLE_FRAMES),
          "07_05-walk": (*SHARED_TAKES["07_05-walk"], "take_07_05_walk", 517)}
 
 
-@pytest.fixture(scope="module", params=list(WALKS))
+@pytest.fixture(scope=module_scope, params=list(WALKS))
 def walk(request, tmp_path_factory):
     """(output, result, facts): a walk converted with the defaults, with the facts its
     tests check, known independently of the code under test."""

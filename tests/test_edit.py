@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pxr import Gf, Usd, UsdGeom
 
-from conftest import SAMPLE_AMC, SAMPLE_ASF, shared
+from conftest import module_scope, SAMPLE_AMC, SAMPLE_ASF, shared
 from mocap2usd import convert
 from mocap2usd.cli import main
 from mocap2usd.edit import (CONTACT_ATTRS, edit, mirror_pairs, refresh)
@@ -44,7 +44,7 @@ def _height(path):
     return float(np.ptp(bind[:, 3, up]))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def walk(tmp_path_factory):
     """The CMU 07 walk (517 frames at 120 fps), converted with the defaults."""
     asf, amc = shared("07_05-walk")
@@ -53,7 +53,7 @@ def walk(tmp_path_factory):
     return out
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def walk_z(tmp_path_factory):
     asf, amc = shared("07_05-walk")
     out = tmp_path_factory.mktemp("walkz") / "walk_z.usdc"
@@ -235,7 +235,7 @@ def _angles(q0, q1):
     return 4 * np.arctan2(np.linalg.norm(q0 - q1, axis=-1), np.linalg.norm(q0 + q1, axis=-1))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def looped(walk, tmp_path_factory):
     out = tmp_path_factory.mktemp("loop") / "loop.usda"
     return out, edit(walk, out, loop="auto")
@@ -318,7 +318,7 @@ def test_a_loop_at_the_first_frame_closes_by_the_seam_difference(walk, tmp_path)
 
 # --- contacts --------------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def contacts(walk, tmp_path_factory):
     out = tmp_path_factory.mktemp("contacts") / "contacts.usda"
     return out, edit(walk, out, contacts=True)

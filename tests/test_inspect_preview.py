@@ -13,14 +13,14 @@ from mocap2usd.convert import convert
 from mocap2usd.inspection import inspect_take
 from mocap2usd.retime import retime
 
-from conftest import GENERIC_TAKES, take_sources
+from conftest import module_scope, GENERIC_TAKES, take_sources
 
 PIL = pytest.importorskip("PIL.Image", reason="Pillow (with matplotlib) is not installed")
 pytest.importorskip("matplotlib", reason="the preview extra is not installed")
 from mocap2usd.preview import COLOURS, preview  # noqa: E402
 
 
-@pytest.fixture(scope="module", params=list(GENERIC_TAKES))
+@pytest.fixture(scope=module_scope, params=list(GENERIC_TAKES))
 def takes(request, tmp_path_factory):
     d = tmp_path_factory.mktemp("takes")
     take = d / f"{request.param}.usdc"

@@ -13,7 +13,7 @@ from mocap2usd.asf import parse_asf
 
 from mocap2usd.rotations import axis_matrix, euler_matrix
 
-from conftest import SAMPLE_AMC, SAMPLE_ASF, shared
+from conftest import module_scope, SAMPLE_AMC, SAMPLE_ASF, shared
 from variants import TINY_AMC, TINY_ASF, VARIANTS
 
 
@@ -80,7 +80,7 @@ def _sources(name):
     return (SAMPLE_ASF, SAMPLE_AMC) if name == "walk-sample" else shared("09_06-run")
 
 
-@pytest.fixture(scope="module", params=["walk-sample", "09_06-run"])
+@pytest.fixture(scope=module_scope, params=["walk-sample", "09_06-run"])
 def original(request):
     asf, amc = _sources(request.param)
     return asf.read_bytes().decode("latin-1"), amc.read_bytes().decode("latin-1")

@@ -18,11 +18,11 @@ from mocap2usd.rotations import sign_continuous, sign_continuous_block
 from mocap2usd.stage import attribute_samples, stack_samples
 from mocap2usd.validate import validate_file
 
-from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES
+from conftest import module_scope, ROOT, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES
 from usdeval import joint_world
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def walk(tmp_path_factory):
     out = tmp_path_factory.mktemp("walk") / "walk.usdc"
     convert(SAMPLE_ASF, SAMPLE_AMC, out)

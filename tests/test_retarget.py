@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdGeom, UsdSkel, Vt
 
-from conftest import ROOT, shared
+from conftest import module_scope, ROOT, shared
 from mocap2usd import convert
 from mocap2usd.cli import main
 from mocap2usd.options import ConvertOptions
@@ -76,7 +76,7 @@ def _map(path=SHIPPED):
     return json.loads(path.read_text())["joints"]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def takes(tmp_path_factory):
     out = {}
     for name in ("07_05-walk", "punch_kick"):
@@ -87,7 +87,7 @@ def takes(tmp_path_factory):
     return out
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def on_rigify(takes, tmp_path_factory):
     folder = tmp_path_factory.mktemp("rigify")
     before = hashlib.sha256(RIGIFY.read_bytes()).hexdigest()
@@ -220,7 +220,7 @@ def test_the_hips_travel_the_source_path_times_the_leg_ratio_and_feet_stay_down(
     assert feet < 0.02, feet
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def renamed_character(tmp_path_factory):
     """CMU subject 09 (other proportions) as a character asset: its rest skeleton with
     every joint renamed ``c_<name>``, Z up, metres, no animation; and the map to it."""

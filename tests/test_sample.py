@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdGeom
 
-from conftest import SAMPLE_FRAMES
+from conftest import module_scope, SAMPLE_FRAMES
 from usdeval import joint_names, joint_world
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=module_scope)
 def walk(sample_take):
     """(positions (F, J, 3) in metres, name -> joint index) for every frame of the sample."""
     stage = Usd.Stage.Open(str(sample_take))

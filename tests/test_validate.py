@@ -12,10 +12,10 @@ from mocap2usd.cli import main
 from mocap2usd.convert import convert
 from mocap2usd.validate import validate_file
 
-from conftest import PAIRS, SAMPLE_AMC, SAMPLE_ASF, data_path, shared
+from conftest import module_scope, PAIRS, SAMPLE_AMC, SAMPLE_ASF, data_path, shared
 
 
-@pytest.fixture(scope="module", params=["walk-sample", "09_06-run"])
+@pytest.fixture(scope=module_scope, params=["walk-sample", "09_06-run"])
 def good(request, tmp_path_factory):
     out = tmp_path_factory.mktemp("good") / "take.usda"
     if request.param == "walk-sample":
