@@ -321,3 +321,74 @@ def test_extent_is_the_joints_bounds_padded_by_the_figures_radius(walk):
         lo, hi = np.array(root.GetAttribute("extent").Get(t))
         np.testing.assert_allclose(lo, pos[k].min(axis=0) - pad, atol=1e-3)
         np.testing.assert_allclose(hi, pos[k].max(axis=0) + pad, atol=1e-3)
+
+
+def _schema_mismatches(stage):
+    """(prim, attribute, what) for every authored attribute whose type or variability is
+    not what its prim's schema defines (UsdGeom/UsdSkel read them by the definition)."""
+    reg = Usd.SchemaRegistry()
+    out = []
+    for prim in stage.Traverse():
+        definition = reg.FindConcretePrimDefinition(prim.GetTypeName())
+        if definition is None:
+            continue
+        for attr in prim.GetAttributes():
+            if not attr.HasAuthoredValue() and not attr.GetNumTimeSamples():
+                continue
+            want = definition.GetAttributeDefinition(attr.GetName())
+            if not want:
+                continue                       # a primvar or custom attribute
+            # the authored spec's own (the composed attribute reports the definition's)
+            spec = attr.GetPropertyStack(Usd.TimeCode.Default())[0]
+            for what, got, expected in (("type", spec.typeName, want.GetTypeName()),
+                                        ("variability", spec.variability,
+                                         want.GetVariability())):
+                if got != expected:
+                    out.append((prim.GetName(), attr.GetName(), what, str(got)))
+    return out
+
+
+def test_every_authored_attribute_has_its_schemas_type_and_variability(walk):
+    out, _, _facts = walk
+    assert _schema_mismatches(Usd.Stage.Open(str(out))) == []
+
+
+def test_the_figure_mesh_is_a_closed_solid_of_triangles_around_the_bones(walk):
+    from pxr import UsdSkel
+    out, _, facts = walk
+    stage = Usd.Stage.Open(str(out))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/{facts['name']}/{facts['name']}_Figure"))
+    pts = np.array(mesh.GetPointsAttr().Get())
+    counts = np.array(mesh.GetFaceVertexCountsAttr().Get())
+    idx = np.array(mesh.GetFaceVertexIndicesAttr().Get())
+    bones = len(pts) // 6
+    assert len(pts) == 6 * bones and bones >= 20
+    assert (counts == 3).all() and len(counts) == 8 * bones and len(idx) == 3 * len(counts)
+    assert idx.min() == 0 and idx.max() == len(pts) - 1
+    # closed: every edge is shared by exactly two triangles, walked in opposite directions
+    tri = idx.reshape(-1, 3)
+    edges = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    assert len({tuple(e) for e in edges.tolist()}) == len(edges)
+    assert {tuple(e) for e in edges.tolist()} == {tuple(e[::-1]) for e in edges.tolist()}
+    np.testing.assert_array_equal(np.array(mesh.GetExtentAttr().Get()),
+                                  [pts.min(axis=0), pts.max(axis=0)])
+    assert mesh.GetDoubleSidedAttr().Get() is True
+    assert mesh.GetSubdivisionSchemeAttr().Get() == "none"       # facets, not a smooth blob
+    color = mesh.GetDisplayColorPrimvar()
+    assert color.GetInterpolation() == "constant" and len(color.Get()) == 1
+    binding = UsdSkel.BindingAPI(mesh)
+    weights = binding.GetJointWeightsPrimvar()
+    assert weights.GetInterpolation() == "vertex" and weights.GetElementSize() == 1
+    assert (np.array(weights.Get()) == 1).all() and len(weights.Get()) == len(pts)
+    assert binding.GetJointIndicesPrimvar().GetElementSize() == 1
+    assert np.array_equal(np.array(binding.GetGeomBindTransformAttr().Get()), np.eye(4))
+
+
+@pytest.mark.parametrize("purpose", ["proxy", "render", "guide"])
+def test_the_figure_purpose_is_the_one_asked_for(tmp_path, purpose):
+    out = tmp_path / "p.usda"
+    convert(SAMPLE_ASF, SAMPLE_AMC, out, proxy_purpose=purpose)
+    stage = Usd.Stage.Open(str(out))
+    mesh = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh))
+    assert UsdGeom.Imageable(mesh).GetPurposeAttr().Get() == purpose
+    assert _schema_mismatches(stage) == []
