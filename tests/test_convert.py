@@ -342,9 +342,17 @@ def _schema_mismatches(stage):
             spec = attr.GetPropertyStack(Usd.TimeCode.Default())[0]
             for what, got, expected in (("type", spec.typeName, want.GetTypeName()),
                                         ("variability", spec.variability,
-                                         want.GetVariability())):
+                                         want.GetVariability()),
+                                        ("custom", spec.custom, False)):
                 if got != expected:
                     out.append((prim.GetName(), attr.GetName(), what, str(got)))
+        for rel in prim.GetRelationships():
+            if not rel.HasAuthoredTargets():
+                continue
+            spec = rel.GetPropertyStack(Usd.TimeCode.Default())[0]
+            # a schema relationship authored as custom is another property to consumers
+            if spec.custom:
+                out.append((prim.GetName(), rel.GetName(), "custom", "True"))
     return out
 
 
@@ -375,7 +383,8 @@ def test_the_figure_mesh_is_a_closed_solid_of_triangles_around_the_bones(walk):
     assert mesh.GetDoubleSidedAttr().Get() is True
     assert mesh.GetSubdivisionSchemeAttr().Get() == "none"       # facets, not a smooth blob
     color = mesh.GetDisplayColorPrimvar()
-    assert color.GetInterpolation() == "constant" and len(color.Get()) == 1
+    assert color.GetInterpolation() == "constant"
+    np.testing.assert_allclose(np.array(color.Get()), [[0.85, 0.55, 0.25]], rtol=1e-6)
     binding = UsdSkel.BindingAPI(mesh)
     weights = binding.GetJointWeightsPrimvar()
     assert weights.GetInterpolation() == "vertex" and weights.GetElementSize() == 1
@@ -392,3 +401,19 @@ def test_the_figure_purpose_is_the_one_asked_for(tmp_path, purpose):
     mesh = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh))
     assert UsdGeom.Imageable(mesh).GetPurposeAttr().Get() == purpose
     assert _schema_mismatches(stage) == []
+
+
+def test_stage_metadata_keeps_a_frame_rate_other_than_the_time_code_rate():
+    from pxr import Sdf
+    from mocap2usd.author import write_stage_metadata
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    write_stage_metadata(layer, default_prim="T", fps=120, frames_per_second=24, start=1,
+                         end=9, meters_per_unit=0.01, up_axis="Z")
+    assert (layer.timeCodesPerSecond, layer.framesPerSecond) == (120, 24)
+    assert (layer.startTimeCode, layer.endTimeCode, layer.defaultPrim) == (1, 9, "T")
+    assert layer.pseudoRoot.GetInfo("upAxis") == "Z"
+    assert layer.pseudoRoot.GetInfo("metersPerUnit") == 0.01
+    write_stage_metadata(layer, default_prim="T", fps=30, start=1, end=9,
+                         meters_per_unit=1.0)
+    assert (layer.timeCodesPerSecond, layer.framesPerSecond) == (30, 30)
+    assert layer.pseudoRoot.GetInfo("upAxis") == "Y"
