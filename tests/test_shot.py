@@ -219,3 +219,18 @@ def test_shot_options_are_in_the_batch_signature_and_inspect(tmp_path, capsys):
     assert '"converted": 1' in capsys.readouterr().out
     text = format_report(inspect_take(take))
     assert "rate: 30.0" in text and "up_axis: Y" in text and "start_time_code: 1.0" in text
+
+
+def test_place_by_default_leaves_the_take_where_the_capture_put_it():
+    from mocap2usd import read_amc, read_asf
+    from mocap2usd.joints import joint_layout
+    from mocap2usd.kinematics import joint_arrays
+    from mocap2usd.placement import place
+    skel = read_asf(SAMPLE_ASF)
+    layout = joint_layout(skel)
+    arrays = joint_arrays(read_amc(SAMPLE_AMC, skel), layout)
+    placed, record = place(arrays, layout)
+    assert record == {"up_axis": "Y", "ground": False, "origin": False,
+                      "translation": [0.0, 0.0, 0.0]}
+    for name in ("rotations", "translations", "bounds", "rest", "bind"):
+        np.testing.assert_array_equal(getattr(placed, name), getattr(arrays, name), name)
