@@ -2,6 +2,7 @@
 
     python3 tests/mutation.py                 # every core module (about half an hour on 2 cores)
     python3 tests/mutation.py timewarp amc    # some modules
+    python3 tests/mutation.py --report        # the table of what has run, and its survivors
 
 mutmut copies the project into ``mutants/``, plants one small bug at a time in the modules
 named in ``[tool.mutmut] only_mutate`` (pyproject.toml) and runs the tests that reach the
@@ -39,12 +40,15 @@ def results() -> dict:
 
 
 def main(argv=None) -> int:
-    modules = (argv if argv is not None else sys.argv[1:]) or CORE
+    args = list(argv if argv is not None else sys.argv[1:])
+    report_only = "--report" in args        # print the table of what has run, run nothing
+    args = [a for a in args if a != "--report"]
+    modules = args or CORE
     env = dict(os.environ)
     shared = ROOT.parent / "shared"
     if shared.is_dir():         # the copy in mutants/ would look for ../shared beside it
         env.setdefault("MOCAP2USD_SHARED", str(shared))
-    for m in modules:
+    for m in [] if report_only else modules:
         subprocess.run(["mutmut", "run", f"mocap2usd.{m}.*"], cwd=ROOT, env=env)
     equivalent = json.loads((ROOT / "tests" / "mutation_equivalent.json").read_text())
     status = results()
@@ -58,6 +62,12 @@ def main(argv=None) -> int:
         score = f"{100 * killed / total:.1f}%" if total else "-"
         print(f"{m:12s} {killed:7d} {survived:9d} {counts.get('equivalent', 0):11d} "
               f"{score:>7s}")
+    left = sorted(k for k, v in status.items() if v in ("survived", "no tests")
+                  and k not in equivalent and k.split(".")[1] in modules)
+    if left:
+        print("\nsurvivors (mutmut show NAME shows the change):")
+        for name in left:
+            print(f"  {name}")
     return 0
 
 
