@@ -234,3 +234,25 @@ def test_place_by_default_leaves_the_take_where_the_capture_put_it():
                       "translation": [0.0, 0.0, 0.0]}
     for name in ("rotations", "translations", "bounds", "rest", "bind"):
         np.testing.assert_array_equal(getattr(placed, name), getattr(arrays, name), name)
+
+
+@pytest.mark.parametrize("up", ["Y", "Z"])
+def test_place_moves_the_bounds_with_the_figure_and_records_the_up_axis(up):
+    from mocap2usd import read_amc, read_asf
+    from mocap2usd.joints import joint_layout
+    from mocap2usd.kinematics import joint_arrays
+    from mocap2usd.placement import place
+    skel = read_asf(SAMPLE_ASF)
+    layout = joint_layout(skel)
+    arrays = joint_arrays(read_amc(SAMPLE_AMC, skel), layout)
+    placed, record = place(arrays, layout, up_axis=up, ground=True, origin=True)
+    u = "XYZ".index(up)
+    assert placed.up_axis == up
+    # the lowest point over the take is on the ground, and the box is the turned box moved
+    assert placed.bounds[:, 0, u].min() == pytest.approx(0.0, abs=1e-9)
+    turned = arrays.bounds if up == "Y" else np.stack(
+        [arrays.bounds[..., 0], -arrays.bounds[..., 2], arrays.bounds[..., 1]], axis=-1)
+    turned = np.sort(turned, axis=1)                  # min, max per axis after the turn
+    np.testing.assert_allclose(placed.bounds, turned + record["translation"], atol=1e-9)
+    # the figure is as tall along its up axis as it was along Y
+    assert placed.rest_height == pytest.approx(arrays.rest_height, rel=1e-9)
