@@ -93,3 +93,47 @@ def test_axis_rotations_take_whole_numbers_of_radians():
     np.testing.assert_allclose(axis_matrix("x", 1), axis_matrix("x", 1.0), atol=0)
     np.testing.assert_allclose(axis_quat("y", 2), axis_quat("y", 2.0), atol=0)
     assert axis_matrix("z", np.array([1, 2])).shape == (2, 3, 3)
+
+
+def test_rotations_compute_in_double_precision_whatever_they_are_given():
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=(20, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    v = rng.normal(size=(20, 3))
+    q32, v32 = q.astype(np.float32), v.astype(np.float32)
+    got = quat_rotate(q32, v32)
+    assert got.dtype == np.float64
+    np.testing.assert_array_equal(got, quat_rotate(q32.astype(np.float64),
+                                                   v32.astype(np.float64)))
+    angle = np.float32(0.3)
+    np.testing.assert_array_equal(axis_quat("x", angle), axis_quat("x", float(angle)))
+    flipped = sign_continuous(q32)
+    assert flipped.dtype == np.float64
+    np.testing.assert_array_equal(flipped, sign_continuous(q32.astype(np.float64)))
+
+
+def test_sign_continuity_runs_along_time_the_first_axis_by_default():
+    q = np.array([[[0.0, 0, 0, 1]], [[0.0, 0, 0, -1]], [[0.0, 0, 0, 1]]])    # (T=3, J=1, 4)
+    np.testing.assert_array_equal(sign_continuous(q)[:, 0, 3], [1, 1, 1])
+    many = np.repeat(q, 3, axis=1)                                          # (3, 3, 4)
+    np.testing.assert_array_equal(sign_continuous(many)[..., 3], np.ones((3, 3)))
+
+
+def test_sign_continuity_in_blocks_works_for_any_shape_and_keeps_an_exact_right_angle():
+    from mocap2usd.rotations import sign_continuous_block
+    rng = np.random.default_rng(12)
+    q = rng.normal(size=(12, 2, 3, 4))
+    whole = sign_continuous(q)
+    a, carry = sign_continuous_block(q[:5])
+    b, _ = sign_continuous_block(q[5:], carry)
+    np.testing.assert_array_equal(np.concatenate([a, b]), whole)
+    flat = rng.normal(size=(6, 4))                                  # one joint: (T, 4)
+    a, carry = sign_continuous_block(flat[:2])
+    b, _ = sign_continuous_block(flat[2:], carry)
+    np.testing.assert_array_equal(np.concatenate([a, b]), sign_continuous(flat))
+    # a dot of exactly 0 is not a flip, across a block boundary as within one
+    square = np.array([[0.0, 0, 0, 1], [1.0, 0, 0, 0], [0.0, 0, 0, -1]])
+    a, carry = sign_continuous_block(square[:1])
+    b, _ = sign_continuous_block(square[1:], carry)
+    np.testing.assert_array_equal(np.concatenate([a, b]), sign_continuous(square))
+    np.testing.assert_array_equal(sign_continuous(square), square)
