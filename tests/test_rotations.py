@@ -137,3 +137,25 @@ def test_sign_continuity_in_blocks_works_for_any_shape_and_keeps_an_exact_right_
     b, _ = sign_continuous_block(square[1:], carry)
     np.testing.assert_array_equal(np.concatenate([a, b]), sign_continuous(square))
     np.testing.assert_array_equal(sign_continuous(square), square)
+
+
+def test_every_rotation_function_returns_doubles_from_singles_and_leaves_its_input_alone():
+    from mocap2usd.rotations import normalize, quat_conjugate
+    rng = np.random.default_rng(13)
+    q = rng.normal(size=(10, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    q32 = q.astype(np.float32)
+    angles32 = rng.normal(size=(10, 3)).astype(np.float32)
+    for fn, args in ((quat_multiply, (q32, q32[::-1])), (quat_to_matrix, (q32,)),
+                     (normalize, (q32 * 3,)), (quat_conjugate, (q32,)),
+                     (matrix_to_quat, (quat_to_matrix(q).astype(np.float32),)),
+                     (lambda a: euler_matrix(a, "ZXY"), (angles32,))):
+        got = fn(*args)
+        want = fn(*(a.astype(np.float64) for a in args))
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, want)
+    before = q.copy()
+    conj = quat_conjugate(q)
+    np.testing.assert_array_equal(q, before)                  # a new array, not in place
+    np.testing.assert_array_equal(conj, q * [-1, -1, -1, 1])
+    np.testing.assert_array_equal(quat_conjugate([0, 0, 1, 0]), [0, 0, -1, 0])   # integers
