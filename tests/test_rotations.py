@@ -159,3 +159,17 @@ def test_every_rotation_function_returns_doubles_from_singles_and_leaves_its_inp
     np.testing.assert_array_equal(q, before)                  # a new array, not in place
     np.testing.assert_array_equal(conj, q * [-1, -1, -1, 1])
     np.testing.assert_array_equal(quat_conjugate([0, 0, 1, 0]), [0, 0, -1, 0])   # integers
+
+
+def test_matrix_to_quat_keeps_double_precision_on_any_rotation():
+    """Shepperd's method divides by the largest of four pivots; a worse pivot still gives
+    the rotation, but loses digits (a wrong choice measured 3e-12 here, the right 2e-15)."""
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(200_000, 4))
+    half_turns = rng.normal(size=(100_000, 4))
+    half_turns[:, 3] = 0.0                                      # 180 degrees: w = 0
+    half_turns[:50_000, 0] = 1e-9 * rng.normal(size=50_000)    # and a tiny component
+    q = np.concatenate([q, half_turns])
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    m = quat_to_matrix(q)
+    assert np.abs(quat_to_matrix(matrix_to_quat(m)) - m).max() < 2e-14
