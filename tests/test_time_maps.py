@@ -81,8 +81,9 @@ def test_speed_and_offset_bounds_are_where_the_messages_say():
 
 
 def test_a_map_that_changes_nothing_is_refused_with_its_reason():
-    with pytest.raises(UsageError, match="a retime that plays the take as it is would only "
-                                         "copy it"):
+    with pytest.raises(UsageError, match="^no timing change: give keys, speed, offset, "
+                                         "range, holds, reverse or rate .a retime that "
+                                         "plays the take as it is would only copy it.$"):
         build_time_map(1, 100, [(50, 50)])
 
 
@@ -120,3 +121,20 @@ def test_a_loop_edit_in_the_chain_folds_output_frames_back_into_its_window():
 def test_composed_map_samples_per_frame_points_and_every_knot():
     t, _s = composed_map({"knots": [(1, 1), (2.3, 5), (4, 9)]}, per_frame=2)
     np.testing.assert_array_equal(t, [1.0, 1.5, 2.0, 2.3, 2.5, 3.0, 3.5, 4.0])
+
+
+def test_a_loop_without_a_cycle_count_plays_its_window_once():
+    edit = {"operation": "edit", "loop": {"start": 10, "frames": 20}}
+    t, s = composed_map({"knots": [(1, 1), (60, 60)], "previous": edit}, per_frame=1)
+    at = dict(zip(t.tolist(), s.tolist()))
+    assert at[29] == 29 and at[30] == 30 and at[45] == 45      # one cycle: nothing folds
+
+
+def test_every_layer_of_a_stack_of_three_maps_the_time():
+    inner = {"knots": [(1, 1), (51, 101)]}                   # twice as fast
+    middle = {"knots": [(11, 1), (61, 51)], "previous": inner}  # 10 later
+    outer = {"knots": [(1, 11), (101, 61)], "previous": middle}  # half as fast
+    t, s = composed_map(outer, per_frame=1)
+    at = dict(zip(t.tolist(), s.tolist()))
+    # output 51 -> middle 36 -> inner 26 -> source 51
+    assert at[1] == 1 and at[51] == pytest.approx(51.0) and at[101] == 101
