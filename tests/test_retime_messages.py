@@ -1,0 +1,148 @@
+"""retime: each refusal in full, refresh of every kind of record, clip times over backward
+spans and the offset warning's numbers (expected texts and values written out by hand)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pxr import Sdf
+
+from mocap2usd.errors import ConversionError, UsageError
+from mocap2usd.retime import clip_times, offset_warnings, refresh, retime
+from mocap2usd.timewarp import TimeMap
+
+from conftest import SAMPLE_AMC, SAMPLE_ASF
+
+RATE = ("rate changes only the frame rate (the same instants, R samples a second); make the "
+        "rate change and the timing change as two retimes, one layered over the other")
+
+
+def _message(exc_type, fn, *args, **kwargs) -> str:
+    with pytest.raises(exc_type) as caught:
+        fn(*args, **kwargs)
+    return str(caught.value)
+
+
+@pytest.mark.parametrize("kwargs,text", [
+    (dict(speed=2, mode="fast"), "mode must be one of bake, clips, offset, not 'fast'"),
+    (dict(speed=2, curve="cubic"), "curve must be one of linear, smooth, not 'cubic'"),
+    (dict(keys=[(100, 110)], mode="clips", curve="smooth"),
+     "mode='clips' expresses only piecewise-linear time maps (value clips interpolate "
+     "linearly between their times); use mode='bake' for curve='smooth'"),
+    (dict(rate=0), "rate must be a number of frames per second from 0.001 to 1e+06, not 0"),
+    (dict(rate=30, holds=[(10, 2)]), RATE),
+    (dict(rate=30, reverse=True), RATE),
+    (dict(rate=30, range=(10, 100)), RATE),
+    (dict(rate=30, offset=5), RATE),
+], ids=["mode", "curve", "clips-smooth", "rate", "rate-holds", "rate-reverse", "rate-range",
+        "rate-offset"])
+def test_retime_refusals_say_exactly_why(sample_take, tmp_path, kwargs, text):
+    assert _message(UsageError, retime, sample_take, tmp_path / "o.usda", **kwargs) == text
+
+
+def test_a_retime_cannot_be_a_usdz_and_a_single_frame_map_needs_consent(sample_take, tmp_path):
+    out = tmp_path / "o.usdz"
+    assert _message(UsageError, retime, sample_take, out, speed=2) == (
+        f"{out}: a retime layer refers to its source by a relative path, which a .usdz "
+        f"package cannot carry; write .usda, .usdc or .usd")
+    assert _message(UsageError, retime, sample_take, tmp_path / "o.usda", speed=1e6) == (
+        "the retimed take would hold 1 frame (1-1.00024); a speed that high leaves no motion "
+        "(use allow_single_frame=True if that is what you want)")
+    made = retime(sample_take, tmp_path / "one.usda", speed=1e6, allow_single_frame=True)
+    assert made.frames == 2                       # frames 1 and 2: the last pose is kept
+    # refresh remakes it although it is a single-frame map
+    assert refresh(tmp_path / "one.usda").frames == 2
+
+
+@pytest.fixture
+def one_frame_take(tmp_path):
+    from mocap2usd import convert
+    text = SAMPLE_AMC.read_text().split("\n")
+    second = next(i for i, ln in enumerate(text) if ln.strip() == "2")
+    amc = tmp_path / "one.amc"
+    amc.write_text("\n".join(text[:second]) + "\n")
+    out = tmp_path / "one.usdc"
+    convert(SAMPLE_ASF, amc, out)
+    return out
+
+
+def test_a_single_frame_take_cannot_be_retimed_or_resampled(one_frame_take, tmp_path):
+    assert _message(UsageError, retime, one_frame_take, tmp_path / "a.usda", speed=2) == (
+        f"{one_frame_take}: the take holds a single frame (1); there is no motion to retime")
+    assert _message(UsageError, retime, one_frame_take, tmp_path / "b.usda", rate=30) == (
+        f"{one_frame_take}: the take holds a single frame; there is nothing to resample")
+
+
+def test_a_take_without_animation_or_samples_is_named(sample_take, tmp_path):
+    bare = tmp_path / "bare.usda"
+    Sdf.Layer.FindOrOpen(str(sample_take)).Export(str(bare))
+    layer = Sdf.Layer.FindOrOpen(str(bare))
+    root = layer.defaultPrim
+    skel = layer.GetPrimAtPath(f"/{root}/{root}_Skeleton")
+    skel.RemoveProperty(skel.relationships["skel:animationSource"])
+    layer.Save()
+    assert _message(ConversionError, retime, bare, tmp_path / "o.usda", speed=2) == (
+        f"/{root}/{root}_Skeleton: the Skeleton has no animation to retime")
+    still = tmp_path / "still.usda"
+    Sdf.Layer.FindOrOpen(str(sample_take)).Export(str(still))
+    layer = Sdf.Layer.FindOrOpen(str(still))
+    for prim in (f"/{root}", f"/{root}/{root}_Skeleton", f"/{root}/{root}_Animation"):
+        spec = layer.GetPrimAtPath(prim)
+        for attr in list(spec.attributes):
+            for t in layer.ListTimeSamplesForPath(attr.path):
+                layer.EraseTimeSample(attr.path, t)
+    layer.Save()
+    assert _message(ConversionError, retime, still, tmp_path / "p.usda", speed=2) == (
+        f"/{root}: the take has no time samples")
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(offset=100, mode="offset"),
+    dict(speed=0.5),
+    dict(keys=[(100, 120), (150, 140)], range=(20, 200), holds=[(60, 3)], curve="smooth"),
+    dict(reverse=True, mode="clips"),
+], ids=["offset", "speed", "keys-range-holds", "reverse-clips"])
+def test_refresh_remakes_every_kind_of_retime_byte_for_byte(sample_take, tmp_path, kwargs):
+    out = tmp_path / "r.usda"
+    retime(sample_take, out, **kwargs)
+    before = out.read_bytes()
+    result = refresh(out)
+    assert out.read_bytes() == before
+    assert result.mode == kwargs.get("mode", "bake")
+
+
+def test_refresh_names_a_source_that_is_gone(sample_take, tmp_path):
+    import shutil
+    take = tmp_path / "take.usdc"
+    shutil.copy(sample_take, take)
+    out = tmp_path / "r.usda"
+    retime(take, out, speed=2)
+    take.unlink()
+    assert _message(ConversionError, refresh, out) == (
+        f"{out}: its source ./take.usdc cannot be found (resolved to {take.resolve()})")
+
+
+def test_clip_times_run_forward_in_stage_time_over_a_backward_span():
+    tmap = TimeMap(dst=[1, 11, 21], src=[1, 11, 6])         # forward, then 11 -> 6 backwards
+    knots = clip_times(tmap, np.arange(1, 12))
+    assert np.all(np.diff(knots[:, 0]) > 0)
+    back = knots[knots[:, 0] > 11]
+    np.testing.assert_array_equal(back[:, 1], [10, 9, 8, 7, 6])        # every source frame
+    np.testing.assert_array_equal(back[:, 0], [13, 15, 17, 19, 21])
+
+
+def test_the_offset_warning_names_the_first_frame_that_lands_between_frames():
+    warned = offset_warnings("o.usda", [3, 6, 7, 9], shift=10.0, scale=1 / 3)
+    assert len(warned) == 1
+    assert "puts 1 of 4 source frames at fractional output times (source 7 plays at 12.3333)" \
+        in warned[0]
+    assert offset_warnings("o.usda", [2, 4], shift=10.0, scale=0.5) == []
+
+
+def test_a_retime_result_is_a_plain_dict_for_json(sample_take, tmp_path):
+    result = retime(sample_take, tmp_path / "r.usda", speed=2)
+    d = result.to_dict()
+    assert d["mode"] == "bake" and d["frames"] == result.frames and d["output"] == \
+        str(tmp_path / "r.usda")
+    import json
+    json.dumps(d)
