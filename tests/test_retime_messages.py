@@ -146,3 +146,77 @@ def test_a_retime_result_is_a_plain_dict_for_json(sample_take, tmp_path):
         str(tmp_path / "r.usda")
     import json
     json.dumps(d)
+
+
+@pytest.fixture
+def short_take(tmp_path):
+    """The sample's first 121 frames: 120 frame steps, so rate 60 lands exactly on its end."""
+    from mocap2usd import convert
+    text = SAMPLE_AMC.read_text().split("\n")
+    cut = next(i for i, ln in enumerate(text) if ln.strip() == "122")
+    amc = tmp_path / "short.amc"
+    amc.write_text("\n".join(text[:cut]) + "\n")
+    out = tmp_path / "short.usdc"
+    convert(SAMPLE_ASF, amc, out)
+    return out
+
+
+def test_a_rate_that_lands_on_the_last_frame_adds_none_after_it(short_take, tmp_path):
+    result = retime(short_take, tmp_path / "r.usda", rate=60)
+    assert (result.start, result.end, result.frames) == (1.0, 61.0, 61)
+
+
+def test_retime_reports_the_time_of_each_stage(sample_take, tmp_path):
+    result = retime(sample_take, tmp_path / "r.usda", speed=2)
+    assert set(result.timings) == {"analyse", "read", "resample", "write", "save", "validate"}
+    assert all(0 <= v <= result.seconds for v in result.timings.values())
+    assert sum(result.timings.values()) <= result.seconds
+
+
+def test_the_longest_retime_is_max_frames_and_no_more(sample_take, tmp_path, monkeypatch):
+    import importlib
+    retime_mod = importlib.import_module("mocap2usd.retime")
+    # speed 0.5 over 240 frames spans output frames 1-479: 479 frames
+    monkeypatch.setattr(retime_mod, "MAX_FRAMES", 479)
+    assert retime(sample_take, tmp_path / "a.usda", speed=0.5).frames == 479
+    monkeypatch.setattr(retime_mod, "MAX_FRAMES", 478)
+    assert _message(UsageError, retime, sample_take, tmp_path / "b.usda", speed=0.5) == (
+        "the retimed take would span 479 frames (1-479); at most 478 (is speed or rate "
+        "what you meant?)")
+
+
+def test_two_frames_are_enough_without_consent(sample_take, tmp_path):
+    result = retime(sample_take, tmp_path / "r.usda", speed=239)     # 240 frames -> 1-2
+    assert (result.start, result.end, result.frames) == (1.0, 2.0, 2)
+
+
+def test_offset_mode_refuses_what_a_layer_offset_cannot_do_in_full(sample_take, tmp_path):
+    assert _message(UsageError, retime, sample_take, tmp_path / "o.usda", keys=[(100, 110)],
+                    mode="offset") == (
+        "mode='offset' writes a sublayer LayerOffset, which can only speed up, slow down or "
+        "shift a whole take forwards; use mode='bake' or mode='clips' for keys, range, holds "
+        "or reverse")
+
+
+def test_clips_need_the_samples_in_the_source_itself_and_bakes_do_not(sample_take, tmp_path):
+    first = tmp_path / "first.usda"
+    retime(sample_take, first, offset=5, mode="offset")         # its samples: the sublayer's
+    baked = retime(first, tmp_path / "again.usda", offset=10)
+    assert baked.mode == "bake"
+    text = _message(UsageError, retime, first, tmp_path / "c.usda", offset=10, mode="clips")
+    assert text.endswith(": its samples do not live in first.usda itself (value clips read "
+                         "only the clip file's own samples); use mode='bake'")
+
+
+def test_the_record_keeps_the_frames_version_and_every_option(sample_take, tmp_path):
+    from mocap2usd import __version__
+    out = tmp_path / "r.usda"
+    retime(sample_take, out, offset=100, mode="offset")
+    record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retime"]
+    assert (record["start"], record["end"], record["version"]) == (101.0, 340.0, __version__)
+    assert record["offset"] == 100.0 and "speed" not in record and record["mode"] == "offset"
+    out2 = tmp_path / "s.usda"
+    retime(sample_take, out2, speed=2, holds=[(50, 4)], reverse=True)
+    record = Sdf.Layer.FindOrOpen(str(out2)).customLayerData["mocap2usd"]["retime"]
+    assert record["speed"] == 2.0 and record["reverse"] is True
+    assert [tuple(h) for h in record["holds"]] == [(50.0, 4.0)]
