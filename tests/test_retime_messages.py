@@ -220,3 +220,53 @@ def test_the_record_keeps_the_frames_version_and_every_option(sample_take, tmp_p
     record = Sdf.Layer.FindOrOpen(str(out2)).customLayerData["mocap2usd"]["retime"]
     assert record["speed"] == 2.0 and record["reverse"] is True
     assert [tuple(h) for h in record["holds"]] == [(50.0, 4.0)]
+
+
+def test_each_stage_timing_adds_up_over_the_attributes(sample_take, tmp_path, monkeypatch):
+    import importlib
+    retime_mod = importlib.import_module("mocap2usd.retime")
+    ticks = iter(range(10**6))
+    # a clock that advances one second per reading: each stage of each attribute takes 1 s
+    monkeypatch.setattr(retime_mod.time, "perf_counter", lambda: float(next(ticks)))
+    result = retime(sample_take, tmp_path / "r.usda", speed=2)
+    n = result.attributes
+    assert n >= 4
+    assert (result.timings["read"], result.timings["resample"], result.timings["write"]) == \
+        (n, n, n)
+    assert result.timings["analyse"] == 1 and result.timings["save"] == 1
+
+
+def test_a_retime_keeps_the_sources_frames_per_second(sample_take, tmp_path):
+    src = tmp_path / "src.usda"
+    Sdf.Layer.FindOrOpen(str(sample_take)).Export(str(src))
+    layer = Sdf.Layer.FindOrOpen(str(src))
+    layer.framesPerSecond = 30.0                    # time codes still at 120 a second
+    layer.Save()
+    out = tmp_path / "r.usda"
+    retime(src, out, speed=2)
+    made = Sdf.Layer.FindOrOpen(str(out))
+    assert (made.timeCodesPerSecond, made.framesPerSecond) == (120.0, 30.0)
+
+
+def test_rate_and_range_are_recorded(sample_take, tmp_path):
+    out = tmp_path / "r.usda"
+    retime(sample_take, out, rate=30)
+    assert Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retime"]["rate"] == 30.0
+    out = tmp_path / "t.usda"
+    retime(sample_take, out, range=(20, 200), speed=2)
+    record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retime"]
+    assert [tuple(r) for r in record["range"]] == [(20.0, 200.0)]
+
+
+def test_clips_keep_a_knot_per_frame_up_to_the_limit(sample_take, tmp_path, monkeypatch):
+    import importlib
+    from pxr import Usd
+    retime_mod = importlib.import_module("mocap2usd.retime")
+    tmap_knots = len(clip_times(TimeMap(dst=[1, 130, 240], src=[1, 100, 240]),
+                                np.arange(1, 241)))
+    monkeypatch.setattr(retime_mod, "CLIP_KNOTS_MAX", tmap_knots)
+    out = tmp_path / "c.usda"
+    result = retime(sample_take, out, keys=[(100, 130)], mode="clips")
+    assert result.warnings == []
+    stage = Usd.Stage.Open(str(out))
+    assert len(Usd.ClipsAPI(stage.GetDefaultPrim()).GetClipTimes()) == tmap_knots
