@@ -270,3 +270,15 @@ def test_clips_keep_a_knot_per_frame_up_to_the_limit(sample_take, tmp_path, monk
     assert result.warnings == []
     stage = Usd.Stage.Open(str(out))
     assert len(Usd.ClipsAPI(stage.GetDefaultPrim()).GetClipTimes()) == tmap_knots
+
+
+def test_a_retimed_take_that_fails_validation_is_named_and_not_left(sample_take, tmp_path,
+                                                                    monkeypatch):
+    import importlib
+    validate_mod = importlib.import_module("mocap2usd.validate")
+    bad = validate_mod.Finding("error", "mocap2usd:Test.Planted", "/", "planted")
+    monkeypatch.setattr(validate_mod, "validate_file", lambda path, ours_only=False: [bad])
+    out = tmp_path / "r.usda"
+    text = _message(ConversionError, retime, sample_take, out, speed=2)
+    assert text == f"{out}: the written retimed take does not validate:\n  {bad}"
+    assert not out.exists() and not list(tmp_path.glob(".r.*"))
