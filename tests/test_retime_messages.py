@@ -282,3 +282,30 @@ def test_a_retimed_take_that_fails_validation_is_named_and_not_left(sample_take,
     text = _message(ConversionError, retime, sample_take, out, speed=2)
     assert text == f"{out}: the written retimed take does not validate:\n  {bad}"
     assert not out.exists() and not list(tmp_path.glob(".r.*"))
+
+
+def test_the_result_says_what_was_made(sample_take, tmp_path):
+    out = tmp_path / "r.usda"
+    result = retime(sample_take, out, keys=[(100, 130)], curve="smooth")
+    assert (result.output, result.source, result.mode, result.curve) == (
+        str(out), str(sample_take), "bake", "smooth")
+    assert result.knots == [(1.0, 1.0), (130.0, 100.0), (240.0, 240.0)]
+    assert 0 < result.timings["read"] < result.seconds
+
+
+def test_an_offset_retime_of_a_take_starting_at_1001_maps_its_frames(tmp_path):
+    from pxr import Usd
+    from mocap2usd import convert
+    from usdeval import joint_world
+    take = tmp_path / "shot.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take, start_frame=1001)
+    off, bake = tmp_path / "o.usda", tmp_path / "b.usda"
+    result = retime(take, off, speed=2, mode="offset")
+    retime(take, bake, speed=2)
+    frames = [1001.0, 1050.0, 1120.0]             # source 1001, 1099, 1239
+    a = joint_world(Usd.Stage.Open(str(off)), frames)
+    b = joint_world(Usd.Stage.Open(str(bake)), frames)
+    np.testing.assert_allclose(a, b, atol=1e-4)
+    assert result.warnings == []
+    warned = retime(take, tmp_path / "w.usda", speed=0.75, mode="offset").warnings
+    assert len(warned) == 1 and warned[0].startswith(f"{tmp_path / 'w.usda'}: warning: ")
