@@ -226,9 +226,13 @@ def _wrong_types(prim) -> list:
     out = []
     for name, want in _TYPES.items():
         attr = prim.GetAttribute(name)
-        if attr and attr.HasAuthoredValue() and str(attr.GetTypeName()) != want:
-            out.append(_error(f"Type_{name}", prim, f"{name} has type "
-                                                    f"{attr.GetTypeName()}; UsdSkel needs "
+        if not (attr and attr.HasAuthoredValue()):
+            continue
+        # the authored spec's type: a schema attribute reports its definition's type
+        stack = attr.GetPropertyStack(Usd.TimeCode.Default())
+        got = str(stack[0].typeName) if stack else str(attr.GetTypeName())
+        if got != want:
+            out.append(_error(f"Type_{name}", prim, f"{name} has type {got}; UsdSkel needs "
                                                     f"{want}"))
     return out
 
