@@ -114,3 +114,8 @@ def test_a_retarget_whose_map_is_gone_names_the_map(tmp_path):
     found = [f for f in validate_file(out) if f.validator.endswith("RetargetInputMissing")]
     assert [(f.site, f.message) for f in found] == [
         ("/", f"{out}: its map ./map.json cannot be read")]
+    # the take changed too: both are named (a lost input does not hide the next)
+    convert(SAMPLE_ASF, SAMPLE_AMC, take, force=True, name="other")
+    names = sorted(f.validator.split(".")[-1] for f in validate_file(out)
+                   if f.validator.startswith("mocap2usd:RetimeSource"))
+    assert names == ["RetargetInputMissing", "StaleRetarget"]
