@@ -290,7 +290,7 @@ def test_the_result_says_what_was_made(sample_take, tmp_path):
     assert (result.output, result.source, result.mode, result.curve) == (
         str(out), str(sample_take), "bake", "smooth")
     assert result.knots == [(1.0, 1.0), (130.0, 100.0), (240.0, 240.0)]
-    assert 0 < result.timings["read"] < result.seconds
+    assert 0 < result.timings["read"] < result.seconds < 600
 
 
 def test_an_offset_retime_of_a_take_starting_at_1001_maps_its_frames(tmp_path):

@@ -119,3 +119,45 @@ def test_a_retarget_whose_map_is_gone_names_the_map(tmp_path):
     names = sorted(f.validator.split(".")[-1] for f in validate_file(out)
                    if f.validator.startswith("mocap2usd:RetimeSource"))
     assert names == ["RetargetInputMissing", "StaleRetarget"]
+
+
+def test_an_unexpected_exception_in_a_check_becomes_a_finding_on_its_prim():
+    import importlib
+    from pxr import Usd
+    validate = importlib.import_module("mocap2usd.validate")
+    stage = Usd.Stage.CreateInMemory()
+    prim = stage.DefinePrim("/P")
+
+    def broken(obj, _range=None):
+        raise ValueError("bad value")
+
+    [err] = validate._guarded("Probe", broken)(prim)
+    assert err.GetName() == "Unreadable"
+    assert err.GetMessage() == ("Probe could not check this: its values are not of the types "
+                                "a take has (ValueError: bad value)")
+    assert err.GetSites()[0].GetPrim().GetPath() == "/P"
+    passed = validate._guarded("Probe", lambda obj, time_range=None: [obj, time_range])
+    assert passed(prim, "range") == [prim, "range"]
+    site = validate._error("Whole", stage, "m").GetSites()[0]
+    assert site.GetStage() == stage and site.GetPrim().GetPath() == Sdf.Path("/")
+
+
+def test_samples_read_through_usd_one_by_one_skip_blocked_ones(good, tmp_path):
+    def edit(layer):
+        path = Sdf.Path(ANIM + ".translations")
+        v = np.array(layer.QueryTimeSample(path, 100))
+        layer.SetTimeSample(path, 30, Sdf.ValueBlock())
+        v[4, 1] = np.nan
+        layer.SetTimeSample(path, 100, Vt.Vec3fArray.FromNumpy(v.astype(np.float32)))
+    broken = breaks._broken(good, tmp_path, edit)
+    shot = tmp_path / "shot.usda"              # an offset: the samples are read one by one
+    layer = Sdf.Layer.CreateNew(str(shot))
+    layer.timeCodesPerSecond = layer.framesPerSecond = 120
+    layer.subLayerPaths.append(str(broken))
+    layer.subLayerOffsets[0] = Sdf.LayerOffset(10.0, 1.0)
+    layer.Save()
+    found = dict((v, m) for v, _s, m in _ours(shot))
+    assert found["mocap2usd:Finite.NonFinite"] == \
+        "translations holds a value that is not a finite number at time 110"
+    assert found["mocap2usd:ArrayLengths.Length_translations"] == \
+        "translations at time 40 has 0 entries for 38 joints"
