@@ -1,6 +1,6 @@
 """Mutation testing of the core modules with mutmut (``pip install -e '.[test,mutation]'``).
 
-    python3 tests/mutation.py                 # every core module (about half an hour on 2 cores)
+    python3 tests/mutation.py                 # every core module (hours on 2 cores: see README)
     python3 tests/mutation.py timewarp amc    # some modules
     python3 tests/mutation.py --report        # the table of what has run, and its survivors
 

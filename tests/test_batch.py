@@ -201,7 +201,8 @@ def test_interrupt_leaves_no_partial_outputs_and_rerun_continues(tmp_path):
         pytest.skip(f"shared test data not found at {DATA}")
     big = tmp_path / "big"
     src = DATA / "cmu-usc-csci520"
-    for i in range(12):
+    takes = 40      # enough that a loaded machine cannot finish them all before the signal
+    for i in range(takes):
         d = big / f"s{i:02d}"
         d.mkdir(parents=True)
         shutil.copy(src / "135-martialArts.asf", d / "135.asf")
@@ -217,13 +218,13 @@ def test_interrupt_leaves_no_partial_outputs_and_rerun_continues(tmp_path):
     proc.communicate(timeout=120)
     assert proc.returncode != 0
     done = sorted(out.rglob("*.usd*"))
-    assert 0 < len(done) < 12
+    assert 0 < len(done) < takes
     assert not [p for p in out.rglob(".*")], "temporary files left behind"
     for p in done:
         assert Sdf.Layer.OpenAsAnonymous(str(p)) is not None
     rerun = batch(big, out, jobs=2, quiet=True)
     assert rerun.count("skipped") == len(done)
-    assert rerun.count("converted") == 12 - len(done)
+    assert rerun.count("converted") == takes - len(done)
 
 
 def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(library, tmp_path):
