@@ -309,3 +309,12 @@ def test_an_offset_retime_of_a_take_starting_at_1001_maps_its_frames(tmp_path):
     assert result.warnings == []
     warned = retime(take, tmp_path / "w.usda", speed=0.75, mode="offset").warnings
     assert len(warned) == 1 and warned[0].startswith(f"{tmp_path / 'w.usda'}: warning: ")
+
+
+def test_a_retime_of_a_z_up_take_stays_z_up(tmp_path):
+    from mocap2usd import convert
+    take = tmp_path / "z.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take, up_axis="Z")
+    out = tmp_path / "r.usda"
+    retime(take, out, speed=2)
+    assert Sdf.Layer.FindOrOpen(str(out)).pseudoRoot.GetInfo("upAxis") == "Z"
