@@ -173,3 +173,18 @@ def test_matrix_to_quat_keeps_double_precision_on_any_rotation():
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     m = quat_to_matrix(q)
     assert np.abs(quat_to_matrix(matrix_to_quat(m)) - m).max() < 2e-14
+
+
+def test_sign_decisions_are_made_in_double_precision():
+    from mocap2usd.rotations import axis_matrix, sign_continuous_block
+    # two single-precision quaternions whose dot is -7.5e-9 in doubles but 0 in singles:
+    # the second must flip
+    a = [0.3455841839313507, 0.8216181397438049, 0.3304370641708374, -1.3031572103500366]
+    b = [1.1511545181274414, -0.15954804420471191, 0.21600216627120972, 0.2594532370567322]
+    q = np.array([a, b], dtype=np.float32)
+    assert float(np.sum(q[0] * q[1])) == 0.0
+    want = q.astype(np.float64) * [[1], [-1]]
+    np.testing.assert_array_equal(sign_continuous(q), want)
+    np.testing.assert_array_equal(sign_continuous_block(q)[0], want)
+    angle = np.float32(0.3)
+    np.testing.assert_array_equal(axis_matrix("y", angle), axis_matrix("y", float(angle)))
