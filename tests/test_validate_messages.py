@@ -161,3 +161,23 @@ def test_samples_read_through_usd_one_by_one_skip_blocked_ones(good, tmp_path):
         "translations holds a value that is not a finite number at time 110"
     assert found["mocap2usd:ArrayLengths.Length_translations"] == \
         "translations at time 40 has 0 entries for 38 joints"
+
+
+def test_a_retime_whose_recorded_source_is_gone_is_named(tmp_path):
+    """Someone repointed the retime layer at a copy of its take and removed the original:
+    the layer composes, but what it was made from can no longer be checked."""
+    from mocap2usd.retime import retime
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    out = tmp_path / "r.usda"
+    retime(take, out, speed=2)
+    moved = tmp_path / "elsewhere" / "walk.usdc"
+    moved.parent.mkdir()
+    shutil.move(take, moved)
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    layer.subLayerPaths[0] = "./elsewhere/walk.usdc"
+    layer.Save()
+    found = [(f.validator, f.site, f.message) for f in validate_file(out)
+             if "SourceMissing" in f.validator]
+    assert found == [("mocap2usd:RetimeSource.RetimeSourceMissing", "/",
+                      f"{out}: its source ./walk.usdc cannot be read")]
