@@ -8,7 +8,7 @@ Sections: read (AMC reader vs a plain line-by-line Python reader), fk, convert (
 split by stage, against a plain per-frame Python reader + FK, and validation's share),
 process (the whole ``mocap2usd convert`` command against the C converter amc2bvh, when
 given), memory (peak RSS of convert, validate and retime of a 100,000-frame take, each in
-its own child process), million (the same at 1,000,000 frames: minutes, and needs ~10 GB
+its own child process), million (the same at 1,000,000 frames: minutes, and needs ~4 GB
 of disk and several GB of memory), retime (bake resampling and writing, validation's
 share), batch. Timings are best-of-N on one core; nothing here is an assertion, the
 numbers are printed beside their targets.
