@@ -253,3 +253,18 @@ def test_tip_joints_carry_their_bones_frame(tmp_path):
     tips = [i for i, j in enumerate(joints) if j.endswith("_end")]
     assert tips
     np.testing.assert_allclose(np.abs(rot[tips]), [[0, 0, 0, 1]] * len(tips), atol=1e-7)
+
+
+def test_joint_names_that_clash_as_identifiers_are_numbered_under_their_parent_only():
+    from mocap2usd.joints import joint_layout
+    from mocap2usd.model import Bone, Skeleton
+    up = np.array([0.0, 1.0, 0.0])
+    bones = [Bone("root", -1),
+             Bone("a-b", 0, ("rx",), up, 1.0), Bone("a_b", 0, ("rx",), up, 1.0),
+             Bone("a.b", 0, ("rx",), up, 1.0),
+             Bone("x-y", 1, ("rx",), up, 1.0), Bone("x_y", 2, ("rx",), up, 1.0)]
+    layout = joint_layout(Skeleton(path="t.asf", bones=bones))
+    assert [p for p, tip in zip(layout.paths, layout.tip) if not tip] == [
+        "root", "root/a_b", "root/a_b_2", "root/a_b_3", "root/a_b/x_y", "root/a_b_2/x_y"]
+    assert list(layout.of_bone) == [layout.paths.index(p) for p in (
+        "root", "root/a_b", "root/a_b_2", "root/a_b_3", "root/a_b/x_y", "root/a_b_2/x_y")]
