@@ -77,18 +77,9 @@ def line(label, value, unit, target=None):
 
 
 def naive_read(data: bytes, skeleton):
-    """What a plain Python reader does: split each line, floats into per-frame dicts."""
-    frames = []
-    cur = None
-    for raw in data.decode("latin-1").splitlines():
-        toks = raw.split()
-        if not toks or toks[0].startswith((":", "#")):
-            continue
-        if len(toks) == 1 and toks[0].isdigit():
-            cur = {}
-            frames.append(cur)
-        else:
-            cur[toks[0]] = [float(x) for x in toks[1:]]
+    """What a plain Python reader does: split each line, floats into per-frame dicts
+    (:func:`naive_read_frames`), then one (F, C) array."""
+    frames = naive_read_frames(data)
     names = [b.name for b in skeleton.bones if b.dofs]
     return np.array([[v for n in names for v in f[n]] for f in frames])
 

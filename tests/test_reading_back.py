@@ -12,21 +12,13 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdSkel, Vt
 
-from mocap2usd.convert import convert
 from mocap2usd.retime import retime
 from mocap2usd.rotations import sign_continuous, sign_continuous_block
 from mocap2usd.stage import attribute_samples, stack_samples
 from mocap2usd.validate import validate_file
 
-from conftest import module_scope, ROOT, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES
+from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES
 from usdeval import joint_world
-
-
-@pytest.fixture(scope=module_scope)
-def walk(tmp_path_factory):
-    out = tmp_path_factory.mktemp("walk") / "walk.usdc"
-    convert(SAMPLE_ASF, SAMPLE_AMC, out)
-    return out
 
 
 def _rotations(stage):
@@ -58,8 +50,8 @@ def test_stack_samples_joins_arrays_and_refuses_what_does_not_stack():
     assert stack_samples([Gf.Quatf(1), Gf.Quatf(1)]) is None
 
 
-def test_samples_read_from_the_layer_equal_usds_own_per_sample_get(walk):
-    stage = Usd.Stage.Open(str(walk))
+def test_samples_read_from_the_layer_equal_usds_own_per_sample_get(sample_take):
+    stage = Usd.Stage.Open(str(sample_take))
     attr = _rotations(stage)
     times, values = attribute_samples(attr)
     want_t, want_v = _one_by_one(attr)
@@ -67,12 +59,12 @@ def test_samples_read_from_the_layer_equal_usds_own_per_sample_get(walk):
     np.testing.assert_array_equal(np.array(values), np.array(want_v))
 
 
-def test_samples_under_a_layer_offset_are_mapped_by_usd(walk, tmp_path):
+def test_samples_under_a_layer_offset_are_mapped_by_usd(sample_take, tmp_path):
     shot = tmp_path / "shot.usda"
     layer = Sdf.Layer.CreateNew(str(shot))
     # the take's own rate: USD would scale by the ratio of the two rates as well
-    layer.timeCodesPerSecond = Sdf.Layer.FindOrOpen(str(walk)).timeCodesPerSecond
-    layer.subLayerPaths.append(str(walk))
+    layer.timeCodesPerSecond = Sdf.Layer.FindOrOpen(str(sample_take)).timeCodesPerSecond
+    layer.subLayerPaths.append(str(sample_take))
     layer.subLayerOffsets[0] = Sdf.LayerOffset(1000.0, 2.0)
     layer.Save()
     stage = Usd.Stage.Open(str(shot))
@@ -84,9 +76,9 @@ def test_samples_under_a_layer_offset_are_mapped_by_usd(walk, tmp_path):
     np.testing.assert_array_equal(np.array(values), np.array(want_v))
 
 
-def test_samples_through_value_clips_are_read_through_usd(walk, tmp_path):
+def test_samples_through_value_clips_are_read_through_usd(sample_take, tmp_path):
     clips = tmp_path / "clips.usda"
-    retime(walk, clips, keys=[(100, 130)], mode="clips")
+    retime(sample_take, clips, keys=[(100, 130)], mode="clips")
     stage = Usd.Stage.Open(str(clips))
     attr = _rotations(stage)
     times, values = attribute_samples(attr)
@@ -109,10 +101,10 @@ def _findings(path):
     return sorted((f.validator, f.message) for f in validate_file(path) if f.is_error)
 
 
-def test_validation_in_small_blocks_finds_what_it_finds_at_once(walk, tmp_path, monkeypatch):
+def test_validation_in_small_blocks_finds_what_it_finds_at_once(sample_take, tmp_path, monkeypatch):
     validate = importlib.import_module("mocap2usd.validate")
     bad = tmp_path / "bad.usda"
-    Sdf.Layer.FindOrOpen(str(walk)).Export(str(bad))
+    Sdf.Layer.FindOrOpen(str(sample_take)).Export(str(bad))
     layer = Sdf.Layer.FindOrOpen(str(bad))
     times = np.arange(1, SAMPLE_FRAMES + 1, dtype=float)
 
@@ -186,12 +178,12 @@ def test_resampling_in_blocks_equals_all_at_once(kind, monkeypatch):
     np.testing.assert_array_equal(sampling.resample(times, values, s, kind), whole)
 
 
-def test_clips_over_a_long_take_keep_only_the_maps_own_knots(walk, tmp_path, monkeypatch):
+def test_clips_over_a_long_take_keep_only_the_maps_own_knots(sample_take, tmp_path, monkeypatch):
     retime_mod = importlib.import_module("mocap2usd.retime")
-    monkeypatch.setattr(retime_mod, "CLIP_KNOTS_MAX", 50)        # the walk has 240 frames
+    monkeypatch.setattr(retime_mod, "CLIP_KNOTS_MAX", 50)        # the sample has 240 frames
     clips, bake = tmp_path / "clips.usda", tmp_path / "bake.usda"
-    result = retime(walk, clips, keys=[(100, 130)], mode="clips")
-    retime(walk, bake, keys=[(100, 130)])
+    result = retime(sample_take, clips, keys=[(100, 130)], mode="clips")
+    retime(sample_take, bake, keys=[(100, 130)])
     stage = Usd.Stage.Open(str(clips))
     root = stage.GetDefaultPrim()
     knots = np.array(Usd.ClipsAPI(root).GetClipTimes())

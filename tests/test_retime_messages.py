@@ -54,16 +54,21 @@ def test_a_retime_cannot_be_a_usdz_and_a_single_frame_map_needs_consent(sample_t
     assert refresh(tmp_path / "one.usda").frames == 2
 
 
-@pytest.fixture
-def one_frame_take(tmp_path):
+def _sample_up_to(tmp_path, frames: int):
+    """The sample take cut to its first ``frames`` frames, converted (.usdc)."""
     from mocap2usd import convert
     text = SAMPLE_AMC.read_text().split("\n")
-    second = next(i for i, ln in enumerate(text) if ln.strip() == "2")
-    amc = tmp_path / "one.amc"
-    amc.write_text("\n".join(text[:second]) + "\n")
-    out = tmp_path / "one.usdc"
+    cut = next(i for i, ln in enumerate(text) if ln.strip() == str(frames + 1))
+    amc = tmp_path / f"first{frames}.amc"
+    amc.write_text("\n".join(text[:cut]) + "\n")
+    out = tmp_path / f"first{frames}.usdc"
     convert(SAMPLE_ASF, amc, out)
     return out
+
+
+@pytest.fixture
+def one_frame_take(tmp_path):
+    return _sample_up_to(tmp_path, 1)
 
 
 def test_a_single_frame_take_cannot_be_retimed_or_resampled(one_frame_take, tmp_path):
@@ -151,14 +156,7 @@ def test_a_retime_result_is_a_plain_dict_for_json(sample_take, tmp_path):
 @pytest.fixture
 def short_take(tmp_path):
     """The sample's first 121 frames: 120 frame steps, so rate 60 lands exactly on its end."""
-    from mocap2usd import convert
-    text = SAMPLE_AMC.read_text().split("\n")
-    cut = next(i for i, ln in enumerate(text) if ln.strip() == "122")
-    amc = tmp_path / "short.amc"
-    amc.write_text("\n".join(text[:cut]) + "\n")
-    out = tmp_path / "short.usdc"
-    convert(SAMPLE_ASF, amc, out)
-    return out
+    return _sample_up_to(tmp_path, 121)
 
 
 def test_a_rate_that_lands_on_the_last_frame_adds_none_after_it(short_take, tmp_path):
