@@ -25,7 +25,8 @@ from .text import decode_text
 
 __all__ = ["read_asf", "parse_asf"]
 
-_LIMIT_PAIR = re.compile(r"\(\s*([^\s()]+)\s*,?\s*([^\s()]+)\s*\)")
+#: ``(lo hi)`` or ``(lo, hi)``; the comma is not part of either number
+_LIMIT_PAIR = re.compile(r"\(\s*([^\s(),]+)\s*,?\s*([^\s(),]+)\s*\)")
 _ANGLE_WORDS = {"deg": False, "degree": False, "degrees": False,
                 "rad": True, "radian": True, "radians": True}
 _BONE_KEYS = {"id", "name", "direction", "length", "axis", "dof", "limits", "bodymass", "cofmass"}

@@ -53,6 +53,9 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     return w0[..., None] * q0 + w1[..., None] * q1
 
 
+#: How :func:`resample` interpolates.
+KINDS = ("quat", "linear", "held")
+
 #: Output samples resampled per block: the temporaries of a long take stay bounded.
 BLOCK = 8192
 
@@ -61,6 +64,8 @@ def resample(times: np.ndarray, values: np.ndarray, s: np.ndarray, kind: str) ->
     """Values at source times ``s``: ``kind`` is "quat" (slerp), "linear" or "held".
 
     Computed a block of output samples at a time (the result is the same as all at once)."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {', '.join(KINDS)}, not {kind!r}")
     i, u = _bracket(times, s)
     if len(times) == 1:
         return np.repeat(values[:1], len(s), axis=0)

@@ -78,7 +78,9 @@ def plain_fk(bones, root, frame):
         if d.startswith("r"):
             m = plain_rotation(d[1], vals[d]) @ m
     g = c_root @ m @ c_root.T
-    start = np.array(root["position"], dtype=float)
+    # root tx/ty/tz replace the ASF position where the root carries them
+    start = np.array([vals.get(t, p) for t, p in zip(("tx", "ty", "tz"), root["position"])],
+                     dtype=float)
     out["root"] = (g, start, start, g @ c_root)
     for name, parent, direction, length, axis, order, dofs in bones:
         gp, _, end_p, _ = out[parent]
@@ -268,3 +270,251 @@ def test_joint_names_that_clash_as_identifiers_are_numbered_under_their_parent_o
         "root", "root/a_b", "root/a_b_2", "root/a_b_3", "root/a_b/x_y", "root/a_b_2/x_y"]
     assert list(layout.of_bone) == [layout.paths.index(p) for p in (
         "root", "root/a_b", "root/a_b_2", "root/a_b_3", "root/a_b/x_y", "root/a_b_2/x_y")]
+
+
+def test_joint_layout_lists_every_joint_with_its_path_name_parent_bone_and_tip():
+    from mocap2usd.joints import joint_layout
+    from mocap2usd.model import Bone, Skeleton
+    up = np.array([0.0, 1.0, 0.0])
+    bones = [Bone("root", -1),
+             Bone("1st", 0, ("rx",), up, 2.0),          # leaf with a length: gets a tip
+             Bone("a b", 0, ("rx",), up, 1.0),
+             Bone("a-b", 0, ("rx",), up, 1.0),
+             Bone("flat", 2, ("rx",), up, 0.0),         # leaf of length 0: no tip
+             Bone("", 3, (), up, 1.0)]                  # empty name, leaf with a tip
+    layout = joint_layout(Skeleton(path="t.asf", bones=bones))
+    assert layout.paths == ["root", "root/j_1st", "root/j_1st/j_1st_end", "root/a_b",
+                            "root/a_b_2", "root/a_b/flat", "root/a_b_2/j_",
+                            "root/a_b_2/j_/_end"]
+    assert layout.names == ["root", "1st", "1st_end", "a b", "a-b", "flat", "", "_end"]
+    assert layout.parents.tolist() == [-1, 0, 1, 0, 0, 3, 4, 6]
+    assert layout.bone.tolist() == [0, 1, 1, 2, 3, 4, 5, 5]
+    assert layout.tip.tolist() == [False, False, True, False, False, False, False, True]
+    assert layout.of_bone.tolist() == [0, 1, 3, 4, 5, 6]
+    assert len(layout) == 8
+    assert (layout.parents.dtype, layout.bone.dtype, layout.tip.dtype,
+            layout.of_bone.dtype) == (np.int64, np.int64, np.bool_, np.int64)
+
+
+def test_make_identifier_keeps_valid_names_and_prefixes_a_leading_digit():
+    from mocap2usd.joints import make_identifier
+    assert make_identifier("lhumerus") == "lhumerus"
+    assert make_identifier("L_Hand2") == "L_Hand2"
+    assert make_identifier("9x") == "j_9x"
+    assert make_identifier("9x", prefix="b") == "b9x"
+    assert make_identifier("") == "j_"
+    assert make_identifier("é:1") == "__1"
+    assert make_identifier("_1") == "_1"
+
+
+# A second odd skeleton: the root carries tx and tz only (ty from its position), a leaf
+# that stretches (l) and so has a tip of varying length, a zero-length bone in the middle
+# of a chain, a leaf with some translation dofs, and a joint after a tip.
+WIDE_ASF = """\
+:units
+  angle deg
+  length 1
+:root
+  order TX RZ TZ RX RY
+  axis XYZ
+  position 1 2 3
+  orientation 0 0 0
+:bonedata
+  begin
+    name a
+    direction 0 1 0
+    length 2
+    axis 0 0 0 XYZ
+    dof rx rz
+  end
+  begin
+    name b
+    direction 1 0 0
+    length 0.5
+    axis 10 0 0 XYZ
+    dof ry l
+  end
+  begin
+    name m
+    direction 0 0 1
+    length 0
+    axis 0 0 0 XYZ
+    dof rx
+  end
+  begin
+    name c
+    direction 0 -1 0
+    length 1
+    axis 0 0 30 XYZ
+    dof tx rx tz
+  end
+:hierarchy
+  begin
+    root a
+    a b m
+    m c
+  end
+"""
+WIDE_BONES = [("a", "root", (0, 1, 0), 2, (0, 0, 0), "XYZ", ["rx", "rz"]),
+              ("b", "a", (1, 0, 0), 0.5, (10, 0, 0), "XYZ", ["ry", "l"]),
+              ("m", "a", (0, 0, 1), 0, (0, 0, 0), "XYZ", ["rx"]),
+              ("c", "m", (0, -1, 0), 1, (0, 0, 30), "XYZ", ["tx", "rx", "tz"])]
+WIDE_ROOT = {"order": ["tx", "rz", "tz", "rx", "ry"], "axis": "XYZ", "position": (1, 2, 3),
+             "orientation": (0, 0, 0)}
+
+
+def _wide_frames(n=60):
+    """Frames that turn far enough (rx of a through 700 degrees) to flip quaternion signs."""
+    t = np.linspace(0, 1, n)
+    return [{"root": [5 * s, 40 * s, -2 * s, 100 * s, -30 * s],
+             "a": [700 * s, 20 * np.sin(6 * s)], "b": [300 * s, 0.25 * np.cos(5 * s)],
+             "m": [-400 * s], "c": [0.3 * s, 500 * s, -0.2]} for s in t]
+
+
+def _wide_motion(frames):
+    lines = [":FULLY-SPECIFIED", ":DEGREES"]
+    for i, f in enumerate(frames, start=1):
+        lines.append(str(i))
+        for name in ("c", "m", "b", "a", "root"):
+            lines.append(name + " " + " ".join(repr(float(v)) for v in f[name]))
+    skel = parse_asf(WIDE_ASF.encode(), "wide.asf")
+    return parse_amc(("\n".join(lines) + "\n").encode(), skel, "wide.amc")
+
+
+def test_fk_of_a_root_with_some_translation_dofs_and_stretching_bones_matches_the_plain_fk():
+    frames = _wide_frames(5)
+    pose = forward_kinematics(_wide_motion(frames))
+    skel = pose.skeleton
+    for k, frame in enumerate(frames):
+        for name, (g, start, end, axes) in plain_fk(WIDE_BONES, WIDE_ROOT, frame).items():
+            b = skel.index(name)
+            np.testing.assert_allclose(pose.starts[k, b], start, atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(pose.ends[k, b], end, atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(pose.world[k, b], g, atol=1e-12, err_msg=name)
+    assert pose.starts[0, 0].tolist() == [0.0, 2.0, -0.0]      # ty from the ASF position
+
+
+def test_pose_local_rotations_compose_into_the_world_frames():
+    from mocap2usd.rotations import quat_to_matrix
+    pose = forward_kinematics(_wide_motion(_wide_frames(4)))
+    parents = pose.skeleton.parents
+    local = quat_to_matrix(pose.local)
+    for b, p in enumerate(parents):
+        want = pose.axes[:, b] if p < 0 else pose.axes[:, p] @ local[:, b]
+        np.testing.assert_allclose(want, pose.axes[:, b], atol=1e-12)
+    np.testing.assert_allclose(local[:, 0], pose.axes[:, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("orient", ["bone", "asf"])
+def test_joint_arrays_compose_to_the_plain_fk_in_output_units(orient):
+    from mocap2usd.joints import joint_layout
+    from mocap2usd.kinematics import compose_transforms, homogeneous, joint_arrays
+    frames = _wide_frames()
+    motion = _wide_motion(frames)
+    layout = joint_layout(motion.skeleton)
+    assert layout.paths[3:5] == ["root/a/b/b_end", "root/a/m"]     # a joint after a tip
+    ja = joint_arrays(motion, layout, scale=2.5, orient=orient)
+    assert (ja.rotations.dtype, ja.translations.dtype, ja.bounds.dtype) == (
+        np.float32, np.float32, np.float64)
+    world = compose_transforms(homogeneous(ja.rotations.astype(np.float64),
+                                           ja.translations.astype(np.float64)), layout.parents)
+    for k, frame in enumerate(frames):
+        ref = plain_fk(WIDE_BONES, WIDE_ROOT, frame)
+        pts = []
+        for j, name in enumerate(layout.names):
+            bone = motion.skeleton.bones[int(layout.bone[j])].name
+            _g, start, end, _axes = ref[bone]
+            want = end if layout.tip[j] else start
+            np.testing.assert_allclose(world[k, j, :3, 3], 2.5 * want, atol=2e-4, err_msg=name)
+            pts += [start, end]
+        np.testing.assert_allclose(ja.bounds[k], 2.5 * np.array([np.min(pts, axis=0),
+                                                                 np.max(pts, axis=0)]),
+                                   atol=1e-12)
+    # the zero pose: rest transforms compose into the bind pose, at the ASF position
+    zero = plain_fk(WIDE_BONES, {**WIDE_ROOT, "order": []},
+                    {"root": [], "a": [0, 0], "b": [0, 0], "m": [0], "c": [0, 0, 0]})
+    for j in range(len(layout)):
+        bone = motion.skeleton.bones[int(layout.bone[j])].name
+        want = zero[bone][2] if layout.tip[j] else zero[bone][1]
+        np.testing.assert_allclose(ja.bind[j, :3, 3], 2.5 * want, atol=1e-12)
+    np.testing.assert_allclose(compose_transforms(ja.rest, layout.parents), ja.bind, atol=0)
+
+
+def test_joint_arrays_default_to_asf_units_and_are_the_same_in_any_chunk_size():
+    from mocap2usd.joints import joint_layout
+    from mocap2usd.kinematics import joint_arrays
+    motion = _wide_motion(_wide_frames())
+    layout = joint_layout(motion.skeleton)
+    whole = joint_arrays(motion, layout)
+    scaled = joint_arrays(motion, layout, scale=4.0)
+    np.testing.assert_allclose(scaled.translations, 4 * whole.translations, rtol=1e-6)
+    np.testing.assert_allclose(scaled.rest[:, :3, 3], 4 * whole.rest[:, :3, 3], rtol=1e-12)
+    assert whole.translations[0, 0].tolist() == [0.0, 2.0, 0.0]
+    q = whole.rotations.astype(np.float64)
+    assert (np.einsum("fjc,fjc->fj", q[1:], q[:-1]) >= 0).all()     # sign-continuous
+    # a's rotation passes 360 degrees: without continuity its sign would flip there
+    for chunk in (1, 7, 59):
+        part = joint_arrays(motion, layout, chunk=chunk)
+        for k in ("rotations", "translations", "bounds", "rest", "bind"):
+            np.testing.assert_array_equal(getattr(part, k), getattr(whole, k), err_msg=k)
+
+
+def test_homogeneous_builds_column_vector_transforms_over_any_batch():
+    from mocap2usd.kinematics import homogeneous
+    from mocap2usd.rotations import quat_to_matrix
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(2, 3, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    t = rng.normal(size=(2, 3, 3))
+    m = homogeneous(q, t)
+    assert m.shape == (2, 3, 4, 4)
+    np.testing.assert_array_equal(m[..., :3, :3], quat_to_matrix(q))
+    np.testing.assert_array_equal(m[..., :3, 3], t)
+    np.testing.assert_array_equal(m[..., 3, :], np.broadcast_to([0, 0, 0, 1.0], (2, 3, 4)))
+
+
+def test_axis_matrices_are_read_only_memoised_and_follow_an_edited_axis():
+    from mocap2usd.kinematics import axis_matrices
+    from mocap2usd.rotations import euler_matrix
+    skel = parse_asf(ODD_ASF.encode(), "odd.asf")
+    first = axis_matrices(skel)
+    assert not first.flags.writeable
+    assert axis_matrices(skel) is first
+    skel.bones[1].axis = np.radians([1.0, 2.0, 3.0])
+    again = axis_matrices(skel)
+    np.testing.assert_array_equal(again[1], euler_matrix(skel.bones[1].axis,
+                                                         skel.bones[1].axis_order))
+    skel.bones[2].axis_order = "XYZ"
+    np.testing.assert_array_equal(axis_matrices(skel)[2], euler_matrix(skel.bones[2].axis,
+                                                                       "XYZ"))
+
+
+def test_joint_frames_refuse_an_unknown_orientation_by_name():
+    from mocap2usd.kinematics import joint_frames
+    with pytest.raises(ValueError) as e:
+        joint_frames(parse_asf(ODD_ASF.encode()), "up")
+    assert str(e.value) == "orient must be one of bone, asf, not 'up'"
+
+
+def test_a_zero_length_joint_with_an_aim_points_along_it_and_later_bones_still_turn():
+    from mocap2usd.kinematics import joint_frames
+    from mocap2usd.model import Bone, Skeleton
+    from mocap2usd.rotations import euler_matrix, quat_rotate
+    axis = np.radians([0.0, 0.0, 90.0])
+    bones = [Bone("root", -1),
+             Bone("hub", 0, ("rx",), np.zeros(3), 0.0, axis=axis),
+             Bone("none", 1, ("rx",), np.zeros(3), 0.0),
+             Bone("zero_aim", 1, ("rx",), np.zeros(3), 0.0),
+             Bone("short", 1, ("rx",), np.array([0.0, 0.0, 1.0]), 0.5),
+             Bone("lost", 1, ("rx",), np.zeros(3), 1.0)]
+    bones[1].aim = np.array([0.0, 0.0, 2.0])          # world frame, not of unit length
+    bones[3].aim = np.zeros(3)
+    frames = joint_frames(Skeleton(path="t.asf", bones=bones), "bone")
+    c = euler_matrix(axis, "XYZ")
+    np.testing.assert_allclose(quat_rotate(frames[1], [0.0, 1.0, 0.0]), c.T @ [0, 0, 1.0],
+                               atol=1e-12)
+    np.testing.assert_allclose(quat_rotate(frames[4], [0.0, 1.0, 0.0]), [0, 0, 1.0],
+                               atol=1e-12)
+    assert np.allclose(np.linalg.norm(frames, axis=1), 1.0)
+    for b in (0, 2, 3, 5):           # nothing to point along: the ASF frame
+        assert frames[b].tolist() == [0.0, 0.0, 0.0, 1.0], b

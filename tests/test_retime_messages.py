@@ -162,6 +162,9 @@ def short_take(tmp_path):
 def test_a_rate_that_lands_on_the_last_frame_adds_none_after_it(short_take, tmp_path):
     result = retime(short_take, tmp_path / "r.usda", rate=60)
     assert (result.start, result.end, result.frames) == (1.0, 61.0, 61)
+    made = Sdf.Layer.FindOrOpen(str(tmp_path / "r.usda"))     # both rates are the new one
+    assert (made.timeCodesPerSecond, made.framesPerSecond) == (60.0, 60.0)
+    assert Sdf.Layer.FindOrOpen(str(short_take)).framesPerSecond != 60.0
 
 
 def test_retime_reports_the_time_of_each_stage(sample_take, tmp_path):
@@ -316,3 +319,12 @@ def test_a_retime_of_a_z_up_take_stays_z_up(tmp_path):
     out = tmp_path / "r.usda"
     retime(take, out, speed=2)
     assert Sdf.Layer.FindOrOpen(str(out)).pseudoRoot.GetInfo("upAxis") == "Z"
+
+
+def test_a_layer_usd_cannot_save_is_an_error_naming_the_output_and_leaves_nothing(
+        sample_take, tmp_path, monkeypatch):
+    monkeypatch.setattr(Sdf.Layer, "Save", lambda self, force=False: False)
+    out = tmp_path / "r.usda"
+    assert _message(ConversionError, retime, sample_take, out, speed=2) == (
+        f"{out}: could not save the layer")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -188,3 +188,17 @@ def test_sign_decisions_are_made_in_double_precision():
     np.testing.assert_array_equal(sign_continuous_block(q)[0], want)
     angle = np.float32(0.3)
     np.testing.assert_array_equal(axis_matrix("y", angle), axis_matrix("y", float(angle)))
+
+
+def test_quat_multiply_works_over_any_batch_shape():
+    from mocap2usd.rotations import quat_multiply
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(2, 3, 4))
+    b = rng.normal(size=(2, 3, 4))
+    got = quat_multiply(a, b)
+    assert got.shape == (2, 3, 4)
+    for i in range(2):
+        for j in range(3):
+            np.testing.assert_array_equal(got[i, j], quat_multiply(a[i, j], b[i, j]))
+    np.testing.assert_array_equal(quat_multiply(a[:, :1], b)[:, 2], quat_multiply(a[:, 0],
+                                                                                 b[:, 2]))

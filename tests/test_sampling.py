@@ -107,3 +107,43 @@ def test_resampled_joint_arrays_keep_their_layout_and_values():
                                rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(out.bounds[1], arrays.bounds[2:4].mean(axis=0), atol=1e-12)
     assert out.rest is arrays.rest and out.bind is arrays.bind
+
+
+def test_two_samples_interpolate_and_no_samples_asked_give_an_empty_result():
+    t = np.array([0.0, 2.0])
+    v = np.array([[0.0, 4.0], [2.0, 8.0]])
+    np.testing.assert_array_equal(resample(t, v, np.array([0.5, 1.0]), "linear"),
+                                  [[0.5, 5.0], [1.0, 6.0]])
+    for kind in ("linear", "held"):
+        empty = resample(t, v, np.array([]), kind)
+        assert empty.shape == (0, 2)
+    q = np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0]])
+    assert resample(t, q, np.array([]), "quat").shape == (0, 4)
+
+
+def test_an_unknown_kind_is_refused():
+    with pytest.raises(ValueError) as e:
+        resample(np.array([0.0, 1.0]), np.zeros((2, 3)), np.array([0.5]), "cubic")
+    assert str(e.value) == "kind must be one of quat, linear, held, not 'cubic'"
+
+
+def test_slerp_at_an_exact_right_angle_takes_the_sign_usd_takes():
+    from pxr import Gf
+    a = np.array([[0.0, 0.0, 0.0, 1.0]])
+    b = np.array([[1.0, 0.0, 0.0, 0.0]])             # cos = 0: both ways are as short
+    for u in (0.25, 0.5):
+        got = slerp(a, b, np.array([u]))[0]
+        want = Gf.Slerp(u, Gf.Quatf(1, 0, 0, 0), Gf.Quatf(0, 1, 0, 0))
+        np.testing.assert_allclose(got, list(want.GetImaginary()) + [want.GetReal()],
+                                   atol=1e-7)
+
+
+def test_slerp_of_equal_or_opposite_quaternions_warns_nothing():
+    import warnings
+    q = _unit(RNG.normal(size=(5, 4)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        same = slerp(q, q, np.full(5, 0.5))
+        opposite = slerp(q, -q, np.full(5, 0.5))
+    np.testing.assert_allclose(same, q, atol=1e-7)
+    np.testing.assert_allclose(opposite, q, atol=1e-7)

@@ -181,3 +181,307 @@ def test_a_retime_whose_recorded_source_is_gone_is_named(tmp_path):
              if "SourceMissing" in f.validator]
     assert found == [("mocap2usd:RetimeSource.RetimeSourceMissing", "/",
                       f"{out}: its source ./walk.usdc cannot be read")]
+
+
+def _stale(path):
+    return [(f.validator, f.severity, f.site, f.message) for f in validate_file(path)
+            if f.validator.startswith("mocap2usd:RetimeSource")]
+
+
+def test_a_changed_source_is_named_in_full_with_what_changed(tmp_path):
+    from mocap2usd.files import sha256
+    from mocap2usd.retime import retime
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    was = sha256(take)
+    bake, clips = tmp_path / "bake.usda", tmp_path / "clips.usda"
+    retime(take, bake, speed=2)
+    retime(take, clips, keys=[(100, 120)], mode="clips")
+    assert _stale(bake) == [] and _stale(clips) == []
+    short = tmp_path / "short.amc"          # the first 200 frames, renamed bones and all
+    text = SAMPLE_AMC.read_text()
+    short.write_text(text[:text.index("\n201\n") + 1])
+    convert(SAMPLE_ASF, short, take, force=True, name="walk", fps=60)
+    now = sha256(take)
+    tail = (f"made from ./walk.usdc with sha256 {was}, which now has sha256 {now}; changed: "
+            f"end 240.0 -> 200.0, time_codes_per_second 120.0 -> 60.0")
+    assert _stale(bake) == [(
+        "mocap2usd:RetimeSource.StaleRetime", "error", "/",
+        f"{bake}: {tail}: its baked samples were computed from the old take and no longer "
+        f"match it. Remake it over the current source with 'mocap2usd retime --refresh "
+        f"{bake}'")]
+    assert _stale(clips) == [(
+        "mocap2usd:RetimeSource.StaleRetime", "warning", "/",
+        f"{clips}: {tail}: it reads the source live, but its keys may no longer point at the "
+        f"intended poses. Remake it over the current source with 'mocap2usd retime "
+        f"--refresh {clips}'")]
+
+
+def test_a_changed_joint_list_is_named_first(tmp_path):
+    from mocap2usd.retime import retime
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    bake = tmp_path / "bake.usda"
+    retime(take, bake, speed=2)
+    asf, amc = tmp_path / "w.asf", tmp_path / "w.amc"
+    asf.write_text(SAMPLE_ASF.read_text().replace("lfemur", "lthigh"))
+    amc.write_text(SAMPLE_AMC.read_text().replace("lfemur", "lthigh"))
+    convert(asf, amc, take, force=True, name="walk", fps=60)
+    [(_v, _s, _site, message)] = _stale(bake)
+    assert "; changed: the joint list, time_codes_per_second 120.0 -> 60.0: its baked" in message
+
+
+def test_a_retime_with_no_recorded_hash_or_state_is_not_second_guessed(tmp_path):
+    from mocap2usd.retime import retime
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    bake = tmp_path / "bake.usda"
+    retime(take, bake, speed=2)
+    layer = Sdf.Layer.FindOrOpen(str(bake))
+    data = dict(layer.customLayerData)
+    record = dict(data["mocap2usd"]["retime"])
+    del record["source_state"]
+    data["mocap2usd"] = {**data["mocap2usd"], "retime": record}
+    layer.customLayerData = data
+    layer.Save()
+    convert(SAMPLE_ASF, SAMPLE_AMC, take, force=True, name="walk", units="m")
+    [(_v, severity, _site, message)] = _stale(bake)
+    assert severity == "error" and "; changed" not in message
+    assert ", which now has sha256 " in message and message.endswith(f"--refresh {bake}'")
+    del record["source_sha256"]
+    data["mocap2usd"] = {**data["mocap2usd"], "retime": record}
+    layer.customLayerData = data
+    layer.Save()
+    assert _stale(bake) == []
+
+
+# --- every finding of ours, warnings too, in full --------------------------------------------
+
+MESH = "/walk/walk_Figure"
+
+
+def _all_ours(path):
+    return [(f.validator, f.severity, f.site, f.message) for f in validate_file(path)
+            if f.validator.startswith("mocap2usd:")]
+
+
+def _drop_binding_api(layer):
+    layer.GetPrimAtPath(SKEL).SetInfo("apiSchemas", Sdf.TokenListOp())
+
+
+def _drop_animation_source(layer):
+    prim = layer.GetPrimAtPath(SKEL)
+    prim.RemoveProperty(prim.relationships["skel:animationSource"])
+
+
+def _source_at(target):
+    def edit(layer):
+        rel = layer.GetPrimAtPath(SKEL).relationships["skel:animationSource"]
+        rel.targetPathList.explicitItems = [Sdf.Path(target)]
+    edit.__name__ = f"_source_at_{target.rsplit('/', 1)[-1]}"
+    return edit
+
+
+def _unknown_animation_joints(layer):
+    spec = layer.GetAttributeAtPath(ANIM + ".joints")
+    joints = list(spec.default)
+    joints[5], joints[7] = "root/extra", "root/other"
+    spec.default = Vt.TokenArray(joints)
+
+
+def _clear(key):
+    def edit(layer):
+        if key == "defaultPrim":
+            layer.defaultPrim = ""
+        else:
+            layer.pseudoRoot.ClearInfo(key)
+    edit.__name__ = f"_clear_{key}"
+    return edit
+
+
+def _default_prim_gone(layer):
+    layer.defaultPrim = "nothing"
+
+
+def _frames_per_second_30(layer):
+    layer.framesPerSecond = 30
+
+
+def _no_joint_names(layer):
+    prim = layer.GetPrimAtPath(SKEL)
+    prim.RemoveProperty(prim.properties["jointNames"])
+
+
+def _short_bind(layer):
+    spec = layer.GetAttributeAtPath(SKEL + ".bindTransforms")
+    spec.default = Vt.Matrix4dArray(list(spec.default)[:-2])
+
+
+def _no_translations_and_short_rotations(layer):
+    prim = layer.GetPrimAtPath(ANIM)
+    prim.RemoveProperty(prim.properties["translations"])
+    path = Sdf.Path(ANIM + ".rotations")
+    q = np.array(layer.QueryTimeSample(path, 20))[:-1]
+    layer.SetTimeSample(path, 20, Vt.QuatfArray.FromNumpy(q.astype(np.float32)))
+
+
+def _rotations_as_a_short_default(layer):
+    spec = layer.GetAttributeAtPath(ANIM + ".rotations")
+    q = np.array(layer.QueryTimeSample(spec.path, 1))[:-3]
+    spec.ClearInfo("timeSamples")
+    spec.default = Vt.QuatfArray.FromNumpy(q.astype(np.float32))
+
+
+def _no_joints(layer):
+    layer.GetAttributeAtPath(SKEL + ".joints").default = Vt.TokenArray([])
+
+
+def _bad_and_twice(layer):
+    spec = layer.GetAttributeAtPath(SKEL + ".joints")
+    joints = list(spec.default)
+    joints[-1] = "root/r-thumb"             # leaves: no other joint hangs from them
+    joints[-3] = joints[-4]
+    spec.default = Vt.TokenArray(joints)
+
+
+def _nan_in_the_mesh(layer):
+    spec = layer.GetAttributeAtPath(MESH + ".points")
+    p = np.array(spec.default)
+    p[7, 2] = np.nan
+    spec.default = Vt.Vec3fArray.FromNumpy(p)
+
+
+def _nan_in_a_scalar(layer):
+    spec = Sdf.AttributeSpec(layer.GetPrimAtPath(SKEL), "weight", Sdf.ValueTypeNames.Double)
+    spec.default = float("inf")
+    root = Sdf.AttributeSpec(layer.GetPrimAtPath("/walk"), "height", Sdf.ValueTypeNames.Float)
+    layer.SetTimeSample(root.path, 3.0, 1.0)
+    layer.SetTimeSample(root.path, 4.0, float("nan"))
+
+
+BINDING = "mocap2usd:AnimationBinding."
+META = "mocap2usd:StageMetadata."
+LENGTHS = "mocap2usd:ArrayLengths."
+
+
+def _missing_meta(key):
+    return (META + f"Missing_{key}", "error", "/",
+            f"root layer {{root}} does not author {key} (stage metadata comes only from the "
+            f"root layer)")
+
+
+@pytest.mark.parametrize("edit,expected", [
+    (_drop_binding_api, [(BINDING + "NoBindingAPI", "error", SKEL,
+                          "SkelBindingAPI is not applied, so skel:animationSource is ignored")]),
+    (_drop_animation_source, [(BINDING + "NoAnimationSource", "warning", SKEL,
+                               "no skel:animationSource: the skeleton only shows its rest pose")]),
+    (_source_at("/walk"), [(BINDING + "BadAnimationSource", "error", SKEL,
+                            "skel:animationSource /walk is not a SkelAnimation")]),
+    (_source_at("/walk/nothing"), [(BINDING + "BadAnimationSource", "error", SKEL,
+                                    "skel:animationSource /walk/nothing is not a "
+                                    "SkelAnimation")]),
+    (_unknown_animation_joints, [(BINDING + "AnimationJointsUnknown", "error", SKEL,
+                                  "2 animation joints are not skeleton joints (first "
+                                  "'root/extra')")]),
+    (_clear("upAxis"), [_missing_meta("upAxis")]),
+    (_clear("metersPerUnit"), [_missing_meta("metersPerUnit")]),
+    (_clear("startTimeCode"), [_missing_meta("startTimeCode")]),
+    (_clear("endTimeCode"), [_missing_meta("endTimeCode")]),
+    (_clear("defaultPrim"), [_missing_meta("defaultPrim")]),
+    (_default_prim_gone, [_missing_meta("defaultPrim")]),
+    (_clear("framesPerSecond"), [_missing_meta("framesPerSecond")]),
+    (_clear("timeCodesPerSecond"), [_missing_meta("timeCodesPerSecond")]),
+    (_frames_per_second_30, [(META + "TimeCodesNotFrames", "warning", "/",
+                              "timeCodesPerSecond 120 differs from framesPerSecond 30; a time "
+                              "code is one captured frame")]),
+    (_no_joint_names, [(LENGTHS + "Missing_jointNames", "error", SKEL,
+                        "jointNames is not authored (UsdSkel needs it for all 38 joints)")]),
+    (_short_bind, [(LENGTHS + "Length_bindTransforms", "error", SKEL,
+                    "bindTransforms has 36 entries for 38 joints")]),
+    (_no_translations_and_short_rotations, [
+        (LENGTHS + "Missing_translations", "error", ANIM,
+         "translations is not authored: without translations, rotations and scales the "
+         "animation is silently ignored"),
+        (LENGTHS + "Length_rotations", "error", ANIM,
+         "rotations at time 20 has 37 entries for 38 joints")]),
+    (_rotations_as_a_short_default, [(LENGTHS + "Length_rotations", "error", ANIM,
+                                      "rotations at default has 35 entries for 38 joints")]),
+    (_no_joints, [("mocap2usd:JointOrder.NoJoints", "error", SKEL, "Skeleton has no joints")]),
+    (_bad_and_twice, [
+        ("mocap2usd:JointOrder.InvalidJointPath", "error", SKEL,
+         "joint 37 'root/r-thumb' is not a valid path ('r-thumb' is not an identifier); "
+         "UsdSkel would silently make it a root"),
+        ("mocap2usd:JointOrder.DuplicateJoint", "error", SKEL,
+         "joint 35 'root/lowerback/upperback/thorax/rclavicle/rhumerus/rradius/rwrist/rhand/"
+         "rfingers' is listed twice")]),
+    (_nan_in_the_mesh, [("mocap2usd:Finite.NonFinite", "error", MESH,
+                         "points holds a value that is not a finite number at its default")]),
+    (_nan_in_a_scalar, [("mocap2usd:Finite.NonFinite", "error", "/walk",
+                         "height holds a value that is not a finite number at time 4"),
+                        ("mocap2usd:Finite.NonFinite", "error", SKEL,
+                         "weight holds a value that is not a finite number at its default")]),
+], ids=lambda v: getattr(v, "__name__", "")[1:] if callable(v) else "")
+def test_each_finding_of_ours_warnings_too_is_exactly_this(good, tmp_path, edit, expected):
+    path = breaks._broken(good, tmp_path, edit)
+    root = Sdf.Layer.FindOrOpen(str(path)).identifier
+    got = [f for f in _all_ours(path) if not (
+        # a joint list that breaks the skeleton also breaks what UsdSkel can bind
+        edit in (_no_joints, _bad_and_twice) and not f[0].startswith("mocap2usd:JointOrder"))]
+    assert sorted(got) == sorted((v, s, site, m.format(root=root))
+                                 for v, s, site, m in expected)
+
+
+def test_a_good_take_has_no_findings_of_ours_at_all(good):
+    assert _all_ours(good) == []
+
+
+def test_findings_list_errors_first_then_by_site_and_validator(good, tmp_path):
+    def edit(layer):
+        _frames_per_second_30(layer)
+        _drop_binding_api(layer)
+        _nan_in_a_scalar(layer)
+        layer.pseudoRoot.ClearInfo("upAxis")
+    found = validate_file(breaks._broken(good, tmp_path, edit))
+    keys = [(f.severity != "error", f.site, f.validator) for f in found]
+    assert keys == sorted(keys)
+    assert found[0].severity == "error" and found[-1].severity != "error"
+    assert [f.site for f in found if f.validator.startswith("mocap2usd:StageMetadata")] == [
+        "/", "/"]
+
+
+def test_our_validators_are_registered_once_with_their_metadata():
+    from pxr import UsdValidation
+    from mocap2usd import validate
+    validate.register()
+    validate.register()
+    reg = UsdValidation.ValidationRegistry()
+    metas = {m.name: m for m in reg.GetValidatorMetadataForKeyword("mocap2usd")}
+    names = {**validate._PRIM_VALIDATORS, **validate._STAGE_VALIDATORS}
+    assert sorted(metas) == sorted(f"mocap2usd:{n}" for n in names)
+    for name, (_fn, doc) in names.items():
+        m = metas[f"mocap2usd:{name}"]
+        assert (m.doc, list(m.GetKeywords()), list(m.GetSchemaTypes()), m.isTimeDependent,
+                m.isSuite) \
+            == (doc, ["mocap2usd"], [], False, False)
+
+
+def test_ours_only_leaves_usds_own_validators_out(good, tmp_path):
+    path = breaks._broken(good, tmp_path, _drop_binding_api)
+    every = validate_file(path)
+    ours = validate_file(path, ours_only=True)
+    assert ours and all(f.validator.startswith("mocap2usd:") for f in ours)
+    assert [f for f in every if f.validator.startswith("mocap2usd:")] == ours
+    assert len(every) > len(ours)               # USD's skel validators name it too
+
+
+def test_a_file_that_does_not_open_is_one_finding_at_the_stage(tmp_path):
+    from mocap2usd.errors import ConversionError
+    from mocap2usd.stage import open_stage
+    bad = tmp_path / "bad.usda"
+    bad.write_text("#usda 1.0\n(\n")
+    with pytest.raises(ConversionError) as e:
+        open_stage(bad)
+    [f] = validate_file(bad)
+    assert (f.severity, f.validator, f.site, f.message) == ("error", "mocap2usd:Open", "/",
+                                                            str(e.value))
+    assert f.is_error
