@@ -77,7 +77,8 @@ class _Reader:
     def numbers(self, line, toks, count, what):
         if len(toks) != count:
             got = " ".join(toks) if toks else "nothing"
-            raise self.error(line, f"{what} needs {count} numbers, got '{got}'",
+            raise self.error(line, f"{what} needs {count} number{'s' if count != 1 else ''}, "
+                                   f"got '{got}'",
                              toks[count] if len(toks) > count else None)
         return [self.number(line, t, what) for t in toks]
 
@@ -271,13 +272,12 @@ def _bone_line(r, sec, n, toks):
         if len(set(dofs)) != len(dofs):
             raise r.error(n, "dof line names a dof twice", " ".join(toks[1:]))
         bone["dofs"] = dofs
-        bone["dof_line"] = n
     elif key == "limits":
         rest = " ".join(toks[1:])
         bone["limits_text"] = [(n, rest)] if rest else []
         sec.in_limits = True
     elif key in ("bodymass", "cofmass"):
-        bone[key] = r.numbers(n, toks[1:2], 1, key)[0]
+        bone[key] = r.numbers(n, toks[1:], 1, key)[0]
     else:
         r.warn(n, f"unknown bone key '{toks[0]}' ignored")
 

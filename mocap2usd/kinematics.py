@@ -94,15 +94,6 @@ def _rotate_cf(q, v):
     return out
 
 
-def _sign_continuous_cf(q) -> np.ndarray:
-    """Flip signs over time (last axis) of (..., 4, F) quaternions: no negative dot between
-    consecutive samples; the first sample keeps its sign."""
-    q = np.asarray(q)
-    if q.shape[-1] < 2:
-        return q.copy()
-    return np.moveaxis(sign_continuous_block(np.moveaxis(q, -1, 0))[0], 0, -1)
-
-
 # --- per-skeleton quantities -------------------------------------------------------------
 
 def axis_matrices(skeleton: Skeleton) -> np.ndarray:

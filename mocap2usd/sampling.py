@@ -86,8 +86,9 @@ def _resample_block(values, i, u, kind, carry):
     a, b = values[i], values[i + 1]
     if kind == "quat":
         out = slerp(a, b, u)
-        exact = u == 0.0                 # on a source sample: the sample itself, bit for bit
-        out[exact] = a[exact]
+        # on a source sample (u is 1 at the last one): the sample itself, bit for bit
+        out[u == 0.0] = a[u == 0.0]
+        out[u == 1.0] = b[u == 1.0]
         # a source whose samples flip sign would flip the output too; a sign-continuous
         # source is left exactly as it is (sign flips are exact in any precision)
         flipped, carry = sign_continuous_block(out, carry)
@@ -95,6 +96,7 @@ def _resample_block(values, i, u, kind, carry):
     shape = (-1,) + (1,) * (values.ndim - 1)
     out = a + (b - a) * u.reshape(shape)
     out[u == 0.0] = a[u == 0.0]
+    out[u == 1.0] = b[u == 1.0]
     return out, None
 
 

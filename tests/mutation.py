@@ -4,6 +4,7 @@
     python3 tests/mutation.py timewarp amc    # some modules
     python3 tests/mutation.py --features      # the feature modules (edit, retarget, ...)
     python3 tests/mutation.py --report        # the table of what has run, and its survivors
+    python3 tests/mutation.py --keep amc      # reuse results of mutants whose code is unchanged
 
 mutmut plants one small bug at a time in a module and runs the tests that reach the mutated
 function. A mutant no test notices "survives". Each module runs in a work folder of its own,
@@ -33,8 +34,8 @@ WORK = ROOT / ".mutation"
 
 #: Module -> the test files run against its mutants.
 TESTS = {
-    "amc": ["test_reader.py", "test_hardening.py"],
-    "asf": ["test_reader.py", "test_hardening.py"],
+    "amc": ["test_amc_messages.py", "test_reader.py", "test_hardening.py"],
+    "asf": ["test_asf_messages.py", "test_reader.py", "test_hardening.py"],
     "kinematics": ["test_kinematics.py", "test_reader.py", "test_rotations.py",
                    "test_reading_back.py"],
     "rotations": ["test_rotations.py", "test_kinematics.py", "test_reading_back.py"],
@@ -93,9 +94,14 @@ def prepare(module: str) -> Path:
     return work
 
 
-def run(module: str, children: int) -> float:
-    """Run mutmut on one module; return the seconds it took."""
+def run(module: str, children: int, keep: bool = False) -> float:
+    """Run mutmut on one module; return the seconds it took. mutmut keeps each mutant's
+    result until the mutated function changes, not when the tests do, so unless ``keep``
+    the module's earlier results are dropped first and every mutant runs again."""
     work = prepare(module)
+    if not keep:
+        shutil.rmtree(work / "mutants", ignore_errors=True)
+        (work / "mutmut-stats.json").unlink(missing_ok=True)
     env = dict(os.environ)
     shared = ROOT.parent / "shared"
     if shared.is_dir():         # the copy in mutants/ would look for ../shared beside it
@@ -153,6 +159,7 @@ def main(argv=None) -> int:
     args = list(argv if argv is not None else sys.argv[1:])
     report_only = "--report" in args        # print the table of what has run, run nothing
     features = "--features" in args
+    keep = "--keep" in args                 # reuse results of mutants whose code is unchanged
     modules = [a for a in args if not a.startswith("--")]
     unknown = [m for m in modules if m not in TESTS]
     if unknown:
@@ -163,7 +170,7 @@ def main(argv=None) -> int:
     children = os.cpu_count() or 2
     start = time.monotonic()
     for m in [] if report_only else modules:
-        took = run(m, children)
+        took = run(m, children, keep)
         print(f"{m}: {took / 60:.1f} min", flush=True)
     if not report_only:
         print(f"all: {(time.monotonic() - start) / 60:.1f} min")

@@ -103,6 +103,14 @@ def test_a_blank_first_line_and_a_last_line_without_a_line_break_read():
     motion = parse_amc(b"\n1", _skel(), missing="rest")
     assert motion.frames.tolist() == [1] and not motion.values.any()
     assert motion.missing == {"root": 1, "spine": 1, "head": 1}
+    # and the blank line counts: the lines below keep their numbers
+    _expect(_error("\n1\nroot 1 2 3 4 5 x\n"), 3, "bone 'root': 'x' is not a finite number", "x")
+
+
+def test_bytes_without_a_path_are_named_amc():
+    with pytest.raises(ParseError) as e:
+        parse_amc(b"", _skel())
+    assert str(e.value) == "<amc>: no frames (no line holding a frame number)"
 
 
 def test_degrees_and_radians_together_are_refused():
@@ -392,15 +400,45 @@ def test_chunks_start_at_frame_lines_and_cover_the_body(monkeypatch):
     assert list(amc_mod._chunks(data, start)) == [(start, len(data))]
 
 
+def _table_match(names, tokens):
+    bones = "".join(f"  begin\n    name {n}\n    direction 0 1 0\n    length 1\n    axis 0 0 0 "
+                    f"XYZ\n  end\n" for n in names[1:])
+    asf = (":units\n  angle deg\n:root\n  order TX TY TZ RX RY RZ\n  axis XYZ\n:bonedata\n"
+           + bones + ":hierarchy\n  begin\n    root " + " ".join(names[1:]) + "\n  end\n")
+    skel = parse_asf(asf.encode(), "n.asf")
+    blob = b" ".join(t.encode() for t in tokens)
+    starts, pos = [], 0
+    for t in tokens:
+        starts.append(pos)
+        pos += len(t.encode()) + 1
+    starts = np.array(starts)
+    ends = starts + np.array([len(t.encode()) for t in tokens])
+    got = amc_mod._NameTable(skel).match(np.frombuffer(blob, dtype=np.uint8), starts, ends)
+    return skel, got
+
+
+@pytest.mark.parametrize("names", [
+    ["root", "abcdefgh", "ABCDEFGH"],                       # the longest name fills 8 bytes
+    ["root", "abcdefghijklmno", "ABCDEFGHIJKLMNO", "x"],    # ... one byte short of 16
+])
+def test_the_name_table_matches_names_of_every_length_up_to_its_width(names):
+    skel, got = _table_match(names, names[::-1] + ["abcdefg", "a"])   # "a" ends the buffer
+    assert got.tolist() == [skel.index(n) for n in names[::-1]] + [-1, -1]
+
+
 def test_the_name_table_matches_exact_names_only():
-    names = ["root", "a", "lhumerus", "ab", "abcdefg", "abcdefgh", "Lhumerus", "é"]
+    # with the words summed, or weighted 1 and 2, these pairs would share a key
+    names = ["root", "a", "lhumerus", "ab", "abcdefg", "abcdefgh", "Lhumerus", "é",
+             "abcdefghXY", "XYcdefghab", "abcdefghc", "cbcdefghb", "abcdefghijklmno",
+             "left_hand_index_finger_tip_2"]
     bones = "".join(f"  begin\n    name {n}\n    direction 0 1 0\n    length 1\n    axis 0 0 0 "
                     f"XYZ\n  end\n" for n in names[1:])
     asf = (":units\n  angle deg\n:root\n  order TX TY TZ RX RY RZ\n  axis XYZ\n:bonedata\n"
            + bones + ":hierarchy\n  begin\n    root " + " ".join(names[1:]) + "\n  end\n")
     skel = parse_asf(asf.encode(), "n.asf")
     table = amc_mod._NameTable(skel)
-    tokens = names + ["ro", "roots", "abcdefghi", "LHUMERUS", "abcdefgH", "b", "", "e"]
+    tokens = names + ["ro", "roots", "abcdefghi", "LHUMERUS", "abcdefgH", "b", "", "e",
+                      "abcdefghijklmnop"]
     blob = b" ".join(t.encode() for t in tokens)
     starts, pos = [], 0
     for t in tokens:
@@ -410,4 +448,4 @@ def test_the_name_table_matches_exact_names_only():
     ends = starts + np.array([len(t.encode()) for t in tokens])
     got = table.match(np.frombuffer(blob, dtype=np.uint8), starts, ends)
     assert got.dtype == np.int64
-    assert got.tolist() == [skel.index(n) for n in names] + [-1] * 8
+    assert got.tolist() == [skel.index(n) for n in names] + [-1] * 9

@@ -197,7 +197,7 @@ def test_children_follow_their_parent_in_hierarchy_order():
     ((("(-90 90)", "(-90 90) junk"),), 21, "cannot read limits '(-90 90) junk'", "junk"),
     ((("id 1", "id 1\n    bodymass heavy"),), 15, "bodymass: 'heavy' is not a number",
      "heavy"),
-    ((("id 1", "id 1\n    cofmass"),), 15, "cofmass needs 1 numbers, got 'nothing'", None),
+    ((("id 1", "id 1\n    cofmass"),), 15, "cofmass needs 1 number, got 'nothing'", None),
     ((("mass 1.0", "mass"),), 6, "units entry 'mass' needs a key and a value", "mass"),
     ((("name spine", "name spine two"),), 15, "bone name must be one token", None),
 ])
@@ -256,3 +256,108 @@ def test_a_file_that_ends_inside_a_bone_or_has_no_bones_says_so():
     cut = TINY_ASF[:TINY_ASF.index("    dof rx ry rz")]
     _expect(cut, 30, "bone block has no 'end' (file truncated?)")
     _expect(":version 1.10\n:name x\n", None, "no :bonedata found; is this an ASF file?")
+
+
+# --- defaults, one-line sections and odd but legal structure -------------------------------
+
+MINIMAL = """\
+:root
+:bonedata
+  begin
+    name a
+    direction 0 0.5 0
+    length 2
+  end
+:hierarchy
+  begin
+    root a
+  end
+"""
+
+
+def test_what_a_file_leaves_out_takes_the_defaults():
+    skel = _parse(MINIMAL)
+    root, a = skel.bones
+    assert (root.dofs, root.axis_order, root.line, root.axis.tolist()) == (
+        ("tx", "ty", "tz", "rx", "ry", "rz"), "XYZ", 1, [0, 0, 0])
+    assert skel.root_position.tolist() == [0, 0, 0]
+    assert (skel.name, skel.version, skel.units, skel.documentation) == ("", "", {}, "")
+    assert (a.axis.tolist(), a.axis_order, a.dofs, a.limits, a.id) == ([0, 0, 0], "XYZ", (),
+                                                                      [], None)
+    assert skel.warnings == ["t.asf:5: warning: bone 'a' direction has length 0.5, not 1; "
+                             "directions are normalised (said once per file)"]
+    assert skel.radians is False and skel.meters_per_unit == pytest.approx(0.0254)
+    nothing = _parse(MINIMAL.replace(":root\n", ""))
+    assert nothing.bones[0].line is None
+
+
+def test_bytes_without_a_path_are_named_asf(tmp_path):
+    from mocap2usd.asf import read_asf
+    with pytest.raises(ParseError) as e:
+        parse_asf(b":version 1\n")
+    assert str(e.value) == "<asf>: no :bonedata found; is this an ASF file?"
+    p = tmp_path / "m.asf"
+    p.write_text(MINIMAL)
+    assert read_asf(p).path == str(p)
+
+
+def test_sections_and_their_keys_may_share_a_line():
+    text = _edit((":units\n  angle deg\n  length 1.0\n  mass 1.0",
+                  ":units angle rad length 0.45 mass 2"), (":name tiny", ":name my tiny one"))
+    skel = _parse(text)
+    assert skel.units == {"angle": "rad", "length": "0.45", "mass": "2"}
+    assert skel.radians is True and skel.name == "my tiny one"
+
+
+def test_a_bone_called_end_can_have_children():
+    text = (MINIMAL.replace("name a", "name End").replace("root a", "root End\n    End b")
+            .replace("  end\n:hierarchy", "  end\n  begin\n    name b\n    direction 1 0 0\n"
+                                          "    length 1\n  end\n:hierarchy"))
+    skel = _parse(text)
+    assert skel.names == ["root", "End", "b"] and skel.parents.tolist() == [-1, 0, 1]
+
+
+def test_a_line_with_two_comments_is_cut_at_the_first():
+    skel = _parse(MINIMAL.replace("length 2", "length 2 # two # units"))
+    assert skel.bones[1].length == 2.0
+
+
+def test_a_parenthesis_line_right_after_begin_is_not_a_limit():
+    skel = _parse(MINIMAL.replace("  begin\n    name a", "  begin\n    (1 2)\n    name a"))
+    assert skel.warnings[0] == "t.asf:4: warning: unknown bone key '(1' ignored"
+    assert skel.bones[1].limits == []
+
+
+def test_rotation_limits_of_a_skeleton_in_radians_stay_radians():
+    text = _edit(("angle deg", "angle rad"), ("(-90 90)", "(-1 1.5)"))
+    assert _parse(text).bones[1].limits == [(-math.inf, math.inf), (-1.0, 1.5)]
+
+
+def test_a_short_zero_direction_bone_and_a_stray_number_are_refused():
+    _expect(MINIMAL.replace("direction 0 0.5 0\n    length 2", "direction 0 0 0\n    length "
+                                                                "0.5"), 3,
+            "bone 'a' has length 0.5 but a zero direction")
+    _expect(MINIMAL.replace("length 2", "length 2\n    bodymass 1 2"), 7,
+            "bodymass needs 1 number, got '1 2'", "2")
+    _expect(MINIMAL.replace("length 2", "length 2\n    axis 0 q 0"), 7, "axis: 'q' is not a number",
+            "q")
+    assert _parse(MINIMAL.replace("length 2", "length 2\n    axis 0 0 90")).bones[1].axis_order \
+        == "XYZ"
+
+
+@pytest.mark.parametrize("text,line,message,token", [
+    (MINIMAL.replace(":hierarchy\n  begin\n    root a\n  end\n", ""), 4,
+     "bone 'a' is not reachable from root in :hierarchy", "a"),
+    (MINIMAL + ":bonedata\n", 12, "section :bonedata appears twice", ":bonedata"),
+    (MINIMAL + ":hierarchy\n", 12, "section :hierarchy appears twice", ":hierarchy"),
+    (MINIMAL.replace(":root", ":units\n  angle deg length"), 2,
+     "units entry 'angle deg length' needs a key and a value", "length"),
+    (MINIMAL.replace(":root", ":units\n  length inf\n:root"), None,
+     "':units length inf' must be positive", None),
+    (MINIMAL.replace("root a", "a tail\n    a b\n    b a").replace(
+        "  end\n:hierarchy", "  end\n  begin\n    name b\n    direction 1 0 0\n    length 1\n"
+                             "  end\n  begin\n    name tail\n    direction 1 0 0\n    length 1\n"
+                             "  end\n:hierarchy"), 22, "hierarchy has a cycle through 'a'", "a"),
+])
+def test_structure_errors_found_only_in_small_files(text, line, message, token):
+    _expect(text, line, message, token)

@@ -510,3 +510,15 @@ def test_the_root_motion_prim_moves_with_the_source_on_the_sample(sample_take, t
     want[1] = 0
     assert np.allclose(moved, want, atol=1e-4)
     assert isinstance(xf.GetOrderedXformOps()[0].Get(t1), Gf.Vec3d)
+
+
+def test_a_layer_usd_cannot_save_is_an_error_naming_the_output_and_leaves_nothing(
+        sample_take, tmp_path, monkeypatch):
+    from pxr import Sdf
+    from mocap2usd.errors import ConversionError
+    monkeypatch.setattr(Sdf.Layer, "Save", lambda self, force=False: False)
+    out = tmp_path / "e.usda"
+    with pytest.raises(ConversionError) as e:
+        edit(sample_take, out, mirror=True)
+    assert str(e.value) == f"{out}: could not save the layer"
+    assert list(tmp_path.iterdir()) == []

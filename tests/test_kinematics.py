@@ -366,9 +366,12 @@ WIDE_ROOT = {"order": ["tx", "rz", "tz", "rx", "ry"], "axis": "XYZ", "position":
 def _wide_frames(n=60):
     """Frames that turn far enough (rx of a through 700 degrees) to flip quaternion signs."""
     t = np.linspace(0, 1, n)
+
+    def wrap(deg):          # as capture files give angles: in [-180, 180), jumping at the wrap
+        return (deg + 180.0) % 360.0 - 180.0
     return [{"root": [5 * s, 40 * s, -2 * s, 100 * s, -30 * s],
-             "a": [700 * s, 20 * np.sin(6 * s)], "b": [300 * s, 0.25 * np.cos(5 * s)],
-             "m": [-400 * s], "c": [0.3 * s, 500 * s, -0.2]} for s in t]
+             "a": [wrap(700 * s), 20 * np.sin(6 * s)], "b": [300 * s, 0.25 * np.cos(5 * s)],
+             "m": [wrap(-400 * s)], "c": [0.3 * s, wrap(500 * s), -0.2]} for s in t]
 
 
 def _wide_motion(frames):
@@ -452,7 +455,8 @@ def test_joint_arrays_default_to_asf_units_and_are_the_same_in_any_chunk_size():
     assert whole.translations[0, 0].tolist() == [0.0, 2.0, 0.0]
     q = whole.rotations.astype(np.float64)
     assert (np.einsum("fjc,fjc->fj", q[1:], q[:-1]) >= 0).all()     # sign-continuous
-    # a's rotation passes 360 degrees: without continuity its sign would flip there
+    # a's angle wraps at 180 degrees: its quaternion's sign would flip there, also across
+    # the chunks FK runs in, unless continuity is carried from one chunk to the next
     for chunk in (1, 7, 59):
         part = joint_arrays(motion, layout, chunk=chunk)
         for k in ("rotations", "translations", "bounds", "rest", "bind"):
@@ -506,15 +510,38 @@ def test_a_zero_length_joint_with_an_aim_points_along_it_and_later_bones_still_t
              Bone("none", 1, ("rx",), np.zeros(3), 0.0),
              Bone("zero_aim", 1, ("rx",), np.zeros(3), 0.0),
              Bone("short", 1, ("rx",), np.array([0.0, 0.0, 1.0]), 0.5),
-             Bone("lost", 1, ("rx",), np.zeros(3), 1.0)]
-    bones[1].aim = np.array([0.0, 0.0, 2.0])          # world frame, not of unit length
+             Bone("lost", 1, ("rx",), np.zeros(3), 1.0),
+             Bone("aimed", 1, ("rx",), np.array([0.0, 0.0, 1.0]), 0.5)]
+    bones[1].aim = np.array([0.0, 0.0, 0.5])          # world frame, not of unit length
     bones[3].aim = np.zeros(3)
+    bones[6].aim = np.array([1.0, 0.0, 0.0])          # a bone with a length points along it
     frames = joint_frames(Skeleton(path="t.asf", bones=bones), "bone")
     c = euler_matrix(axis, "XYZ")
     np.testing.assert_allclose(quat_rotate(frames[1], [0.0, 1.0, 0.0]), c.T @ [0, 0, 1.0],
                                atol=1e-12)
-    np.testing.assert_allclose(quat_rotate(frames[4], [0.0, 1.0, 0.0]), [0, 0, 1.0],
-                               atol=1e-12)
+    for b in (4, 6):
+        np.testing.assert_allclose(quat_rotate(frames[b], [0.0, 1.0, 0.0]), [0, 0, 1.0],
+                                   atol=1e-12)
     assert np.allclose(np.linalg.norm(frames, axis=1), 1.0)
     for b in (0, 2, 3, 5):           # nothing to point along: the ASF frame
         assert frames[b].tolist() == [0.0, 0.0, 0.0, 1.0], b
+
+
+def test_a_root_with_every_translation_dof_starts_where_the_take_puts_it():
+    from variants import TINY_AMC, TINY_ASF
+    skel = parse_asf(TINY_ASF.encode(), "tiny.asf")
+    pose = forward_kinematics(parse_amc(TINY_AMC.encode(), skel, "tiny.amc"))
+    np.testing.assert_array_equal(pose.starts[:, 0], [[1, 2, 3], [1.5, 2, 3]])
+
+
+def test_a_bone_within_a_hair_of_x_still_gets_an_orthonormal_frame_along_it():
+    from mocap2usd.kinematics import joint_frames
+    from mocap2usd.model import Bone, Skeleton
+    from mocap2usd.rotations import quat_rotate
+    d = np.array([1.0, 0.0, 2e-7])
+    d /= np.linalg.norm(d)
+    skel = Skeleton(path="t.asf", bones=[Bone("root", -1), Bone("x", 0, ("rx",), d, 1.0)])
+    q = joint_frames(skel, "bone")[1]
+    np.testing.assert_allclose(quat_rotate(q, [0.0, 1.0, 0.0]), d, atol=1e-12)
+    z = quat_rotate(q, [0.0, 0.0, 1.0])
+    assert abs(z @ d) < 1e-12 and z[2] > 0.999          # Z kept as close to the ASF Z

@@ -379,3 +379,15 @@ def test_a_changed_character_is_flagged(takes, tmp_path):
     stage.GetRootLayer().Save()
     errors = [str(f) for f in validate_file(out) if f.is_error]
     assert any("StaleRetarget" in f and "character" in f for f in errors), errors
+
+
+def test_a_layer_usd_cannot_save_is_an_error_naming_the_output_and_leaves_nothing(
+        sample_take, tmp_path, monkeypatch):
+    from pxr import Sdf
+    from mocap2usd.errors import ConversionError
+    monkeypatch.setattr(Sdf.Layer, "Save", lambda self, force=False: False)
+    out = tmp_path / "rig.usda"
+    with pytest.raises(ConversionError) as e:
+        retarget(sample_take, out, to=RIGIFY, map=SHIPPED)
+    assert str(e.value) == f"{out}: could not save the layer"
+    assert list(tmp_path.iterdir()) == []

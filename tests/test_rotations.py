@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from mocap2usd.kinematics import _axis_compose_cf, _sign_continuous_cf
+from mocap2usd.kinematics import _axis_compose_cf
 from mocap2usd.rotations import (axis_matrix, axis_quat, euler_matrix, matrix_to_quat,
                                  quat_multiply, quat_rotate, quat_to_matrix, sign_continuous)
 
@@ -56,8 +56,6 @@ def test_sign_continuity_never_leaves_a_negative_dot():
     assert (np.sum(out[1:] * out[:-1], axis=-1) >= 0).all()
     np.testing.assert_allclose(np.abs(out), np.abs(q))
     np.testing.assert_array_equal(out[0], q[0])
-    cf = _sign_continuous_cf(q.transpose(1, 2, 0)).transpose(2, 0, 1)
-    np.testing.assert_allclose(cf, out)
 
 
 def test_quat_rotate_matches_the_rotation_matrix():

@@ -147,3 +147,17 @@ def test_slerp_of_equal_or_opposite_quaternions_warns_nothing():
         opposite = slerp(q, -q, np.full(5, 0.5))
     np.testing.assert_allclose(same, q, atol=1e-7)
     np.testing.assert_allclose(opposite, q, atol=1e-7)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_every_source_sample_comes_back_bit_for_bit_the_last_one_too(seed):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.5, 2.0, size=7))
+    from mocap2usd.rotations import sign_continuous
+    q = _unit(np.cumsum(0.3 * rng.normal(size=(7, 5, 4)), axis=0) + [0, 0, 0, 1])
+    q = sign_continuous(q, axis=0).astype(np.float32)     # as takes are: left as they are
+    v = rng.normal(size=(7, 5, 3)).astype(np.float32)
+    for kind, values in (("quat", q), ("linear", v), ("held", v)):
+        np.testing.assert_array_equal(resample(t, values, t, kind), values, err_msg=kind)
+        beyond = resample(t, values, t[-1:] + 3.0, kind)          # clamped to the last one
+        np.testing.assert_array_equal(beyond[0], values[-1], err_msg=kind)

@@ -241,13 +241,19 @@ def test_a_retime_with_no_recorded_hash_or_state_is_not_second_guessed(tmp_path)
     data = dict(layer.customLayerData)
     record = dict(data["mocap2usd"]["retime"])
     del record["source_state"]
+    del record["mode"]                       # an older record: taken as a bake
+    was = record["source_sha256"]
     data["mocap2usd"] = {**data["mocap2usd"], "retime": record}
     layer.customLayerData = data
     layer.Save()
     convert(SAMPLE_ASF, SAMPLE_AMC, take, force=True, name="walk", units="m")
-    [(_v, severity, _site, message)] = _stale(bake)
-    assert severity == "error" and "; changed" not in message
-    assert ", which now has sha256 " in message and message.endswith(f"--refresh {bake}'")
+    from mocap2usd.files import sha256
+    assert _stale(bake) == [(
+        "mocap2usd:RetimeSource.StaleRetime", "error", "/",
+        f"{bake}: made from ./walk.usdc with sha256 {was}, which now has sha256 "
+        f"{sha256(take)}: its baked samples were computed from the old take and no longer "
+        f"match it. Remake it over the current source with 'mocap2usd retime --refresh "
+        f"{bake}'")]
     del record["source_sha256"]
     data["mocap2usd"] = {**data["mocap2usd"], "retime": record}
     layer.customLayerData = data
@@ -339,8 +345,8 @@ def _no_joints(layer):
 def _bad_and_twice(layer):
     spec = layer.GetAttributeAtPath(SKEL + ".joints")
     joints = list(spec.default)
-    joints[-1] = "root/r-thumb"             # leaves: no other joint hangs from them
-    joints[-3] = joints[-4]
+    joints[-3] = "root/r-fingers"           # leaves: no other joint hangs from them
+    joints[-1] = joints[-2]
     spec.default = Vt.TokenArray(joints)
 
 
@@ -409,11 +415,11 @@ def _missing_meta(key):
     (_no_joints, [("mocap2usd:JointOrder.NoJoints", "error", SKEL, "Skeleton has no joints")]),
     (_bad_and_twice, [
         ("mocap2usd:JointOrder.InvalidJointPath", "error", SKEL,
-         "joint 37 'root/r-thumb' is not a valid path ('r-thumb' is not an identifier); "
+         "joint 35 'root/r-fingers' is not a valid path ('r-fingers' is not an identifier); "
          "UsdSkel would silently make it a root"),
         ("mocap2usd:JointOrder.DuplicateJoint", "error", SKEL,
-         "joint 35 'root/lowerback/upperback/thorax/rclavicle/rhumerus/rradius/rwrist/rhand/"
-         "rfingers' is listed twice")]),
+         "joint 37 'root/lowerback/upperback/thorax/rclavicle/rhumerus/rradius/rwrist/rthumb' "
+         "is listed twice")]),
     (_nan_in_the_mesh, [("mocap2usd:Finite.NonFinite", "error", MESH,
                          "points holds a value that is not a finite number at its default")]),
     (_nan_in_a_scalar, [("mocap2usd:Finite.NonFinite", "error", "/walk",
@@ -466,8 +472,11 @@ def test_our_validators_are_registered_once_with_their_metadata():
 
 
 def test_ours_only_leaves_usds_own_validators_out(good, tmp_path):
+    from pxr import Usd
+    from mocap2usd.validate import validate_stage
     path = breaks._broken(good, tmp_path, _drop_binding_api)
     every = validate_file(path)
+    assert validate_stage(Usd.Stage.Open(str(path))) == every       # all of them by default
     ours = validate_file(path, ours_only=True)
     assert ours and all(f.validator.startswith("mocap2usd:") for f in ours)
     assert [f for f in every if f.validator.startswith("mocap2usd:")] == ours
@@ -485,3 +494,187 @@ def test_a_file_that_does_not_open_is_one_finding_at_the_stage(tmp_path):
     assert (f.severity, f.validator, f.site, f.message) == ("error", "mocap2usd:Open", "/",
                                                             str(e.value))
     assert f.is_error
+
+
+def _no_bind_transforms(layer):
+    prim = layer.GetPrimAtPath(SKEL)
+    prim.RemoveProperty(prim.properties["bindTransforms"])
+
+
+def _no_joints_attribute(layer):
+    prim = layer.GetPrimAtPath(SKEL)
+    prim.RemoveProperty(prim.properties["joints"])
+
+
+def _rotations_of_another_type(layer):
+    prim = layer.GetPrimAtPath(ANIM)
+    prim.properties["rotations"].SetInfo("typeName", "float4[]")
+
+
+@pytest.mark.parametrize("edit,validator,expected", [
+    (_no_bind_transforms, "BindIsRestComposed", []),
+    (_no_joints_attribute, "BindIsRestComposed", []),
+    (_rotations_of_another_type, "ArrayLengths", [
+        ("mocap2usd:ArrayLengths.Type_rotations", "error", ANIM,
+         "rotations has type float4[]; UsdSkel needs quatf[]")]),
+], ids=lambda v: getattr(v, "__name__", "")[1:] if callable(v) else "")
+def test_one_check_says_this_and_no_more(good, tmp_path, edit, validator, expected):
+    path = breaks._broken(good, tmp_path, edit)
+    assert [f for f in _all_ours(path) if f[0].startswith(f"mocap2usd:{validator}.")] == \
+        expected
+
+
+def test_rotation_facts_count_over_blocks_and_flip_on_every_component(good, tmp_path,
+                                                                       monkeypatch):
+    import importlib
+    validate = importlib.import_module("mocap2usd.validate")
+    monkeypatch.setattr(validate, "BLOCK", 7)
+
+    def edit(layer):
+        path = Sdf.Path(ANIM + ".rotations")
+        for t, j, how in ((3, 2, 1.5), (10, 2, 1.5), (20, 4, 1.5), (30, 6, -1), (40, 6, -1)):
+            q = np.array(layer.QueryTimeSample(path, t))
+            q[j] *= how
+            layer.SetTimeSample(path, t, Vt.QuatfArray.FromNumpy(q.astype(np.float32)))
+    found = dict((v, m) for v, _s, _site, m in _all_ours(breaks._broken(good, tmp_path, edit)))
+    assert found["mocap2usd:Quaternions.NonUnitQuaternion"] == (
+        "rotation of joint 2 at time 3 has length 1.5 (3 non-unit in all): it would shear")
+    assert found["mocap2usd:Quaternions.SignFlip"] == (
+        "rotation of joint 6 flips sign between times 29 and 30 (4 flips in all); consumers "
+        "that do not slerp will spin the joint")
+    facts = [None, 0.0, 0, None, 0]
+    for axis in range(4):                  # a flip that only one component shows
+        a, b = np.zeros((1, 1, 4), np.float32), np.zeros((1, 1, 4), np.float32)
+        a[..., axis], b[..., axis] = 1, -1
+        facts = [None, 0.0, 0, None, 0]
+        validate._quaternion_facts(b, 5, a[0], facts)
+        assert facts[3:] == [(4, 0), 1], axis
+        facts = [None, 0.0, 0, None, 0]
+        validate._quaternion_facts(np.concatenate([a, b]), 0, None, facts)
+        assert facts[3:] == [(0, 0), 1], axis
+    right = np.array([[[1, 0, 0, 0]], [[0, 1, 0, 0]]], np.float32)    # a dot of exactly 0
+    facts = [None, 0.0, 0, None, 0]
+    validate._quaternion_facts(right, 0, None, facts)
+    assert facts == [None, 0.0, 0, None, 0]
+
+
+def test_checks_called_on_their_own_find_what_validation_finds(good, tmp_path):
+    import importlib
+    from pxr import Usd
+    validate = importlib.import_module("mocap2usd.validate")
+    path = breaks._broken(good, tmp_path, breaks._short_late_sample)
+    stage = Usd.Stage.Open(str(path))
+    [err] = validate.check_array_lengths(stage.GetPrimAtPath(ANIM))
+    assert err.GetMessage() == "translations at time 239 has 37 entries for 38 joints"
+
+
+def test_bind_transforms_a_hair_off_are_measured_against_a_unit_scale(tmp_path):
+    """Translations under one unit: the relative error is taken against 1, not against
+    anything larger."""
+    from pxr import Gf, Usd, UsdSkel
+    import importlib
+    validate = importlib.import_module("mocap2usd.validate")
+    stage = Usd.Stage.CreateInMemory()
+    skel = UsdSkel.Skeleton.Define(stage, "/S")
+    skel.GetJointsAttr().Set(["a", "a/b"])
+    rest = [Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(0, 0.5, 0)),
+            Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(0, 0.25, 0))]
+    skel.GetRestTransformsAttr().Set(rest)
+    bind = [rest[0], Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(0, 0.75 + 1.5e-5, 0))]
+    skel.GetBindTransformsAttr().Set(bind)
+    [err] = validate.check_bind_is_rest_composed(skel.GetPrim())
+    assert err.GetMessage() == ("bindTransforms differ from restTransforms composed down the "
+                                "hierarchy (worst joint 1 'a/b', 1.5e-05 relative)")
+    skel.GetBindTransformsAttr().Set([rest[0], Gf.Matrix4d(1).SetTranslate(
+        Gf.Vec3d(0, 0.75 + 0.5e-5, 0))])
+    assert validate.check_bind_is_rest_composed(skel.GetPrim()) == []
+
+
+def test_every_stale_layer_of_a_shot_is_named_and_foreign_layer_data_is_left_alone(tmp_path):
+    from mocap2usd.retime import retime
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    a, b = tmp_path / "a.usda", tmp_path / "b.usda"
+    retime(take, a, speed=2)
+    retime(take, b, speed=0.5)
+    shot = tmp_path / "shot.usda"
+    layer = Sdf.Layer.CreateNew(str(shot))
+    layer.customLayerData = {"studio": {"shot": "010"}}
+    layer.subLayerPaths.append("./a.usda")
+    layer.subLayerPaths.append("./b.usda")
+    layer.Save()
+    assert _stale(shot) == []
+    convert(SAMPLE_ASF, SAMPLE_AMC, take, force=True, name="walk", units="m")
+    assert sorted(site_message[3].split(":")[0] for site_message in _stale(shot)) == sorted(
+        [str(a), str(b)])
+
+
+def test_a_changed_character_is_named_in_full(tmp_path):
+    from mocap2usd.files import sha256
+    from mocap2usd.retarget import retarget
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    character = tmp_path / "rig.usdc"
+    shutil.copy(ROOT / "tests" / "data" / "rigify_human_metarig.usdc", character)
+    out = tmp_path / "on_rig.usda"
+    retarget(take, out, to=character, map=ROOT / "mocap2usd" / "maps" / "cmu-rigify.json")
+    was = sha256(character)
+    asset = Sdf.Layer.FindOrOpen(str(character))
+    asset.customLayerData = {"note": "touched"}
+    asset.Save()
+    found = [f for f in _stale(out) if f[0].endswith("StaleRetarget")]
+    assert found == [(
+        "mocap2usd:RetimeSource.StaleRetarget", "error", "/",
+        f"{out}: made from ./rig.usdc with sha256 {was}, which now has sha256 "
+        f"{sha256(character)}: its baked samples were computed for the old character and no "
+        f"longer fit it. Remake it over the current source with 'mocap2usd retarget "
+        f"--refresh {out}'")]
+
+
+def test_our_validators_register_in_a_fresh_process_with_their_metadata():
+    """Registration happens once per process: only a fresh one shows what register does."""
+    import json as json_
+    import subprocess
+    import sys
+    import importlib
+    importlib.import_module("mocap2usd.validate").register()    # the call mutmut records
+    code = (
+        "import json\n"
+        "from pxr import UsdValidation\n"
+        "from mocap2usd import validate\n"
+        "validate.register(); validate.register()\n"
+        "reg = UsdValidation.ValidationRegistry()\n"
+        "out = {}\n"
+        "for m in reg.GetValidatorMetadataForKeyword('mocap2usd'):\n"
+        "    out[m.name] = [m.doc, list(m.GetKeywords()), list(m.GetSchemaTypes()),\n"
+        "                   m.isTimeDependent, m.isSuite]\n"
+        "v = reg.GetOrLoadValidatorByName('mocap2usd:JointOrder')\n"
+        "print(json.dumps([out, v is not None]))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    metas, loaded = json_.loads(proc.stdout.strip().splitlines()[-1])
+    import importlib
+    validate = importlib.import_module("mocap2usd.validate")
+    names = {**validate._PRIM_VALIDATORS, **validate._STAGE_VALIDATORS}
+    assert metas == {f"mocap2usd:{n}": [doc, ["mocap2usd"], [], False, False]
+                     for n, (_fn, doc) in names.items()}
+    assert loaded
+
+
+def test_a_source_that_is_no_longer_a_take_is_named_without_details(tmp_path):
+    from mocap2usd.files import sha256
+    from mocap2usd.retime import retime
+    take = tmp_path / "walk.usda"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    bake = tmp_path / "bake.usda"
+    retime(take, bake, speed=2)
+    was = sha256(take)
+    take.write_text("#usda 1.0\n")             # a valid layer, but no take in it
+    found = [f for f in _stale(bake) if f[0].endswith("StaleRetime")]
+    assert found == [(
+        "mocap2usd:RetimeSource.StaleRetime", "error", "/",
+        f"{bake}: made from ./walk.usda with sha256 {was}, which now has sha256 "
+        f"{sha256(take)}: its baked samples were computed from the old take and no longer "
+        f"match it. Remake it over the current source with 'mocap2usd retime --refresh "
+        f"{bake}'")]

@@ -1,0 +1,56 @@
+"""The mutation-testing set-up (tests/mutation.py) points at what exists."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "tests"))
+import mutation  # noqa: E402
+
+tomllib = pytest.importorskip("tomllib")
+
+
+def test_every_module_and_test_file_named_exists():
+    assert set(mutation.CORE) | set(mutation.FEATURES) == set(mutation.TESTS)
+    for module, files in mutation.TESTS.items():
+        assert (ROOT / "mocap2usd" / f"{module}.py").is_file(), module
+        for f in files:
+            assert (ROOT / "tests" / f).is_file(), (module, f)
+
+
+def test_a_work_folder_mutates_its_module_only_and_keeps_the_project(tmp_path, monkeypatch):
+    monkeypatch.setattr(mutation, "WORK", tmp_path)
+    work = mutation.prepare("sampling")
+    config = tomllib.loads((work / "pyproject.toml").read_text())
+    assert config["project"] == tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    mut = config["tool"]["mutmut"]
+    assert mut["only_mutate"] == ["mocap2usd/sampling.py"]
+    assert mut["pytest_add_cli_args_test_selection"] == [
+        f"tests/{f}" for f in mutation.TESTS["sampling"]]
+    assert (work / "mocap2usd" / "sampling.py").read_bytes() == \
+        (ROOT / "mocap2usd" / "sampling.py").read_bytes()
+    assert not list(work.rglob("__pycache__"))
+
+
+def test_every_listed_equivalent_names_a_module_and_a_reason():
+    equivalent = json.loads((ROOT / "tests" / "mutation_equivalent.json").read_text())
+    for name, why in equivalent.items():
+        assert name.split(".")[1] in mutation.TESTS and "__mutmut_" in name, name
+        assert isinstance(why, str) and len(why) > 15, name
+
+
+def test_an_unknown_module_is_refused(capsys):
+    assert mutation.main(["nosuch", "--report"]) == 2
+    assert "no such module nosuch" in capsys.readouterr().err
+
+
+def test_a_test_file_named_after_a_module_runs_against_its_mutants():
+    for module, files in mutation.TESTS.items():
+        for own in (f"test_{module}.py", f"test_{module}_messages.py"):
+            if (ROOT / "tests" / own).is_file():
+                assert own in files, (module, own)
