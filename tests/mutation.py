@@ -144,7 +144,7 @@ def report(modules) -> list[str]:
         total = killed + survived
         score = f"{100 * killed / total:.1f}%" if total else "-"
         seconds = WORK / m / "seconds"
-        minutes = f"{int(seconds.read_text()) / 60:.0f}" if seconds.is_file() else "-"
+        minutes = f"{int(seconds.read_text()) / 60:.1f}" if seconds.is_file() else "-"
         rows.append(f"{m:12s} {len(run_):4d}/{len(status):<4d} {killed:7d} {survived:9d} "
                     f"{counts.get('equivalent', 0):11d} {score:>7s} {minutes:>8s}")
         left += sorted(k for k, v in run_.items()

@@ -522,3 +522,30 @@ def test_a_layer_usd_cannot_save_is_an_error_naming_the_output_and_leaves_nothin
         edit(sample_take, out, mirror=True)
     assert str(e.value) == f"{out}: could not save the layer"
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(mirror=True, mirror_axis="x", contacts=True, feet=("lfoot", "rfoot"),
+         in_place="xz+yaw", root_motion=True, yaw_smooth=0.25),
+    dict(loop=(20, 150), blend=8, cycles=2, in_place="xz"),
+    dict(loop="auto", mirror=True, contacts=True),
+    dict(mirror=True, mirror_map="pairs.json"),
+], ids=["mirror-contacts-yaw", "loop-blend-cycles", "auto-loop", "mirror-map"])
+def test_an_edit_records_exactly_the_call_that_remakes_it(sample_take, tmp_path, kwargs):
+    from mocap2usd.edit import _recorded_call
+    from mocap2usd.layering import layer_record
+    if "mirror_map" in kwargs:
+        names = joint_names(_stage(sample_take))
+        pairs = {n: "r" + n[1:] for n in names if n.startswith("l") and "r" + n[1:] in names}
+        (tmp_path / "pairs.json").write_text(json.dumps({"pairs": pairs}))
+        kwargs = {**kwargs, "mirror_map": (tmp_path / "pairs.json").resolve()}
+    out = tmp_path / "e.usda"
+    edit(sample_take, out, **kwargs)
+    want = {"mirror_axis": "auto", **kwargs} if kwargs.get("mirror") else dict(kwargs)
+    if "loop" in kwargs:
+        want.setdefault("cycles", 1)
+    if kwargs.get("in_place"):
+        want.setdefault("root_motion", False)
+        if kwargs["in_place"] == "xz+yaw":
+            want.setdefault("yaw_smooth", 0.5)
+    assert _recorded_call(layer_record(out, "edit"), out.parent) == want

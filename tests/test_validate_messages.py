@@ -631,7 +631,7 @@ def test_a_changed_character_is_named_in_full(tmp_path):
         f"--refresh {out}'")]
 
 
-def test_our_validators_register_in_a_fresh_process_with_their_metadata():
+def test_our_validators_register_in_a_fresh_process_with_their_metadata(sample_take):
     """Registration happens once per process: only a fresh one shows what register does."""
     import json as json_
     import subprocess
@@ -649,17 +649,33 @@ def test_our_validators_register_in_a_fresh_process_with_their_metadata():
         "    out[m.name] = [m.doc, list(m.GetKeywords()), list(m.GetSchemaTypes()),\n"
         "                   m.isTimeDependent, m.isSuite]\n"
         "v = reg.GetOrLoadValidatorByName('mocap2usd:JointOrder')\n"
-        "print(json.dumps([out, v is not None]))\n")
+        "found = [f.message for f in validate.validate_file(%r, ours_only=True)]\n"
+        "print(json.dumps([out, v is not None, found]))\n") % str(sample_take)
+    probe = (
+        "import json\n"
+        "from mocap2usd import validate\n"
+        "def probe(prim, _range=None):\n"
+        "    raise ValueError('no')\n"
+        "validate._PRIM_VALIDATORS['Probe'] = (probe, 'a check that fails')\n"
+        "found = {f.message for f in validate.validate_file(%r, ours_only=True)}\n"
+        "print(json.dumps(sorted(found)))\n") % str(sample_take)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
-    metas, loaded = json_.loads(proc.stdout.strip().splitlines()[-1])
+    metas, loaded, found = json_.loads(proc.stdout.strip().splitlines()[-1])
+    assert found == []                         # a good take: our validators, each working
     import importlib
     validate = importlib.import_module("mocap2usd.validate")
     names = {**validate._PRIM_VALIDATORS, **validate._STAGE_VALIDATORS}
     assert metas == {f"mocap2usd:{n}": [doc, ["mocap2usd"], [], False, False]
                      for n, (_fn, doc) in names.items()}
     assert loaded
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json_.loads(proc.stdout.strip().splitlines()[-1]) == [
+        "Probe could not check this: its values are not of the types a take has "
+        "(ValueError: no)"]
 
 
 def test_a_source_that_is_no_longer_a_take_is_named_without_details(tmp_path):
