@@ -50,7 +50,7 @@ TESTS = {
     # the feature modules
     "edit": ["test_edit.py"],
     "retarget": ["test_retarget.py", "test_jointmaps.py"],
-    "layering": ["test_retime.py", "test_edit.py", "test_retarget.py",
+    "layering": ["test_layering.py", "test_retime.py", "test_edit.py", "test_retarget.py",
                  "test_validate_messages.py"],
     "jointmaps": ["test_jointmaps.py", "test_retarget.py"],
 }

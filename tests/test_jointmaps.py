@@ -73,3 +73,24 @@ def test_a_latin1_map_is_read(tmp_path):
     p.write_bytes('{"pairs": {"l\xe9g": "r\xe9g"}}'.encode("latin-1"))
     entries, _ = read_joint_map(p, "pairs", "mirror map")
     assert entries == [MapEntry("l\xe9g", "r\xe9g", 1)]
+
+
+def test_a_key_is_looked_for_after_the_value_before_it_not_after_its_first_use(tmp_path):
+    # "a" is first a key (line 2); line 3's value "a" must not send the search for "b" back
+    # to line 2, where "b" is a value
+    p = _write(tmp_path, '{"pairs": {\n"a": "b",\n"c": "a",\n"b": "z"\n}}')
+    entries, _ = read_joint_map(p, "pairs", "mirror map")
+    assert entries == [MapEntry("a", "b", 2), MapEntry("c", "a", 3), MapEntry("b", "z", 4)]
+
+
+def test_map_messages_in_full(tmp_path):
+    p = _write(tmp_path, '{"joints": {}}')
+    with pytest.raises(ParseError) as e:
+        read_joint_map(p, "pairs", "mirror map")
+    assert str(e.value) == (f'{p}:1: a mirror map is a JSON object whose "pairs" object maps '
+                            f'joint names to joint names')
+    p = _write(tmp_path, '{"pairs": {\n"lfemur": ["rfemur"]}}')
+    with pytest.raises(ParseError) as e:
+        read_joint_map(p, "pairs", "mirror map")
+    assert str(e.value) == (f"{p}:2: joint 'lfemur' maps to [\"rfemur\"]; a mirror map maps a "
+                            f"joint name to a joint name")
