@@ -94,3 +94,9 @@ def test_map_messages_in_full(tmp_path):
         read_joint_map(p, "pairs", "mirror map")
     assert str(e.value) == (f"{p}:2: joint 'lfemur' maps to [\"rfemur\"]; a mirror map maps a "
                             f"joint name to a joint name")
+
+
+def test_a_map_that_starts_with_a_blank_line_counts_it(tmp_path):
+    p = _write(tmp_path, '\n{"pairs": {\n"a": "b"}}')
+    entries, _ = read_joint_map(p, "pairs", "mirror map")
+    assert entries == [MapEntry("a", "b", 3)]
