@@ -84,20 +84,18 @@ def resample(times: np.ndarray, values: np.ndarray, s: np.ndarray, kind: str) ->
 
 def _resample_block(values, i, u, kind, carry):
     a, b = values[i], values[i + 1]
-    if kind == "quat":
-        out = slerp(a, b, u)
-        # on a source sample (u is 1 at the last one): the sample itself, bit for bit
-        out[u == 0.0] = a[u == 0.0]
-        out[u == 1.0] = b[u == 1.0]
-        # a source whose samples flip sign would flip the output too; a sign-continuous
-        # source is left exactly as it is (sign flips are exact in any precision)
-        flipped, carry = sign_continuous_block(out, carry)
-        return flipped.astype(out.dtype), carry
-    shape = (-1,) + (1,) * (values.ndim - 1)
-    out = a + (b - a) * u.reshape(shape)
-    out[u == 0.0] = a[u == 0.0]
-    out[u == 1.0] = b[u == 1.0]
-    return out, None
+    out = slerp(a, b, u) if kind == "quat" else a + (b - a) * u.reshape(
+        (-1,) + (1,) * (values.ndim - 1))
+    # on a source sample (u is 1 at the last one): the sample itself, bit for bit
+    on_a, on_b = u == 0.0, u == 1.0
+    out[on_a] = a[on_a]
+    out[on_b] = b[on_b]
+    if kind != "quat":
+        return out, None
+    # a source whose samples flip sign would flip the output too; a sign-continuous
+    # source is left exactly as it is (sign flips are exact in any precision)
+    flipped, carry = sign_continuous_block(out, carry)
+    return flipped.astype(out.dtype), carry
 
 
 def rate_positions(frames: int, fps: float, rate: float) -> np.ndarray:

@@ -431,21 +431,8 @@ def test_the_name_table_matches_exact_names_only():
     names = ["root", "a", "lhumerus", "ab", "abcdefg", "abcdefgh", "Lhumerus", "é",
              "abcdefghXY", "XYcdefghab", "abcdefghc", "cbcdefghb", "abcdefghijklmno",
              "left_hand_index_finger_tip_2"]
-    bones = "".join(f"  begin\n    name {n}\n    direction 0 1 0\n    length 1\n    axis 0 0 0 "
-                    f"XYZ\n  end\n" for n in names[1:])
-    asf = (":units\n  angle deg\n:root\n  order TX TY TZ RX RY RZ\n  axis XYZ\n:bonedata\n"
-           + bones + ":hierarchy\n  begin\n    root " + " ".join(names[1:]) + "\n  end\n")
-    skel = parse_asf(asf.encode(), "n.asf")
-    table = amc_mod._NameTable(skel)
     tokens = names + ["ro", "roots", "abcdefghi", "LHUMERUS", "abcdefgH", "b", "", "e",
                       "abcdefghijklmnop"]
-    blob = b" ".join(t.encode() for t in tokens)
-    starts, pos = [], 0
-    for t in tokens:
-        starts.append(pos)
-        pos += len(t.encode()) + 1
-    starts = np.array(starts)
-    ends = starts + np.array([len(t.encode()) for t in tokens])
-    got = table.match(np.frombuffer(blob, dtype=np.uint8), starts, ends)
+    skel, got = _table_match(names, tokens)
     assert got.dtype == np.int64
     assert got.tolist() == [skel.index(n) for n in names] + [-1] * 9

@@ -112,11 +112,12 @@ FRAMES = [
 ]
 
 
-def _amc():
+def _amc(frames=FRAMES, order=("c", "root", "b", "a")):
+    """AMC text of ``frames`` ({bone: degrees...} each), bone lines in ``order``."""
     lines = [":FULLY-SPECIFIED", ":DEGREES"]
-    for i, f in enumerate(FRAMES, start=1):
+    for i, f in enumerate(frames, start=1):
         lines.append(str(i))
-        for name in ("c", "root", "b", "a"):          # any order inside a frame
+        for name in order:                             # any order inside a frame
             lines.append(name + " " + " ".join(repr(float(v)) for v in f[name]))
     return "\n".join(lines) + "\n"
 
@@ -375,13 +376,8 @@ def _wide_frames(n=60):
 
 
 def _wide_motion(frames):
-    lines = [":FULLY-SPECIFIED", ":DEGREES"]
-    for i, f in enumerate(frames, start=1):
-        lines.append(str(i))
-        for name in ("c", "m", "b", "a", "root"):
-            lines.append(name + " " + " ".join(repr(float(v)) for v in f[name]))
     skel = parse_asf(WIDE_ASF.encode(), "wide.asf")
-    return parse_amc(("\n".join(lines) + "\n").encode(), skel, "wide.amc")
+    return parse_amc(_amc(frames, ("c", "m", "b", "a", "root")).encode(), skel, "wide.amc")
 
 
 def test_fk_of_a_root_with_some_translation_dofs_and_stretching_bones_matches_the_plain_fk():

@@ -16,6 +16,15 @@ import test_validate as breaks
 from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, module_scope
 
 SKEL, ANIM = "/walk/walk_Skeleton", "/walk/walk_Animation"
+RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+CMU_RIGIFY = ROOT / "mocap2usd" / "maps" / "cmu-rigify.json"
+
+
+def _own_take(tmp_path, name="walk.usdc"):
+    """The sample converted into ``tmp_path``: for tests that change or remove the source."""
+    take = tmp_path / name
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    return take
 
 
 @pytest.fixture(scope=module_scope)
@@ -103,13 +112,11 @@ def test_values_of_the_wrong_type_are_a_finding_not_a_crash(good, tmp_path):
 
 def test_a_retarget_whose_map_is_gone_names_the_map(tmp_path):
     from mocap2usd.retarget import retarget
-    take = tmp_path / "walk.usdc"
-    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    take = _own_take(tmp_path, "walk.usdc")
     joint_map = tmp_path / "map.json"
-    shutil.copy(ROOT / "mocap2usd" / "maps" / "cmu-rigify.json", joint_map)
+    shutil.copy(CMU_RIGIFY, joint_map)
     out = tmp_path / "rig.usda"
-    retarget(take, out, to=ROOT / "tests" / "data" / "rigify_human_metarig.usdc",
-             map=joint_map)
+    retarget(take, out, to=RIGIFY, map=joint_map)
     joint_map.unlink()
     found = [f for f in validate_file(out) if f.validator.endswith("RetargetInputMissing")]
     assert [(f.site, f.message) for f in found] == [
@@ -167,8 +174,7 @@ def test_a_retime_whose_recorded_source_is_gone_is_named(tmp_path):
     """Someone repointed the retime layer at a copy of its take and removed the original:
     the layer composes, but what it was made from can no longer be checked."""
     from mocap2usd.retime import retime
-    take = tmp_path / "walk.usdc"
-    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    take = _own_take(tmp_path, "walk.usdc")
     out = tmp_path / "r.usda"
     retime(take, out, speed=2)
     moved = tmp_path / "elsewhere" / "walk.usdc"
@@ -191,8 +197,7 @@ def _stale(path):
 def test_a_changed_source_is_named_in_full_with_what_changed(tmp_path):
     from mocap2usd.files import sha256
     from mocap2usd.retime import retime
-    take = tmp_path / "walk.usdc"
-    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    take = _own_take(tmp_path, "walk.usdc")
     was = sha256(take)
     bake, clips = tmp_path / "bake.usda", tmp_path / "clips.usda"
     retime(take, bake, speed=2)
@@ -219,8 +224,7 @@ def test_a_changed_source_is_named_in_full_with_what_changed(tmp_path):
 
 def test_a_changed_joint_list_is_named_first(tmp_path):
     from mocap2usd.retime import retime
-    take = tmp_path / "walk.usdc"
-    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    take = _own_take(tmp_path, "walk.usdc")
     bake = tmp_path / "bake.usda"
     retime(take, bake, speed=2)
     asf, amc = tmp_path / "w.asf", tmp_path / "w.amc"
@@ -233,8 +237,7 @@ def test_a_changed_joint_list_is_named_first(tmp_path):
 
 def test_a_retime_with_no_recorded_hash_or_state_is_not_second_guessed(tmp_path):
     from mocap2usd.retime import retime
-    take = tmp_path / "walk.usdc"
-    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    take = _own_take(tmp_path, "walk.usdc")
     bake = tmp_path / "bake.usda"
     retime(take, bake, speed=2)
     layer = Sdf.Layer.FindOrOpen(str(bake))
@@ -592,8 +595,7 @@ def test_bind_transforms_a_hair_off_are_measured_against_a_unit_scale(tmp_path):
 
 def test_every_stale_layer_of_a_shot_is_named_and_foreign_layer_data_is_left_alone(tmp_path):
     from mocap2usd.retime import retime
-    take = tmp_path / "walk.usdc"
-    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    take = _own_take(tmp_path, "walk.usdc")
     a, b = tmp_path / "a.usda", tmp_path / "b.usda"
     retime(take, a, speed=2)
     retime(take, b, speed=0.5)
@@ -612,12 +614,11 @@ def test_every_stale_layer_of_a_shot_is_named_and_foreign_layer_data_is_left_alo
 def test_a_changed_character_is_named_in_full(tmp_path):
     from mocap2usd.files import sha256
     from mocap2usd.retarget import retarget
-    take = tmp_path / "walk.usdc"
-    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    take = _own_take(tmp_path, "walk.usdc")
     character = tmp_path / "rig.usdc"
-    shutil.copy(ROOT / "tests" / "data" / "rigify_human_metarig.usdc", character)
+    shutil.copy(RIGIFY, character)
     out = tmp_path / "on_rig.usda"
-    retarget(take, out, to=character, map=ROOT / "mocap2usd" / "maps" / "cmu-rigify.json")
+    retarget(take, out, to=character, map=CMU_RIGIFY)
     was = sha256(character)
     asset = Sdf.Layer.FindOrOpen(str(character))
     asset.customLayerData = {"note": "touched"}
@@ -681,8 +682,7 @@ def test_our_validators_register_in_a_fresh_process_with_their_metadata(sample_t
 def test_a_source_that_is_no_longer_a_take_is_named_without_details(tmp_path):
     from mocap2usd.files import sha256
     from mocap2usd.retime import retime
-    take = tmp_path / "walk.usda"
-    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    take = _own_take(tmp_path, "walk.usda")
     bake = tmp_path / "bake.usda"
     retime(take, bake, speed=2)
     was = sha256(take)
