@@ -54,9 +54,10 @@ CONTACT_ATTRS = {"left": "mocap2usd:contact:left", "right": "mocap2usd:contact:r
 ROOT_MOTION_SUFFIX = "_RootMotion"
 #: ``--loop auto`` search: cycle lengths (seconds), the velocity time constant (seconds),
 #: the coarse search rate (frames per second) and the least motion a window must have
-#: (its mean joint angular speed as a fraction of the take's median).
+#: (its mean joint angular speed as a fraction of the take's median, and at least
+#: ``min_speed`` rad/s).
 LOOP_SEARCH = {"min_seconds": 0.5, "max_seconds": 4.0, "tau": 0.1, "coarse_fps": 30.0,
-               "min_motion": 0.25}
+               "min_motion": 0.25, "min_speed": 1e-3}
 #: Contact thresholds as fractions of the figure's height (height, and speed per second);
 #: the half-baseline speeds are measured over, the factor both grow by while a contact
 #: lasts, the half-width of the window a point's ground is found in and the shortest
@@ -345,7 +346,8 @@ def _distance(rot, vel, lift, a, b):
 def find_loop(fig: Figure) -> tuple:
     """(a, b, distance): frame indices of the window whose ends are closest in pose and
     velocity (:func:`loop_distance`), over windows of ``LOOP_SEARCH`` min..max seconds that
-    move (mean angular speed at least ``min_motion`` of the take's median). Searched at
+    move (mean angular speed at least ``min_motion`` of the take's median, and
+    ``min_speed``). Searched at
     about ``coarse_fps`` frames per second, then refined frame by frame."""
     nf = len(fig.times)
     step = max(1, int(round(fig.fps / LOOP_SEARCH["coarse_fps"])))
@@ -360,7 +362,9 @@ def find_loop(fig: Figure) -> tuple:
     lift = fig.translations[:, fig.root, fig.up] / fig.height
     speed = np.linalg.norm(vel, axis=-1).mean(axis=-1)           # (F,) mean over joints
     cum = np.concatenate([[0.0], np.cumsum(speed)])
-    floor = LOOP_SEARCH["min_motion"] * float(np.median(speed))
+    # a still take's speeds are rounding noise: the absolute floor keeps it from "moving"
+    floor = max(LOOP_SEARCH["min_motion"] * float(np.median(speed)),
+                LOOP_SEARCH["min_speed"])
     best = (np.inf, 0, 0)
     grid = np.arange(0, nf, step)
     for lag in range(int(math.ceil(shortest / step)), longest // step + 1):

@@ -14,11 +14,11 @@ import os
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Usd
+from pxr import Sdf, Tf, Usd
 
 from .errors import ConversionError, UsageError
 from .files import check_target, output_format, sha256
-from .stage import take_state
+from .stage import take_state, usd_error_text
 
 __all__ = ["LAYER_KINDS", "relative_asset", "check_layer_target", "source_record",
            "derived_provenance", "create_layer", "converter", "write_samples", "layer_record",
@@ -56,7 +56,7 @@ def check_layer_target(source: Path, out: Path, stage: Usd.Stage, what: str,
                 Path(out).resolve() in _stack_paths(used):
             raise UsageError(f"{out}: refusing to write over the source {path} or a layer "
                              f"of its stack (even with <<force=True>>)")
-    check_target(out, sources=[source, *(p for p, _ in inputs)], force=force)
+    check_target(out, force=force)    # the loop above refused every source
 
 
 def source_record(source: Path, out: Path, stage: Usd.Stage) -> dict:
@@ -100,10 +100,13 @@ def layer_record(layer_path, kind: str) -> dict:
 
 def create_layer(tmp: Path, out: Path, source_rel: str) -> Sdf.Layer:
     """A new empty layer at ``tmp`` (in ``out``'s format) that sublayers ``source_rel``."""
-    layer = Sdf.Layer.CreateNew(str(tmp), {"format": "usdc"}
-                                if output_format(out) == "usdc" else {})
-    if layer is None:
-        raise ConversionError(f"{out}: could not create a layer there")
+    # the format named: a .usd is crate even where USD_DEFAULT_FILE_FORMAT says usda
+    try:
+        layer = Sdf.Layer.CreateNew(str(tmp), {"format": "usdc"}
+                                    if output_format(out) == "usdc" else {})
+    except Tf.ErrorException as e:
+        raise ConversionError(f"{out}: could not create a layer there: "
+                              f"{usd_error_text(e)}") from None
     layer.subLayerPaths.append(source_rel)
     return layer
 
@@ -120,27 +123,16 @@ def sample_kind(type_name: Sdf.ValueTypeName) -> str:
     return "held"
 
 
-def _numpy_dtype(scalar: str):
-    """numpy dtype of one component of a USD value type (quatf -> float32, matrix4d ->
-    float64, half3 -> float16, int -> int32, ...)."""
-    for prefix, dtype in (("float", np.float32), ("double", np.float64), ("half", np.float16),
-                          ("int", np.int32), ("uint", np.uint32)):
-        if scalar.startswith(prefix):
-            return dtype
-    return {"f": np.float32, "d": np.float64, "h": np.float16}.get(scalar[-1], np.float64)
-
-
 def converter(type_name: Sdf.ValueTypeName):
     """A function turning one numpy sample into the Vt/Gf value of ``type_name``."""
     py = type_name.type.pythonClass
-    if type_name.isArray:
-        dtype = _numpy_dtype(str(type_name.scalarType))
-        return lambda v: py.FromNumpy(np.ascontiguousarray(v, dtype=dtype))
-    if py is None:                   # bool, int, float, double, half, token, string
+    if py is None:                   # scalars: bool, int, float, double, half, token, asset
         return lambda v: np.asarray(v).item()
-    if py in (float, int, bool):
-        return lambda v: py(v.item())
-    return lambda v: py(v.tolist())
+    if hasattr(py, "FromNumpy"):
+        # numeric arrays: FromNumpy converts any numeric dtype to the array's own, faster
+        # than a numpy cast first, and without narrowing int64 or uint64
+        return lambda v: py.FromNumpy(np.ascontiguousarray(v))
+    return lambda v: py(v.tolist())  # Gf values, and token, string and asset arrays
 
 
 def write_samples(layer: Sdf.Layer, series, times) -> None:

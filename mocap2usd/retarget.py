@@ -163,15 +163,16 @@ def read_character(stage: Usd.Stage, skeleton: str | None = None) -> Character:
 
 def least_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(..., 3, 3) the least rotation taking unit vectors ``a`` onto ``b`` (..., 3); for
-    opposite vectors, a half turn about an axis across ``a``."""
-    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
-    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
-    v = np.cross(a, b)
-    c = np.sum(a * b, axis=-1)
-    k = np.zeros(a.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    k = k - np.swapaxes(k, -1, -2)
+    opposite vectors, a half turn about an axis across ``a``; a zero vector gives NaN
+    (callers check the motion is finite), without numpy's warnings."""
     with np.errstate(divide="ignore", invalid="ignore"):
+        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+        b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+        v = np.cross(a, b)
+        c = np.sum(a * b, axis=-1)
+        k = np.zeros(a.shape[:-1] + (3, 3))
+        k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+        k = k - np.swapaxes(k, -1, -2)
         r = np.eye(3) + k + (k @ k) / (1 + c)[..., None, None]
     opposite = c < -1 + 1e-9
     if np.any(opposite):
@@ -494,12 +495,12 @@ def _prim_world(prim) -> np.ndarray:
 
 def _rest_pad(char: Character, rest_world: np.ndarray) -> float:
     """How far the asset's rest extent reaches beyond its rest joints, or a tenth of the
-    figure's height when it authors none."""
-    ext = UsdGeom.Boundable(char.root).GetExtentAttr().Get() if \
-        UsdGeom.Boundable(char.root) else None
-    pos = rest_world[:, :3, 3]
+    figure's height when it authors none. The extent is in the SkelRoot's own space, so
+    the joints are taken there too."""
+    ext = UsdGeom.Boundable(char.root).GetExtentAttr().Get()
     if ext is None or len(ext) != 2:
-        return 0.1 * float(np.ptp(pos[:, char.up]))
+        return 0.1 * float(np.ptp(rest_world[:, char.up, 3]))
+    pos = (np.linalg.inv(_prim_world(char.root)) @ rest_world)[:, :3, 3]
     ext = np.array(ext)
     return float(max(0.0, *(pos.min(axis=0) - ext[0]), *(ext[1] - pos.max(axis=0))))
 

@@ -18,6 +18,10 @@ __all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated
 def usd_error_text(exc) -> str:
     """The useful part of a ``Tf.ErrorException``: USD's own messages, without C++ paths."""
     try:
+        # each Tf.Error carries its own message; USD's text quotes names inside it
+        found = [e.commentary for e in exc.args if getattr(e, "commentary", None)]
+        if found:
+            return "; ".join(found)
         text = str(exc)
     except UnicodeError:
         return "(USD's message is not text)"

@@ -48,8 +48,8 @@ TESTS = {
     "joints": ["test_kinematics.py", "test_convert.py"],
     "placement": ["test_shot.py"],
     # the feature modules
-    "edit": ["test_edit.py"],
-    "retarget": ["test_retarget.py", "test_jointmaps.py"],
+    "edit": ["test_edit.py", "test_edit_messages.py", "test_edit_rules.py"],
+    "retarget": ["test_retarget.py", "test_retarget_messages.py", "test_jointmaps.py"],
     "layering": ["test_layering.py", "test_retime.py", "test_edit.py", "test_retarget.py",
                  "test_validate_messages.py"],
     "jointmaps": ["test_jointmaps.py", "test_retarget.py"],
