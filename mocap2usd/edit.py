@@ -368,9 +368,7 @@ def find_loop(fig: Figure) -> tuple:
     best = (np.inf, 0, 0)
     grid = np.arange(0, nf, step)
     for lag in range(int(math.ceil(shortest / step)), longest // step + 1):
-        a = grid[grid + lag * step < nf]
-        if not len(a):
-            break
+        a = grid[grid + lag * step < nf]        # never empty: lag * step <= longest < nf
         b = a + lag * step
         d = _distance(rot, vel, lift, a, b)
         d[(cum[b] - cum[a]) / (b - a) < floor] = np.inf
@@ -680,7 +678,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     pad = _source_pad(root, fig.times, world[..., :3, 3])
     # left/right pairs (names do not change): for the mirror, the feet and the heading
     partner, side = mirror_pairs(fig.names, mirror_map)
-    steps, record, warnings = [], {}, []
+    steps, record = [], {}
     result = {}
     src_index = np.arange(len(fig.times))          # the source frame each output frame shows
 
@@ -822,6 +820,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                                        sample_kind(attr.GetTypeName()))))
         if rm_path is not None:
             _write_root_motion(layer, rm_path, fig.up, times, root_travel, root_yaw)
+        _complete_take(layer, skel_prim, anim_prim, fig.names)
         write_samples(layer, series, times)
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
@@ -830,7 +829,23 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                       end=end, frames=len(times), loop=result.get("loop"),
                       mirror=result.get("mirror"), contacts=result.get("contacts"),
                       root_motion=str(rm_path) if rm_path is not None else None,
-                      warnings=warnings, seconds=time.perf_counter() - t0)
+                      seconds=time.perf_counter() - t0)
+
+
+def _complete_take(layer, skel_prim, anim_prim, names):
+    """What a take from elsewhere may leave out and the edit layer adds: ``jointNames``
+    (optional in UsdSkel, but consumers show them; the names edit read) and unit
+    ``scales`` (without them UsdSkel ignores the whole animation)."""
+    T = Sdf.ValueTypeNames
+    if not UsdSkel.Skeleton(skel_prim).GetJointNamesAttr().HasAuthoredValue():
+        spec = Sdf.AttributeSpec(Sdf.CreatePrimInLayer(layer, skel_prim.GetPath()),
+                                 UsdSkel.Tokens.jointNames, T.TokenArray,
+                                 Sdf.VariabilityUniform)
+        spec.default = Vt.TokenArray(names)
+    if not UsdSkel.Animation(anim_prim).GetScalesAttr().HasValue():
+        spec = Sdf.AttributeSpec(Sdf.CreatePrimInLayer(layer, anim_prim.GetPath()),
+                                 UsdSkel.Tokens.scales, T.Half3Array)
+        spec.default = Vt.Vec3hArray.FromNumpy(np.ones((len(names), 3), np.float16))
 
 
 def _lateral_or(fig: Figure, partner, side) -> int:

@@ -9,6 +9,7 @@ notes (``"notes"``, ``"description"``) and are ignored.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,22 +26,23 @@ class MapEntry:
     line: int          # 1-based line of the key in the file
 
 
+#: A JSON text as tokens: a string (``key`` set when a colon follows it) or a run of
+#: anything else, so a search from a token's end never starts inside a string.
+_TOKENS = re.compile(r'(?P<string>"(?:[^"\\]|\\.)*")(?P<key>\s*:)?|[^"]+')
+
+
 def _pairs_with_lines(text: str):
     """A function giving each key's line, called in the order the keys appear: the JSON
-    decoder does not say where a key is, so each is found in the text after the last."""
+    decoder does not say where a key is, so each is found in the text after the last, the
+    first string followed by a colon that decodes (escapes and all) to the key; a value
+    naming a later key is no key."""
     state = {"pos": 0}
 
-    def line_of(key, value):
-        needle = json.dumps(key)
-        at = text.find(needle, state["pos"])
-        if at < 0:                               # written with escapes: fall back to any
-            at = max(text.find(needle), 0)
-        state["pos"] = at + len(needle)
-        if isinstance(value, str):               # step over a string value too
-            v = text.find(json.dumps(value), state["pos"])
-            if v >= 0:
-                state["pos"] = v + len(json.dumps(value))
-        return text.count("\n", 0, at) + 1
+    def line_of(key):
+        found = next(m for m in _TOKENS.finditer(text, state["pos"])
+                     if m["key"] and json.loads(m["string"]) == key)
+        state["pos"] = found.end()
+        return text.count("\n", 0, found.start()) + 1
     return line_of
 
 
@@ -64,7 +66,7 @@ def read_joint_map(path, section: str, what: str) -> tuple:
 
     def walk(obj, inside):
         for k, v in obj.items():
-            line = line_of(k, v)
+            line = line_of(k)
             if inside:
                 if not isinstance(v, str) or not v:
                     raise ParseError(path, line, f"joint {k!r} maps to {json.dumps(v)}; a "

@@ -89,6 +89,7 @@ def _options(**kw):
     dict(loop="auto", cycles=1), dict(loop="auto", cycles=10000), dict(loop="auto", blend=0),
     dict(in_place_mode="xz", root_motion=True), dict(mirror_flag=True, mirror_axis="z"),
     dict(mirror_flag=True, mirror_map="m.json"), dict(contacts=True, feet=("a", "b")),
+    dict(mirror_flag=True, mirror_axis="y"), dict(mirror_flag=True, mirror_axis="x"),
 ])
 def test_the_edges_of_each_option_are_accepted(kw):
     assert _options(**kw) is None
@@ -122,7 +123,7 @@ def test_a_loop_window_may_span_the_whole_take_and_blend_the_whole_cycle(sample_
     assert full.loop["blend"] == 2 and full.frames == 3
     # the default blend: 0.2 s, at most half the cycle
     assert edit(sample_take, tmp_path / "d1.usda", loop=(1, 101)).loop["blend"] == 24
-    assert edit(sample_take, tmp_path / "d2.usda", loop=(1, 31)).loop["blend"] == 15
+    assert edit(sample_take, tmp_path / "d2.usda", loop=(11, 41)).loop["blend"] == 15
 
 
 def _range(start, end):
@@ -541,3 +542,296 @@ def test_an_edit_without_an_authored_extent_pads_nothing(sample_take, tmp_path):
     got = np.array([UsdGeom.Boundable(stage.GetPrimAtPath(ROOT_PRIM)).GetExtentAttr().Get(t)
                     for t in (1, 120, 240)])
     assert np.abs(got - np.stack([now.min(axis=1), now.max(axis=1)], axis=1)).max() < 2e-3
+
+
+# --- more of what an edit writes -------------------------------------------------------------
+
+def _tagged(stage):
+    """A custom float on the Skeleton, time-sampled: its value at each frame is the frame."""
+    attr = stage.GetPrimAtPath(SKEL).CreateAttribute("custom:frame", Sdf.ValueTypeNames.Float)
+    for t in range(1, 241):
+        attr.Set(float(t), t)
+
+
+def _samples(path, prim, name, frames):
+    layer = Sdf.Layer.FindOrOpen(str(path))
+    spec = Sdf.Path(prim).AppendProperty(name)
+    return [layer.QueryTimeSample(spec, float(t)) for t in frames]
+
+
+def test_everything_else_that_moves_shows_the_source_frame_each_output_frame_plays(
+        sample_take, tmp_path):
+    source = _copy(sample_take, tmp_path, change=_tagged)
+    looped = tmp_path / "loop.usda"
+    edit(source, looped, loop=(20, 150), cycles=2)
+    # output frame 20 + u plays source frame 20 + u - 130 c, c = min(u // 130, 1)
+    want = [20.0 + u - 130 * min(u // 130, 1) for u in range(261)]
+    assert _samples(looped, SKEL, "custom:frame", range(20, 281)) == want
+    mirrored = tmp_path / "mirror.usda"
+    edit(source, mirrored, mirror=True)                 # no loop: every frame its own
+    assert _samples(mirrored, SKEL, "custom:frame", range(1, 241)) == \
+        [float(t) for t in range(1, 241)]
+
+
+def _contacts(path, frames=range(1, 241)):
+    return {side: _samples(path, SKEL, f"mocap2usd:contact:{side}", frames)
+            for side in ("left", "right")}
+
+
+def test_a_mirror_over_contacts_swaps_them_and_other_edits_keep_them(sample_take, tmp_path):
+    first = tmp_path / "contacts.usda"
+    edit(sample_take, first, contacts=True)
+    before = _contacts(first)
+    assert before["left"] != before["right"]
+    mirrored = tmp_path / "mirrored.usda"
+    edit(first, mirrored, mirror=True)
+    assert _contacts(mirrored) == {"left": before["right"], "right": before["left"]}
+    placed = tmp_path / "placed.usda"
+    edit(first, placed, in_place="xz")
+    assert _contacts(placed) == before
+    # found again on the mirrored motion: the contacts of a mirror, not the old ones
+    again = tmp_path / "again.usda"
+    edit(first, again, mirror=True, contacts=True)
+    fresh = tmp_path / "fresh.usda"
+    edit(sample_take, fresh, mirror=True, contacts=True)
+    assert _contacts(again) == _contacts(fresh)
+
+
+def test_an_edit_without_root_motion_returns_none_for_it_and_its_own_time(sample_take,
+                                                                         tmp_path):
+    import time
+    before = time.perf_counter()
+    result = edit(sample_take, tmp_path / "e.usda", mirror=True, mirror_axis="z")
+    assert 0 < result.seconds <= time.perf_counter() - before
+    assert result.root_motion is None and result.loop is None and result.contacts is None
+    assert result.mirror == {"axis": "z", "pairs": 15, "given_axis": "z"}
+    looped = edit(sample_take, tmp_path / "l.usda", loop=(20, 150))
+    assert type(looped.loop["travel"]) is list and len(looped.loop["travel"]) == 3
+
+
+def test_a_mirror_pair_whose_parents_are_the_root_and_another_is_refused(sample_take,
+                                                                        tmp_path):
+    hip = _pairs(tmp_path, {"lhipjoint": "lfemur"})
+    assert _refused(ConversionError, sample_take, tmp_path, mirror=True, mirror_map=hip,
+                    mirror_axis="x") == (
+        "cannot mirror: 'lhipjoint' pairs with 'lfemur', but their parents 'root' and "
+        "'lhipjoint' are not a pair")
+    # a pair across the up axis is mirrored across it, and then its parents must pair
+    spine = _pairs(tmp_path, {"lowerback": "upperback"})
+    assert _refused(ConversionError, sample_take, tmp_path, mirror=True,
+                    mirror_map=spine) == (
+        "cannot mirror: 'lowerback' pairs with 'upperback', but their parents 'root' and "
+        "'lowerback' are not a pair")
+
+
+def _root_heading(path, frames):
+    """The in-place root's heading (degrees about y) from UsdSkel: where its rest forward
+    (+z in skeleton space) points."""
+    stage = Usd.Stage.Open(str(path))
+    world = joint_world(stage, frames)
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL))
+    rest = np.array(skel.GetRestTransformsAttr().Get())[0, :3, :3]
+    f = np.linalg.solve(rest.T, [0, 0, 1.0]) @ np.transpose(world[:, 0, :3, :3], (0, 1, 2))
+    return np.degrees(np.arctan2(f[:, 0], f[:, 2]))
+
+
+def test_yaw_smooth_0_takes_off_the_whole_heading_and_the_default_is_half_a_second(
+        sample_take, tmp_path):
+    frames = list(range(1, 241, 9))
+    sharp = tmp_path / "sharp.usda"
+    edit(sample_take, sharp, in_place="xz+yaw", yaw_smooth=0)
+    assert np.abs(_root_heading(sharp, frames)).max() < 1e-3
+    smooth = tmp_path / "smooth.usda"
+    edit(sample_take, smooth, in_place="xz+yaw")
+    assert np.abs(_root_heading(smooth, frames)).max() > 0.05
+    half = tmp_path / "half.usda"
+    edit(sample_take, half, in_place="xz+yaw", yaw_smooth=0.5)
+    anim = Sdf.Path(ANIM).AppendProperty("rotations")
+    a, b = Sdf.Layer.FindOrOpen(str(smooth)), Sdf.Layer.FindOrOpen(str(half))
+    assert all(a.QueryTimeSample(anim, t) == b.QueryTimeSample(anim, t) for t in frames)
+    assert a.customLayerData["mocap2usd"]["edit"]["in_place"]["yaw_smooth"] == 0.5
+
+
+def test_an_edit_layer_cannot_be_a_usdz(sample_take, tmp_path):
+    out = tmp_path / "e.usdz"
+    with pytest.raises(UsageError) as e:
+        edit(sample_take, out, mirror=True)
+    assert str(e.value) == (f"{out}: an edit layer refers to its source by a relative path, "
+                            f"which a .usdz package cannot carry; write .usda, .usdc or .usd")
+
+
+def test_an_edit_that_does_not_validate_or_finds_its_output_taken_says_so(sample_take,
+                                                                         tmp_path,
+                                                                         monkeypatch):
+    def spare(stage):                       # a second Skeleton, bound to nothing
+        skel = UsdSkel.Skeleton.Define(stage, "/walk/Spare")
+        skel.CreateJointsAttr(Vt.TokenArray(["a"]))
+    source = _copy(sample_take, tmp_path, "spare.usda", spare)
+    out = tmp_path / "e.usda"
+    with pytest.raises(ConversionError) as e:
+        edit(source, out, mirror=True)
+    assert str(e.value).splitlines()[0] == f"{out}: the written edited take does not validate:"
+    assert not out.exists()
+    save = Sdf.Layer.Save
+
+    def save_and_intrude(self, force=False):
+        out.write_text("another run's\n")
+        return save(self, force)
+    monkeypatch.setattr(Sdf.Layer, "Save", save_and_intrude)
+    with pytest.raises(UsageError) as e:
+        edit(sample_take, out, mirror=True)
+    assert str(e.value) == (f"{out}: appeared while this run was writing it; left as it is "
+                            f"(use force=True to overwrite)")
+    assert out.read_text() == "another run's\n"
+
+
+def test_an_edit_keeps_the_takes_frame_rate(sample_take, tmp_path):
+    source = _copy(sample_take, tmp_path, change=lambda s: s.SetFramesPerSecond(24))
+    out = tmp_path / "e.usda"
+    edit(source, out, mirror=True)
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    assert (layer.timeCodesPerSecond, layer.framesPerSecond) == (120.0, 24.0)
+
+
+def test_a_take_of_three_frames_loops(sample_take, tmp_path):
+    three = _copy(sample_take, tmp_path, "three.usda", _range(1, 3))
+    result = edit(three, tmp_path / "e.usda", loop=(1, 3), blend=0)
+    assert (result.start, result.end, result.frames) == (1.0, 3.0, 3)
+
+
+def test_joint_names_come_from_the_joint_paths_when_none_are_authored(sample_take, tmp_path):
+    source = _copy(sample_take, tmp_path, change=lambda s: s.GetPrimAtPath(SKEL)
+                   .GetAttribute("jointNames").Clear())
+    result = edit(source, tmp_path / "e.usda", mirror=True, contacts=True)
+    assert result.mirror["pairs"] == 15
+    layer = Sdf.Layer.FindOrOpen(str(tmp_path / "e.usda"))
+    record = layer.customLayerData["mocap2usd"]
+    assert list(record["edit"]["contacts"]["feet"]) == ["lfoot", "rfoot"]
+    # and the edit authors the names it read, as consumers show them
+    names = layer.GetPrimAtPath(SKEL).attributes["jointNames"]
+    assert names.variability == Sdf.VariabilityUniform
+    stage = Usd.Stage.Open(str(sample_take))
+    assert list(names.default) == list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL))
+                                       .GetJointNamesAttr().Get())
+
+
+def _scales(samples):
+    def change(stage):
+        attr = stage.GetPrimAtPath(ANIM).GetAttribute("scales")
+        ones = attr.Get()
+        attr.Clear()
+        for t in samples:
+            attr.Set(ones, t)
+    return change
+
+
+@pytest.mark.parametrize("change", [_scales([7]), lambda s: s.GetPrimAtPath(ANIM)
+                                    .GetAttribute("scales").Clear()],
+                         ids=["one-sample", "none"])
+def test_scales_of_one_in_one_sample_or_none_at_all_are_fine(sample_take, tmp_path, change):
+    source = _copy(sample_take, tmp_path, change=change)
+    out = tmp_path / "e.usda"
+    assert edit(source, out, mirror=True).operations == ["mirror"]
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    scales = layer.GetAttributeAtPath(Sdf.Path(ANIM).AppendProperty("scales"))
+    ones = [Gf.Vec3h(1)] * 38
+    if scales.HasDefaultValue():     # none at all: the edit adds unit scales, without
+        assert list(scales.default) == ones   # which UsdSkel ignores the animation
+    else:                            # one sample: baked at every frame like all that moves
+        assert layer.ListTimeSamplesForPath(scales.path) == [float(t) for t in range(1, 241)]
+    stage = Usd.Stage.Open(str(out))
+    assert list(stage.GetPrimAtPath(ANIM).GetAttribute("scales").Get(5)) == ones
+
+
+def test_a_mirror_map_that_is_not_one_says_so_in_full(sample_take, tmp_path):
+    unknown = _pairs(tmp_path, {"lfemur": "rfemr"})
+    with pytest.raises(ParseError) as e:
+        edit(sample_take, tmp_path / "e.usda", mirror=True, mirror_map=unknown)
+    assert str(e.value) == f"{unknown}:3: joint 'rfemr' is not a joint of the take's skeleton"
+    key = _pairs(tmp_path, {"lfemr": "rfemur"})
+    with pytest.raises(ParseError) as e:
+        edit(sample_take, tmp_path / "e.usda", mirror=True, mirror_map=key)
+    assert str(e.value) == f"{key}:3: joint 'lfemr' is not a joint of the take's skeleton"
+    notmap = tmp_path / "list.json"
+    notmap.write_text("[]\n")
+    with pytest.raises(ParseError) as e:
+        edit(sample_take, tmp_path / "e.usda", mirror=True, mirror_map=notmap)
+    assert str(e.value) == (f'{notmap}:1: a mirror map is a JSON object whose "pairs" object '
+                            f'maps joint names to joint names')
+    again = _pairs(tmp_path, {"lfemur": "rfemur", "ltibia": "rfemur"})
+    with pytest.raises(ParseError) as e:
+        edit(sample_take, tmp_path / "e.usda", mirror=True, mirror_map=again)
+    assert (e.value.line, e.value.token) == (4, "ltibia")
+
+
+def _full_pairs(tmp_path, sample_take):
+    stage = Usd.Stage.Open(str(sample_take))
+    names = list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL)).GetJointNamesAttr().Get())
+    return _pairs(tmp_path, {n: "r" + n[1:] for n in names
+                             if n.startswith("l") and "r" + n[1:] in names})
+
+
+def test_a_mirror_map_gives_the_sides_contacts_need_and_refresh_finds_it(sample_take,
+                                                                        tmp_path):
+    pairs = _full_pairs(tmp_path, sample_take)
+    out = tmp_path / "e.usda"
+    result = edit(sample_take, out, mirror=True, mirror_map=pairs, contacts=True)
+    assert result.contacts["left"] and result.contacts["right"]
+    again = refresh(out)
+    assert again.mirror == result.mirror and again.contacts == result.contacts
+
+
+def test_a_take_whose_right_joints_come_first_mirrors_and_finds_both_feet(sample_take,
+                                                                          tmp_path):
+    stage = Usd.Stage.Open(str(sample_take))
+    names = list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL)).GetJointNamesAttr().Get())
+    swap = {n: ("r" if n[0] == "l" else "l") + n[1:] for n in names
+            if n[0] in "lr" and ("r" if n[0] == "l" else "l") + n[1:] in names}
+    swapped = _copy(sample_take, tmp_path, "swapped.usda", _renamed(swap))
+    result = edit(swapped, tmp_path / "e.usda", mirror=True, contacts=True)
+    assert result.mirror == {"axis": "x", "pairs": 15, "given_axis": "auto"}
+    record = Sdf.Layer.FindOrOpen(str(tmp_path / "e.usda")).customLayerData["mocap2usd"]
+    assert list(record["edit"]["contacts"]["feet"]) == ["lfoot", "rfoot"]
+
+
+def _with_extent(below, above):
+    """Every frame's extent on the SkelRoot set to the joints' bounds reaching ``below``
+    under them and ``above`` over them (per axis; negative: inside)."""
+    def change(stage):
+        times = list(range(1, 241))
+        pos = joint_world(stage, times)[:, :, 3, :3]
+        attr = UsdGeom.Boundable(stage.GetPrimAtPath(ROOT_PRIM)).GetExtentAttr()
+        for t, p in zip(times, pos):
+            attr.Set(Vt.Vec3fArray([Gf.Vec3f(*(p.min(axis=0) - below)),
+                                    Gf.Vec3f(*(p.max(axis=0) + above))]), t)
+    return change
+
+
+@pytest.mark.parametrize("below,above,pad", [
+    ((1, 2, 30), (4, 5, 6), 30), ((1, 2, 3), (4, 25, 6), 25), ((-1, -2, -3), (-4, -5, -6), 0),
+], ids=["below", "above", "inside"])
+def test_the_pad_is_the_farthest_the_extent_reaches_past_the_joints(sample_take, tmp_path,
+                                                                   below, above, pad):
+    source = _copy(sample_take, tmp_path, change=_with_extent(np.array(below),
+                                                              np.array(above)))
+    out = tmp_path / "e.usda"
+    edit(source, out, mirror=True)
+    stage = Usd.Stage.Open(str(out))
+    times = [1, 100, 240]
+    now = joint_world(stage, times)[:, :, 3, :3]
+    got = np.array([UsdGeom.Boundable(stage.GetPrimAtPath(ROOT_PRIM)).GetExtentAttr().Get(t)
+                    for t in times])
+    want = np.stack([now.min(axis=1) - pad, now.max(axis=1) + pad], axis=1)
+    assert np.abs(got - want).max() < 2e-3
+
+
+def test_a_record_missing_optional_fields_remakes_the_documented_defaults(tmp_path):
+    from mocap2usd.edit import _recorded_call
+    assert _recorded_call({}, tmp_path) == {}
+    assert _recorded_call({"steps": ["loop"], "loop": {"start": 3.0, "end": 9.0}},
+                          tmp_path) == {"loop": (3.0, 9.0), "cycles": 1}
+    assert _recorded_call({"steps": ["mirror"], "mirror": {}}, tmp_path) == \
+        {"mirror": True, "mirror_axis": "auto"}
+    assert _recorded_call({"steps": ["in_place"], "in_place": {"mode": "xz+yaw"}},
+                          tmp_path) == {"in_place": "xz+yaw", "root_motion": False,
+                                        "yaw_smooth": 0.5}

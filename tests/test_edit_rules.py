@@ -74,25 +74,32 @@ def test_contacts_follow_the_documented_rule_frame_by_frame(figure):
         assert 10 < sum(want[foot]) < 200
 
 
-def test_short_contacts_are_dropped_and_long_ones_kept(figure):
-    """At 40 fps a contact must last 2 frames and speeds are taken over ±1 frame. The left
-    foot stays on the ground racing along x, except where it stands still for 3 frames
-    (one slow frame inside: dropped) and for 4 (two: kept)."""
+@pytest.mark.parametrize("fps,want", [(40.0, [(6, 7), (101, 102)]),
+                                      (24.0, [(6, 7), (51, 51), (101, 102)])])
+def test_contacts_start_on_the_strict_rule_and_short_ones_are_dropped(figure, fps, want):
+    """The left foot races along x on a floor 5 m up (its own ground: the edges of the
+    ground window hold the ends' heights), except where it stands still for 4 frames near
+    the start, 3 frames (one slow frame inside: dropped where a contact needs 2 frames, at
+    40 fps, kept at 24) and 4 frames, and where it creeps at 1.1 times the speed limit
+    (inside the wider rule that lets a contact last, but never on the strict one)."""
     from dataclasses import replace
     fig, _ = figure
-    fig = replace(fig, fps=40.0)
+    fig = replace(fig, fps=fps)
     _, side = mirror_pairs(fig.names)
     points = foot_points(fig, side)
-    x = 100.0 * np.arange(len(fig.times))
-    for first, n in ((50, 3), (100, 4)):
-        x[first:first + n] = x[first]
-        x[first + n:] -= x[first + n] - x[first] - 100.0
+    step = np.full(len(fig.times), 100.0)
+    for first, n in ((5, 4), (50, 3), (100, 4)):
+        step[first + 1:first + n] = 0.0                 # n frames at one place
+    creep = 1.1 * 0.15 * fig.height * fig.meters_per_unit / fps / fig.meters_per_unit
+    step[150:160] = creep
+    x = np.cumsum(step)
     pos = np.zeros((len(x), len(fig.names), 3))
     pos[:, :, 0] = 1e6                                   # every other joint far away
     pos[:, points["left"], 0] = x[:, None]
+    pos[:, points["left"], fig.up] = 500.0
     got, rule = detect_contacts(fig, points, pos)
-    assert (rule["min_frames"], rule["window_frames"]) == (2, 40)
-    assert contact_intervals(got["left"]) == [(101, 102)]
+    assert rule["window_frames"] == round(fps)
+    assert contact_intervals(got["left"]) == want
 
 
 def test_runs_count_only_where_a_strict_frame_lies_inside_them():
@@ -199,3 +206,231 @@ def test_a_loop_search_at_another_rate_steps_by_its_own_frames(figure):
         a, b, d = find_loop(at)
         lift = at.translations[:, at.root, at.up] / at.height
         assert (a, b) == _reference_loop(at.rotations, lift, fps)[:2]
+
+
+@pytest.mark.parametrize("fps,frames", [(90.0, 240), (240.0, 240), (120.0, 180), (4.0, 40),
+                                        (24.0, 120)])
+def test_the_loop_search_agrees_at_other_rates_and_lengths(figure, fps, frames):
+    fig, _ = figure
+    from dataclasses import replace
+    at = replace(fig, fps=fps, times=fig.times[:frames], rotations=fig.rotations[:frames],
+                 translations=fig.translations[:frames])
+    a, b, d = find_loop(at)
+    lift = at.translations[:, at.root, at.up] / at.height
+    ra, rb, rd = _reference_loop(at.rotations, lift, fps)
+    assert (a, b) == (ra, rb)
+    assert d == pytest.approx(rd, rel=1e-9)
+
+
+def test_the_loop_search_skips_windows_that_do_not_move(figure):
+    """The first 150 frames hold frame 0's pose: windows there match perfectly but do
+    not move, so the window found lies in the moving part (as the reference finds)."""
+    fig, _ = figure
+    from dataclasses import replace
+    rot, trans = fig.rotations.copy(), fig.translations.copy()
+    rot[:150], trans[:150] = rot[0], trans[0]
+    still = replace(fig, rotations=rot, translations=trans)
+    a, b, d = find_loop(still)
+    lift = trans[:, fig.root, fig.up] / fig.height
+    assert (a, b) == _reference_loop(rot, lift, fig.fps)[:2]
+    assert d > 0
+
+
+# --- small pieces, values worked out by hand ---------------------------------------------
+
+def test_rotation_vectors_take_the_short_way_and_stay_exact_near_zero():
+    import warnings
+    from mocap2usd.edit import _rotation_vectors
+    q = np.array([[0, 0, -0.6, -0.8],            # the long way round: flipped first
+                  [0, 0, 1.0, 0.0],              # a half turn with w = 0: kept as it is
+                  [1e-13, 0, 0, 1.0],            # below 1e-12: twice the vector part
+                  [0, 0, 0, 1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")             # no 0/0 warnings for the identity
+        v = _rotation_vectors(q)
+    assert v[0] == pytest.approx([0, 0, 2 * math.atan2(0.6, 0.8)], abs=1e-15)
+    assert v[1] == pytest.approx([0, 0, math.pi], abs=1e-15)
+    assert v[2].tolist() == [2e-13, 0, 0]
+    assert v[3].tolist() == [0, 0, 0]
+
+
+def test_velocities_are_forward_differences_with_the_last_repeated():
+    from mocap2usd.edit import _velocities
+    from mocap2usd.rotations import axis_quat
+    rot = np.stack([axis_quat("z", np.array([0.0, 0.1, 0.3]))], axis=1)      # (3, 1, 4)
+    w = _velocities(rot, 10.0)
+    assert w.shape == (3, 1, 3)
+    assert w[:, 0, 2] == pytest.approx([1.0, 2.0, 2.0], abs=1e-12)
+    two = _velocities(rot[:2], 10.0)
+    assert two[:, 0, 2] == pytest.approx([1.0, 1.0], abs=1e-12)
+    one = _velocities(rot[:1], 10.0)
+    assert one.shape == (1, 1, 3) and not one.any()
+
+
+def test_speeds_of_two_frames_are_their_difference():
+    p = np.zeros((2, 1, 3))
+    p[1, 0] = [3.0, 4.0, 0.0]
+    assert _speeds(p, 1).tolist() == [[5.0], [5.0]]
+
+
+def test_a_name_with_its_side_token_twice_swaps_the_first_one_only():
+    partner, side = mirror_pairs(["a_L_x_L", "a_R_x_L", "a_R_x_R"])
+    assert partner.tolist() == [1, 0, 2] and side == ["left", "right", ""]
+
+
+def test_a_right_joint_listed_first_pairs_as_right():
+    partner, side = mirror_pairs(["rfemur", "lfemur", "Right", "Left", "c"])
+    assert partner.tolist() == [1, 0, 3, 2, 4]
+    assert side == ["right", "left", "right", "left", ""]
+
+
+def _tiny(names, parents):
+    from mocap2usd.edit import Figure
+    n = len(names)
+    return Figure(times=np.zeros(1), rotations=np.zeros((1, n, 4)),
+                  translations=np.zeros((1, n, 3)), parents=np.array(parents), names=names,
+                  paths=names, rest=np.tile(np.eye(4), (n, 1, 1)), up=1, fps=30.0,
+                  meters_per_unit=1.0)
+
+
+def test_a_foot_joint_is_it_and_every_joint_below_it_whatever_its_index():
+    from mocap2usd.edit import _is_below
+    fig = _tiny(["lfoot", "ltoe", "ltip", "rfoot", "rtoe"], [-1, 0, 1, -1, 3])
+    points = foot_points(fig, [""] * 5, feet=("lfoot", "rfoot"))
+    assert points == {"left": [0, 1, 2], "right": [3, 4]}
+    assert _is_below(fig.parents, 2, 0) and not _is_below(fig.parents, 4, 0)
+    # by name: a foot-named joint below another one is not the foot
+    fig = _tiny(["lfoot", "lfoottip", "rfoot"], [-1, 0, -1])
+    assert foot_points(fig, ["left", "left", "right"]) == {"left": [0, 1], "right": [2]}
+
+
+def test_contacts_without_positions_are_read_from_the_figure(figure):
+    fig, _ = figure
+    _, side = mirror_pairs(fig.names)
+    points = foot_points(fig, side)
+    own, _ = detect_contacts(fig, points)
+    given, _ = detect_contacts(fig, points, fig.world()[..., :3, 3])
+    assert all(own[f].tolist() == given[f].tolist() for f in ("left", "right"))
+
+
+def test_mirroring_without_the_world_given_computes_it(figure):
+    from mocap2usd.edit import mirror_figure
+    fig, _ = figure
+    partner, _ = mirror_pairs(fig.names)
+    alone = mirror_figure(fig, partner, 0)
+    given = mirror_figure(fig, partner, 0, fig.world())
+    assert np.array_equal(alone.rotations, given.rotations)
+    assert np.array_equal(alone.translations, given.translations)
+
+
+def _heading_reference(fig, forward, smooth_seconds):
+    """The root's heading per frame, unwrapped, then a Gaussian of σ = smooth × fps frames
+    over ±ceil(3σ), the ends held: one frame at a time."""
+    from mocap2usd.rotations import quat_to_matrix
+    up = fig.up
+    side = np.cross(np.eye(3)[up], np.eye(3)[forward])
+    rest_f = fig.rest[fig.root, :3, :3].T @ np.eye(3)[forward]
+    raw = []
+    for q in fig.rotations[:, fig.root]:
+        f = quat_to_matrix(q) @ rest_f
+        raw.append(math.atan2(f @ side, f @ np.eye(3)[forward]))
+    h = np.unwrap(raw)
+    sigma = smooth_seconds * fig.fps
+    if sigma <= 0 or len(h) < 2:
+        return h
+    r = math.ceil(3 * sigma)
+    weights = [math.exp(-0.5 * (i / sigma) ** 2) for i in range(-r, r + 1)]
+    out = []
+    for t in range(len(h)):
+        acc = sum(w * h[min(max(t + i, 0), len(h) - 1)] for w, i in zip(weights, range(-r, r + 1)))
+        out.append(acc / sum(weights))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("smooth", [0.0, 0.005, 0.1, 0.5])
+def test_the_heading_is_the_roots_forward_direction_smoothed(figure, smooth):
+    from mocap2usd.edit import heading
+    fig, _ = figure
+    assert heading(fig, 2, smooth) == pytest.approx(_heading_reference(fig, 2, smooth),
+                                                    abs=1e-12)
+
+
+def test_the_heading_of_two_frames_is_smoothed_too(figure):
+    from dataclasses import replace
+    from mocap2usd.edit import heading
+    fig, _ = figure
+    two = replace(fig, times=fig.times[:2], rotations=fig.rotations[[0, 200]],
+                  translations=fig.translations[:2])
+    got = heading(two, 2, 0.05)
+    assert got == pytest.approx(_heading_reference(two, 2, 0.05), abs=1e-12)
+    assert got[0] != got[1] and abs(got[0] - got[1]) < abs(np.diff(heading(two, 2, 0))[0])
+
+
+def _slerp(a, b, w):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a @ b < 0:
+        b = -b
+    d = min(1.0, a @ b)
+    theta = math.acos(d)
+    if theta < 1e-12:
+        return a
+    return (math.sin((1 - w) * theta) * a + math.sin(w * theta) * b) / math.sin(theta)
+
+
+def _loop_reference(fig, a, b, blend, cycles):
+    """make_loop's documented cycle, one frame and one joint at a time."""
+    period, r = b - a, fig.root
+    rot = [fig.rotations[a + i].copy() for i in range(period + 1)]
+    trans = [fig.translations[a + i].copy() for i in range(period + 1)]
+    travel = fig.translations[b, r] - fig.translations[a, r]
+    travel[fig.up] = 0
+    pre = a - blend >= 0
+    for k in range(blend + 1):
+        u = k / blend
+        w = u * u * (3 - 2 * u)
+        t = period - blend + k
+        for j in range(rot[t].shape[0]):
+            if pre:
+                target_q = fig.rotations[a - blend + k, j]
+                target_p = fig.translations[a - blend + k, j] + (travel if j == r else 0)
+            else:
+                seam = _qmul(fig.rotations[a, j], fig.rotations[b, j] * [-1, -1, -1, 1])
+                target_q = _qmul(seam, rot[t][j])
+                shift = fig.translations[a, j] - fig.translations[b, j] + \
+                    (travel if j == r else 0)
+                target_p = trans[t][j] + shift
+            rot[t][j] = _slerp(rot[t][j], target_q, w)
+            trans[t][j] = trans[t][j] + w * (target_p - trans[t][j])
+    rot[period] = fig.rotations[a].copy()
+    trans[period] = fig.translations[a].copy()
+    trans[period][r] = trans[period][r] + travel
+    out_p, src = [], []
+    for u in range(cycles * period + 1):
+        c = min(u // period, cycles - 1)
+        p = trans[u - c * period].copy()
+        p[r] = p[r] + c * travel
+        out_p.append(p)
+        src.append(a + u - c * period)
+    out_q = [rot[u - min(u // period, cycles - 1) * period] for u in range(len(src))]
+    return np.array(out_q), np.array(out_p), src, "pre-roll" if pre else "seam difference"
+
+
+@pytest.mark.parametrize("a,b,blend,cycles", [(19, 149, 8, 2), (8, 60, 8, 3), (0, 50, 6, 2),
+                                              (3, 90, 10, 1), (30, 100, 0, 2)])
+def test_a_loop_is_the_documented_cycle_frame_by_frame(figure, a, b, blend, cycles):
+    from mocap2usd.edit import make_loop
+    fig, _ = figure
+    looped, src, method = make_loop(fig, a, b, blend, cycles)
+    if blend == 0:              # no blend: frames a..b-1 each cycle, frame a's pose last
+        want_q = fig.rotations[[a + u % (b - a) for u in range(cycles * (b - a) + 1)]]
+        assert method == "pre-roll"
+    else:
+        want_q, want_p, want_src, want_method = _loop_reference(fig, a, b, blend, cycles)
+        assert method == want_method
+        assert src.tolist() == want_src
+        assert np.abs(looped.translations - want_p).max() < 1e-9
+    # quaternions up to sign (the loop's are made sign-continuous), slerped in float32
+    dots = np.abs(np.sum(looped.rotations * want_q, axis=-1))
+    assert np.abs(dots - 1).max() < 1e-5
+    assert looped.times.tolist() == [float(fig.times[a] + u)
+                                     for u in range(cycles * (b - a) + 1)]

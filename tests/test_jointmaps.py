@@ -100,3 +100,20 @@ def test_a_map_that_starts_with_a_blank_line_counts_it(tmp_path):
     p = _write(tmp_path, '\n{"pairs": {\n"a": "b"}}')
     entries, _ = read_joint_map(p, "pairs", "mirror map")
     assert entries == [MapEntry("a", "b", 3)]
+
+
+def test_a_key_written_with_escapes_keeps_its_own_line(tmp_path):
+    """JSON may spell a key with escapes; the decoder reads "\\u006cfemur" as lfemur, and
+    the map's lines follow the keys as written, not an earlier plain spelling."""
+    p = _write(tmp_path, '{\n "notes": {"lfemur": 1},\n "more": {"lfemur": 2},\n'
+                         ' "pairs": {\n  "\\u006cfemur": "rfemur",\n  "a\\"b": "c",\n'
+                         '  "x": "y"\n }\n}\n')
+    entries, _ = read_joint_map(p, "pairs", "mirror map")
+    assert entries == [MapEntry("lfemur", "rfemur", 5), MapEntry('a"b', "c", 6),
+                       MapEntry("x", "y", 7)]
+
+
+def test_a_string_inside_a_value_that_looks_like_a_key_is_no_key(tmp_path):
+    p = _write(tmp_path, '{"notes": "say \\"pairs\\": here",\n "pairs": {\n "a": "b"}}')
+    entries, _ = read_joint_map(p, "pairs", "mirror map")
+    assert entries == [MapEntry("a", "b", 3)]
