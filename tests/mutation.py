@@ -134,7 +134,7 @@ def report(modules) -> list[str]:
     equivalent = json.loads((ROOT / "tests" / "mutation_equivalent.json").read_text())
     rows = [f"{'module':12s} {'run':>9s} {'killed':>7s} {'survived':>9s} {'equivalent':>11s} "
             f"{'score':>7s} {'minutes':>8s}"]
-    left = []
+    left, stale = [], []
     for m in modules:
         status = results(m)
         run_ = {k: v for k, v in status.items() if v != "not checked"}
@@ -149,6 +149,13 @@ def report(modules) -> list[str]:
                     f"{counts.get('equivalent', 0):11d} {score:>7s} {minutes:>8s}")
         left += sorted(k for k, v in run_.items()
                        if v in ("survived", "no tests") and k not in equivalent)
+        # a listed mutant some test kills is no equivalent: after a change to its function
+        # the number names another mutation, so the entry is stale
+        stale += sorted(k for k, v in run_.items() if k in equivalent and v != "survived")
+    if stale:
+        rows += ["", "listed as equivalent, but not a survivor (stale entries: mutant numbers "
+                     "change when their function does):"]
+        rows += [f"  {name}" for name in stale]
     if left:
         rows += ["", "survivors (cd .mutation/MODULE && mutmut show NAME shows the change):"]
         rows += [f"  {name}" for name in left]

@@ -589,12 +589,23 @@ def test_a_mirror_over_contacts_swaps_them_and_other_edits_keep_them(sample_take
     placed = tmp_path / "placed.usda"
     edit(first, placed, in_place="xz")
     assert _contacts(placed) == before
-    # found again on the mirrored motion: the contacts of a mirror, not the old ones
+    # found again: the new contacts, not the old ones (hands never touch the ground)
     again = tmp_path / "again.usda"
-    edit(first, again, mirror=True, contacts=True)
-    fresh = tmp_path / "fresh.usda"
-    edit(sample_take, fresh, mirror=True, contacts=True)
-    assert _contacts(again) == _contacts(fresh)
+    edit(first, again, contacts=True, feet=("lhumerus", "rhumerus"))
+    assert _contacts(again) == {"left": [False] * 240, "right": [False] * 240}
+
+
+def test_a_mirror_over_one_sides_contacts_keeps_them_where_they_are(sample_take, tmp_path):
+    first = tmp_path / "contacts.usda"
+    edit(sample_take, first, contacts=True)
+    layer = Sdf.Layer.FindOrOpen(str(first))
+    skel = layer.GetPrimAtPath(SKEL)
+    skel.RemoveProperty(skel.properties["mocap2usd:contact:right"])
+    layer.Save()
+    left = _contacts(first)["left"]
+    mirrored = tmp_path / "mirrored.usda"
+    edit(first, mirrored, mirror=True)
+    assert _samples(mirrored, SKEL, "mocap2usd:contact:left", range(1, 241)) == left
 
 
 def test_an_edit_without_root_motion_returns_none_for_it_and_its_own_time(sample_take,
@@ -808,7 +819,7 @@ def _with_extent(below, above):
 
 
 @pytest.mark.parametrize("below,above,pad", [
-    ((1, 2, 30), (4, 5, 6), 30), ((1, 2, 3), (4, 25, 6), 25), ((-1, -2, -3), (-4, -5, -6), 0),
+    ((1, 30, 2), (4, 5, 6), 30), ((1, 2, 3), (4, 25, 6), 25), ((-1, -2, -3), (-4, -5, -6), 0),
 ], ids=["below", "above", "inside"])
 def test_the_pad_is_the_farthest_the_extent_reaches_past_the_joints(sample_take, tmp_path,
                                                                    below, above, pad):

@@ -222,13 +222,14 @@ def test_the_loop_search_agrees_at_other_rates_and_lengths(figure, fps, frames):
     assert d == pytest.approx(rd, rel=1e-9)
 
 
-def test_the_loop_search_skips_windows_that_do_not_move(figure):
-    """The first 150 frames hold frame 0's pose: windows there match perfectly but do
-    not move, so the window found lies in the moving part (as the reference finds)."""
+@pytest.mark.parametrize("still", [slice(0, 150), slice(90, 240)], ids=["first", "last"])
+def test_the_loop_search_skips_windows_that_do_not_move(figure, still):
+    """150 frames hold one pose: windows there match perfectly but do not move, so the
+    window found lies in the moving part (as the reference finds)."""
     fig, _ = figure
     from dataclasses import replace
     rot, trans = fig.rotations.copy(), fig.translations.copy()
-    rot[:150], trans[:150] = rot[0], trans[0]
+    rot[still], trans[still] = rot[still.start], trans[still.start]
     still = replace(fig, rotations=rot, translations=trans)
     a, b, d = find_loop(still)
     lift = trans[:, fig.root, fig.up] / fig.height
@@ -434,3 +435,51 @@ def test_a_loop_is_the_documented_cycle_frame_by_frame(figure, a, b, blend, cycl
     assert np.abs(dots - 1).max() < 1e-5
     assert looped.times.tolist() == [float(fig.times[a] + u)
                                      for u in range(cycles * (b - a) + 1)]
+
+
+def _across(degrees, half=0.5):
+    """Two root joints, lhand and rhand, ``half`` either side of the origin along a line
+    ``degrees`` from x in the x-y plane."""
+    fig = _tiny(["lhand", "rhand"], [-1, -1])
+    a = math.radians(degrees)
+    fig.rest[0, :3, 3] = half * np.array([math.cos(a), math.sin(a), 0])
+    fig.rest[1, :3, 3] = -fig.rest[0, :3, 3]
+    return fig
+
+
+def test_the_lateral_axis_is_the_nearest_axis_within_30_degrees():
+    from mocap2usd.edit import lateral_axis
+    from mocap2usd.errors import ConversionError
+    for degrees, axis in ((0, 0), (29.5, 0), (90, 1), (-60.5, 1)):
+        fig = _across(degrees)
+        partner, side = mirror_pairs(fig.names)
+        assert lateral_axis(fig, partner, side) == axis, degrees
+    for degrees in (30.5, 45, 59.5):
+        fig = _across(degrees)
+        partner, side = mirror_pairs(fig.names)
+        with pytest.raises(ConversionError, match="do not lie across one axis"):
+            lateral_axis(fig, partner, side)
+    # the offsets summed to exactly one unit: still just a direction
+    fig = _across(0, half=0.5)
+    assert np.linalg.norm(fig.rest[0, :3, 3] - fig.rest[1, :3, 3]) == 1.0
+    assert lateral_axis(fig, *mirror_pairs(fig.names)) == 0
+    fig = _across(0, half=0.0)                  # no offset at all
+    with pytest.raises(ConversionError, match="do not lie across one axis"):
+        lateral_axis(fig, *mirror_pairs(fig.names))
+
+
+def test_at_one_frame_a_second_the_ground_window_is_one_frame_either_side(figure):
+    """A foot rising 2 cm a frame at 1 fps: each frame is 2 cm above its ground one frame
+    back (under the 2.26 cm limit) and slow (0.02 m/s), so it touches all along."""
+    from dataclasses import replace
+    fig, _ = figure
+    fig = replace(fig, fps=1.0, times=fig.times[:10], rotations=fig.rotations[:10],
+                  translations=fig.translations[:10])
+    _, side = mirror_pairs(fig.names)
+    points = foot_points(fig, side)
+    pos = np.full((10, len(fig.names), 3), 1e6)
+    pos[:, points["left"], 0] = 0.0
+    pos[:, points["left"], fig.up] = 2.0 * np.arange(10)[:, None]
+    got, rule = detect_contacts(fig, points, pos)
+    assert (rule["window_frames"], rule["min_frames"]) == (1, 1)
+    assert contact_intervals(got["left"]) == [(0, 9)]

@@ -13,6 +13,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import mutation  # noqa: E402
 
 tomllib = pytest.importorskip("tomllib")
+EQUIVALENT = ROOT / "tests" / "mutation_equivalent.json"
 
 
 def test_every_module_and_test_file_named_exists():
@@ -54,3 +55,17 @@ def test_a_test_file_named_after_a_module_runs_against_its_mutants():
         for own in (f"test_{module}.py", f"test_{module}_messages.py"):
             if (ROOT / "tests" / own).is_file():
                 assert own in files, (module, own)
+
+
+def test_the_report_flags_a_listed_equivalent_that_a_test_kills(monkeypatch):
+    """Mutant numbers follow the code: after a change to a function, an entry may name
+    another mutation, and one that is killed cannot be equivalent."""
+    listed = sorted(k for k in json.loads(EQUIVALENT.read_text()) if ".amc." in k)[:2]
+    status = {listed[0]: "killed", listed[1]: "survived", "mocap2usd.amc.x_f__mutmut_1":
+              "killed", "mocap2usd.amc.x_f__mutmut_2": "survived"}
+    monkeypatch.setattr(mutation, "results", lambda module: status)
+    rows = mutation.report(["amc"])
+    assert rows[1].split()[1:6] == ["4/4", "1", "1", "2", "50.0%"]
+    stale = rows.index(next(r for r in rows if r.startswith("listed as equivalent")))
+    assert rows[stale + 1] == f"  {listed[0]}"
+    assert rows[-1] == "  mocap2usd.amc.x_f__mutmut_2"

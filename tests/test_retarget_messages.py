@@ -771,7 +771,8 @@ def _spine_direction_error(take, out):
 
 @pytest.mark.parametrize("rest,moving", [
     ({"root": (0, 90, 0)}, None),                          # a root at rest off the origin
-    ({"lowerback": (0, 1e-8, 0)}, {"lowerback": (0, 1e-8, 0)}),   # a hair's length: none
+    # 1.3e-7 cm = 1.3e-9 m: under 1e-9 times the figure's height (1.7 m), so no length
+    ({"lowerback": (0, 1.3e-7, 0)}, {"lowerback": (0, 1.3e-7, 0)}),
 ], ids=["root-off-origin", "hair"])
 def test_a_bone_of_no_length_is_skipped_wherever_it_lies(sample_take, tmp_path, rest, moving):
     take = _take_with(sample_take, tmp_path, "take.usda", rest, moving)
@@ -780,11 +781,16 @@ def test_a_bone_of_no_length_is_skipped_wherever_it_lies(sample_take, tmp_path, 
     assert _spine_direction_error(take, out) < 0.01
 
 
-def test_a_source_bone_that_collapses_in_motion_is_not_finite_motion(sample_take, tmp_path):
-    """lowerback 1 cm from the root at rest but on it at every frame: the spine's run has
-    no direction to follow."""
+@pytest.mark.parametrize("rest,moving", [
+    ({"lowerback": (0, 1, 0)}, None),          # the spine's run: rotations and positions
+    (None, {"ltoes_end": (0, 0, 0)}),          # a leaf's (toe_L): its rotation alone
+], ids=["spine", "toe"])
+def test_a_source_bone_that_collapses_in_motion_is_not_finite_motion(sample_take, tmp_path,
+                                                                   rest, moving):
+    """A source bone with length at rest but none at any frame: the run has no direction
+    to follow."""
     import warnings
-    take = _take_with(sample_take, tmp_path, "take.usda", rest={"lowerback": (0, 1, 0)})
+    take = _take_with(sample_take, tmp_path, "take.usda", rest=rest, moving=moving)
     out = tmp_path / "x.usda"
     with pytest.raises(ConversionError) as e, warnings.catch_warnings():
         warnings.simplefilter("error")          # the message alone, no numpy warnings
