@@ -381,7 +381,10 @@ def find_loop(fig: Figure) -> tuple:
     da, db = np.meshgrid(np.arange(-step + 1, step), np.arange(-step + 1, step))
     a = np.clip(a0 + da.ravel(), 0, nf - 1)
     b = np.clip(b0 + db.ravel(), 0, nf - 1)
-    ok = (b - a >= shortest) & (b - a <= longest)
+    # the refined window must move too: next to a still stretch the best coarse window's
+    # neighbours can lie inside it
+    span = np.maximum(b - a, 1)
+    ok = (b - a >= shortest) & (b - a <= longest) & ((cum[b] - cum[a]) / span >= floor)
     d = np.where(ok, _distance(rot, vel, lift, a, b), np.inf)
     k = int(np.argmin(d))
     return int(a[k]), int(b[k]), float(d[k])

@@ -595,12 +595,22 @@ def test_a_mirror_over_contacts_swaps_them_and_other_edits_keep_them(sample_take
     assert _contacts(again) == {"left": [False] * 240, "right": [False] * 240}
 
 
-def test_a_mirror_over_one_sides_contacts_keeps_them_where_they_are(sample_take, tmp_path):
+@pytest.mark.parametrize("right", ["removed", "unsampled"])
+def test_a_mirror_over_one_sides_contacts_keeps_them_where_they_are(sample_take, tmp_path,
+                                                                   right):
+    """The right foot's contacts gone, or left with a value but no samples: the left
+    foot's are kept on the left (there is nothing to swap them with)."""
     first = tmp_path / "contacts.usda"
     edit(sample_take, first, contacts=True)
     layer = Sdf.Layer.FindOrOpen(str(first))
     skel = layer.GetPrimAtPath(SKEL)
-    skel.RemoveProperty(skel.properties["mocap2usd:contact:right"])
+    spec = skel.properties["mocap2usd:contact:right"]
+    if right == "removed":
+        skel.RemoveProperty(spec)
+    else:
+        for t in layer.ListTimeSamplesForPath(spec.path):
+            layer.EraseTimeSample(spec.path, t)
+        spec.default = False
     layer.Save()
     left = _contacts(first)["left"]
     mirrored = tmp_path / "mirrored.usda"
@@ -846,3 +856,18 @@ def test_a_record_missing_optional_fields_remakes_the_documented_defaults(tmp_pa
     assert _recorded_call({"steps": ["in_place"], "in_place": {"mode": "xz+yaw"}},
                           tmp_path) == {"in_place": "xz+yaw", "root_motion": False,
                                         "yaw_smooth": 0.5}
+
+
+def test_a_joint_paired_with_a_second_root_is_refused_naming_no_parent(sample_take,
+                                                                     tmp_path):
+    """UsdSkel allows several root joints: lowerback's subtree made a root of its own."""
+    def two_roots(stage):
+        paths = [str(j) for j in stage.GetPrimAtPath(SKEL).GetAttribute("joints").Get()]
+        moved = [p[len("root/"):] if p.startswith("root/lowerback") else p for p in paths]
+        _joints(moved)(stage)
+    source = _copy(sample_take, tmp_path, "two.usda", two_roots)
+    pairs = _pairs(tmp_path, {"lhipjoint": "lowerback"})
+    assert _refused(ConversionError, source, tmp_path, mirror=True, mirror_map=pairs,
+                    mirror_axis="x") == (
+        "cannot mirror: 'lhipjoint' pairs with 'lowerback', but their parents 'root' and "
+        "'(none)' are not a pair")

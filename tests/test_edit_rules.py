@@ -177,7 +177,7 @@ def _reference_loop(rot, lift, fps):
     for db in range(-step + 1, step):
         for da in range(-step + 1, step):
             a, b = min(max(a0 + da, 0), F - 1), min(max(b0 + db, 0), F - 1)
-            if shortest <= b - a <= longest:
+            if shortest <= b - a <= longest and speed[a:b].sum() / (b - a) >= floor:
                 d = dist(a, b)
                 if d < best[0]:
                     best = (d, a, b)
@@ -230,11 +230,11 @@ def test_the_loop_search_skips_windows_that_do_not_move(figure, still):
     from dataclasses import replace
     rot, trans = fig.rotations.copy(), fig.translations.copy()
     rot[still], trans[still] = rot[still.start], trans[still.start]
-    still = replace(fig, rotations=rot, translations=trans)
-    a, b, d = find_loop(still)
+    a, b, d = find_loop(replace(fig, rotations=rot, translations=trans))
     lift = trans[:, fig.root, fig.up] / fig.height
     assert (a, b) == _reference_loop(rot, lift, fig.fps)[:2]
-    assert d > 0
+    # a window that moves: two still frames would match to rounding (about 1e-7)
+    assert d > 1e-4
 
 
 # --- small pieces, values worked out by hand ---------------------------------------------
