@@ -1,8 +1,9 @@
-"""Mutation testing of the core modules with mutmut (``pip install -e '.[test,mutation]'``).
+"""Mutation testing of the core and feature modules with mutmut
+(``pip install -e '.[test,mutation]'``).
 
     python3 tests/mutation.py                 # the core modules (25-35 min on 2 cores)
     python3 tests/mutation.py timewarp amc    # some modules
-    python3 tests/mutation.py --features      # the feature modules (edit, retarget, ...)
+    python3 tests/mutation.py --features      # the feature modules (edit, retarget, ...; 26 min)
     python3 tests/mutation.py --report        # the table of what has run, and its survivors
     python3 tests/mutation.py --keep amc      # reuse results of mutants whose code is unchanged
 
@@ -12,9 +13,10 @@ function. A mutant no test notices "survives". Each module runs in a work folder
 only), against the test files of ``TESTS[MODULE]``: the ones written for that module's
 behaviour. The rest of the suite reaches every module too (most tests convert or retime a
 take): run against all of it, the core set took hours, and a module's score would not say
-whether its own tests catch its bugs. The README records the scores. This prints, per module, how many mutants were killed out of those not marked
-equivalent in ``tests/mutation_equivalent.json`` (mutant name -> why no test can tell it
-apart), the survivors, and the time each module took.
+whether its own tests catch its bugs. The README records the scores. This prints, per
+module, how many mutants were killed out of those not marked equivalent in
+``tests/mutation_equivalent.json`` (mutant name -> why no test can tell it apart), the
+survivors, listed equivalents that a test kills (stale entries), and each module's time.
 """
 
 from __future__ import annotations
