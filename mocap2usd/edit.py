@@ -347,8 +347,8 @@ def find_loop(fig: Figure) -> tuple:
     """(a, b, distance): frame indices of the window whose ends are closest in pose and
     velocity (:func:`loop_distance`), over windows of ``LOOP_SEARCH`` min..max seconds that
     move (mean angular speed at least ``min_motion`` of the take's median, and
-    ``min_speed``). Searched at
-    about ``coarse_fps`` frames per second, then refined frame by frame."""
+    ``min_speed``). Searched at about ``coarse_fps`` frames per second, then refined frame
+    by frame among windows that move too."""
     nf = len(fig.times)
     step = max(1, int(round(fig.fps / LOOP_SEARCH["coarse_fps"])))
     shortest = max(2, int(math.ceil(LOOP_SEARCH["min_seconds"] * fig.fps)))
