@@ -32,8 +32,9 @@ from .errors import ConversionError, ParseError, UsageError
 from .jointmaps import check_joints, read_joint_map
 from .kinematics import compose_transforms, homogeneous
 from .options import IN_PLACE_MODES
-from .layering import (create_layer, check_layer_target, derived_provenance, layer_record,
-                       relative_asset, sample_kind, source_record, write_samples)
+from .layering import (add_joint_names, create_layer, check_layer_target, derived_provenance,
+                       layer_record, relative_asset, sample_kind, source_record,
+                       write_samples)
 from .rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_multiply,
                         quat_to_matrix, sign_continuous)
 from .sampling import resample, slerp
@@ -839,15 +840,10 @@ def _complete_take(layer, skel_prim, anim_prim, names):
     """What a take from elsewhere may leave out and the edit layer adds: ``jointNames``
     (optional in UsdSkel, but consumers show them; the names edit read) and unit
     ``scales`` (without them UsdSkel ignores the whole animation)."""
-    T = Sdf.ValueTypeNames
-    if not UsdSkel.Skeleton(skel_prim).GetJointNamesAttr().HasAuthoredValue():
-        spec = Sdf.AttributeSpec(Sdf.CreatePrimInLayer(layer, skel_prim.GetPath()),
-                                 UsdSkel.Tokens.jointNames, T.TokenArray,
-                                 Sdf.VariabilityUniform)
-        spec.default = Vt.TokenArray(names)
+    add_joint_names(layer, skel_prim, names)
     if not UsdSkel.Animation(anim_prim).GetScalesAttr().HasValue():
         spec = Sdf.AttributeSpec(Sdf.CreatePrimInLayer(layer, anim_prim.GetPath()),
-                                 UsdSkel.Tokens.scales, T.Half3Array)
+                                 UsdSkel.Tokens.scales, Sdf.ValueTypeNames.Half3Array)
         spec.default = Vt.Vec3hArray.FromNumpy(np.ones((len(names), 3), np.float16))
 
 

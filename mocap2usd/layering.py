@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Tf, Usd
+from pxr import Sdf, Tf, Usd, UsdSkel, Vt
 
 from .errors import ConversionError, UsageError
 from .files import check_target, output_format, sha256
@@ -22,7 +22,7 @@ from .stage import take_state, usd_error_text
 
 __all__ = ["LAYER_KINDS", "relative_asset", "check_layer_target", "source_record",
            "derived_provenance", "create_layer", "converter", "write_samples", "layer_record",
-           "sample_kind"]
+           "sample_kind", "add_joint_names"]
 
 #: The kinds of derived layer, each with the command that remakes one (``--refresh``).
 LAYER_KINDS = ("retime", "edit", "retarget")
@@ -150,3 +150,15 @@ def write_samples(layer: Sdf.Layer, series, times) -> None:
         for path, convert, values in specs:
             for f, t in enumerate(times):
                 layer.SetTimeSample(path, t, convert(values[f]))
+
+
+def add_joint_names(layer: Sdf.Layer, skel_prim: Usd.Prim, names) -> None:
+    """Author ``jointNames`` (``names``, one per joint) on ``skel_prim``'s spec in ``layer``
+    unless the composed Skeleton has them: optional in UsdSkel, but consumers that read
+    them show these names (Blender names the bones so)."""
+    if UsdSkel.Skeleton(skel_prim).GetJointNamesAttr().HasAuthoredValue():
+        return
+    spec = Sdf.AttributeSpec(Sdf.CreatePrimInLayer(layer, skel_prim.GetPath()),
+                             UsdSkel.Tokens.jointNames, Sdf.ValueTypeNames.TokenArray,
+                             Sdf.VariabilityUniform)
+    spec.default = Vt.TokenArray(list(names))

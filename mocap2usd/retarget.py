@@ -49,8 +49,8 @@ from .errors import ConversionError, ParseError, UsageError
 from .files import sha256
 from .jointmaps import check_joints, read_joint_map
 from .kinematics import compose_transforms
-from .layering import (check_layer_target, create_layer, derived_provenance, layer_record,
-                       relative_asset, source_record, write_samples)
+from .layering import (add_joint_names, check_layer_target, create_layer, derived_provenance,
+                       layer_record, relative_asset, source_record, write_samples)
 from .placement import turn_to_up_axis
 from .rotations import matrix_to_quat, quat_to_matrix, sign_continuous
 from .stage import open_stage
@@ -461,12 +461,8 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
         skel_spec = Sdf.CreatePrimInLayer(layer, char.skeleton.GetPath())
         skel_spec.SetInfo("apiSchemas", Sdf.TokenListOp.Create(
             prependedItems=["SkelBindingAPI"]))
-        if not UsdSkel.Skeleton(char.skeleton).GetJointNamesAttr().HasAuthoredValue():
-            # optional in UsdSkel, but consumers that read it show these names; they are
-            # the names Blender gives the bones (the last element of each path)
-            names = Sdf.AttributeSpec(skel_spec, UsdSkel.Tokens.jointNames, T.TokenArray,
-                                      Sdf.VariabilityUniform)
-            names.default = Vt.TokenArray(char.names)
+        # the names Blender gives the bones: the last element of each path
+        add_joint_names(layer, char.skeleton, char.names)
         source_rel = Sdf.RelationshipSpec(skel_spec, UsdSkel.Tokens.skelAnimationSource,
                                           custom=False)
         source_rel.targetPathList.explicitItems = [anim_path]

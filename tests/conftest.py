@@ -134,3 +134,15 @@ def pytest_sessionfinish(session):
         base = getattr(factory, "_basetemp", None) if factory is not None else None
         if base is not None:
             shutil.rmtree(base, ignore_errors=True)
+
+
+def intrude_on_save(monkeypatch, out, text="another run's\n"):
+    """Make every layer save also write ``text`` at ``out``: another run putting a file
+    where this one is about to put its output."""
+    from pxr import Sdf
+    save = Sdf.Layer.Save
+
+    def save_and_intrude(self, force=False):
+        Path(out).write_text(text)
+        return save(self, force)
+    monkeypatch.setattr(Sdf.Layer, "Save", save_and_intrude)

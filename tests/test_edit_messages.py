@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
+from conftest import intrude_on_save
 from mocap2usd import __version__
 from mocap2usd.edit import _check_options, edit, refresh
 from mocap2usd.errors import ConversionError, ParseError, UsageError
@@ -18,6 +19,12 @@ from mocap2usd.stage import take_state
 from usdeval import joint_world
 
 ROOT_PRIM, SKEL, ANIM = "/walk", "/walk/walk_Skeleton", "/walk/walk_Animation"
+
+
+def _joint_names(path):
+    """The take's jointNames, as the Skeleton at SKEL authors them."""
+    stage = Usd.Stage.Open(str(path))
+    return list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL)).GetJointNamesAttr().Get())
 
 
 def _copy(sample_take, tmp_path, name="take.usda", change=None):
@@ -199,8 +206,7 @@ def test_a_mirror_that_cannot_be_made_says_why(sample_take, tmp_path):
 
 
 def test_a_mirror_map_is_recorded_with_its_hash(sample_take, tmp_path):
-    stage = Usd.Stage.Open(str(sample_take))
-    names = list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL)).GetJointNamesAttr().Get())
+    names = _joint_names(sample_take)
     pairs = _pairs(tmp_path, {n: "r" + n[1:] for n in names
                               if n.startswith("l") and "r" + n[1:] in names})
     result = edit(sample_take, tmp_path / "m.usda", mirror=True, mirror_map=pairs)
@@ -243,8 +249,7 @@ def test_in_place_on_joints_that_do_not_pair_takes_the_first_horizontal_axis_acr
         sample_take, tmp_path):
     """No left/right names: the lateral axis falls back to x (the first that is not up),
     so forward is z; the heading about y still comes off."""
-    stage = Usd.Stage.Open(str(sample_take))
-    names = list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL)).GetJointNamesAttr().Get())
+    names = _joint_names(sample_take)
     plain = _copy(sample_take, tmp_path, "plain.usda",
                   _renamed({n: f"j{i}" for i, n in enumerate(names)}))
     out = tmp_path / "e.usda"
@@ -409,7 +414,7 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
                   in_place="xz+yaw", yaw_smooth=0.25, root_motion=True).to_dict()
     src = Usd.Stage.Open(str(source))
     fps, height = 120.0, _rest_height(src)
-    names = list(UsdSkel.Skeleton(src.GetPrimAtPath(SKEL)).GetJointNamesAttr().Get())
+    names = _joint_names(source)
     root_t = UsdSkel.Animation(src.GetPrimAtPath(ANIM)).GetTranslationsAttr()
     travel = [float(root_t.Get(150)[0][0] - root_t.Get(20)[0][0]), 0.0,
               float(root_t.Get(150)[0][2] - root_t.Get(20)[0][2])]
@@ -693,12 +698,7 @@ def test_an_edit_that_does_not_validate_or_finds_its_output_taken_says_so(sample
         edit(source, out, mirror=True)
     assert str(e.value).splitlines()[0] == f"{out}: the written edited take does not validate:"
     assert not out.exists()
-    save = Sdf.Layer.Save
-
-    def save_and_intrude(self, force=False):
-        out.write_text("another run's\n")
-        return save(self, force)
-    monkeypatch.setattr(Sdf.Layer, "Save", save_and_intrude)
+    intrude_on_save(monkeypatch, out)
     with pytest.raises(UsageError) as e:
         edit(sample_take, out, mirror=True)
     assert str(e.value) == (f"{out}: appeared while this run was writing it; left as it is "
@@ -731,9 +731,7 @@ def test_joint_names_come_from_the_joint_paths_when_none_are_authored(sample_tak
     # and the edit authors the names it read, as consumers show them
     names = layer.GetPrimAtPath(SKEL).attributes["jointNames"]
     assert names.variability == Sdf.VariabilityUniform
-    stage = Usd.Stage.Open(str(sample_take))
-    assert list(names.default) == list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL))
-                                       .GetJointNamesAttr().Get())
+    assert list(names.default) == _joint_names(sample_take)
 
 
 def _scales(samples):
@@ -786,8 +784,7 @@ def test_a_mirror_map_that_is_not_one_says_so_in_full(sample_take, tmp_path):
 
 
 def _full_pairs(tmp_path, sample_take):
-    stage = Usd.Stage.Open(str(sample_take))
-    names = list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL)).GetJointNamesAttr().Get())
+    names = _joint_names(sample_take)
     return _pairs(tmp_path, {n: "r" + n[1:] for n in names
                              if n.startswith("l") and "r" + n[1:] in names})
 
@@ -804,8 +801,7 @@ def test_a_mirror_map_gives_the_sides_contacts_need_and_refresh_finds_it(sample_
 
 def test_a_take_whose_right_joints_come_first_mirrors_and_finds_both_feet(sample_take,
                                                                           tmp_path):
-    stage = Usd.Stage.Open(str(sample_take))
-    names = list(UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL)).GetJointNamesAttr().Get())
+    names = _joint_names(sample_take)
     swap = {n: ("r" if n[0] == "l" else "l") + n[1:] for n in names
             if n[0] in "lr" and ("r" if n[0] == "l" else "l") + n[1:] in names}
     swapped = _copy(sample_take, tmp_path, "swapped.usda", _renamed(swap))

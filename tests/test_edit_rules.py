@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from pxr import Usd
 
-from conftest import SAMPLE_AMC, SAMPLE_ASF
 from mocap2usd.edit import (contact_intervals, detect_contacts, find_loop, foot_points,
                             mirror_pairs, read_figure, _runs_touching, _speeds)
 from usdeval import joint_world

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from pxr import Usd, UsdGeom, UsdSkel, Vt
+from pxr import Usd, UsdGeom, UsdSkel
 
 from conftest import module_scope, ROOT, shared
 from mocap2usd import convert
@@ -16,7 +16,7 @@ from mocap2usd.cli import main
 from mocap2usd.options import ConvertOptions
 from mocap2usd.retarget import retarget
 from mocap2usd.validate import validate_file
-from usdeval import joint_world
+from usdeval import joint_world, write_character
 
 RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
 SHIPPED = ROOT / "mocap2usd" / "maps" / "cmu-rigify.json"
@@ -232,18 +232,8 @@ def renamed_character(tmp_path_factory):
     skel = next(UsdSkel.Skeleton(p) for p in src.Traverse() if p.IsA(UsdSkel.Skeleton))
     paths = [str(j) for j in skel.GetJointsAttr().Get()]
     renamed = ["/".join("c_" + e for e in p.split("/")) for p in paths]
-    hero = folder / "hero.usda"
-    stage = Usd.Stage.CreateNew(str(hero))
-    UsdGeom.SetStageUpAxis(stage, "Z")
-    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-    root = UsdSkel.Root.Define(stage, "/Hero")
-    stage.SetDefaultPrim(root.GetPrim())
-    new = UsdSkel.Skeleton.Define(stage, "/Hero/Rig")
-    UsdSkel.BindingAPI.Apply(new.GetPrim())
-    new.CreateJointsAttr(Vt.TokenArray(renamed))
-    new.CreateRestTransformsAttr(skel.GetRestTransformsAttr().Get())
-    new.CreateBindTransformsAttr(skel.GetBindTransformsAttr().Get())
-    stage.Save()
+    hero = write_character(folder / "hero.usda", renamed, skel.GetRestTransformsAttr().Get(),
+                           skel.GetBindTransformsAttr().Get(), "Z", 1.0)
     names = [p.rsplit("/", 1)[-1] for p in paths]
     joints = {n: "c_" + n for n in names if not n.endswith("_end") and n != "lhipjoint"
               and n != "rhipjoint"}

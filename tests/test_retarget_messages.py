@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
-from conftest import ROOT
+from conftest import ROOT, intrude_on_save
 from mocap2usd import __version__
 from mocap2usd.errors import ConversionError, ParseError, UsageError
 from mocap2usd.layering import relative_asset
 from mocap2usd.files import sha256
 from mocap2usd.retarget import (least_rotation, leg_length, read_character, refresh,
                                 resolve_map, retarget, shipped_maps)
-from usdeval import joint_world
+from usdeval import joint_world, write_character
 
 RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
 SHIPPED = ROOT / "mocap2usd" / "maps" / "cmu-rigify.json"
@@ -25,6 +25,12 @@ SKELETON = "/root/metarig/metarig"
 #: hip, knee and ankle of each leg, in the sample and in Rigify (written out from the map)
 SRC_LEGS = [("lfemur", "ltibia", "lfoot"), ("rfemur", "rtibia", "rfoot")]
 DST_LEGS = [("thigh_L", "shin_L", "foot_L"), ("thigh_R", "shin_R", "foot_R")]
+
+
+def _leaf_names(stage, skeleton):
+    """The last element of each joint path of the Skeleton at ``skeleton``."""
+    return [str(j).rsplit("/", 1)[-1] for j in UsdSkel.Skeleton(
+        stage.GetPrimAtPath(skeleton)).GetJointsAttr().Get()]
 
 
 def _rest_positions(stage):
@@ -431,18 +437,8 @@ def _scaled_copy(sample_take, tmp_path, scale=1.2, renamed=None, longer=None):
     world = {}
     for p, m in zip(paths, rest):
         world[p] = m * world[p.rsplit("/", 1)[0]] if "/" in p else m
-    path = tmp_path / "copy.usda"
-    stage = Usd.Stage.CreateNew(str(path))
-    UsdGeom.SetStageUpAxis(stage, "Y")
-    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
-    root = UsdSkel.Root.Define(stage, "/Hero")
-    stage.SetDefaultPrim(root.GetPrim())
-    rig = UsdSkel.Skeleton.Define(stage, "/Hero/Rig")
-    UsdSkel.BindingAPI.Apply(rig.GetPrim())
-    rig.CreateJointsAttr(Vt.TokenArray([rename(p) for p in paths]))
-    rig.CreateRestTransformsAttr(Vt.Matrix4dArray(rest))
-    rig.CreateBindTransformsAttr(Vt.Matrix4dArray([world[p] for p in paths]))
-    stage.Save()
+    path = write_character(tmp_path / "copy.usda", [rename(p) for p in paths], rest,
+                           [world[p] for p in paths], "Y", 0.01)
     names = [p.rsplit("/", 1)[-1] for p in paths]
     return path, _map_file(tmp_path, {n: renamed.get(n, n) for n in names}, "copy.json")
 
@@ -498,11 +494,8 @@ def test_on_rigify_the_lowest_foot_joint_follows_the_takes_with_median_differenc
     take = Usd.Stage.Open(str(sample_take))
     src = joint_world(take, times)[..., 3, 1] * 0.01                # Y up, cm
     got = joint_world(Usd.Stage.Open(str(out)), times)[..., 3, 2]   # Z up, m
-    s_names = [str(j).rsplit("/", 1)[-1] for j in UsdSkel.Skeleton(
-        take.GetPrimAtPath("/walk/walk_Skeleton")).GetJointsAttr().Get()]
-    rigify = Usd.Stage.Open(str(RIGIFY))
-    d_names = [str(j).rsplit("/", 1)[-1] for j in UsdSkel.Skeleton(
-        rigify.GetPrimAtPath(SKELETON)).GetJointsAttr().Get()]
+    s_names = _leaf_names(take, "/walk/walk_Skeleton")
+    d_names = _leaf_names(Usd.Stage.Open(str(RIGIFY)), SKELETON)
     s_feet = [s_names.index(n) for n in ("lfoot", "ltoes", "rfoot", "rtoes")]
     d_feet = [d_names.index(n) for n in ("foot_L", "toe_L", "foot_R", "toe_R")]
     diff = k * src[:, s_feet].min(axis=1) - got[:, d_feet].min(axis=1)
@@ -619,11 +612,8 @@ def test_every_rigify_bone_points_exactly_along_its_source_run(sample_take, tmp_
     src = joint_world(take, times)[..., 3, :3]
     src = np.stack([src[..., 0], -src[..., 2], src[..., 1]], axis=-1)      # Y up -> Z up
     got = joint_world(Usd.Stage.Open(str(out)), times)[..., 3, :3]
-    s_names = [str(j).rsplit("/", 1)[-1] for j in UsdSkel.Skeleton(
-        take.GetPrimAtPath("/walk/walk_Skeleton")).GetJointsAttr().Get()]
-    rigify = Usd.Stage.Open(str(RIGIFY))
-    d_names = [str(j).rsplit("/", 1)[-1] for j in UsdSkel.Skeleton(
-        rigify.GetPrimAtPath(SKELETON)).GetJointsAttr().Get()]
+    s_names = _leaf_names(take, "/walk/walk_Skeleton")
+    d_names = _leaf_names(Usd.Stage.Open(str(RIGIFY)), SKELETON)
     for (t0, t1), (s0, s1) in RIGIFY_RUNS.items():
         d = got[:, d_names.index(t1)] - got[:, d_names.index(t0)]
         s = src[:, s_names.index(s1)] - src[:, s_names.index(s0)]
@@ -670,8 +660,7 @@ def test_the_layer_takes_the_takes_frame_rate_and_the_assets_default_prim(sample
     names = written.GetPrimAtPath(SKELETON).attributes["jointNames"]
     assert names.variability == Sdf.VariabilityUniform
     rigify = Usd.Stage.Open(str(RIGIFY))
-    assert list(names.default) == [str(j).rsplit("/", 1)[-1] for j in UsdSkel.Skeleton(
-        rigify.GetPrimAtPath(SKELETON)).GetJointsAttr().Get()]
+    assert list(names.default) == _leaf_names(rigify, SKELETON)
 
 
 def test_a_retarget_never_writes_over_the_take_even_with_force(sample_take, tmp_path):
@@ -702,12 +691,7 @@ def test_the_time_it_took_is_the_time_it_took(sample_take, tmp_path):
 def test_a_file_that_appears_while_retargeting_is_left_as_it_is(sample_take, tmp_path,
                                                                monkeypatch):
     out = tmp_path / "x.usda"
-    save = Sdf.Layer.Save
-
-    def save_and_intrude(self, force=False):
-        out.write_text("another run's\n")
-        return save(self, force)
-    monkeypatch.setattr(Sdf.Layer, "Save", save_and_intrude)
+    intrude_on_save(monkeypatch, out)
     with pytest.raises(UsageError) as e:
         retarget(sample_take, out, to=RIGIFY, map="cmu-rigify")
     assert str(e.value) == (f"{out}: appeared while this run was writing it; left as it is "

@@ -1,10 +1,10 @@
-"""Test helpers: a written take evaluated through UsdSkel, as any consumer would, and the
-plain references the tests compare against."""
+"""Test helpers: a written take evaluated through UsdSkel, as any consumer would, the
+plain references the tests compare against, and a character asset to retarget onto."""
 
 from __future__ import annotations
 
 import numpy as np
-from pxr import Usd, UsdGeom, UsdSkel, UsdUtils
+from pxr import Usd, UsdGeom, UsdSkel, UsdUtils, Vt
 
 
 def skeleton_query(stage):
@@ -64,3 +64,21 @@ def plain_rotation(axis: str, deg: float) -> np.ndarray:
     return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
             "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
             "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis.lower()]
+
+
+def write_character(path, joints, rest, bind, up_axis, meters_per_unit):
+    """A character asset at ``path``: SkelRoot ``/Hero`` (the default prim) holding the
+    Skeleton ``/Hero/Rig`` (SkelBindingAPI applied) with ``joints`` (paths), ``rest`` and
+    ``bind`` (Gf matrices), no animation."""
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageUpAxis(stage, up_axis)
+    UsdGeom.SetStageMetersPerUnit(stage, meters_per_unit)
+    root = UsdSkel.Root.Define(stage, "/Hero")
+    stage.SetDefaultPrim(root.GetPrim())
+    rig = UsdSkel.Skeleton.Define(stage, "/Hero/Rig")
+    UsdSkel.BindingAPI.Apply(rig.GetPrim())
+    rig.CreateJointsAttr(Vt.TokenArray(list(joints)))
+    rig.CreateRestTransformsAttr(Vt.Matrix4dArray(list(rest)))
+    rig.CreateBindTransformsAttr(Vt.Matrix4dArray(list(bind)))
+    stage.Save()
+    return path
