@@ -215,3 +215,20 @@ def test_layer_records_say_what_is_wrong(tmp_path):
     layer.customLayerData = {"mocap2usd": {"edit": {"source": "./t.usdc", "mode": "bake"}}}
     layer.Save()
     assert layer_record(made, "edit") == {"source": "./t.usdc", "mode": "bake"}
+
+
+def test_joint_names_are_added_only_where_the_skeleton_has_none():
+    from pxr import Usd, UsdSkel
+    from mocap2usd.layering import add_joint_names
+    stage = Usd.Stage.CreateInMemory()
+    bare = UsdSkel.Skeleton.Define(stage, "/Bare").GetPrim()
+    named = UsdSkel.Skeleton.Define(stage, "/Named")
+    named.CreateJointNamesAttr(["mine"])
+    layer = Sdf.Layer.CreateAnonymous()
+    add_joint_names(layer, bare, ("hips", "leg"))
+    add_joint_names(layer, named.GetPrim(), ("other",))
+    spec = layer.GetAttributeAtPath("/Bare.jointNames")
+    assert (spec.typeName, spec.variability, list(spec.default)) == (
+        T.TokenArray, Sdf.VariabilityUniform, ["hips", "leg"])
+    assert layer.GetPrimAtPath("/Bare").specifier == Sdf.SpecifierOver
+    assert not layer.GetPrimAtPath("/Named")
