@@ -33,7 +33,7 @@ LONG_AMC = DATA / "cmu-usc-csci520" / "135_06-martialArts.amc"
 
 try:        # the installed package (pip install -e .), not a path hack
     import mocap2usd
-    from mocap2usd.amc import parse_amc
+    from mocap2usd.read.amc import parse_amc
 except ImportError:
     sys.exit("benchmarks run against the installed package: pip install -e . first")
 
@@ -97,7 +97,7 @@ def naive_fk(frames: list, skeleton) -> np.ndarray:
     """What a plain Python FK does (AMCParser's way): per frame, per bone, 3x3 matrices
     from the dof angles, ``G = G_parent · C · M · C⁻¹``, ``end = start + length · G · d``.
     ``frames`` are naive_read's per-frame dicts; returns (F, B, 3) bone ends."""
-    from mocap2usd.kinematics import axis_matrices
+    from mocap2usd.motion.kinematics import axis_matrices
     c = axis_matrices(skeleton)
     c_inv = np.transpose(c, (0, 2, 1))
     root_dofs = skeleton.bones[0].dofs
@@ -180,7 +180,7 @@ def section_fk():
 
 def section_convert():
     print("convert: 135_06 to .usdc in process (read + FK + author + save), one core")
-    from mocap2usd.convert import convert
+    from mocap2usd.commands.convert import convert
     skel = mocap2usd.read_asf(LONG_ASF)
     data = LONG_AMC.read_bytes()
     with tempfile.TemporaryDirectory() as d:
@@ -257,7 +257,7 @@ def _memory(frames: int, target: str):
         amc = Path(d) / "long.amc"
         repeated_amc(LONG_AMC, frames, amc)
         take = Path(d) / "long.usdc"
-        _s, idle = _peak([sys.executable, "-c", "import mocap2usd.convert"])
+        _s, idle = _peak([sys.executable, "-c", "import mocap2usd.commands.convert"])
         runs = [("convert", cli + ["convert", LONG_ASF, amc, "-o", take], frames, target),
                 ("validate", cli + ["validate", take], frames, None),
                 ("retime --key (bake, same length)",
@@ -272,7 +272,7 @@ def _memory(frames: int, target: str):
                 ("retime --mode offset --speed 0.5",
                  cli + ["retime", take, "-o", Path(d) / "o.usdc", "--speed", "0.5",
                         "--mode", "offset"], 2 * frames - 1, None)]
-        line("python importing mocap2usd.convert", idle, "MiB")
+        line("python importing mocap2usd.commands.convert", idle, "MiB")
         for label, args, out_frames, goal in runs:
             secs, peak = _peak(args)
             line(f"{label}: peak", peak, "MiB", goal)
@@ -291,8 +291,8 @@ def section_million():
 
 def section_retime():
     print("retime: bake a 10,000-frame take (135_06 repeated), key 2000:2300")
-    from mocap2usd.convert import convert
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.convert import convert
+    from mocap2usd.commands.retime import retime
     with tempfile.TemporaryDirectory() as d:
         amc = Path(d) / "long.amc"
         repeated_amc(LONG_AMC, 10_000, amc)
@@ -334,7 +334,7 @@ def _library(root: Path, copies: int, only=None):
 
 def section_batch():
     print("batch: a synthetic library (every shared take copied 17 times), --jobs 1 and 2")
-    from mocap2usd.batch import batch
+    from mocap2usd.commands.batch import batch
     with tempfile.TemporaryDirectory() as d:
         lib = Path(d) / "lib"
         takes = _library(lib, 17)

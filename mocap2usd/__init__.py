@@ -14,27 +14,25 @@ Each name is imported on first use (a command imports only the modules it needs,
 """
 
 import importlib
-import sys
-import types
 
 from ._version import __version__
 
 #: public name -> the module that defines it
 _WHERE = {
-    "read_asf": "asf", "read_amc": "amc", "read_bvh": "bvh",
-    "batch": "batch", "BatchReport": "batch",
-    "convert": "convert", "ConvertResult": "convert",
-    "edit": "edit", "EditResult": "edit",
+    "read_asf": "read.asf", "read_amc": "read.amc", "read_bvh": "read.bvh",
+    "batch": "commands.batch", "BatchReport": "commands.batch",
+    "convert": "commands.convert", "ConvertResult": "commands.convert",
+    "edit": "commands.edit", "EditResult": "commands.edit",
     "ConversionError": "errors", "ParseError": "errors", "UsageError": "errors",
-    "export_bvh": "export", "export_amc": "export", "ExportResult": "export",
-    "inspect_take": "inspection",
-    "forward_kinematics": "kinematics", "Pose": "kinematics",
-    "Bone": "model", "Motion": "model", "Skeleton": "model",
+    "export_bvh": "commands.export", "export_amc": "commands.export", "ExportResult": "commands.export",
+    "inspect_take": "commands.inspection",
+    "forward_kinematics": "motion.kinematics", "Pose": "motion.kinematics",
+    "Bone": "read.model", "Motion": "read.model", "Skeleton": "read.model",
     "ConvertOptions": "options",
-    "preview": "preview", "PreviewResult": "preview",
-    "retarget": "retarget", "RetargetResult": "retarget",
-    "retime": "retime", "RetimeResult": "retime",
-    "Finding": "validate", "validate_file": "validate", "validate_stage": "validate",
+    "preview": "commands.preview", "PreviewResult": "commands.preview",
+    "retarget": "commands.retarget", "RetargetResult": "commands.retarget",
+    "retime": "commands.retime", "RetimeResult": "commands.retime",
+    "Finding": "usd.validate", "validate_file": "usd.validate", "validate_stage": "usd.validate",
 }
 
 __all__ = ["read_asf", "read_amc", "forward_kinematics", "Pose", "convert", "ConvertOptions",
@@ -58,17 +56,3 @@ def __getattr__(name):
 def __dir__():
     return sorted(set(globals()) | set(__all__))
 
-
-class _Package(types.ModuleType):
-    """Importing a submodule sets it as an attribute of its package. Where a public
-    function has its module's name (``convert``, ``batch``, ``edit``, ``retime``,
-    ``retarget``, ``preview``), the attribute stays the function, as it would be had the
-    package imported everything up front."""
-
-    def __setattr__(self, name, value):
-        if isinstance(value, types.ModuleType) and _WHERE.get(name) == name:
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

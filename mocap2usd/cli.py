@@ -501,7 +501,7 @@ def _size(text):
 
 
 def cmd_retime(args) -> int:
-    from .retime import refresh, retime
+    from .commands.retime import refresh, retime
     if args.refresh is not None:
         given = [flag for flag, used in (
             ("TAKE", args.take is not None), ("--output", args.output is not None),
@@ -528,7 +528,7 @@ def cmd_retime(args) -> int:
 
 
 def cmd_edit(args) -> int:
-    from .edit import edit, refresh
+    from .commands.edit import edit, refresh
     if args.refresh is not None:
         given = [flag for flag, used in (
             ("TAKE", args.take is not None), ("--output", args.output is not None),
@@ -573,7 +573,7 @@ def cmd_edit(args) -> int:
 
 
 def cmd_retarget(args) -> int:
-    from .retarget import refresh, retarget
+    from .commands.retarget import refresh, retarget
     if args.refresh is not None:
         given = [flag for flag, used in (
             ("TAKE", args.take is not None), ("--output", args.output is not None),
@@ -615,7 +615,7 @@ def _convert_options(args) -> ConvertOptions:
 
 
 def cmd_convert(args) -> int:
-    from .convert import convert
+    from .commands.convert import convert
     result = convert(args.asf, args.amc, args.output, _convert_options(args),
                      force=args.force, validate=args.validate, name=args.name)
     return _report(args, result, f"wrote {result.output}: {result.name}, {result.frames} "
@@ -626,7 +626,7 @@ def cmd_convert(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from .validate import validate_file
+    from .usd.validate import validate_file
     if Path(args.file).is_dir():
         raise IsADirectoryError(21, "Is a directory", args.file)
     if not Path(args.file).is_file():
@@ -646,7 +646,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_batch(args) -> int:
-    from .batch import batch
+    from .commands.batch import batch
     if args.jobs is not None and args.jobs < 1:
         raise UsageError(f"<<jobs>> must be at least 1, not {args.jobs}")
     report = batch(args.input_dir, args.output, asf=args.asf, jobs=args.jobs,
@@ -668,7 +668,7 @@ def cmd_batch(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .export import export_amc, export_bvh
+    from .commands.export import export_amc, export_bvh
     if Path(args.output).suffix.lower() == ".amc":
         if args.asf is None:
             raise UsageError("an .amc export needs --asf, the skeleton the take came from")
@@ -684,14 +684,14 @@ def cmd_export(args) -> int:
 
 
 def cmd_inspect(args) -> int:
-    from .inspection import format_report, inspect_take
+    from .commands.inspection import format_report, inspect_take
     info = inspect_take(args.file)
     print(json.dumps(info, indent=2) if args.json else format_report(info))
     return EXIT_INPUT if info["validation"]["errors"] else EXIT_OK
 
 
 def cmd_preview(args) -> int:
-    from .preview import preview, preview_timemap
+    from .commands.preview import preview, preview_timemap
     if args.timemap:
         result = preview_timemap(args.file, args.output, size=args.size, force=args.force)
         return _report(args, result, f"wrote {result.output}: time map, {len(result.data['keys'])}"
@@ -769,7 +769,7 @@ def main(argv=None) -> int:
         from pxr import Tf
         if not isinstance(e, Tf.ErrorException):
             raise
-        from .stage import usd_error_text
+        from .usd.stage import usd_error_text
         print(f"mocap2usd {args.command}: error: USD: {usd_error_text(e)}", file=sys.stderr)
         return EXIT_INPUT
     finally:

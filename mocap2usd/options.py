@@ -41,11 +41,11 @@ MODES = ("bake", "clips", "offset")
 IN_PLACE_MODES = ("xz", "xz+yaw")
 #: Preview cameras.
 VIEWS = ("front", "side", "top", "persp")
-#: Purposes the figure mesh may have (see mocap2usd.author), and joint-frame orientations
-#: (see mocap2usd.kinematics.joint_frames).
+#: Purposes the figure mesh may have (see mocap2usd.usd.author), and joint-frame orientations
+#: (see mocap2usd.motion.kinematics.joint_frames).
 PURPOSES = ("default", "proxy", "render", "guide")
 JOINT_ORIENTS = ("bone", "asf")
-#: Stage up axes a take can be written for (see mocap2usd.placement).
+#: Stage up axes a take can be written for (see mocap2usd.motion.placement).
 UP_AXES = ("Y", "Z")
 #: BVH rotation channel orders (listed-matrix convention: ZXY is Rz · Rx · Ry).
 ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")

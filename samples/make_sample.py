@@ -134,8 +134,8 @@ def grounded_heights(asf: str, amc: str) -> list:
     """Root heights that put the lower foot (ankle or toe tip) on y = 0 in every frame:
     forward kinematics of the take with the root at y = 0, then lift by the lowest point."""
     from mocap2usd import forward_kinematics
-    from mocap2usd.amc import parse_amc
-    from mocap2usd.asf import parse_asf
+    from mocap2usd.read.amc import parse_amc
+    from mocap2usd.read.asf import parse_asf
     skel = parse_asf(asf.encode())
     motion = parse_amc(amc.encode(), skel)
     motion.values[:, motion.column("root", "ty")] = 0.0

@@ -72,6 +72,19 @@ def _toml_list(items) -> str:
     return "[" + ", ".join(json.dumps(str(i)) for i in items) + "]"
 
 
+def module_path(module: str) -> str:
+    """The module's file inside the project (``amc`` -> ``mocap2usd/read/amc.py``)."""
+    found = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "mocap2usd").rglob(f"{module}.py"))
+    if len(found) != 1:
+        raise SystemExit(f"mutation.py: {len(found)} files are named {module}.py in mocap2usd/")
+    return found[0]
+
+
+def dotted(module: str) -> str:
+    """The module's import name (``amc`` -> ``mocap2usd.read.amc``), as mutmut names mutants."""
+    return module_path(module)[:-3].replace("/", ".")
+
+
 def prepare(module: str) -> Path:
     """Bring ``.mutation/MODULE/`` up to date with the project; return it."""
     work = WORK / module
@@ -85,7 +98,7 @@ def prepare(module: str) -> Path:
     pyproject += (
         "\n[tool.mutmut]\n"
         'source_paths = ["mocap2usd/"]\n'
-        f'only_mutate = ["mocap2usd/{module}.py"]\n'
+        f'only_mutate = ["{module_path(module)}"]\n'
         f"pytest_add_cli_args = {_toml_list(PYTEST_ARGS)}\n"
         f"pytest_add_cli_args_test_selection = "
         f"{_toml_list('tests/' + t for t in TESTS[module])}\n"
@@ -109,7 +122,7 @@ def run(module: str, children: int, keep: bool = False) -> float:
     if shared.is_dir():         # the copy in mutants/ would look for ../shared beside it
         env.setdefault("MOCAP2USD_SHARED", str(shared))
     start = time.monotonic()
-    subprocess.run(["mutmut", "run", "--max-children", str(children), f"mocap2usd.{module}.*"],
+    subprocess.run(["mutmut", "run", "--max-children", str(children), f"{dotted(module)}.*"],
                    cwd=work, env=env, stdout=subprocess.DEVNULL)
     took = time.monotonic() - start
     (work / "seconds").write_text(f"{took:.0f}\n")
@@ -126,7 +139,7 @@ def results(module: str) -> dict:
     out = {}
     for line in proc.stdout.splitlines():
         m = re.match(r"\s*(\S+):\s*(\w[\w ]*)\s*$", line)
-        if m and m.group(1).startswith(f"mocap2usd.{module}."):
+        if m and m.group(1).startswith(f"{dotted(module)}."):
             out[m.group(1)] = m.group(2).strip()
     return out
 

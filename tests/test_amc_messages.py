@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from mocap2usd import ParseError, UsageError
-from mocap2usd import amc as amc_mod
-from mocap2usd.amc import parse_amc
-from mocap2usd.asf import parse_asf
+from mocap2usd.read import amc as amc_mod
+from mocap2usd.read.amc import parse_amc
+from mocap2usd.read.asf import parse_asf
 
 from variants import TINY_AMC, TINY_ASF
 

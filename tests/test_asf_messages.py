@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from mocap2usd import ParseError
-from mocap2usd.asf import parse_asf
+from mocap2usd.read.asf import parse_asf
 
 from variants import TINY_ASF
 
@@ -292,7 +292,7 @@ def test_what_a_file_leaves_out_takes_the_defaults():
 
 
 def test_bytes_without_a_path_are_named_asf(tmp_path):
-    from mocap2usd.asf import read_asf
+    from mocap2usd.read.asf import read_asf
     with pytest.raises(ParseError) as e:
         parse_asf(b":version 1\n")
     assert str(e.value) == "<asf>: no :bonedata found; is this an ASF file?"

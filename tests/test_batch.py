@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from pxr import Sdf, Usd
 
-from mocap2usd.batch import batch, pair_asf
+from mocap2usd.commands.batch import batch, pair_asf
 from mocap2usd.cli import main
-from mocap2usd.convert import convert
-from mocap2usd.validate import validate_file
+from mocap2usd.commands.convert import convert
+from mocap2usd.usd.validate import validate_file
 
 from conftest import DATA, SAMPLE_AMC, SAMPLE_FRAMES
 from usdeval import joint_world

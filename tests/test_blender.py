@@ -349,7 +349,7 @@ def test_a_retargeted_rigify_character_poses_in_blender_as_usdskel_says(tmp_path
     """The Rigify metarig exported by Blender, with a CMU walk retargeted onto it: Blender's
     importer poses every mapped bone along the direction UsdSkel gives that joint's +Y
     (Blender's bone axis), within 1°, at frames through the walk."""
-    from mocap2usd.retarget import retarget
+    from mocap2usd.commands.retarget import retarget
     asf, amc = (data_path(p) for p in SHARED_TAKES["07_05-walk"])
     take = tmp_path / "walk.usdc"
     convert(asf, amc, take)

@@ -8,9 +8,9 @@ import pytest
 from pxr import Sdf, Usd
 
 from mocap2usd import ParseError, convert
-from mocap2usd.bvh import parse_bvh, snap_rate
+from mocap2usd.read.bvh import parse_bvh, snap_rate
 from mocap2usd.cli import main
-from mocap2usd.validate import validate_file
+from mocap2usd.usd.validate import validate_file
 
 from conftest import data_path
 from usdeval import joint_names, joint_world, plain_rotation

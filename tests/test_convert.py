@@ -10,7 +10,7 @@ import pytest
 from pxr import Sdf, Usd, UsdGeom
 
 import mocap2usd
-from mocap2usd.convert import convert
+from mocap2usd.commands.convert import convert
 
 from conftest import module_scope, PAIRS, SHARED_TAKES, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, data_path, reference_for
 from usdeval import expected_joint_axes, joint_names, joint_world
@@ -240,7 +240,7 @@ def test_odd_names_become_valid_unique_joint_paths(tmp_path):
     stage = Usd.Stage.Open(str(out))
     names = joint_names(stage)
     assert "1head" in names and "l-hip.L" in names and "1head_end" in names
-    from mocap2usd.validate import validate_file
+    from mocap2usd.usd.validate import validate_file
     assert not [f for f in validate_file(out) if f.is_error]
     world = joint_world(stage, [1, 2])
     assert np.isfinite(world).all()
@@ -405,7 +405,7 @@ def test_the_figure_purpose_is_the_one_asked_for(tmp_path, purpose):
 
 def test_stage_metadata_keeps_a_frame_rate_other_than_the_time_code_rate():
     from pxr import Sdf
-    from mocap2usd.author import write_stage_metadata
+    from mocap2usd.usd.author import write_stage_metadata
     layer = Sdf.Layer.CreateAnonymous(".usda")
     write_stage_metadata(layer, default_prim="T", fps=120, frames_per_second=24, start=1,
                          end=9, meters_per_unit=0.01, up_axis="Z")

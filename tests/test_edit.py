@@ -12,10 +12,10 @@ from pxr import Gf, Usd, UsdGeom
 from conftest import module_scope, SAMPLE_AMC, SAMPLE_ASF, shared
 from mocap2usd import convert
 from mocap2usd.cli import main
-from mocap2usd.edit import (CONTACT_ATTRS, edit, mirror_pairs, refresh)
+from mocap2usd.commands.edit import (CONTACT_ATTRS, edit, mirror_pairs, refresh)
 from mocap2usd.errors import ParseError, UsageError
 from mocap2usd.options import ConvertOptions
-from mocap2usd.validate import validate_file
+from mocap2usd.usd.validate import validate_file
 from usdeval import joint_names, joint_world
 
 
@@ -389,7 +389,7 @@ def test_contacts_are_listed_by_inspect_and_marked_by_preview(contacts, tmp_path
     first = result.contacts["left"][0]
     assert "foot contacts" in text and f"{first[0]:g}-{first[1]:g}" in text
     from PIL import Image
-    from mocap2usd.preview import preview
+    from mocap2usd.commands.preview import preview
     touching = first[0] + 10
     on = _contact_samples(out)
     start = _stage(out).GetStartTimeCode()
@@ -426,7 +426,7 @@ def test_the_source_is_untouched_and_the_layer_says_what_it_did(walk, tmp_path):
 
 
 def test_an_edit_over_a_retime_edits_the_composed_motion(walk, tmp_path):
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     fast = tmp_path / "fast.usda"
     retime(walk, fast, speed=2.0)
     out = tmp_path / "fast.inplace.usda"
@@ -532,8 +532,8 @@ def test_a_layer_usd_cannot_save_is_an_error_naming_the_output_and_leaves_nothin
     dict(mirror=True, mirror_map="pairs.json"),
 ], ids=["mirror-contacts-yaw", "loop-blend-cycles", "auto-loop", "mirror-map"])
 def test_an_edit_records_exactly_the_call_that_remakes_it(sample_take, tmp_path, kwargs):
-    from mocap2usd.edit import _recorded_call
-    from mocap2usd.layering import layer_record
+    from mocap2usd.commands.edit import _recorded_call
+    from mocap2usd.usd.layering import layer_record
     if "mirror_map" in kwargs:
         names = joint_names(_stage(sample_take))
         pairs = {n: "r" + n[1:] for n in names if n.startswith("l") and "r" + n[1:] in names}

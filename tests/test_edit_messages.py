@@ -12,10 +12,10 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from conftest import intrude_on_save
 from mocap2usd import __version__
-from mocap2usd.edit import _check_options, edit, refresh
+from mocap2usd.commands.edit import _check_options, edit, refresh
 from mocap2usd.errors import ConversionError, ParseError, UsageError
 from mocap2usd.files import sha256
-from mocap2usd.stage import take_state
+from mocap2usd.usd.stage import take_state
 from usdeval import joint_world
 
 ROOT_PRIM, SKEL, ANIM = "/walk", "/walk/walk_Skeleton", "/walk/walk_Animation"
@@ -843,7 +843,7 @@ def test_the_pad_is_the_farthest_the_extent_reaches_past_the_joints(sample_take,
 
 
 def test_a_record_missing_optional_fields_remakes_the_documented_defaults(tmp_path):
-    from mocap2usd.edit import _recorded_call
+    from mocap2usd.commands.edit import _recorded_call
     assert _recorded_call({}, tmp_path) == {}
     assert _recorded_call({"steps": ["loop"], "loop": {"start": 3.0, "end": 9.0}},
                           tmp_path) == {"loop": (3.0, 9.0), "cycles": 1}

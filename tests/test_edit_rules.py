@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pxr import Usd
 
-from mocap2usd.edit import (contact_intervals, detect_contacts, find_loop, foot_points,
+from mocap2usd.commands.edit import (contact_intervals, detect_contacts, find_loop, foot_points,
                             mirror_pairs, read_figure, _runs_touching, _speeds)
 from usdeval import joint_world
 
@@ -240,7 +240,7 @@ def test_the_loop_search_skips_windows_that_do_not_move(figure, still):
 
 def test_rotation_vectors_take_the_short_way_and_stay_exact_near_zero():
     import warnings
-    from mocap2usd.edit import _rotation_vectors
+    from mocap2usd.commands.edit import _rotation_vectors
     q = np.array([[0, 0, -0.6, -0.8],            # the long way round: flipped first
                   [0, 0, 1.0, 0.0],              # a half turn with w = 0: kept as it is
                   [1e-13, 0, 0, 1.0],            # below 1e-12: twice the vector part
@@ -255,8 +255,8 @@ def test_rotation_vectors_take_the_short_way_and_stay_exact_near_zero():
 
 
 def test_velocities_are_forward_differences_with_the_last_repeated():
-    from mocap2usd.edit import _velocities
-    from mocap2usd.rotations import axis_quat
+    from mocap2usd.commands.edit import _velocities
+    from mocap2usd.motion.rotations import axis_quat
     rot = np.stack([axis_quat("z", np.array([0.0, 0.1, 0.3]))], axis=1)      # (3, 1, 4)
     w = _velocities(rot, 10.0)
     assert w.shape == (3, 1, 3)
@@ -285,7 +285,7 @@ def test_a_right_joint_listed_first_pairs_as_right():
 
 
 def _tiny(names, parents):
-    from mocap2usd.edit import Figure
+    from mocap2usd.commands.edit import Figure
     n = len(names)
     return Figure(times=np.zeros(1), rotations=np.zeros((1, n, 4)),
                   translations=np.zeros((1, n, 3)), parents=np.array(parents), names=names,
@@ -294,7 +294,7 @@ def _tiny(names, parents):
 
 
 def test_a_foot_joint_is_it_and_every_joint_below_it_whatever_its_index():
-    from mocap2usd.edit import _is_below
+    from mocap2usd.commands.edit import _is_below
     fig = _tiny(["lfoot", "ltoe", "ltip", "rfoot", "rtoe"], [-1, 0, 1, -1, 3])
     points = foot_points(fig, [""] * 5, feet=("lfoot", "rfoot"))
     assert points == {"left": [0, 1, 2], "right": [3, 4]}
@@ -314,7 +314,7 @@ def test_contacts_without_positions_are_read_from_the_figure(figure):
 
 
 def test_mirroring_without_the_world_given_computes_it(figure):
-    from mocap2usd.edit import mirror_figure
+    from mocap2usd.commands.edit import mirror_figure
     fig, _ = figure
     partner, _ = mirror_pairs(fig.names)
     alone = mirror_figure(fig, partner, 0)
@@ -326,7 +326,7 @@ def test_mirroring_without_the_world_given_computes_it(figure):
 def _heading_reference(fig, forward, smooth_seconds):
     """The root's heading per frame, unwrapped, then a Gaussian of σ = smooth × fps frames
     over ±ceil(3σ), the ends held: one frame at a time."""
-    from mocap2usd.rotations import quat_to_matrix
+    from mocap2usd.motion.rotations import quat_to_matrix
     up = fig.up
     side = np.cross(np.eye(3)[up], np.eye(3)[forward])
     rest_f = fig.rest[fig.root, :3, :3].T @ np.eye(3)[forward]
@@ -349,7 +349,7 @@ def _heading_reference(fig, forward, smooth_seconds):
 
 @pytest.mark.parametrize("smooth", [0.0, 0.005, 0.1, 0.5])
 def test_the_heading_is_the_roots_forward_direction_smoothed(figure, smooth):
-    from mocap2usd.edit import heading
+    from mocap2usd.commands.edit import heading
     fig, _ = figure
     assert heading(fig, 2, smooth) == pytest.approx(_heading_reference(fig, 2, smooth),
                                                     abs=1e-12)
@@ -357,7 +357,7 @@ def test_the_heading_is_the_roots_forward_direction_smoothed(figure, smooth):
 
 def test_the_heading_of_two_frames_is_smoothed_too(figure):
     from dataclasses import replace
-    from mocap2usd.edit import heading
+    from mocap2usd.commands.edit import heading
     fig, _ = figure
     two = replace(fig, times=fig.times[:2], rotations=fig.rotations[[0, 200]],
                   translations=fig.translations[:2])
@@ -418,7 +418,7 @@ def _loop_reference(fig, a, b, blend, cycles):
 @pytest.mark.parametrize("a,b,blend,cycles", [(19, 149, 8, 2), (8, 60, 8, 3), (0, 50, 6, 2),
                                               (3, 90, 10, 1), (30, 100, 0, 2)])
 def test_a_loop_is_the_documented_cycle_frame_by_frame(figure, a, b, blend, cycles):
-    from mocap2usd.edit import make_loop
+    from mocap2usd.commands.edit import make_loop
     fig, _ = figure
     looped, src, method = make_loop(fig, a, b, blend, cycles)
     if blend == 0:              # no blend: frames a..b-1 each cycle, frame a's pose last
@@ -447,7 +447,7 @@ def _across(degrees, half=0.5):
 
 
 def test_the_lateral_axis_is_the_nearest_axis_within_30_degrees():
-    from mocap2usd.edit import lateral_axis
+    from mocap2usd.commands.edit import lateral_axis
     from mocap2usd.errors import ConversionError
     for degrees, axis in ((0, 0), (29.5, 0), (90, 1), (-60.5, 1)):
         fig = _across(degrees)

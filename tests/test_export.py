@@ -10,7 +10,7 @@ from pxr import Usd
 
 from mocap2usd import convert, retime
 from mocap2usd.cli import main
-from mocap2usd.export import ROTATION_ORDERS, _matrices, euler_from_matrices, export_bvh
+from mocap2usd.commands.export import ROTATION_ORDERS, _matrices, euler_from_matrices, export_bvh
 
 from conftest import PAIRS, SAMPLE_AMC, SAMPLE_ASF, data_path, shared
 from usdeval import joint_names, joint_world
@@ -21,7 +21,7 @@ def test_euler_angles_rebuild_their_matrices_in_every_order(order):
     rng = np.random.default_rng(3)
     q = rng.normal(size=(500, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    from mocap2usd.rotations import quat_to_matrix
+    from mocap2usd.motion.rotations import quat_to_matrix
     m = quat_to_matrix(q)
     np.testing.assert_allclose(_matrices(order, euler_from_matrices(m, order)), m, atol=1e-9)
     # and at gimbal lock (the middle angle at 90 degrees)
@@ -146,7 +146,7 @@ ROUND_TRIPS = [(t, {}) for t in AMC_TAKES] + [(t, PLACED) for t in AMC_TAKES
                          ids=[f"{t[0]}-{'placed' if o else 'defaults'}" for t, o in ROUND_TRIPS])
 def test_amc_round_trips_reproduce_the_joints(tmp_path, take, opts):
     from mocap2usd import read_amc, read_asf
-    from mocap2usd.export import export_amc
+    from mocap2usd.commands.export import export_amc
     source, asf, amc = take
     asf, amc = (SAMPLE_ASF, SAMPLE_AMC) if asf is None else (data_path(asf), data_path(amc))
     first = tmp_path / "a.usdc"

@@ -17,11 +17,11 @@ import pytest
 from pxr import Sdf
 
 from mocap2usd import ParseError, convert
-from mocap2usd.amc import parse_amc
-from mocap2usd.asf import parse_asf
+from mocap2usd.read.amc import parse_amc
+from mocap2usd.read.asf import parse_asf
 from mocap2usd.cli import main
 from mocap2usd.files import atomic_output, sweep_dead_temporaries
-from mocap2usd.validate import validate_file
+from mocap2usd.usd.validate import validate_file
 
 from conftest import SAMPLE_AMC, SAMPLE_ASF
 
@@ -250,7 +250,7 @@ def test_a_closed_pipe_ends_quietly(sample_take, tmp_path):
 @pytest.mark.parametrize("address,code", [("not an address", 2), ("tcp://127.0.0.1:1", 1)])
 def test_a_bad_dask_scheduler_is_a_message(tmp_path, capsys, monkeypatch, address, code):
     pytest.importorskip("dask.distributed")
-    batch_mod = importlib.import_module("mocap2usd.batch")   # the module, not the function
+    batch_mod = importlib.import_module("mocap2usd.commands.batch")   # the module, not the function
     monkeypatch.setattr(batch_mod, "DASK_TIMEOUT", 2)
     lib = tmp_path / "lib"
     lib.mkdir()
@@ -412,7 +412,7 @@ def test_two_batches_into_one_folder_both_finish(tmp_path):
 
 def test_a_failed_write_names_the_output_not_the_temporary_file(tmp_path, capsys,
                                                                 monkeypatch):
-    conv = importlib.import_module("mocap2usd.convert")
+    conv = importlib.import_module("mocap2usd.commands.convert")
 
     class NoLayers:
         @staticmethod

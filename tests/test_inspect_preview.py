@@ -9,15 +9,15 @@ import pytest
 
 from mocap2usd import UsageError
 from mocap2usd.cli import main
-from mocap2usd.convert import convert
-from mocap2usd.inspection import inspect_take
-from mocap2usd.retime import retime
+from mocap2usd.commands.convert import convert
+from mocap2usd.commands.inspection import inspect_take
+from mocap2usd.commands.retime import retime
 
 from conftest import module_scope, GENERIC_TAKES, take_sources
 
 PIL = pytest.importorskip("PIL.Image", reason="Pillow (with matplotlib) is not installed")
 pytest.importorskip("matplotlib", reason="the preview extra is not installed")
-from mocap2usd.preview import COLOURS, preview  # noqa: E402
+from mocap2usd.commands.preview import COLOURS, preview  # noqa: E402
 
 
 @pytest.fixture(scope=module_scope, params=list(GENERIC_TAKES))

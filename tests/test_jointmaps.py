@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from mocap2usd.errors import ParseError
-from mocap2usd.jointmaps import MapEntry, check_joints, read_joint_map
+from mocap2usd.read.jointmaps import MapEntry, check_joints, read_joint_map
 
 
 def _write(tmp_path, text, name="map.json"):

@@ -9,9 +9,9 @@ import pytest
 from pxr import Usd
 
 from mocap2usd import forward_kinematics
-from mocap2usd.amc import parse_amc
-from mocap2usd.asf import parse_asf
-from mocap2usd.convert import convert
+from mocap2usd.read.amc import parse_amc
+from mocap2usd.read.asf import parse_asf
+from mocap2usd.commands.convert import convert
 
 from usdeval import expected_joint_axes, joint_names, joint_world, plain_rotation
 
@@ -194,12 +194,12 @@ def test_bad_units_length_is_refused(length, words):
 
 
 def _frame_axes(q):
-    from mocap2usd.rotations import quat_to_matrix
+    from mocap2usd.motion.rotations import quat_to_matrix
     return quat_to_matrix(q)          # columns: the joint frame's x, y, z in ASF axes
 
 
 def test_bone_joint_frames_point_y_along_the_bone_with_x_kept_closest():
-    from mocap2usd.kinematics import joint_frames, local_directions
+    from mocap2usd.motion.kinematics import joint_frames, local_directions
     skel = parse_asf(ODD_ASF.encode())
     frames = joint_frames(skel, "bone")
     dirs = local_directions(skel)
@@ -223,7 +223,7 @@ def test_bone_joint_frames_point_y_along_the_bone_with_x_kept_closest():
 
 
 def test_a_bone_along_minus_y_turns_half_about_x_and_one_along_x_keeps_z():
-    from mocap2usd.kinematics import joint_frames
+    from mocap2usd.motion.kinematics import joint_frames
     down = parse_asf(_with_bone(ODD_ASF, "direction 0 -1 0", "axis 0 0 0 XYZ").encode())
     q = joint_frames(down)[down.index("e")]
     np.testing.assert_allclose(np.abs(q), [1, 0, 0, 0], atol=1e-12)      # Rx(180°)
@@ -259,8 +259,8 @@ def test_tip_joints_carry_their_bones_frame(tmp_path):
 
 
 def test_joint_names_that_clash_as_identifiers_are_numbered_under_their_parent_only():
-    from mocap2usd.joints import joint_layout
-    from mocap2usd.model import Bone, Skeleton
+    from mocap2usd.motion.joints import joint_layout
+    from mocap2usd.read.model import Bone, Skeleton
     up = np.array([0.0, 1.0, 0.0])
     bones = [Bone("root", -1),
              Bone("a-b", 0, ("rx",), up, 1.0), Bone("a_b", 0, ("rx",), up, 1.0),
@@ -274,8 +274,8 @@ def test_joint_names_that_clash_as_identifiers_are_numbered_under_their_parent_o
 
 
 def test_joint_layout_lists_every_joint_with_its_path_name_parent_bone_and_tip():
-    from mocap2usd.joints import joint_layout
-    from mocap2usd.model import Bone, Skeleton
+    from mocap2usd.motion.joints import joint_layout
+    from mocap2usd.read.model import Bone, Skeleton
     up = np.array([0.0, 1.0, 0.0])
     bones = [Bone("root", -1),
              Bone("1st", 0, ("rx",), up, 2.0),          # leaf with a length: gets a tip
@@ -298,7 +298,7 @@ def test_joint_layout_lists_every_joint_with_its_path_name_parent_bone_and_tip()
 
 
 def test_make_identifier_keeps_valid_names_and_prefixes_a_leading_digit():
-    from mocap2usd.joints import make_identifier
+    from mocap2usd.motion.joints import make_identifier
     assert make_identifier("lhumerus") == "lhumerus"
     assert make_identifier("L_Hand2") == "L_Hand2"
     assert make_identifier("9x") == "j_9x"
@@ -394,7 +394,7 @@ def test_fk_of_a_root_with_some_translation_dofs_and_stretching_bones_matches_th
 
 
 def test_pose_local_rotations_compose_into_the_world_frames():
-    from mocap2usd.rotations import quat_to_matrix
+    from mocap2usd.motion.rotations import quat_to_matrix
     pose = forward_kinematics(_wide_motion(_wide_frames(4)))
     parents = pose.skeleton.parents
     local = quat_to_matrix(pose.local)
@@ -406,8 +406,8 @@ def test_pose_local_rotations_compose_into_the_world_frames():
 
 @pytest.mark.parametrize("orient", ["bone", "asf"])
 def test_joint_arrays_compose_to_the_plain_fk_in_output_units(orient):
-    from mocap2usd.joints import joint_layout
-    from mocap2usd.kinematics import compose_transforms, homogeneous, joint_arrays
+    from mocap2usd.motion.joints import joint_layout
+    from mocap2usd.motion.kinematics import compose_transforms, homogeneous, joint_arrays
     frames = _wide_frames()
     motion = _wide_motion(frames)
     layout = joint_layout(motion.skeleton)
@@ -440,8 +440,8 @@ def test_joint_arrays_compose_to_the_plain_fk_in_output_units(orient):
 
 
 def test_joint_arrays_default_to_asf_units_and_are_the_same_in_any_chunk_size():
-    from mocap2usd.joints import joint_layout
-    from mocap2usd.kinematics import joint_arrays
+    from mocap2usd.motion.joints import joint_layout
+    from mocap2usd.motion.kinematics import joint_arrays
     motion = _wide_motion(_wide_frames())
     layout = joint_layout(motion.skeleton)
     whole = joint_arrays(motion, layout)
@@ -460,8 +460,8 @@ def test_joint_arrays_default_to_asf_units_and_are_the_same_in_any_chunk_size():
 
 
 def test_homogeneous_builds_column_vector_transforms_over_any_batch():
-    from mocap2usd.kinematics import homogeneous
-    from mocap2usd.rotations import quat_to_matrix
+    from mocap2usd.motion.kinematics import homogeneous
+    from mocap2usd.motion.rotations import quat_to_matrix
     rng = np.random.default_rng(3)
     q = rng.normal(size=(2, 3, 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
@@ -474,8 +474,8 @@ def test_homogeneous_builds_column_vector_transforms_over_any_batch():
 
 
 def test_axis_matrices_are_read_only_memoised_and_follow_an_edited_axis():
-    from mocap2usd.kinematics import axis_matrices
-    from mocap2usd.rotations import euler_matrix
+    from mocap2usd.motion.kinematics import axis_matrices
+    from mocap2usd.motion.rotations import euler_matrix
     skel = parse_asf(ODD_ASF.encode(), "odd.asf")
     first = axis_matrices(skel)
     assert not first.flags.writeable
@@ -490,16 +490,16 @@ def test_axis_matrices_are_read_only_memoised_and_follow_an_edited_axis():
 
 
 def test_joint_frames_refuse_an_unknown_orientation_by_name():
-    from mocap2usd.kinematics import joint_frames
+    from mocap2usd.motion.kinematics import joint_frames
     with pytest.raises(ValueError) as e:
         joint_frames(parse_asf(ODD_ASF.encode()), "up")
     assert str(e.value) == "orient must be one of bone, asf, not 'up'"
 
 
 def test_a_zero_length_joint_with_an_aim_points_along_it_and_later_bones_still_turn():
-    from mocap2usd.kinematics import joint_frames
-    from mocap2usd.model import Bone, Skeleton
-    from mocap2usd.rotations import euler_matrix, quat_rotate
+    from mocap2usd.motion.kinematics import joint_frames
+    from mocap2usd.read.model import Bone, Skeleton
+    from mocap2usd.motion.rotations import euler_matrix, quat_rotate
     axis = np.radians([0.0, 0.0, 90.0])
     bones = [Bone("root", -1),
              Bone("hub", 0, ("rx",), np.zeros(3), 0.0, axis=axis),
@@ -531,9 +531,9 @@ def test_a_root_with_every_translation_dof_starts_where_the_take_puts_it():
 
 
 def test_a_bone_within_a_hair_of_x_still_gets_an_orthonormal_frame_along_it():
-    from mocap2usd.kinematics import joint_frames
-    from mocap2usd.model import Bone, Skeleton
-    from mocap2usd.rotations import quat_rotate
+    from mocap2usd.motion.kinematics import joint_frames
+    from mocap2usd.read.model import Bone, Skeleton
+    from mocap2usd.motion.rotations import quat_rotate
     d = np.array([1.0, 0.0, 2e-7])
     d /= np.linalg.norm(d)
     skel = Skeleton(path="t.asf", bones=[Bone("root", -1), Bone("x", 0, ("rx",), d, 1.0)])

@@ -11,9 +11,9 @@ import pytest
 from pxr import Gf, Sdf
 
 from mocap2usd.errors import ConversionError, UsageError
-from mocap2usd.layering import (check_layer_target, converter, create_layer, derived_provenance,
+from mocap2usd.usd.layering import (check_layer_target, converter, create_layer, derived_provenance,
                                layer_record, sample_kind, write_samples)
-from mocap2usd.stage import open_stage
+from mocap2usd.usd.stage import open_stage
 
 T = Sdf.ValueTypeNames
 
@@ -79,7 +79,7 @@ def _take_with_text_samples(sample_take, tmp_path):
 
 def test_a_bake_carries_token_string_and_int64_array_samples(sample_take, tmp_path):
     from pxr import Usd
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     src, path = _take_with_text_samples(sample_take, tmp_path)
     out = tmp_path / "slow.usda"
     retime(src, out, speed=0.5)         # output frame 1 + 2k shows source frame 1 + k
@@ -161,10 +161,10 @@ def test_a_new_layer_sublayers_its_source_in_the_outputs_format(tmp_path):
 def test_a_usd_layer_is_crate_even_where_usd_defaults_to_text(tmp_path):
     """USD_DEFAULT_FILE_FORMAT=usda makes USD write a plain .usd as text; our .usd is crate
     (the format options name it). USD reads the setting once per process."""
-    from mocap2usd.layering import create_layer as in_this_process
+    from mocap2usd.usd.layering import create_layer as in_this_process
     in_this_process(tmp_path / ".here.tmp.usd", tmp_path / "here.usd", "./t.usdc").Save()
     tmp = tmp_path / ".new.tmp.usd"
-    code = ("import sys; from mocap2usd.layering import create_layer; "
+    code = ("import sys; from mocap2usd.usd.layering import create_layer; "
             "create_layer(sys.argv[1], sys.argv[2], './t.usdc').Save()")
     env = dict(os.environ, USD_DEFAULT_FILE_FORMAT="usda")
     subprocess.run([sys.executable, "-c", code, str(tmp), str(tmp_path / "new.usd")],
@@ -219,7 +219,7 @@ def test_layer_records_say_what_is_wrong(tmp_path):
 
 def test_joint_names_are_added_only_where_the_skeleton_has_none():
     from pxr import Usd, UsdSkel
-    from mocap2usd.layering import add_joint_names
+    from mocap2usd.usd.layering import add_joint_names
     stage = Usd.Stage.CreateInMemory()
     bare = UsdSkel.Skeleton.Define(stage, "/Bare").GetPrim()
     named = UsdSkel.Skeleton.Define(stage, "/Named")

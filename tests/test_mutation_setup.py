@@ -19,7 +19,7 @@ EQUIVALENT = ROOT / "tests" / "mutation_equivalent.json"
 def test_every_module_and_test_file_named_exists():
     assert set(mutation.CORE) | set(mutation.FEATURES) == set(mutation.TESTS)
     for module, files in mutation.TESTS.items():
-        assert (ROOT / "mocap2usd" / f"{module}.py").is_file(), module
+        assert (ROOT / mutation.module_path(module)).is_file(), module
         for f in files:
             assert (ROOT / "tests" / f).is_file(), (module, f)
 
@@ -30,18 +30,18 @@ def test_a_work_folder_mutates_its_module_only_and_keeps_the_project(tmp_path, m
     config = tomllib.loads((work / "pyproject.toml").read_text())
     assert config["project"] == tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     mut = config["tool"]["mutmut"]
-    assert mut["only_mutate"] == ["mocap2usd/sampling.py"]
+    assert mut["only_mutate"] == ["mocap2usd/motion/sampling.py"]
     assert mut["pytest_add_cli_args_test_selection"] == [
         f"tests/{f}" for f in mutation.TESTS["sampling"]]
-    assert (work / "mocap2usd" / "sampling.py").read_bytes() == \
-        (ROOT / "mocap2usd" / "sampling.py").read_bytes()
+    assert (work / "mocap2usd" / "motion" / "sampling.py").read_bytes() == \
+        (ROOT / "mocap2usd" / "motion" / "sampling.py").read_bytes()
     assert not list(work.rglob("__pycache__"))
 
 
 def test_every_listed_equivalent_names_a_module_and_a_reason():
     equivalent = json.loads((ROOT / "tests" / "mutation_equivalent.json").read_text())
     for name, why in equivalent.items():
-        assert name.split(".")[1] in mutation.TESTS and "__mutmut_" in name, name
+        assert name.split(".")[2] in mutation.TESTS and "__mutmut_" in name, name
         assert isinstance(why, str) and len(why) > 15, name
 
 
@@ -61,11 +61,11 @@ def test_the_report_flags_a_listed_equivalent_that_a_test_kills(monkeypatch):
     """Mutant numbers follow the code: after a change to a function, an entry may name
     another mutation, and one that is killed cannot be equivalent."""
     listed = sorted(k for k in json.loads(EQUIVALENT.read_text()) if ".amc." in k)[:2]
-    status = {listed[0]: "killed", listed[1]: "survived", "mocap2usd.amc.x_f__mutmut_1":
-              "killed", "mocap2usd.amc.x_f__mutmut_2": "survived"}
+    status = {listed[0]: "killed", listed[1]: "survived", "mocap2usd.read.amc.x_f__mutmut_1":
+              "killed", "mocap2usd.read.amc.x_f__mutmut_2": "survived"}
     monkeypatch.setattr(mutation, "results", lambda module: status)
     rows = mutation.report(["amc"])
     assert rows[1].split()[1:6] == ["4/4", "1", "1", "2", "50.0%"]
     stale = rows.index(next(r for r in rows if r.startswith("listed as equivalent")))
     assert rows[stale + 1] == f"  {listed[0]}"
-    assert rows[-1] == "  mocap2usd.amc.x_f__mutmut_2"
+    assert rows[-1] == "  mocap2usd.read.amc.x_f__mutmut_2"

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from mocap2usd import ParseError, read_amc, read_asf
-from mocap2usd.amc import parse_amc
-from mocap2usd.asf import parse_asf
+from mocap2usd.read.amc import parse_amc
+from mocap2usd.read.asf import parse_asf
 
-from mocap2usd.rotations import axis_matrix, euler_matrix
+from mocap2usd.motion.rotations import axis_matrix, euler_matrix
 
 from conftest import module_scope, SAMPLE_AMC, SAMPLE_ASF, shared
 from variants import TINY_AMC, TINY_ASF, VARIANTS
@@ -154,8 +154,8 @@ def test_tiny_skeleton_from_the_format_description():
 
 
 def test_axis_letters_give_the_order_of_the_angles():
-    from mocap2usd.kinematics import axis_matrices
-    from mocap2usd.rotations import axis_matrix
+    from mocap2usd.motion.kinematics import axis_matrices
+    from mocap2usd.motion.rotations import axis_matrix
     skel = parse_asf(TINY_ASF.encode(), "tiny.asf")
     c = axis_matrices(skel)[skel.index("head")]
     a, b, g = np.radians([10, 20, 30])
@@ -308,7 +308,7 @@ def test_real_file_with_a_bad_token_names_file_line_and_token(tmp_path, name):
 
 @pytest.mark.parametrize("name", ["walk-sample", "09_06-run"])
 def test_chunked_scanning_gives_the_same_arrays_and_error_lines(monkeypatch, name):
-    import mocap2usd.amc as amc_mod
+    import mocap2usd.read.amc as amc_mod
     asf, amc = _sources(name)
     skel = read_asf(asf)
     data = amc.read_bytes()

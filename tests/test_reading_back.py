@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdSkel, Vt
 
-from mocap2usd.retime import retime
-from mocap2usd.rotations import sign_continuous, sign_continuous_block
-from mocap2usd.stage import attribute_samples, stack_samples
-from mocap2usd.validate import validate_file
+from mocap2usd.commands.retime import retime
+from mocap2usd.motion.rotations import sign_continuous, sign_continuous_block
+from mocap2usd.usd.stage import attribute_samples, stack_samples
+from mocap2usd.usd.validate import validate_file
 
 from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES
 from usdeval import joint_world
@@ -102,7 +102,7 @@ def _findings(path):
 
 
 def test_validation_in_small_blocks_finds_what_it_finds_at_once(sample_take, tmp_path, monkeypatch):
-    validate = importlib.import_module("mocap2usd.validate")
+    validate = importlib.import_module("mocap2usd.usd.validate")
     bad = tmp_path / "bad.usda"
     Sdf.Layer.FindOrOpen(str(sample_take)).Export(str(bad))
     layer = Sdf.Layer.FindOrOpen(str(bad))
@@ -153,8 +153,8 @@ def test_sign_continuity_block_by_block_equals_the_whole_series():
 
 def test_joint_arrays_in_any_chunk_size_are_the_same():
     from mocap2usd import read_amc, read_asf
-    from mocap2usd.joints import joint_layout
-    from mocap2usd.kinematics import joint_arrays
+    from mocap2usd.motion.joints import joint_layout
+    from mocap2usd.motion.kinematics import joint_arrays
     skel = read_asf(SAMPLE_ASF)
     motion = read_amc(SAMPLE_AMC, skel)
     layout = joint_layout(skel)
@@ -166,7 +166,7 @@ def test_joint_arrays_in_any_chunk_size_are_the_same():
 
 @pytest.mark.parametrize("kind", ["quat", "linear", "held"])
 def test_resampling_in_blocks_equals_all_at_once(kind, monkeypatch):
-    sampling = importlib.import_module("mocap2usd.sampling")
+    sampling = importlib.import_module("mocap2usd.motion.sampling")
     rng = np.random.default_rng(5)
     values = rng.normal(size=(40, 3, 4)).astype(np.float32)
     if kind == "quat":
@@ -179,7 +179,7 @@ def test_resampling_in_blocks_equals_all_at_once(kind, monkeypatch):
 
 
 def test_clips_over_a_long_take_keep_only_the_maps_own_knots(sample_take, tmp_path, monkeypatch):
-    retime_mod = importlib.import_module("mocap2usd.retime")
+    retime_mod = importlib.import_module("mocap2usd.commands.retime")
     monkeypatch.setattr(retime_mod, "CLIP_KNOTS_MAX", 50)        # the sample has 240 frames
     clips, bake = tmp_path / "clips.usda", tmp_path / "bake.usda"
     result = retime(sample_take, clips, keys=[(100, 130)], mode="clips")
@@ -198,7 +198,7 @@ def test_clips_over_a_long_take_keep_only_the_maps_own_knots(sample_take, tmp_pa
 
 def _imported(code):
     out = subprocess.run([sys.executable, "-c", code + "\nimport sys\nprint(sorted(m for m in "
-                          "('pxr', 'numpy', 'mocap2usd.convert', 'mocap2usd.batch') "
+                          "('pxr', 'numpy', 'mocap2usd.commands.convert', 'mocap2usd.commands.batch') "
                           "if m in sys.modules))"],
                          capture_output=True, text=True, cwd=ROOT, check=True)
     return proc_lines(out)[-1]
@@ -215,13 +215,13 @@ def test_the_package_and_its_command_line_import_nothing_heavy_up_front():
 
 
 def test_a_function_named_like_its_module_stays_the_function():
-    code = ("import mocap2usd.convert, mocap2usd.batch\nimport mocap2usd\n"
-            "from mocap2usd.retime import RetimeResult\n"
+    code = ("import mocap2usd.commands.convert, mocap2usd.commands.batch\nimport mocap2usd\n"
+            "from mocap2usd.commands.retime import RetimeResult\n"
             "print(callable(mocap2usd.convert), callable(mocap2usd.batch), "
             "callable(mocap2usd.retime), mocap2usd.retime.__module__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True)
-    assert proc_lines(out)[-1] == "True True True mocap2usd.retime"
+    assert proc_lines(out)[-1] == "True True True mocap2usd.commands.retime"
     import mocap2usd
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         mocap2usd.nothing

@@ -14,8 +14,8 @@ from conftest import module_scope, ROOT, shared
 from mocap2usd import convert
 from mocap2usd.cli import main
 from mocap2usd.options import ConvertOptions
-from mocap2usd.retarget import retarget
-from mocap2usd.validate import validate_file
+from mocap2usd.commands.retarget import retarget
+from mocap2usd.usd.validate import validate_file
 from usdeval import joint_world, write_character
 
 RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
@@ -334,7 +334,7 @@ def test_a_changed_take_or_map_is_flagged_and_refresh_remakes_it(tmp_path, capsy
 
 
 def test_a_retime_layer_is_retargeted_as_it_plays(takes, tmp_path):
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     slow = tmp_path / "slow.usda"
     retime(takes["07_05-walk"], slow, speed=0.5)
     out = tmp_path / "slow.rigify.usda"

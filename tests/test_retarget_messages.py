@@ -13,9 +13,9 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from conftest import ROOT, intrude_on_save
 from mocap2usd import __version__
 from mocap2usd.errors import ConversionError, ParseError, UsageError
-from mocap2usd.layering import relative_asset
+from mocap2usd.usd.layering import relative_asset
 from mocap2usd.files import sha256
-from mocap2usd.retarget import (least_rotation, leg_length, read_character, refresh,
+from mocap2usd.commands.retarget import (least_rotation, leg_length, read_character, refresh,
                                 resolve_map, retarget, shipped_maps)
 from usdeval import joint_world, write_character
 
@@ -506,7 +506,7 @@ def test_on_rigify_the_lowest_foot_joint_follows_the_takes_with_median_differenc
 # --- the pieces ------------------------------------------------------------------------------
 
 def test_legs_are_an_ankle_and_its_two_nearest_mapped_ancestors():
-    from mocap2usd.retarget import _legs
+    from mocap2usd.commands.retarget import _legs
     # 0 root (unmapped), 1 hip, 2 knee, 3 ankle; 4 hip2, 5 knee2, 6 foot2
     parents = [-1, 0, 1, 2, 0, 4, 5]
     names = ["root", "hip", "knee", "ankle", "hip2", "knee2", "foot2"]
@@ -528,7 +528,7 @@ def test_legs_are_an_ankle_and_its_two_nearest_mapped_ancestors():
 
 
 def test_the_bone_of_a_joint_runs_to_the_mapped_joint_nearest_its_own_y_axis():
-    from mocap2usd.retarget import _mapped_below
+    from mocap2usd.commands.retarget import _mapped_below
     # joint 0 at (0, -10, 0), +Y up its axis; children at chosen offsets from it
     offsets = {1: (1, 0, 0), 2: (0, 0, 0), 3: (0, -1, 0), 4: (0, 2, 0),
                5: (0, 0.5, 0.1), 6: (3, 1, 0)}
@@ -585,7 +585,7 @@ def test_the_rest_pad_is_nothing_when_the_extent_lies_inside_the_joints(sample_t
 
 def test_an_unknown_map_lists_every_shipped_map(monkeypatch):
     import sys
-    monkeypatch.setattr(sys.modules["mocap2usd.retarget"], "shipped_maps", lambda: {"b-map": Path("b"), "a-map": Path("a")})
+    monkeypatch.setattr(sys.modules["mocap2usd.commands.retarget"], "shipped_maps", lambda: {"b-map": Path("b"), "a-map": Path("a")})
     with pytest.raises(UsageError) as e:
         resolve_map("nonesuch")
     assert str(e.value) == "map nonesuch: no such file, nor a shipped map (shipped: a-map, b-map)"

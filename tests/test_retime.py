@@ -11,10 +11,10 @@ from pxr import Sdf, Usd, Vt
 
 from mocap2usd import UsageError
 from mocap2usd.cli import main
-from mocap2usd.convert import convert
-from mocap2usd.retime import retime
-from mocap2usd.timewarp import build_time_map
-from mocap2usd.validate import validate_file
+from mocap2usd.commands.convert import convert
+from mocap2usd.commands.retime import retime
+from mocap2usd.motion.timewarp import build_time_map
+from mocap2usd.usd.validate import validate_file
 
 from conftest import data_path, shared
 from usdeval import joint_world
@@ -298,7 +298,7 @@ def test_a_retime_layer_moved_without_its_source_is_named(take, tmp_path):
     from mocap2usd import ConversionError
     with pytest.raises(ConversionError, match="cannot be found"):
         retime(moved, tmp_path / "again.usda", speed=2)
-    from mocap2usd.inspection import inspect_take
+    from mocap2usd.commands.inspection import inspect_take
     with pytest.raises(ConversionError, match=f"{take.name} cannot be found"):
         inspect_take(moved)
 
@@ -313,7 +313,7 @@ def test_offset_mode_warns_where_held_readers_are_not_exact(take, tmp_path, spee
 
 
 def test_clip_times_put_a_knot_on_every_source_sample_on_the_same_map(take, tmp_path):
-    from mocap2usd.retime import clip_times
+    from mocap2usd.commands.retime import clip_times
     keys = [(100, 90), (150, 160)]                  # (source, output)
     out = tmp_path / "c.usda"
     retime(take, out, keys=keys, mode="clips")
@@ -424,7 +424,7 @@ def test_bake_samples_are_at_hand_computed_source_times(take, tmp_path):
     ([1, 2, 60, 61], [0, 10, 11, 30]),                           # end slopes clamped to 3d
 ])
 def test_smooth_maps_match_the_plain_fritsch_carlson_in_every_branch(x, y):
-    from mocap2usd.timewarp import TimeMap
+    from mocap2usd.motion.timewarp import TimeMap
     tmap = TimeMap(dst=x, src=y, curve="smooth")
     t = np.linspace(x[0], x[-1], 1999)
     np.testing.assert_allclose(tmap(t), _plain_pchip(x, y, t), rtol=0, atol=1e-9)
@@ -440,7 +440,7 @@ def test_smooth_maps_match_the_plain_fritsch_carlson_in_every_branch(x, y):
 ])
 def test_unusable_time_maps_say_why(dst, src, words):
     from mocap2usd import UsageError
-    from mocap2usd.timewarp import TimeMap
+    from mocap2usd.motion.timewarp import TimeMap
     with pytest.raises(UsageError) as e:
         TimeMap(dst=dst, src=src)
     assert str(e.value) == {"at least two knots": "a time map needs at least two knots"}.get(
@@ -450,7 +450,7 @@ def test_unusable_time_maps_say_why(dst, src, words):
 
 
 def test_time_maps_take_whole_numbers_and_classify_their_spans():
-    from mocap2usd.timewarp import TimeMap
+    from mocap2usd.motion.timewarp import TimeMap
     tmap = TimeMap(dst=[1, 11, 21, 31], src=[1, 21, 21, 11])      # ints in, floats out
     assert tmap.dst.dtype == np.float64 and tmap.src.dtype == np.float64
     assert tmap(6) == 11.0 and tmap(16) == 21.0 and tmap(26) == 16.0
@@ -502,7 +502,7 @@ def test_holds_apply_in_source_order_at_any_frame():
 
 
 def test_recorded_maps_keep_their_curve_and_stack():
-    from mocap2usd.timewarp import composed_map, record_map
+    from mocap2usd.motion.timewarp import composed_map, record_map
     smooth = {"knots": [(1, 1), (30, 40), (100, 100)], "curve": "smooth"}
     assert record_map(smooth).curve == "smooth"
     assert record_map({"knots": [(1, 1), (9, 5)]}).curve == "linear"

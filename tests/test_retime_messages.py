@@ -8,8 +8,8 @@ import pytest
 from pxr import Sdf
 
 from mocap2usd.errors import ConversionError, UsageError
-from mocap2usd.retime import clip_times, offset_warnings, refresh, retime
-from mocap2usd.timewarp import TimeMap
+from mocap2usd.commands.retime import clip_times, offset_warnings, refresh, retime
+from mocap2usd.motion.timewarp import TimeMap
 
 from conftest import SAMPLE_AMC, SAMPLE_ASF
 
@@ -176,7 +176,7 @@ def test_retime_reports_the_time_of_each_stage(sample_take, tmp_path):
 
 def test_the_longest_retime_is_max_frames_and_no_more(sample_take, tmp_path, monkeypatch):
     import importlib
-    retime_mod = importlib.import_module("mocap2usd.retime")
+    retime_mod = importlib.import_module("mocap2usd.commands.retime")
     # speed 0.5 over 240 frames spans output frames 1-479: 479 frames
     monkeypatch.setattr(retime_mod, "MAX_FRAMES", 479)
     assert retime(sample_take, tmp_path / "a.usda", speed=0.5).frames == 479
@@ -225,7 +225,7 @@ def test_the_record_keeps_the_frames_version_and_every_option(sample_take, tmp_p
 
 def test_each_stage_timing_adds_up_over_the_attributes(sample_take, tmp_path, monkeypatch):
     import importlib
-    retime_mod = importlib.import_module("mocap2usd.retime")
+    retime_mod = importlib.import_module("mocap2usd.commands.retime")
     ticks = iter(range(10**6))
     # a clock that advances one second per reading: each stage of each attribute takes 1 s
     monkeypatch.setattr(retime_mod.time, "perf_counter", lambda: float(next(ticks)))
@@ -262,7 +262,7 @@ def test_rate_and_range_are_recorded(sample_take, tmp_path):
 def test_clips_keep_a_knot_per_frame_up_to_the_limit(sample_take, tmp_path, monkeypatch):
     import importlib
     from pxr import Usd
-    retime_mod = importlib.import_module("mocap2usd.retime")
+    retime_mod = importlib.import_module("mocap2usd.commands.retime")
     tmap_knots = len(clip_times(TimeMap(dst=[1, 130, 240], src=[1, 100, 240]),
                                 np.arange(1, 241)))
     monkeypatch.setattr(retime_mod, "CLIP_KNOTS_MAX", tmap_knots)
@@ -276,7 +276,7 @@ def test_clips_keep_a_knot_per_frame_up_to_the_limit(sample_take, tmp_path, monk
 def test_a_retimed_take_that_fails_validation_is_named_and_not_left(sample_take, tmp_path,
                                                                     monkeypatch):
     import importlib
-    validate_mod = importlib.import_module("mocap2usd.validate")
+    validate_mod = importlib.import_module("mocap2usd.usd.validate")
     bad = validate_mod.Finding("error", "mocap2usd:Test.Planted", "/", "planted")
     monkeypatch.setattr(validate_mod, "validate_file", lambda path, ours_only=False: [bad])
     out = tmp_path / "r.usda"

@@ -9,10 +9,10 @@ from pxr import Sdf, Usd
 
 from mocap2usd import UsageError, convert, retime
 from mocap2usd.cli import main
-from mocap2usd.inspection import format_report, inspect_take
-from mocap2usd.retime import refresh
-from mocap2usd.timewarp import build_time_map
-from mocap2usd.validate import validate_file
+from mocap2usd.commands.inspection import format_report, inspect_take
+from mocap2usd.commands.retime import refresh
+from mocap2usd.motion.timewarp import build_time_map
+from mocap2usd.usd.validate import validate_file
 
 from conftest import SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, shared
 from usdeval import joint_world
@@ -209,7 +209,7 @@ def test_an_unchanged_source_raises_nothing(layers):
 
 def test_the_time_map_is_drawn_from_the_layers_record(sample_take, tmp_path):
     pytest.importorskip("matplotlib", reason="the preview extra is not installed")
-    from mocap2usd.preview import preview_timemap
+    from mocap2usd.commands.preview import preview_timemap
     layer = tmp_path / "w.usda"
     retime(sample_take, layer, keys=[(60, 70), (150, 160), (100, 200)], holds=[(60, 10)])
     png = tmp_path / "map.png"
@@ -226,7 +226,7 @@ def test_the_time_map_is_drawn_from_the_layers_record(sample_take, tmp_path):
 
 
 def test_inspect_prints_the_composed_map_of_stacked_retimes(sample_take, tmp_path):
-    from mocap2usd.timewarp import composed_map
+    from mocap2usd.motion.timewarp import composed_map
     first, second = tmp_path / "a.usda", tmp_path / "b.usda"
     retime(sample_take, first, keys=[(150, 160)])
     retime(first, second, offset=100)

@@ -7,8 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from mocap2usd.kinematics import _axis_compose_cf
-from mocap2usd.rotations import (axis_matrix, axis_quat, euler_matrix, matrix_to_quat,
+from mocap2usd.motion.kinematics import _axis_compose_cf
+from mocap2usd.motion.rotations import (axis_matrix, axis_quat, euler_matrix, matrix_to_quat,
                                  quat_multiply, quat_rotate, quat_to_matrix, sign_continuous)
 
 RNG = np.random.default_rng(5)
@@ -118,7 +118,7 @@ def test_sign_continuity_runs_along_time_the_first_axis_by_default():
 
 
 def test_sign_continuity_in_blocks_works_for_any_shape_and_keeps_an_exact_right_angle():
-    from mocap2usd.rotations import sign_continuous_block
+    from mocap2usd.motion.rotations import sign_continuous_block
     rng = np.random.default_rng(12)
     q = rng.normal(size=(12, 2, 3, 4))
     whole = sign_continuous(q)
@@ -138,7 +138,7 @@ def test_sign_continuity_in_blocks_works_for_any_shape_and_keeps_an_exact_right_
 
 
 def test_every_rotation_function_returns_doubles_from_singles_and_leaves_its_input_alone():
-    from mocap2usd.rotations import normalize, quat_conjugate
+    from mocap2usd.motion.rotations import normalize, quat_conjugate
     rng = np.random.default_rng(13)
     q = rng.normal(size=(10, 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
@@ -174,7 +174,7 @@ def test_matrix_to_quat_keeps_double_precision_on_any_rotation():
 
 
 def test_sign_decisions_are_made_in_double_precision():
-    from mocap2usd.rotations import axis_matrix, sign_continuous_block
+    from mocap2usd.motion.rotations import axis_matrix, sign_continuous_block
     # two single-precision quaternions whose dot is -7.5e-9 in doubles but 0 in singles:
     # the second must flip
     a = [0.3455841839313507, 0.8216181397438049, 0.3304370641708374, -1.3031572103500366]
@@ -189,7 +189,7 @@ def test_sign_decisions_are_made_in_double_precision():
 
 
 def test_quat_multiply_works_over_any_batch_shape():
-    from mocap2usd.rotations import quat_multiply
+    from mocap2usd.motion.rotations import quat_multiply
     rng = np.random.default_rng(5)
     a = rng.normal(size=(2, 3, 4))
     b = rng.normal(size=(2, 3, 4))

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mocap2usd.kinematics import JointArrays
-from mocap2usd.sampling import rate_positions, resample, resample_joint_arrays, slerp
+from mocap2usd.motion.kinematics import JointArrays
+from mocap2usd.motion.sampling import rate_positions, resample, resample_joint_arrays, slerp
 
 RNG = np.random.default_rng(11)
 
@@ -153,7 +153,7 @@ def test_slerp_of_equal_or_opposite_quaternions_warns_nothing():
 def test_every_source_sample_comes_back_bit_for_bit_the_last_one_too(seed):
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.5, 2.0, size=7))
-    from mocap2usd.rotations import sign_continuous
+    from mocap2usd.motion.rotations import sign_continuous
     q = _unit(np.cumsum(0.3 * rng.normal(size=(7, 5, 4)), axis=0) + [0, 0, 0, 1])
     q = sign_continuous(q, axis=0).astype(np.float32)     # as takes are: left as they are
     v = rng.normal(size=(7, 5, 3)).astype(np.float32)

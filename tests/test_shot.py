@@ -10,8 +10,8 @@ from pxr import Sdf, Usd, UsdGeom
 
 from mocap2usd import UsageError, convert, retime
 from mocap2usd.cli import main
-from mocap2usd.inspection import format_report, inspect_take
-from mocap2usd.validate import validate_file
+from mocap2usd.commands.inspection import format_report, inspect_take
+from mocap2usd.usd.validate import validate_file
 
 from conftest import SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES, shared
 from usdeval import joint_world
@@ -223,9 +223,9 @@ def test_shot_options_are_in_the_batch_signature_and_inspect(tmp_path, capsys):
 
 def test_place_by_default_leaves_the_take_where_the_capture_put_it():
     from mocap2usd import read_amc, read_asf
-    from mocap2usd.joints import joint_layout
-    from mocap2usd.kinematics import joint_arrays
-    from mocap2usd.placement import place
+    from mocap2usd.motion.joints import joint_layout
+    from mocap2usd.motion.kinematics import joint_arrays
+    from mocap2usd.motion.placement import place
     skel = read_asf(SAMPLE_ASF)
     layout = joint_layout(skel)
     arrays = joint_arrays(read_amc(SAMPLE_AMC, skel), layout)
@@ -239,9 +239,9 @@ def test_place_by_default_leaves_the_take_where_the_capture_put_it():
 @pytest.mark.parametrize("up", ["Y", "Z"])
 def test_place_moves_the_bounds_with_the_figure_and_records_the_up_axis(up):
     from mocap2usd import read_amc, read_asf
-    from mocap2usd.joints import joint_layout
-    from mocap2usd.kinematics import joint_arrays
-    from mocap2usd.placement import place
+    from mocap2usd.motion.joints import joint_layout
+    from mocap2usd.motion.kinematics import joint_arrays
+    from mocap2usd.motion.placement import place
     skel = read_asf(SAMPLE_ASF)
     layout = joint_layout(skel)
     arrays = joint_arrays(read_amc(SAMPLE_AMC, skel), layout)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mocap2usd.errors import UsageError
-from mocap2usd.timewarp import TimeMap, _pchip_slopes, build_time_map, composed_map
+from mocap2usd.motion.timewarp import TimeMap, _pchip_slopes, build_time_map, composed_map
 
 
 def test_inner_slopes_are_the_weighted_harmonic_mean_of_the_two_secants():

@@ -9,8 +9,8 @@ import pytest
 from pxr import Sdf, Vt
 
 from mocap2usd.cli import main
-from mocap2usd.convert import convert
-from mocap2usd.validate import validate_file
+from mocap2usd.commands.convert import convert
+from mocap2usd.usd.validate import validate_file
 
 from conftest import module_scope, PAIRS, SAMPLE_AMC, SAMPLE_ASF, data_path, shared
 

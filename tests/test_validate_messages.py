@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from pxr import Sdf, Vt
 
-from mocap2usd.convert import convert
-from mocap2usd.validate import validate_file
+from mocap2usd.commands.convert import convert
+from mocap2usd.usd.validate import validate_file
 
 import test_validate as breaks
 from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, module_scope
@@ -111,7 +111,7 @@ def test_values_of_the_wrong_type_are_a_finding_not_a_crash(good, tmp_path):
 
 
 def test_a_retarget_whose_map_is_gone_names_the_map(tmp_path):
-    from mocap2usd.retarget import retarget
+    from mocap2usd.commands.retarget import retarget
     take = _own_take(tmp_path, "walk.usdc")
     joint_map = tmp_path / "map.json"
     shutil.copy(CMU_RIGIFY, joint_map)
@@ -131,7 +131,7 @@ def test_a_retarget_whose_map_is_gone_names_the_map(tmp_path):
 def test_an_unexpected_exception_in_a_check_becomes_a_finding_on_its_prim():
     import importlib
     from pxr import Usd
-    validate = importlib.import_module("mocap2usd.validate")
+    validate = importlib.import_module("mocap2usd.usd.validate")
     stage = Usd.Stage.CreateInMemory()
     prim = stage.DefinePrim("/P")
 
@@ -173,7 +173,7 @@ def test_samples_read_through_usd_one_by_one_skip_blocked_ones(good, tmp_path):
 def test_a_retime_whose_recorded_source_is_gone_is_named(tmp_path):
     """Someone repointed the retime layer at a copy of its take and removed the original:
     the layer composes, but what it was made from can no longer be checked."""
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     take = _own_take(tmp_path, "walk.usdc")
     out = tmp_path / "r.usda"
     retime(take, out, speed=2)
@@ -196,7 +196,7 @@ def _stale(path):
 
 def test_a_changed_source_is_named_in_full_with_what_changed(tmp_path):
     from mocap2usd.files import sha256
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     take = _own_take(tmp_path, "walk.usdc")
     was = sha256(take)
     bake, clips = tmp_path / "bake.usda", tmp_path / "clips.usda"
@@ -223,7 +223,7 @@ def test_a_changed_source_is_named_in_full_with_what_changed(tmp_path):
 
 
 def test_a_changed_joint_list_is_named_first(tmp_path):
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     take = _own_take(tmp_path, "walk.usdc")
     bake = tmp_path / "bake.usda"
     retime(take, bake, speed=2)
@@ -236,7 +236,7 @@ def test_a_changed_joint_list_is_named_first(tmp_path):
 
 
 def test_a_retime_with_no_recorded_hash_or_state_is_not_second_guessed(tmp_path):
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     take = _own_take(tmp_path, "walk.usdc")
     bake = tmp_path / "bake.usda"
     retime(take, bake, speed=2)
@@ -460,7 +460,7 @@ def test_findings_list_errors_first_then_by_site_and_validator(good, tmp_path):
 
 def test_our_validators_are_registered_once_with_their_metadata():
     from pxr import UsdValidation
-    from mocap2usd import validate
+    from mocap2usd.usd import validate
     validate.register()
     validate.register()
     reg = UsdValidation.ValidationRegistry()
@@ -476,7 +476,7 @@ def test_our_validators_are_registered_once_with_their_metadata():
 
 def test_ours_only_leaves_usds_own_validators_out(good, tmp_path):
     from pxr import Usd
-    from mocap2usd.validate import validate_stage
+    from mocap2usd.usd.validate import validate_stage
     path = breaks._broken(good, tmp_path, _drop_binding_api)
     every = validate_file(path)
     assert validate_stage(Usd.Stage.Open(str(path))) == every       # all of them by default
@@ -488,7 +488,7 @@ def test_ours_only_leaves_usds_own_validators_out(good, tmp_path):
 
 def test_a_file_that_does_not_open_is_one_finding_at_the_stage(tmp_path):
     from mocap2usd.errors import ConversionError
-    from mocap2usd.stage import open_stage
+    from mocap2usd.usd.stage import open_stage
     bad = tmp_path / "bad.usda"
     bad.write_text("#usda 1.0\n(\n")
     with pytest.raises(ConversionError) as e:
@@ -530,7 +530,7 @@ def test_one_check_says_this_and_no_more(good, tmp_path, edit, validator, expect
 def test_rotation_facts_count_over_blocks_and_flip_on_every_component(good, tmp_path,
                                                                        monkeypatch):
     import importlib
-    validate = importlib.import_module("mocap2usd.validate")
+    validate = importlib.import_module("mocap2usd.usd.validate")
     monkeypatch.setattr(validate, "BLOCK", 7)
 
     def edit(layer):
@@ -564,7 +564,7 @@ def test_rotation_facts_count_over_blocks_and_flip_on_every_component(good, tmp_
 def test_checks_called_on_their_own_find_what_validation_finds(good, tmp_path):
     import importlib
     from pxr import Usd
-    validate = importlib.import_module("mocap2usd.validate")
+    validate = importlib.import_module("mocap2usd.usd.validate")
     path = breaks._broken(good, tmp_path, breaks._short_late_sample)
     stage = Usd.Stage.Open(str(path))
     [err] = validate.check_array_lengths(stage.GetPrimAtPath(ANIM))
@@ -576,7 +576,7 @@ def test_bind_transforms_a_hair_off_are_measured_against_a_unit_scale(tmp_path):
     anything larger."""
     from pxr import Gf, Usd, UsdSkel
     import importlib
-    validate = importlib.import_module("mocap2usd.validate")
+    validate = importlib.import_module("mocap2usd.usd.validate")
     stage = Usd.Stage.CreateInMemory()
     skel = UsdSkel.Skeleton.Define(stage, "/S")
     skel.GetJointsAttr().Set(["a", "a/b"])
@@ -594,7 +594,7 @@ def test_bind_transforms_a_hair_off_are_measured_against_a_unit_scale(tmp_path):
 
 
 def test_every_stale_layer_of_a_shot_is_named_and_foreign_layer_data_is_left_alone(tmp_path):
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     take = _own_take(tmp_path, "walk.usdc")
     a, b = tmp_path / "a.usda", tmp_path / "b.usda"
     retime(take, a, speed=2)
@@ -613,7 +613,7 @@ def test_every_stale_layer_of_a_shot_is_named_and_foreign_layer_data_is_left_alo
 
 def test_a_changed_character_is_named_in_full(tmp_path):
     from mocap2usd.files import sha256
-    from mocap2usd.retarget import retarget
+    from mocap2usd.commands.retarget import retarget
     take = _own_take(tmp_path, "walk.usdc")
     character = tmp_path / "rig.usdc"
     shutil.copy(RIGIFY, character)
@@ -638,11 +638,11 @@ def test_our_validators_register_in_a_fresh_process_with_their_metadata(sample_t
     import subprocess
     import sys
     import importlib
-    importlib.import_module("mocap2usd.validate").register()    # the call mutmut records
+    importlib.import_module("mocap2usd.usd.validate").register()    # the call mutmut records
     code = (
         "import json\n"
         "from pxr import UsdValidation\n"
-        "from mocap2usd import validate\n"
+        "from mocap2usd.usd import validate\n"
         "validate.register(); validate.register()\n"
         "reg = UsdValidation.ValidationRegistry()\n"
         "out = {}\n"
@@ -654,7 +654,7 @@ def test_our_validators_register_in_a_fresh_process_with_their_metadata(sample_t
         "print(json.dumps([out, v is not None, found]))\n") % str(sample_take)
     probe = (
         "import json\n"
-        "from mocap2usd import validate\n"
+        "from mocap2usd.usd import validate\n"
         "def probe(prim, _range=None):\n"
         "    raise ValueError('no')\n"
         "validate._PRIM_VALIDATORS['Probe'] = (probe, 'a check that fails')\n"
@@ -666,7 +666,7 @@ def test_our_validators_register_in_a_fresh_process_with_their_metadata(sample_t
     metas, loaded, found = json_.loads(proc.stdout.strip().splitlines()[-1])
     assert found == []                         # a good take: our validators, each working
     import importlib
-    validate = importlib.import_module("mocap2usd.validate")
+    validate = importlib.import_module("mocap2usd.usd.validate")
     names = {**validate._PRIM_VALIDATORS, **validate._STAGE_VALIDATORS}
     assert metas == {f"mocap2usd:{n}": [doc, ["mocap2usd"], [], False, False]
                      for n, (_fn, doc) in names.items()}
@@ -681,7 +681,7 @@ def test_our_validators_register_in_a_fresh_process_with_their_metadata(sample_t
 
 def test_a_source_that_is_no_longer_a_take_is_named_without_details(tmp_path):
     from mocap2usd.files import sha256
-    from mocap2usd.retime import retime
+    from mocap2usd.commands.retime import retime
     take = _own_take(tmp_path, "walk.usda")
     bake = tmp_path / "bake.usda"
     retime(take, bake, speed=2)

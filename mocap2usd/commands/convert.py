@@ -9,21 +9,21 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Tf
 
-from ._version import __version__
-from .amc import read_amc
-from .bvh import read_bvh
-from .asf import read_asf
-from .author import Take, write_take
-from .errors import ConversionError, UsageError, located_warning
-from .files import check_target, output_format, scratch_dir
-from .joints import joint_layout, make_identifier
-from .kinematics import joint_arrays
-from .placement import place
-from .options import DEFAULT_FPS, HEIGHT_RANGE_M, MAX_FRAMES, ConvertOptions
-from .proxy import proxy_mesh
-from .stage import usd_error_text
-from .sampling import rate_positions, resample_joint_arrays
-from .validate import validated_output
+from .._version import __version__
+from ..read.amc import read_amc
+from ..read.bvh import read_bvh
+from ..read.asf import read_asf
+from ..usd.author import Take, write_take
+from ..errors import ConversionError, UsageError, located_warning
+from ..files import check_target, output_format, scratch_dir
+from ..motion.joints import joint_layout, make_identifier
+from ..motion.kinematics import joint_arrays
+from ..motion.placement import place
+from ..options import DEFAULT_FPS, HEIGHT_RANGE_M, MAX_FRAMES, ConvertOptions
+from ..usd.proxy import proxy_mesh
+from ..usd.stage import usd_error_text
+from ..motion.sampling import rate_positions, resample_joint_arrays
+from ..usd.validate import validated_output
 
 __all__ = ["convert", "ConvertResult", "take_name", "check_prim_name"]
 

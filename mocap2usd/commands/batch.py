@@ -24,9 +24,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .errors import ConversionError, UsageError
-from .files import atomic_output, return_freed_memory, sha256, sweep_dead_temporaries
-from .options import FORMATS, ConvertOptions
+from ..errors import ConversionError, UsageError
+from ..files import atomic_output, return_freed_memory, sha256, sweep_dead_temporaries
+from ..options import FORMATS, ConvertOptions
 
 __all__ = ["batch", "BatchReport", "TakeReport", "Job", "plan", "pair_asf", "run_job"]
 
@@ -391,7 +391,7 @@ def _run_pool(n_jobs, work, results, bar):
     # forkserver: workers start from a clean process (no USD state forked from this one)
     ctx = mp.get_context("forkserver" if sys.platform != "win32" else "spawn")
     if sys.platform != "win32":
-        ctx.set_forkserver_preload(["mocap2usd.convert"])
+        ctx.set_forkserver_preload(["mocap2usd.commands.convert"])
     pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx, initializer=_worker_init,
                                initargs=(os.getpid(),))
     graceful = True
@@ -465,8 +465,8 @@ def write_reports(report: BatchReport, output_dir: Path):
 def write_index(report: BatchReport, index: Path, fps: float):
     """One layer with a ``take`` variant set on ``/Library``: one variant per take."""
     from pxr import Sdf, Usd, UsdGeom
-    from .author import write_stage_metadata
-    from .joints import make_identifier
+    from ..usd.author import write_stage_metadata
+    from ..motion.joints import make_identifier
     takes = [t for t in report.takes if t.status in ("converted", "skipped") and t.output]
     if not takes:
         return

@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
-from .errors import UsageError
-from .options import ROTATION_ORDERS
-from .files import atomic_output, check_target
-from .rotations import axis_matrix, euler_matrix
-from .stage import find_take, open_stage
+from ..errors import UsageError
+from ..options import ROTATION_ORDERS
+from ..files import atomic_output, check_target
+from ..motion.rotations import axis_matrix, euler_matrix
+from ..usd.stage import find_take, open_stage
 
 __all__ = ["export_bvh", "export_amc", "ExportResult", "ROTATION_ORDERS", "euler_from_matrices"]
 
@@ -218,10 +218,10 @@ def export_amc(take, out, *, asf, drop: bool = False, force: bool = False) -> Ex
     stage's time codes. A pose a bone's dofs cannot express (a 1-dof knee turned about
     another axis, after a retarget or an edit) is refused naming the joint and frame, unless
     ``drop``: then the rotation the dofs can express is written and the rest dropped."""
-    from .asf import read_asf
-    from .kinematics import axis_matrices, joint_frames
-    from .placement import turn_to_up_axis
-    from .rotations import quat_to_matrix
+    from ..read.asf import read_asf
+    from ..motion.kinematics import axis_matrices, joint_frames
+    from ..motion.placement import turn_to_up_axis
+    from ..motion.rotations import quat_to_matrix
     t0 = time.perf_counter()
     out = Path(out)
     if out.suffix.lower() != ".amc":

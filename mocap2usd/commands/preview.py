@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
-from .errors import ConversionError, UsageError
-from .files import atomic_output, check_target
-from .options import VIEWS
-from .stage import find_take, open_stage
+from ..errors import ConversionError, UsageError
+from ..files import atomic_output, check_target
+from ..options import VIEWS
+from ..usd.stage import find_take, open_stage
 
 __all__ = ["preview", "preview_timemap", "PreviewResult", "evaluate", "VIEWS"]
 
@@ -315,7 +315,7 @@ def preview_timemap(layer, out, *, size=None, force: bool = False) -> PreviewRes
     except ImportError:
         raise UsageError("preview needs matplotlib: pip install 'mocap2usd[preview]'") from None
     from .retime import retime_record
-    from .timewarp import composed_map, record_map
+    from ..motion.timewarp import composed_map, record_map
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise UsageError(f"{out}: a time map is drawn as .png")

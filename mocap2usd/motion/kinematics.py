@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .joints import JointLayout
-from .model import Motion, Skeleton
-from .options import JOINT_ORIENTS
+from ..read.model import Motion, Skeleton
+from ..options import JOINT_ORIENTS
 from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate,
                         quat_multiply, quat_rotate, quat_to_matrix, sign_continuous_block)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
-from .stage import animated_attributes, attribute_samples, find_take, layer_stack, open_stage
+from ..usd.stage import animated_attributes, attribute_samples, find_take, layer_stack, open_stage
 
 __all__ = ["inspect_take", "format_report", "sample_source", "joint_tree"]
 
@@ -102,7 +102,7 @@ def inspect_take(path) -> dict:
         times = rot.GetTimeSamples()
         source = sample_source(rot, times[len(times) // 2] if times else mid)
     data = _plain(dict(stage.GetRootLayer().customLayerData))
-    from .validate import validate_stage
+    from ..usd.validate import validate_stage
     findings = validate_stage(stage)
     return {
         "file": str(path),
@@ -153,7 +153,7 @@ def _contacts(skel_prim) -> dict:
 def _time_map_rows(custom: dict) -> list:
     """[(output frame, span kind, source frame in the original take)] at the knots of the
     layer's retime map (stacked retimes composed), or [] for a layer that is no retime."""
-    from .timewarp import composed_map, record_map
+    from ..motion.timewarp import composed_map, record_map
     record = (custom or {}).get("mocap2usd", {}).get("retime")
     if not record or "knots" not in record:
         return []

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import UsageError
-from .options import CURVES
+from ..errors import UsageError
+from ..options import CURVES
 
 __all__ = ["TimeMap", "build_time_map", "record_map", "composed_map", "CURVES"]
 

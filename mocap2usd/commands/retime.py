@@ -22,16 +22,16 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
-from ._version import __version__
-from .author import write_stage_metadata
-from .errors import ConversionError, UsageError
-from .layering import (check_layer_target, create_layer, derived_provenance, layer_record,
+from .._version import __version__
+from ..usd.author import write_stage_metadata
+from ..errors import ConversionError, UsageError
+from ..usd.layering import (check_layer_target, create_layer, derived_provenance, layer_record,
                        sample_kind, source_record, write_samples)
-from .sampling import resample
-from .stage import animated_attributes, find_take, open_stage, read_samples
-from .options import CURVES, MAX_FRAMES, MODES, check_rate
-from .timewarp import TimeMap, build_time_map
-from .validate import validated_output
+from ..motion.sampling import resample
+from ..usd.stage import animated_attributes, find_take, open_stage, read_samples
+from ..options import CURVES, MAX_FRAMES, MODES, check_rate
+from ..motion.timewarp import TimeMap, build_time_map
+from ..usd.validate import validated_output
 
 __all__ = ["retime", "refresh", "retime_record", "RetimeResult", "MODES", "read_samples",
            "clip_times", "offset_warnings"]

@@ -115,7 +115,7 @@ def rate_positions(frames: int, fps: float, rate: float) -> np.ndarray:
 
 
 def resample_joint_arrays(arrays, positions: np.ndarray):
-    """A :class:`~mocap2usd.kinematics.JointArrays` at fractional frame ``positions`` (N,)
+    """A :class:`~mocap2usd.motion.kinematics.JointArrays` at fractional frame ``positions`` (N,)
     (0-based): rotations slerped the short way, translations and bounds linearly; exactly
     the frame's values where a position is whole. Rest and bind are unchanged."""
     from dataclasses import replace

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Usd, UsdSkel, UsdValidation
 
-from .errors import ConversionError
-from .files import atomic_output, trim_heap
+from ..errors import ConversionError
+from ..files import atomic_output, trim_heap
 from .stage import attribute_samples, open_stage, stack_samples
 
 __all__ = ["Finding", "validate_file", "validate_stage", "validated_output", "register",
@@ -413,7 +413,7 @@ def check_retime_sources(stage, _range=None):
     for baked samples (retime bake, every edit: they were computed from the old take) and a
     warning for retime clips and offsets (they read the source live, but their keys may no
     longer point at the intended poses)."""
-    from .files import sha256
+    from ..files import sha256
     from .layering import LAYER_KINDS
     from .stage import take_state
     out = []

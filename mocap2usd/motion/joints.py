@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import Skeleton
+from ..read.model import Skeleton
 
 __all__ = ["JointLayout", "joint_layout", "make_identifier"]
 

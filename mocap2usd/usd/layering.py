@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdSkel, Vt
 
-from .errors import ConversionError, UsageError
-from .files import check_target, output_format, sha256
+from ..errors import ConversionError, UsageError
+from ..files import check_target, output_format, sha256
 from .stage import take_state, usd_error_text
 
 __all__ = ["LAYER_KINDS", "relative_asset", "check_layer_target", "source_record",

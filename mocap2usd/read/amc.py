@@ -3,7 +3,7 @@
 The body is tokenised with numpy over the raw bytes (whitespace is any byte <= 32), so a
 3,000-frame take reads in tens of milliseconds; there is no per-frame Python loop. Bone
 lines may come in any order inside a frame. Values end up in
-:class:`~mocap2usd.model.Motion` with angles in radians.
+:class:`~mocap2usd.read.model.Motion` with angles in radians.
 
 Header keywords: ``:FULLY-SPECIFIED``, ``:DEGREES`` (the default), ``:RADIANS`` and
 ``:FORCE-ALL-JOINTS-BE-3DOF`` (every bone with dofs carries three rotations: its listed dofs
@@ -20,9 +20,9 @@ import warnings
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
-from .errors import ParseError, UsageError, located_warning
+from ..errors import ParseError, UsageError, located_warning
 from .model import ROTATION_DOFS, Motion, Skeleton
-from .options import GAP_POLICIES, MISSING_POLICIES
+from ..options import GAP_POLICIES, MISSING_POLICIES
 from .text import decode_text
 
 __all__ = ["read_amc", "parse_amc"]

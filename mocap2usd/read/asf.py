@@ -19,7 +19,7 @@ import re
 
 import numpy as np
 
-from .errors import ParseError, located_warning
+from ..errors import ParseError, located_warning
 from .model import DOF_NAMES, ROTATION_DOFS, Bone, Skeleton
 from .text import decode_text
 
@@ -97,7 +97,7 @@ class _Reader:
 
 
 def read_asf(path) -> Skeleton:
-    """Read an ASF file into a :class:`~mocap2usd.model.Skeleton` (angles in radians)."""
+    """Read an ASF file into a :class:`~mocap2usd.read.model.Skeleton` (angles in radians)."""
     with open(path, "rb") as fh:
         data = fh.read()
     return parse_asf(data, path)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .joints import JointLayout
 from .kinematics import JointArrays, compose_transforms
-from .options import UP_AXES  # noqa: F401  (re-exported)
+from ..options import UP_AXES  # noqa: F401  (re-exported)
 from .rotations import axis_quat, quat_multiply, quat_rotate, quat_to_matrix
 
 __all__ = ["place", "up_index", "turn_to_up_axis", "UP_AXES"]

@@ -28,7 +28,7 @@ import re
 
 import numpy as np
 
-from .errors import ParseError
+from ..errors import ParseError
 from .model import Bone, Motion, Skeleton
 from .text import decode_text
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pxr import Kind, Sdf, UsdGeom, UsdSkel, Vt
 
-from .conventions import UP_AXIS
-from .joints import JointLayout
-from .kinematics import JointArrays
+from ..conventions import UP_AXIS
+from ..motion.joints import JointLayout
+from ..motion.kinematics import JointArrays
 from .proxy import ProxyMesh
 
 __all__ = ["Take", "write_take", "write_stage_metadata", "prim_names"]

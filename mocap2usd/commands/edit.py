@@ -26,21 +26,21 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
-from ._version import __version__
-from .author import write_stage_metadata
-from .errors import ConversionError, ParseError, UsageError
-from .jointmaps import check_joints, read_joint_map
-from .kinematics import compose_transforms, homogeneous
-from .options import IN_PLACE_MODES
-from .layering import (add_joint_names, create_layer, check_layer_target, derived_provenance,
+from .._version import __version__
+from ..usd.author import write_stage_metadata
+from ..errors import ConversionError, ParseError, UsageError
+from ..read.jointmaps import check_joints, read_joint_map
+from ..motion.kinematics import compose_transforms, homogeneous
+from ..options import IN_PLACE_MODES
+from ..usd.layering import (add_joint_names, create_layer, check_layer_target, derived_provenance,
                        layer_record, relative_asset, sample_kind, source_record,
                        write_samples)
-from .rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_multiply,
+from ..motion.rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_multiply,
                         quat_to_matrix, sign_continuous)
-from .sampling import resample, slerp
-from .stage import animated_attributes, find_take, open_stage, read_samples
-from .files import sha256
-from .validate import validated_output
+from ..motion.sampling import resample, slerp
+from ..usd.stage import animated_attributes, find_take, open_stage, read_samples
+from ..files import sha256
+from ..usd.validate import validated_output
 
 __all__ = ["edit", "refresh", "EditResult", "Figure", "read_figure", "mirror_pairs",
            "lateral_axis", "mirror_figure", "loop_distance", "find_loop", "make_loop",
@@ -135,7 +135,7 @@ def _frames(stage: Usd.Stage) -> np.ndarray:
 
 def _samples_at(attr, frames: np.ndarray, kind: str) -> np.ndarray:
     """(F, ...) an attribute's values at ``frames``: its samples resampled (``kind`` as
-    :func:`~mocap2usd.sampling.resample`), or its one value repeated."""
+    :func:`~mocap2usd.motion.sampling.resample`), or its one value repeated."""
     times, values = read_samples(attr)
     if not len(times):
         value = attr.Get()

@@ -42,19 +42,19 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 
-from ._version import __version__
-from .author import write_stage_metadata
+from .._version import __version__
+from ..usd.author import write_stage_metadata
 from .edit import read_figure
-from .errors import ConversionError, ParseError, UsageError
-from .files import sha256
-from .jointmaps import check_joints, read_joint_map
-from .kinematics import compose_transforms
-from .layering import (add_joint_names, check_layer_target, create_layer, derived_provenance,
+from ..errors import ConversionError, ParseError, UsageError
+from ..files import sha256
+from ..read.jointmaps import check_joints, read_joint_map
+from ..motion.kinematics import compose_transforms
+from ..usd.layering import (add_joint_names, check_layer_target, create_layer, derived_provenance,
                        layer_record, relative_asset, source_record, write_samples)
-from .placement import turn_to_up_axis
-from .rotations import matrix_to_quat, quat_to_matrix, sign_continuous
-from .stage import open_stage
-from .validate import validated_output
+from ..motion.placement import turn_to_up_axis
+from ..motion.rotations import matrix_to_quat, quat_to_matrix, sign_continuous
+from ..usd.stage import open_stage
+from ..usd.validate import validated_output
 
 __all__ = ["retarget", "refresh", "RetargetResult", "Character", "read_character",
            "shipped_maps", "resolve_map", "least_rotation", "leg_length"]

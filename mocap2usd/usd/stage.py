@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel
 
-from .errors import ConversionError
+from ..errors import ConversionError
 
 __all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes",
            "take_state", "attribute_samples", "stack_samples", "read_samples"]

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .joints import JointLayout
-from .model import Skeleton
+from ..motion.joints import JointLayout
+from ..read.model import Skeleton
 
 __all__ = ["ProxyMesh", "proxy_mesh"]
 

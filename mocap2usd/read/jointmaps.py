@@ -13,7 +13,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import ParseError
+from ..errors import ParseError
 from .text import decode_text
 
 __all__ = ["MapEntry", "read_joint_map", "check_joints"]

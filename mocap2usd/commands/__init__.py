@@ -1,0 +1,1 @@
+"""The commands: each reads a take (or a capture), applies its one operation and writes."""

@@ -1,0 +1,1 @@
+"""Motion on numpy arrays: kinematics, rotations, resampling, time maps, placement, joints."""

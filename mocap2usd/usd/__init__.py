@@ -1,0 +1,1 @@
+"""USD: authoring takes, reading the take a stage plays, layers over takes, validation."""
