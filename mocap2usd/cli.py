@@ -26,7 +26,7 @@ EXIT_OK, EXIT_INPUT, EXIT_USAGE = 0, 1, 2
 FLAGS = {"keys": "--key", "holds": "--hold", "keep_ends=False": "--no-keep-ends",
          "proxy=False": "--no-proxy", "allow_single_frame=True": "--allow-single-frame",
          "fmt": "--format", "trim": "--range", "input_dir": "INPUT_DIR",
-         "loop=auto": "--loop auto"}
+         "loop=auto": "--loop auto", "allow_stale=True": "--allow-stale", "joint_map": "--map"}
 _DEFAULTS = ConvertOptions()
 
 
@@ -221,6 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "offset: a sublayer LayerOffset (pure --speed/--offset)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.add_argument("--allow-stale", action="store_true",
+                   help="go on over a stale layer (one whose source changed since it was "
+                        "made: what validate calls an error), with a warning, instead of "
+                        "refusing; the fix is the layer's --refresh")
     p.set_defaults(func=cmd_retime)
 
     p = sub.add_parser("edit", help="loop, mirror, find foot contacts or put a take in place, "
@@ -298,6 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "the joints named *foot* or *ankle* on each side)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.add_argument("--allow-stale", action="store_true",
+                   help="go on over a stale layer (one whose source changed since it was "
+                        "made: what validate calls an error), with a warning, instead of "
+                        "refusing; the fix is the layer's --refresh")
     p.set_defaults(func=cmd_edit)
 
     p = sub.add_parser("retarget", help="put a take on a studio character's skeleton, as a "
@@ -332,6 +340,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(cmu-rigify); required unless --refresh")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.add_argument("--allow-stale", action="store_true",
+                   help="go on over a stale layer (one whose source changed since it was "
+                        "made: what validate calls an error), with a warning, instead of "
+                        "refusing; the fix is the layer's --refresh")
     p.set_defaults(func=cmd_retarget)
 
     p = sub.add_parser("batch", help="convert every AMC below a folder",
@@ -394,9 +406,38 @@ def build_parser() -> argparse.ArgumentParser:
                         "came from BVH, else ZXY, the most widely read)")
     p.add_argument("--meters-per-unit", type=_positive_float, default=0.01, metavar="M",
                    help="the BVH's length unit in metres (default 0.01: centimetres)")
+    p.add_argument("--up-axis", type=str.upper, choices=["Y", "Z"], default="Y",
+                   help="the BVH's up axis (default Y, what every BVH reader assumes: a Z-up "
+                        "stage is turned upright on the way out); .amc is always written in "
+                        "its ASF's own frame")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.add_argument("--allow-stale", action="store_true",
+                   help="go on over a stale layer (one whose source changed since it was "
+                        "made: what validate calls an error), with a warning, instead of "
+                        "refusing; the fix is the layer's --refresh")
     p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("relink", help="point a layer at a source that moved or was renamed",
+                       description="Rewrite LAYER (a retime, edit or retarget layer) in "
+                                   "place, atomically, so that it refers to its source, take "
+                                   "or map where it is now (by a relative path, as it was "
+                                   "written). Each new file must be the one the layer was "
+                                   "made from: its sha256 is checked against the layer's "
+                                   "record.",
+                       epilog="example: mocap2usd relink walk.late.usda --source "
+                              "takes/walk.usdc")
+    p.add_argument("layer", help="the retime, edit or retarget layer to rewrite")
+    p.add_argument("--source", default=None, metavar="FILE",
+                   help="the layer it sits on: the take of a retime or edit, the character "
+                        "asset of a retarget")
+    p.add_argument("--take", default=None, metavar="FILE", help="a retarget's take")
+    p.add_argument("--map", default=None, metavar="FILE", help="a retarget's joint map")
+    p.add_argument("--force", action="store_true",
+                   help="relink to a file whose bytes differ from the recorded source (a "
+                        "re-made take); the layer then reads as stale until its --refresh")
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.set_defaults(func=cmd_relink)
 
     p = sub.add_parser("inspect", help="what a take or retime layer holds",
                        description="Print the layer stack (and which layer supplies the "
@@ -443,6 +484,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="image size in pixels (default 320 per sheet panel, 480x480 GIF)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    p.add_argument("--allow-stale", action="store_true",
+                   help="go on over a stale layer (one whose source changed since it was "
+                        "made: what validate calls an error), with a warning, instead of "
+                        "refusing; the fix is the layer's --refresh")
     p.set_defaults(func=cmd_preview)
     return parser
 
@@ -521,7 +566,7 @@ def cmd_retime(args) -> int:
                         offset=args.offset, range=args.range, keep_ends=args.keep_ends,
                         curve=args.curve, mode=args.mode, rate=args.rate, holds=args.hold,
                         reverse=args.reverse, allow_single_frame=args.allow_single_frame,
-                        force=args.force)
+                        allow_stale=args.allow_stale, force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.mode} ({result.curve}) over "
                                  f"{result.source}, frames {result.start:g}-{result.end:g} "
                                  f"({result.frames}), {result.seconds:.2f} s")
@@ -550,7 +595,7 @@ def cmd_edit(args) -> int:
                       mirror=args.mirror, mirror_map=args.mirror_map,
                       mirror_axis=args.mirror_axis, loop=args.loop, blend=args.blend,
                       cycles=args.cycles, contacts=args.contacts, feet=args.feet,
-                      force=args.force)
+                      allow_stale=args.allow_stale, force=args.force)
     lines = [f"wrote {result.output}: {', '.join(result.operations)} over {result.source}, "
              f"frames {result.start:g}-{result.end:g} ({result.frames}), "
              f"{result.seconds:.2f} s"]
@@ -590,7 +635,8 @@ def cmd_retarget(args) -> int:
         if missing:
             raise UsageError(f"give {', '.join(missing)} (or --refresh LAYER)")
         result = retarget(args.take, args.output, to=args.to, map=args.map,
-                          skeleton=args.skeleton, force=args.force)
+                          skeleton=args.skeleton, allow_stale=args.allow_stale,
+                          force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.take} on {result.skeleton} "
                                  f"of {result.character} ({result.mapped} of {result.joints} "
                                  f"joints mapped, legs x{result.leg_ratio:.4g}), frames "
@@ -631,15 +677,17 @@ def cmd_validate(args) -> int:
         raise IsADirectoryError(21, "Is a directory", args.file)
     if not Path(args.file).is_file():
         raise FileNotFoundError(2, "No such file or directory", args.file)
-    findings = validate_file(args.file, ours_only=args.ours_only)
+    from .usd.stage import STAGE_KINDS
+    findings, kind = validate_file(args.file, ours_only=args.ours_only, with_kind=True)
     errors = [f for f in findings if f.is_error]
     if args.json:
-        print(json.dumps({"file": args.file, "errors": len(errors),
+        print(json.dumps({"file": args.file, "kind": kind, "errors": len(errors),
                           "findings": [f.__dict__ for f in findings]}, indent=2))
     else:
         for f in findings:
             print(f)
-        print(f"{args.file}: {len(errors)} error{'s' if len(errors) != 1 else ''}, "
+        judged = f" ({STAGE_KINDS[kind]})" if kind else ""
+        print(f"{args.file}{judged}: {len(errors)} error{'s' if len(errors) != 1 else ''}, "
               f"{len(findings) - len(errors)} other finding"
               f"{'s' if len(findings) - len(errors) != 1 else ''}")
     return EXIT_INPUT if errors else EXIT_OK
@@ -673,14 +721,28 @@ def cmd_export(args) -> int:
         if args.asf is None:
             raise UsageError("an .amc export needs --asf, the skeleton the take came from")
         result = export_amc(args.take, args.output, asf=args.asf, drop=args.drop,
-                            force=args.force)
+                            allow_stale=args.allow_stale, force=args.force)
         return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
                                      f"{result.joints} bones, {result.seconds:.2f} s")
     result = export_bvh(args.take, args.output, order=args.order,
-                        meters_per_unit=args.meters_per_unit, force=args.force)
+                        meters_per_unit=args.meters_per_unit, up_axis=args.up_axis,
+                        allow_stale=args.allow_stale, force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
                                  f"{result.joints} joints, {result.fps:g} fps, "
-                                 f"{result.order} rotations, {result.seconds:.2f} s")
+                                 f"{result.order} rotations, {result.up_axis}-up, "
+                                 f"{result.seconds:.2f} s")
+
+
+def cmd_relink(args) -> int:
+    from .usd.layering import relink
+    changes = relink(args.layer, source=args.source, take=args.take, joint_map=args.map,
+                     force=args.force)
+    if args.json:
+        print(json.dumps({"layer": args.layer, "changes": changes}, indent=2))
+    else:
+        print(f"relinked {args.layer}: " + ", ".join(f"{what} {old} -> {new}"
+                                                      for what, (old, new) in changes.items()))
+    return EXIT_OK
 
 
 def cmd_inspect(args) -> int:
@@ -698,11 +760,37 @@ def cmd_preview(args) -> int:
                                      f" keys, {result.width}x{result.height}")
     result = preview(args.file, args.output, frames=args.frames, every=args.every,
                      view=args.view, compare=args.compare, trail=args.trail, fps=args.fps,
-                     range=args.range, step=args.step, size=args.size, force=args.force)
+                     range=args.range, step=args.step, size=args.size,
+                     allow_stale=args.allow_stale, force=args.force)
     n = len(result.frames)
     return _report(args, result, f"wrote {result.output}: {result.kind}, {n} frame"
                                  f"{'s' if n != 1 else ''}, {result.width}x{result.height}, "
                                  f"{result.view} view")
+
+
+class _UsdSaid:
+    """Around a command: what the USD library says (warnings USD would print raw, C++
+    file names and all) is kept and reported after the command's own output, one line
+    each, as ``mocap2usd COMMAND: USD: ...``."""
+
+    def __init__(self, command):
+        self.command, self.said, self._cm = command, [], None
+
+    def __enter__(self):
+        if self.command != "batch":        # batch's workers are processes of their own
+            from .usd.stage import usd_diagnostics
+            self._cm = usd_diagnostics()
+            self.said = self._cm.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self._cm is not None:
+            self._cm.__exit__(*exc)
+        return False
+
+    def report(self):
+        for text in self.said:
+            print(f"mocap2usd {self.command}: USD: {text}", file=sys.stderr)
 
 
 def _silence_stdout():
@@ -733,8 +821,10 @@ def main(argv=None) -> int:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:                 # not the main thread: leave signals alone
         previous = None
+    said = _UsdSaid(args.command)
     try:
-        return args.func(args)
+        with said:
+            return args.func(args)
     except UsageError as e:
         print(f"mocap2usd {args.command}: error: {e.for_cli(FLAGS)}", file=sys.stderr)
         return EXIT_USAGE
@@ -773,5 +863,6 @@ def main(argv=None) -> int:
         print(f"mocap2usd {args.command}: error: USD: {usd_error_text(e)}", file=sys.stderr)
         return EXIT_INPUT
     finally:
+        said.report()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

@@ -307,8 +307,8 @@ def _sampled_scales(stage):
     (lambda s: s.GetPrimAtPath(ANIM).GetAttribute("rotations").Clear(),
      f"{ANIM}.rotations: has no value"),
     (_joints([]), f"{SKEL}: the Skeleton has no joints"),
-    (lambda s: s.GetPrimAtPath(ANIM).GetAttribute("joints").Set(Vt.TokenArray(["root"])),
-     f"{ANIM}: edit needs an animation that holds every joint of {SKEL} in the same order"),
+    (lambda s: s.GetPrimAtPath(ANIM).GetAttribute("joints").Set(Vt.TokenArray(["nosuch"])),
+     f"{ANIM}: its joints are not joints of {SKEL} (first 'nosuch'); validate the take"),
     (_joints(["a/b", "a"]), f"{SKEL}: its joints are not a valid hierarchy: Joint 0 has "
                             f"mis-ordered parent 1. Joints are expected to be ordered with "
                             f"parent joints always coming before children."),

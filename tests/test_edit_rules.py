@@ -10,14 +10,15 @@ import pytest
 from pxr import Usd
 
 from mocap2usd.commands.edit import (contact_intervals, detect_contacts, find_loop, foot_points,
-                            mirror_pairs, read_figure, _runs_touching, _speeds)
+                                     mirror_pairs, _runs_touching, _speeds)
+from mocap2usd.usd.take import read_take
 from usdeval import joint_world
 
 
 @pytest.fixture
 def figure(sample_take):
     stage = Usd.Stage.Open(str(sample_take))
-    fig, _ = read_figure(stage)
+    fig = read_take(stage)
     return fig, stage
 
 

@@ -38,11 +38,13 @@ from ..usd.layering import (add_joint_names, create_layer, check_layer_target, d
 from ..motion.rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_multiply,
                         quat_to_matrix, sign_continuous)
 from ..motion.sampling import resample, slerp
-from ..usd.stage import animated_attributes, find_take, open_stage, read_samples
+from ..usd.stage import animated_attributes, open_stage
+from ..usd.take import (Figure, animation_columns, check_fresh, default_prim_name, read_take,
+                       samples_at as _samples_at)
 from ..files import sha256
 from ..usd.validate import validated_output
 
-__all__ = ["edit", "refresh", "EditResult", "Figure", "read_figure", "mirror_pairs",
+__all__ = ["edit", "refresh", "EditResult", "Figure", "mirror_pairs",
            "lateral_axis", "mirror_figure", "loop_distance", "find_loop", "make_loop",
            "foot_points", "detect_contacts", "contact_intervals", "heading",
            "remove_root_motion",
@@ -68,46 +70,6 @@ CONTACT_RULE = {"height": 0.015, "speed": 0.15, "speed_seconds": 0.03, "hold": 1
 
 
 @dataclass
-class Figure:
-    """A take's joint motion in skeleton space.
-
-    ``times`` (F,) time codes; ``rotations`` (F, J, 4) float64 (x, y, z, w) and
-    ``translations`` (F, J, 3) float64 joint-local, stage units; ``parents`` (J,) (-1: a
-    root); ``names``/``paths`` (J,); ``rest`` (J, 4, 4) joint-local rest transforms,
-    column-vector; ``up`` the up axis index (1: Y, 2: Z); ``fps`` time codes per second.
-    """
-
-    times: np.ndarray
-    rotations: np.ndarray
-    translations: np.ndarray
-    parents: np.ndarray
-    names: list
-    paths: list
-    rest: np.ndarray
-    up: int
-    fps: float
-    meters_per_unit: float
-
-    def world(self) -> np.ndarray:
-        """(F, J, 4, 4) skeleton-space joint transforms."""
-        return compose_transforms(homogeneous(self.rotations, self.translations),
-                                  self.parents)
-
-    def rest_world(self) -> np.ndarray:
-        """(J, 4, 4) skeleton-space rest transforms."""
-        return compose_transforms(self.rest, self.parents)
-
-    @property
-    def height(self) -> float:
-        """The rest figure's extent along the up axis, stage units."""
-        return float(np.ptp(self.rest_world()[:, self.up, 3])) or 1.0
-
-    @property
-    def root(self) -> int:
-        return int(np.flatnonzero(self.parents < 0)[0])
-
-
-@dataclass
 class EditResult:
     output: str
     source: str
@@ -124,74 +86,6 @@ class EditResult:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-# --- reading the take ------------------------------------------------------------------------
-
-def _frames(stage: Usd.Stage) -> np.ndarray:
-    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    return np.arange(math.ceil(start - 1e-9), math.floor(end + 1e-9) + 1, dtype=np.float64)
-
-
-def _samples_at(attr, frames: np.ndarray, kind: str) -> np.ndarray:
-    """(F, ...) an attribute's values at ``frames``: its samples resampled (``kind`` as
-    :func:`~mocap2usd.motion.sampling.resample`), or its one value repeated."""
-    times, values = read_samples(attr)
-    if not len(times):
-        value = attr.Get()
-        if value is None:
-            raise ConversionError(f"{attr.GetPath()}: has no value")
-        return np.repeat(np.asarray(value)[None], len(frames), axis=0)
-    return resample(times, values, frames, kind)
-
-
-def read_figure(stage: Usd.Stage) -> tuple:
-    """(Figure, (SkelRoot, Skeleton, SkelAnimation prims)) of the composed take, sampled at
-    every whole frame of the stage's range (rotations slerped as USD does)."""
-    root, skel_prim, anim_prim = find_take(stage)
-    if anim_prim is None:
-        raise ConversionError(f"{skel_prim.GetPath()}: the Skeleton has no animation to edit")
-    skel = UsdSkel.Skeleton(skel_prim)
-    anim = UsdSkel.Animation(anim_prim)
-    paths = [str(j) for j in skel.GetJointsAttr().Get() or []]
-    if not paths:
-        raise ConversionError(f"{skel_prim.GetPath()}: the Skeleton has no joints")
-    if [str(j) for j in anim.GetJointsAttr().Get() or []] != paths:
-        raise ConversionError(f"{anim_prim.GetPath()}: edit needs an animation that holds "
-                              f"every joint of {skel_prim.GetPath()} in the same order")
-    names = list(skel.GetJointNamesAttr().Get() or [p.rsplit("/", 1)[-1] for p in paths])
-    topo = UsdSkel.Topology(Vt.TokenArray(paths))
-    ok, why = topo.Validate()
-    if not ok:
-        raise ConversionError(f"{skel_prim.GetPath()}: its joints are not a valid "
-                              f"hierarchy: {why}")
-    frames = _frames(stage)
-    if len(frames) < 1:
-        raise ConversionError(f"{root.GetPath()}: the stage's range holds no whole frame")
-    rot = _samples_at(anim.GetRotationsAttr(), frames, "quat").astype(np.float64)
-    trans = _samples_at(anim.GetTranslationsAttr(), frames, "linear").astype(np.float64)
-    scales = _samples_at(anim.GetScalesAttr(), frames[:1], "linear") \
-        if anim.GetScalesAttr().HasValue() else np.ones((1, len(paths), 3))
-    if rot.shape[1:] != (len(paths), 4) or trans.shape[1:] != (len(paths), 3):
-        raise ConversionError(f"{anim_prim.GetPath()}: rotations and translations do not "
-                              f"hold one value per joint; validate the take")
-    if anim.GetScalesAttr().GetNumTimeSamples() > 1 or \
-            np.abs(np.asarray(scales, dtype=np.float64) - 1).max() > 1e-3:
-        raise ConversionError(f"{anim_prim.GetPath()}: edit handles takes whose joint "
-                              f"scales are 1 (as every capture's are)")
-    rest = np.array(skel.GetRestTransformsAttr().Get() or [], dtype=np.float64)
-    if rest.shape != (len(paths), 4, 4):
-        raise ConversionError(f"{skel_prim.GetPath()}: restTransforms do not hold one "
-                              f"transform per joint")
-    up = "XYZ".index(UsdGeom.GetStageUpAxis(stage))
-    figure = Figure(times=frames, rotations=rot, translations=trans,
-                    parents=np.array(topo.GetParentIndices()), names=names, paths=paths,
-                    rest=rest.transpose(0, 2, 1), up=up, fps=stage.GetTimeCodesPerSecond(),
-                    meters_per_unit=UsdGeom.GetStageMetersPerUnit(stage))
-    if not (np.isfinite(rot).all() and np.isfinite(trans).all()):
-        raise ConversionError(f"{anim_prim.GetPath()}: holds values that are not finite "
-                              f"numbers; 'mocap2usd validate' says which")
-    return figure, (root, skel_prim, anim_prim)
 
 
 def _locals_from_world(fig: Figure, world: np.ndarray) -> Figure:
@@ -659,7 +553,8 @@ def _loop_window(fig: Figure, loop, source) -> tuple:
 def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
          yaw_smooth: float | None = None, mirror: bool = False, mirror_map=None,
          mirror_axis: str = "auto", loop=None, blend: int | None = None, cycles: int = 1,
-         contacts: bool = False, feet=None, force: bool = False) -> EditResult:
+         contacts: bool = False, feet=None, allow_stale: bool = False,
+         force: bool = False) -> EditResult:
     """Write ``out``: a layer over ``source`` holding the edited take (see the module
     docstring for the order). ``in_place`` "xz" (travel over the ground plane, whatever
     the up axis) or "xz+yaw" (and the heading, smoothed over ``yaw_smooth`` seconds,
@@ -668,14 +563,17 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     ``mirror_axis`` ("auto": the rest skeleton's left-right axis). ``loop`` (A, B) frames
     or "auto", ``blend`` frames (default 0.2 s, at most half the cycle), ``cycles``
     repeats. ``contacts`` writes per-foot booleans (:data:`CONTACT_ATTRS`); ``feet``
-    (left, right) names the foot joints. The source is never written."""
+    (left, right) names the foot joints. A source with a stale layer is refused unless
+    ``allow_stale``. The source is never written."""
     t0 = time.perf_counter()
     _check_options(in_place, root_motion, yaw_smooth, mirror, mirror_map, mirror_axis, loop,
                    blend, cycles, contacts, feet)
     source, out = Path(source), Path(out)
     src = open_stage(source)
     check_layer_target(source, out, src, "edit", force)
-    fig, (root, skel_prim, anim_prim) = read_figure(src)
+    stale = check_fresh(src, source, allow_stale=allow_stale)
+    fig = read_take(src, what="edit")
+    root, skel_prim, anim_prim = fig.prims
     source_fig = fig
     world = fig.world()
     # the source's extent beyond its joints (the figure mesh's radius), kept on the edit
@@ -771,10 +669,14 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     rel = record["source"]
     take = root.GetName()
     rm_path = root.GetPath().AppendChild(take + ROOT_MOTION_SUFFIX) if root_motion else None
+    # a sparse animation (a retarget's) stays sparse unless the edit moved a joint it leaves
+    # out; then the layer holds every joint
+    anim_joints, cols = animation_columns(fig, fig.rotations, fig.translations, anim_prim)
 
     with validated_output(out, what="edited take", force=force) as tmp:
         layer = create_layer(tmp, out, rel)
-        write_stage_metadata(layer, default_prim=take, fps=src.GetTimeCodesPerSecond(),
+        write_stage_metadata(layer, default_prim=default_prim_name(src, root),
+                             fps=src.GetTimeCodesPerSecond(),
                              frames_per_second=src.GetFramesPerSecond(), start=start, end=end,
                              meters_per_unit=UsdGeom.GetStageMetersPerUnit(src),
                              up_axis=UsdGeom.GetStageUpAxis(src))
@@ -784,9 +686,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         T = Sdf.ValueTypeNames
         series = [
             (anim_prim.GetPath(), UsdSkel.Tokens.rotations, T.QuatfArray,
-             Sdf.VariabilityVarying, fig.rotations.astype(np.float32)),
+             Sdf.VariabilityVarying, fig.rotations[:, cols].astype(np.float32)),
             (anim_prim.GetPath(), UsdSkel.Tokens.translations, T.Float3Array,
-             Sdf.VariabilityVarying, fig.translations.astype(np.float32))]
+             Sdf.VariabilityVarying, fig.translations[:, cols].astype(np.float32))]
         covered = {(anim_prim.GetPath(), UsdSkel.Tokens.rotations),
                    (anim_prim.GetPath(), UsdSkel.Tokens.translations)}
         for prim in (root, skel_prim):
@@ -824,7 +726,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                                        sample_kind(attr.GetTypeName()))))
         if rm_path is not None:
             _write_root_motion(layer, rm_path, fig.up, times, root_travel, root_yaw)
-        _complete_take(layer, skel_prim, anim_prim, fig.names)
+        _complete_take(layer, skel_prim, anim_prim, fig.names, anim_joints)
         write_samples(layer, series, times)
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
@@ -833,14 +735,23 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                       end=end, frames=len(times), loop=result.get("loop"),
                       mirror=result.get("mirror"), contacts=result.get("contacts"),
                       root_motion=str(rm_path) if rm_path is not None else None,
-                      seconds=time.perf_counter() - t0)
+                      warnings=stale, seconds=time.perf_counter() - t0)
 
 
-def _complete_take(layer, skel_prim, anim_prim, names):
+def _complete_take(layer, skel_prim, anim_prim, names, anim_joints=None):
     """What a take from elsewhere may leave out and the edit layer adds: ``jointNames``
     (optional in UsdSkel, but consumers show them; the names edit read) and unit
-    ``scales`` (without them UsdSkel ignores the whole animation)."""
+    ``scales`` (without them UsdSkel ignores the whole animation). ``anim_joints``: the
+    joints the edited animation now holds, when they are more than the source's."""
     add_joint_names(layer, skel_prim, names)
+    if anim_joints is not None:
+        spec = Sdf.CreatePrimInLayer(layer, anim_prim.GetPath())
+        joints = Sdf.AttributeSpec(spec, UsdSkel.Tokens.joints, Sdf.ValueTypeNames.TokenArray,
+                                   Sdf.VariabilityUniform)
+        joints.default = Vt.TokenArray(anim_joints)
+        scales = Sdf.AttributeSpec(spec, UsdSkel.Tokens.scales, Sdf.ValueTypeNames.Half3Array)
+        scales.default = Vt.Vec3hArray.FromNumpy(np.ones((len(anim_joints), 3), np.float16))
+        return
     if not UsdSkel.Animation(anim_prim).GetScalesAttr().HasValue():
         spec = Sdf.AttributeSpec(Sdf.CreatePrimInLayer(layer, anim_prim.GetPath()),
                                  UsdSkel.Tokens.scales, Sdf.ValueTypeNames.Half3Array)

@@ -1,4 +1,5 @@
-"""export: write what a composed take plays (a take, or any retime layer over one) as BVH.
+"""export: write what a composed take plays (a take, or any retime, edit or retarget layer
+over one) as BVH or AMC.
 
 The stage is evaluated through UsdSkel at every whole frame of its range, so a retime,
 resample or any other layer over a take exports its result. The BVH rest pose is the
@@ -11,6 +12,8 @@ The root carries position channels; any other joint whose translation moves carr
 too. A leaf joint that is its parent's only child becomes that parent's End Site. Lengths
 are written in centimetres (``meters_per_unit`` changes that); ``Frame Time`` is
 ``1 / timeCodesPerSecond``. Names with white space get ``_`` (BVH readers split on it).
+The BVH is Y-up whatever the stage's up axis (``up_axis="Z"`` writes Z-up): every BVH
+reader takes +Y as up, so a Z-up stage is turned -90° about X on the way out.
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ from ..errors import UsageError
 from ..options import ROTATION_ORDERS
 from ..files import atomic_output, check_target
 from ..motion.rotations import axis_matrix, euler_matrix
-from ..usd.stage import find_take, open_stage
+from ..usd.stage import open_stage
+from ..usd.take import check_fresh, open_take, read_take
 
 __all__ = ["export_bvh", "export_amc", "ExportResult", "ROTATION_ORDERS", "euler_from_matrices"]
 
@@ -40,6 +44,7 @@ class ExportResult:
     joints: int
     fps: float
     order: str
+    up_axis: str = "Y"
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
 
@@ -73,11 +78,14 @@ def _matrices(order: str, angles: np.ndarray) -> np.ndarray:
 
 
 def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 0.01,
+               up_axis: str = "Y", allow_stale: bool = False,
                force: bool = False) -> ExportResult:
     """Write the composed take ``take`` (a USD file) to ``out`` (.bvh); see the module
     docstring. ``order`` is the rotation channel order (one of :data:`ROTATION_ORDERS`;
     None: the source BVH's own when the take came from one, else ZXY),
-    ``meters_per_unit`` the BVH's length unit (0.01: centimetres)."""
+    ``meters_per_unit`` the BVH's length unit (0.01: centimetres), ``up_axis`` the BVH's
+    ("Y", every BVH reader's, or "Z"). A take with a stale layer is refused unless
+    ``allow_stale``."""
     t0 = time.perf_counter()
     if order is None:
         from pxr import Sdf
@@ -88,31 +96,25 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     if order not in ROTATION_ORDERS:
         raise UsageError(f"<<order>> must be one of {', '.join(ROTATION_ORDERS)}, not "
                          f"{order!r}")
+    up_axis = _check_up_axis(up_axis)
     if not (np.isfinite(meters_per_unit) and 1e-9 <= meters_per_unit <= 1e9):
         raise UsageError(f"<<meters_per_unit>> must be a number from 1e-09 to 1e+09, not "
                          f"{meters_per_unit!r}")
     out = Path(out)
     if out.suffix.lower() != ".bvh":
-        raise UsageError(f"{out}: export writes .bvh")
+        raise UsageError(f"{out}: export_bvh writes .bvh")
     check_target(out, sources=[take], force=force)
-    stage = open_stage(take)
-    _root, skel_prim, _anim = find_take(stage)
+    stage, fig, warnings = open_take(take, what="export", allow_stale=allow_stale)
+    _root, skel_prim, _anim = fig.prims
     skel = UsdSkel.Skeleton(skel_prim)
-    cache = UsdSkel.Cache()
-    root = UsdSkel.Root(skel_prim.GetParent()) if skel_prim.GetParent().IsA(UsdSkel.Root) \
-        else None
-    if root:
-        cache.Populate(root, Usd.TraverseInstanceProxies())
-    query = cache.GetSkelQuery(skel)
-    paths = [str(j) for j in query.GetJointOrder()]
-    names = list(skel.GetJointNamesAttr().Get() or [p.rsplit("/", 1)[-1] for p in paths])
-    parents = np.array(query.GetTopology().GetParentIndices())
-    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    times = np.arange(np.floor(start + 1e-9), np.ceil(end - 1e-9) + 1)
-    scale = UsdGeom.GetStageMetersPerUnit(stage) / meters_per_unit
-    bind = np.array(skel.GetBindTransformsAttr().Get()).transpose(0, 2, 1)   # column-vector
-    world = np.stack([np.array(query.ComputeJointWorldTransforms(
-        UsdGeom.XformCache(Usd.TimeCode(float(t))))) for t in times]).transpose(0, 1, 3, 2)
+    paths, names, parents, times = fig.paths, fig.names, fig.parents, fig.times
+    scale = fig.meters_per_unit / meters_per_unit
+    bind = np.array(skel.GetBindTransformsAttr().Get() or [], dtype=np.float64)
+    bind = bind.transpose(0, 2, 1) if bind.shape == (len(paths), 4, 4) else fig.rest_world()
+    turn = np.eye(4)
+    turn[:3, :3] = _axis_turn(fig.up, "XYZ".index(up_axis))
+    world = turn @ fig.to_world @ fig.world()            # (F, J, 4, 4) column-vector
+    bind = turn @ bind
     if not np.isfinite(world).all():
         raise UsageError(f"{take}: the take holds non-finite joint transforms; validate it")
 
@@ -175,14 +177,31 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     if len(roots) != 1:
         raise UsageError(f"{take}: the skeleton has {len(roots)} roots; BVH holds one")
     write(roots[0], 0)
-    fps = stage.GetTimeCodesPerSecond()
+    fps = fig.fps
     data = np.concatenate(columns, axis=1)
     lines += ["MOTION", f"Frames: {len(times)}", f"Frame Time: {1.0 / fps:.7f}"]
     body = "\n".join(" ".join(f"{v:.6f}" for v in row) for row in data)
     with atomic_output(out, force=force) as tmp:
         tmp.write_text("\n".join(lines) + "\n" + body + "\n")
     return ExportResult(output=str(out), source=str(take), frames=len(times), joints=nj,
-                        fps=float(fps), order=order, seconds=time.perf_counter() - t0)
+                        fps=float(fps), order=order, up_axis=up_axis, warnings=warnings,
+                        seconds=time.perf_counter() - t0)
+
+
+def _check_up_axis(up_axis) -> str:
+    axis = str(up_axis).upper()
+    if axis not in ("Y", "Z"):
+        raise UsageError(f"<<up_axis>> must be Y or Z, not {up_axis!r}")
+    return axis
+
+
+def _axis_turn(src_up: int, dst_up: int) -> np.ndarray:
+    """(3, 3) the rotation taking a ``src_up`` world (1: Y, 2: Z) to a ``dst_up`` one:
+    ±90° about X (Y-up to Z-up takes +Y to +Z and +Z to -Y), or the identity."""
+    if src_up == dst_up:
+        return np.eye(3)
+    m = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])      # +90° about X: Y-up -> Z-up
+    return m if (src_up, dst_up) == (1, 2) else m.T
 
 
 def _fit_dofs(m: np.ndarray, axes: list):
@@ -211,15 +230,17 @@ def _fit_dofs(m: np.ndarray, axes: list):
     return ang, np.abs(rebuilt - m).max(axis=(1, 2))
 
 
-def export_amc(take, out, *, asf, drop: bool = False, force: bool = False) -> ExportResult:
+def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
+               force: bool = False) -> ExportResult:
     """Write the composed take ``take`` as an AMC file for the Acclaim skeleton ``asf`` (the
     ASF it was converted from): each bone's own rotation dofs, in its dof order, the root's
     translation, angles as the ASF says (degrees unless ``angle rad``), frame numbers = the
     stage's time codes. A pose a bone's dofs cannot express (a 1-dof knee turned about
     another axis, after a retarget or an edit) is refused naming the joint and frame, unless
-    ``drop``: then the rotation the dofs can express is written and the rest dropped."""
+    ``drop``: then the rotation the dofs can express is written and the rest dropped. A
+    take with a stale layer is refused unless ``allow_stale``."""
     from ..read.asf import read_asf
-    from ..motion.kinematics import axis_matrices, joint_frames
+    from ..motion.kinematics import axis_matrices, homogeneous, joint_frames
     from ..motion.placement import turn_to_up_axis
     from ..motion.rotations import quat_to_matrix
     t0 = time.perf_counter()
@@ -228,14 +249,18 @@ def export_amc(take, out, *, asf, drop: bool = False, force: bool = False) -> Ex
         raise UsageError(f"{out}: export_amc writes .amc")
     check_target(out, sources=[take, asf], force=force)
     stage = open_stage(take)
+    warnings = check_fresh(stage, take, allow_stale=allow_stale)
     prov = dict(stage.GetRootLayer().customLayerData).get("mocap2usd", {})
+    if "retarget" in prov:
+        raise UsageError(f"{take}: a retarget plays on the character's skeleton, which no "
+                         f"ASF describes; export it as BVH, or export the take before the "
+                         f"retarget as AMC")
     if "asf" not in prov:
         raise UsageError(f"{take}: the take did not come from an Acclaim ASF/AMC pair (its "
                          f"provenance names no ASF); export it as BVH instead")
     skel = read_asf(asf)
-    _root, skel_prim, _anim = find_take(stage)
-    usd_skel = UsdSkel.Skeleton(skel_prim)
-    names = list(usd_skel.GetJointNamesAttr().Get() or [])
+    fig = read_take(stage, what="export")
+    names = list(fig.names)
     missing = [b.name for b in skel.bones if b.name not in names]
     if missing:
         raise UsageError(f"{asf}: bone '{missing[0]}' is not a joint of {take} (is this the "
@@ -244,13 +269,8 @@ def export_amc(take, out, *, asf, drop: bool = False, force: bool = False) -> Ex
         if any(d in ("tx", "ty", "tz", "l") for d in b.dofs):
             raise UsageError(f"{asf}: bone '{b.name}' has translation or length dofs, which "
                              f"AMC export does not write back yet")
-    cache = UsdSkel.Cache()
-    cache.Populate(UsdSkel.Root(skel_prim.GetParent()), Usd.TraverseInstanceProxies())
-    query = cache.GetSkelQuery(usd_skel)
-    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    times = np.arange(np.floor(start + 1e-9), np.ceil(end - 1e-9) + 1)
-    local = np.stack([np.array(query.ComputeJointLocalTransforms(Usd.TimeCode(float(t))))
-                      for t in times]).transpose(0, 1, 3, 2)          # column-vector
+    times = fig.times
+    local = homogeneous(fig.rotations, fig.translations)                # column-vector
     j_of = [names.index(b.name) for b in skel.bones]
     c = axis_matrices(skel)
     r = quat_to_matrix(joint_frames(skel, prov.get("joint_orient", "asf")))
@@ -307,5 +327,6 @@ def export_amc(take, out, *, asf, drop: bool = False, force: bool = False) -> Ex
     with atomic_output(out, force=force) as tmp:
         tmp.write_text("\n".join(lines + body) + "\n")
     return ExportResult(output=str(out), source=str(take), frames=len(times),
-                        joints=len(skel), fps=float(stage.GetTimeCodesPerSecond()),
-                        order="asf", seconds=time.perf_counter() - t0)
+                        joints=len(skel), fps=float(fig.fps), order="asf",
+                        up_axis="Y", warnings=warnings,
+                        seconds=time.perf_counter() - t0)

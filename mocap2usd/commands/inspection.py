@@ -86,8 +86,9 @@ def inspect_take(path) -> dict:
     bind = skel.GetBindTransformsAttr().Get()
     height = None
     if bind:
-        ys = np.array(bind)[:, 3, 1]
-        height = float(ys.max() - ys.min()) * mpu
+        # along the stage's up axis: a Z-up take stands along Z
+        ups = np.array(bind)[:, 3, "XYZ".index(UsdGeom.GetStageUpAxis(stage))]
+        height = float(ups.max() - ups.min()) * mpu
     attrs = []
     source = None
     mid = (stage.GetStartTimeCode() + stage.GetEndTimeCode()) / 2
@@ -151,20 +152,23 @@ def _contacts(skel_prim) -> dict:
 
 
 def _time_map_rows(custom: dict) -> list:
-    """[(output frame, span kind, source frame in the original take)] at the knots of the
-    layer's retime map (stacked retimes composed), or [] for a layer that is no retime."""
-    from ..motion.timewarp import composed_map, record_map
+    """[(output frame, what, source frame in the original take)] at every knot of the
+    layer's retime map and of every retime stacked below it (composed), or [] for a layer
+    that is no retime. ``what`` is the span of the outer map that starts there, or
+    ``key of layer N below`` for a knot of a lower layer."""
+    from ..motion.timewarp import composed_knots, record_map
     record = (custom or {}).get("mocap2usd", {}).get("retime")
     if not record or "knots" not in record:
         return []
     outer = record_map(record)
-    t, s = composed_map(record)
     kinds = [k for _, _, k in outer.spans()]
-    rows = []
-    for n, d in enumerate(outer.dst):
-        src = float(s[np.searchsorted(t, d)])
-        kind = kinds[n] if n < len(kinds) else "end"
-        rows.append((float(d), kind, src))
+    rows, n = [], 0
+    for d, src, depth in composed_knots(record):
+        if depth == 0:
+            rows.append((d, kinds[n] if n < len(kinds) else "end", src))
+            n += 1
+        else:
+            rows.append((d, f"knot of the retime {depth} below", src))
     return rows
 
 

@@ -1,8 +1,10 @@
 """preview: draw a take's figure from the USD itself, as a PNG contact sheet or a GIF.
 
-Joint world positions come from ``UsdSkel`` (``SkeletonQuery.ComputeJointWorldTransforms``)
-on the file as written, so the pictures show what any USD consumer sees, retime layers
-included. Needs matplotlib (``pip install 'mocap2usd[preview]'``); rendering is headless.
+Joint world positions come from the take the composed stage plays
+(:func:`~mocap2usd.usd.take.read_take`, which the tests hold to ``UsdSkel``'s own
+evaluation), so the pictures show what any USD consumer sees, every layer included. A
+second take (``compare``) is drawn with its own skeleton, frames paired by time in seconds
+from each take's first frame. Needs matplotlib (``pip install 'mocap2usd[preview]'``); rendering is headless.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ from pxr import Usd, UsdGeom, UsdSkel
 from ..errors import ConversionError, UsageError
 from ..files import atomic_output, check_target
 from ..options import VIEWS
-from ..usd.stage import find_take, open_stage
+from ..usd.stage import open_stage
+from ..usd.take import check_fresh, read_take
+from ..motion.sampling import resample
 
 __all__ = ["preview", "preview_timemap", "PreviewResult", "evaluate", "VIEWS"]
 
@@ -36,6 +40,7 @@ class PreviewResult:
     height: int
     view: str
     data: dict = field(default_factory=dict)    # timemap: what was drawn, read back
+    warnings: list = field(default_factory=list)
 
     def to_dict(self):
         return asdict(self)
@@ -56,21 +61,15 @@ class _Take:
 
 
 def evaluate(stage: Usd.Stage, times) -> _Take:
-    """Joint world positions through UsdSkel at ``times`` (time codes)."""
-    _root, skel_prim, _anim = find_take(stage)
-    cache = UsdSkel.Cache()
-    root = UsdSkel.Root(skel_prim.GetParent()) if skel_prim.GetParent().IsA(UsdSkel.Root) \
-        else None
-    if root:
-        cache.Populate(root, Usd.TraverseInstanceProxies())
-    query = cache.GetSkelQuery(UsdSkel.Skeleton(skel_prim))
-    pos = []
-    for t in times:
-        mats = query.ComputeJointWorldTransforms(UsdGeom.XformCache(Usd.TimeCode(float(t))))
-        pos.append(np.array(mats)[:, 3, :3])
-    skel = UsdSkel.Skeleton(skel_prim)
-    paths = [str(j) for j in skel.GetJointsAttr().Get()]
-    names = list(skel.GetJointNamesAttr().Get() or [p.rsplit("/", 1)[-1] for p in paths])
+    """Joint world positions of the take the stage plays at ``times`` (time codes; between
+    whole frames, linearly), and its feet's contacts where an edit wrote them."""
+    fig = read_take(stage, what="preview")
+    _root, skel_prim, _anim = fig.prims
+    world = (fig.to_world @ fig.world())[..., :3, 3]                  # (F, J, 3)
+    times = np.asarray(times, dtype=np.float64)
+    pos = resample(fig.times, world, np.clip(times, fig.times[0], fig.times[-1]), "linear") \
+        if len(times) else np.zeros((0, len(fig.paths), 3))
+    names = fig.names
     contacts = []
     from .edit import CONTACT_ATTRS
     for name in CONTACT_ATTRS.values():
@@ -79,11 +78,15 @@ def evaluate(stage: Usd.Stage, times) -> _Take:
             joints = [names.index(n) for n in (attr.GetCustomDataByKey("joints") or [])
                       if n in names]
             contacts.append((joints, np.array([bool(attr.Get(float(t))) for t in times])))
-    return _Take(positions=np.stack(pos) if pos else np.zeros((0, len(paths), 3)),
-                 parents=np.array(query.GetTopology().GetParentIndices()), names=names,
-                 paths=paths, start=stage.GetStartTimeCode(), end=stage.GetEndTimeCode(),
-                 fps=stage.GetTimeCodesPerSecond(), mpu=UsdGeom.GetStageMetersPerUnit(stage),
-                 up=UsdGeom.GetStageUpAxis(stage), contacts=contacts)
+    return _Take(positions=pos, parents=fig.parents, names=names, paths=fig.paths,
+                 start=stage.GetStartTimeCode(), end=stage.GetEndTimeCode(), fps=fig.fps,
+                 mpu=fig.meters_per_unit, up="XYZ"[fig.up], contacts=contacts)
+
+
+def paired_times(times, start: float, fps: float, other_start: float, other_fps: float):
+    """The other take's time codes at the same instants as ``times``: seconds from each
+    take's first frame, ``start + s · fps``."""
+    return other_start + (np.asarray(times, dtype=np.float64) - start) / fps * other_fps
 
 
 def _to_y_up(p: np.ndarray, up: str) -> np.ndarray:
@@ -113,13 +116,16 @@ def project(p: np.ndarray, view: str, centre: np.ndarray, size: float) -> np.nda
 
 def preview(take, out, *, frames=None, every=None, view: str = "front", compare=None,
             trail: str | None = None, fps: float | None = None, range=None, step: int = 1,
-            size=None, force: bool = False) -> PreviewResult:
+            size=None, allow_stale: bool = False, force: bool = False) -> PreviewResult:
     """Render ``take`` to ``out`` (.png contact sheet or .gif animation).
 
     PNG: ``frames`` (list of time codes) or ``every`` N frames over ``range`` (default: 8
     frames spread over the take). GIF: every ``step``-th frame of ``range`` (default the
     whole take) at ``fps`` (default the take's). ``compare`` draws a second take in another
-    colour; ``trail`` draws a joint's path. ``size`` (width, height) in pixels.
+    colour, with its own skeleton, each frame paired with the other take's at the same
+    time in seconds from its first frame (a warning when the ranges do not overlap);
+    ``trail`` draws a joint's path. ``size`` (width, height) in pixels. A take with a stale
+    layer is refused unless ``allow_stale``.
     """
     try:
         import matplotlib
@@ -138,6 +144,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
     sources = [take] + ([compare] if compare else [])
     check_target(out, sources=sources, force=force)
     stage = open_stage(take)
+    warnings = check_fresh(stage, take, allow_stale=allow_stale)
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     if range is not None:
         a, b = (float(v) for v in range)
@@ -172,7 +179,20 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
         raise ConversionError(f"{take}: the take holds joint positions that are not finite "
                               f"numbers (first at time {t:g}); 'mocap2usd validate' says "
                               f"which values")
-    other = evaluate(open_stage(compare), times) if compare else None
+    other = None
+    if compare:
+        other_stage = open_stage(compare)
+        warnings += check_fresh(other_stage, compare, allow_stale=allow_stale)
+        o_start, o_end = other_stage.GetStartTimeCode(), other_stage.GetEndTimeCode()
+        o_times = paired_times(times, stage.GetStartTimeCode(), main.fps, o_start,
+                               other_stage.GetTimeCodesPerSecond())
+        outside = (o_times < o_start - 1e-9) | (o_times > o_end + 1e-9)
+        if outside.any():
+            warnings.append(f"{out}: warning: {int(outside.sum())} of {len(times)} frames "
+                            f"fall outside {compare} ({o_start:g}-{o_end:g}, paired by time "
+                            f"in seconds from each take's first frame); it holds its first "
+                            f"or last pose there")
+        other = evaluate(other_stage, o_times)
     trail_pts = None
     if trail:
         j = _joint_index(main, trail)
@@ -209,9 +229,12 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
     fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi, facecolor="white")
     canvas = FigureCanvasAgg(fig)
 
-    def segments(p):
-        kids = np.flatnonzero(main.parents >= 0)
-        return np.stack([p[kids], p[main.parents[kids]]], axis=1)
+    def segments(p, parents=main.parents):
+        kids = np.flatnonzero(parents >= 0)
+        return np.stack([p[kids], p[parents[kids]]], axis=1)
+
+    def other_segments(k):
+        return segments(opos[k], other.parents)
 
     marks = []
 
@@ -233,12 +256,17 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
             ax.plot(t2[:, 0], t2[:, 1], color=COLOURS["trail"], linewidth=1.2)
         figs = []
         if opos is not None:
-            figs.append(LineCollection(project(segments(opos[k]), view, centre, extent),
-                                       colors=COLOURS["compare"], linewidths=2.0))
+            figs.append(LineCollection(project(other_segments(k), view, centre, extent),
+                                       colors=COLOURS["compare"], linewidths=2.0,
+                                       label=Path(compare).name))
         figs.append(LineCollection(project(segments(pos[k]), view, centre, extent),
-                                   colors=COLOURS["figure"], linewidths=2.0))
+                                   colors=COLOURS["figure"], linewidths=2.0,
+                                   label=Path(take).name))
         for coll in figs:
             ax.add_collection(coll)
+        if opos is not None and (k == 0 or kind == "gif"):
+            # which colour is which take
+            ax.legend(handles=figs, loc="lower right", fontsize=7, frameon=False)
         # feet touching the ground (edit --contacts): a dot on each of the foot's joints
         marks.append(ax.scatter(*contact_marks(k).T, s=18, color=COLOURS["contact"],
                                 zorder=5))
@@ -261,7 +289,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
             for k in np.arange(len(times)):
                 if k:
                     if opos is not None:
-                        figs[0].set_segments(project(segments(opos[k]), view, centre, extent))
+                        figs[0].set_segments(project(other_segments(k), view, centre, extent))
                     figs[-1].set_segments(project(segments(pos[k]), view, centre, extent))
                     marks[0].set_offsets(contact_marks(k))
                     text.set_text(f"frame {times[k]:g}")
@@ -274,7 +302,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
                            # GIF stores delays in hundredths of a second
                            duration=max(10, int(round(1000 / rate))), loop=0, disposal=1)
     return PreviewResult(output=str(out), kind=kind, frames=[float(t) for t in times],
-                         width=int(width), height=int(height), view=view)
+                         width=int(width), height=int(height), view=view, warnings=warnings)
 
 
 def _joint_index(take: _Take, name: str) -> int:

@@ -44,7 +44,6 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from .._version import __version__
 from ..usd.author import write_stage_metadata
-from .edit import read_figure
 from ..errors import ConversionError, ParseError, UsageError
 from ..files import sha256
 from ..read.jointmaps import check_joints, read_joint_map
@@ -54,6 +53,7 @@ from ..usd.layering import (add_joint_names, check_layer_target, create_layer, d
 from ..motion.placement import turn_to_up_axis
 from ..motion.rotations import matrix_to_quat, quat_to_matrix, sign_continuous
 from ..usd.stage import open_stage
+from ..usd.take import check_fresh, default_prim_name, prim_world as _prim_world, read_take
 from ..usd.validate import validated_output
 
 __all__ = ["retarget", "refresh", "RetargetResult", "Character", "read_character",
@@ -265,12 +265,13 @@ def _mapped_below(parents, mapped: set, j: int, rest_world: np.ndarray):
 
 
 def retarget(take, out, *, to, map, skeleton: str | None = None,
-             force: bool = False) -> RetargetResult:
+             allow_stale: bool = False, force: bool = False) -> RetargetResult:
     """Write ``out``: a layer over the character asset ``to`` whose Skeleton (``skeleton``,
     or the only one) plays the composed motion of ``take`` (a take, retime or edit layer),
     through the joint map ``map`` (a JSON file, or a shipped map's name, see
     :func:`shipped_maps`). See the module docstring for the method. Neither the take nor the
-    character asset is written."""
+    character asset is written. A take or character with a stale layer is refused unless
+    ``allow_stale``."""
     t0 = time.perf_counter()
     take, character_path, out = Path(take), Path(to), Path(out)
     map_path = resolve_map(map)
@@ -278,8 +279,11 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     take_stage = open_stage(take)
     check_layer_target(character_path, out, char_stage, "retarget", force,
                        inputs=[(take, take_stage)])
+    stale = check_fresh(take_stage, take, allow_stale=allow_stale) + \
+        check_fresh(char_stage, character_path, allow_stale=allow_stale)
     char = read_character(char_stage, skeleton)
-    fig, (take_root, take_skel, _anim) = read_figure(take_stage)
+    fig = read_take(take_stage, what="retarget")
+    take_root, take_skel, _anim = fig.prims
 
     entries, _data = read_joint_map(map_path, "joints", "retarget map")
     if not entries:
@@ -438,9 +442,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     times = fig.times
     with validated_output(out, what="retargeted character", force=force) as tmp:
         layer = create_layer(tmp, out, rel)
-        default = char_stage.GetDefaultPrim()
-        write_stage_metadata(layer, default_prim=default.GetName() if default else
-                             char.root.GetPath().GetPrefixes()[0].name,
+        write_stage_metadata(layer, default_prim=default_prim_name(char_stage, char.root),
                              fps=take_stage.GetTimeCodesPerSecond(),
                              frames_per_second=take_stage.GetFramesPerSecond(),
                              start=float(times[0]), end=float(times[-1]),
@@ -480,13 +482,8 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
                           skeleton=str(char.skeleton.GetPath()), animation=str(anim_path),
                           map=str(map_path), mapped=len(pairs), joints=nj,
                           start=float(times[0]), end=float(times[-1]), frames=len(times),
-                          leg_ratio=float(k), seconds=time.perf_counter() - t0)
-
-
-def _prim_world(prim) -> np.ndarray:
-    """(4, 4) a prim's transform to the world at the default time, column-vector."""
-    return np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(
-        Usd.TimeCode.Default())).T
+                          leg_ratio=float(k), warnings=stale,
+                          seconds=time.perf_counter() - t0)
 
 
 def _rest_pad(char: Character, rest_world: np.ndarray) -> float:

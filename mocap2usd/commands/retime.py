@@ -29,6 +29,7 @@ from ..usd.layering import (check_layer_target, create_layer, derived_provenance
                        sample_kind, source_record, write_samples)
 from ..motion.sampling import resample
 from ..usd.stage import animated_attributes, find_take, open_stage, read_samples
+from ..usd.take import check_fresh, default_prim_name
 from ..options import CURVES, MAX_FRAMES, MODES, check_rate
 from ..motion.timewarp import TimeMap, build_time_map
 from ..usd.validate import validated_output
@@ -62,7 +63,8 @@ class RetimeResult:
 def retime(source, out, keys=(), *, speed: float | None = None, offset: float | None = None,
            range=None, keep_ends: bool = True, curve: str = "linear", mode: str = "bake",
            rate: float | None = None, holds=(), reverse: bool = False,
-           allow_single_frame: bool = False, force: bool = False) -> RetimeResult:
+           allow_single_frame: bool = False, allow_stale: bool = False,
+           force: bool = False) -> RetimeResult:
     """Write ``out``: a layer over ``source`` that plays its take with new timing.
 
     ``keys`` [(src, dst), ...]: the pose at source frame src plays at output frame dst;
@@ -75,8 +77,9 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
     ``rate`` R
     resamples the take to R frames per second (the same instants; timeCodesPerSecond =
     framesPerSecond = R; the first frame keeps its time code); it combines with no other
-    timing option. The source and every layer in its stack are never written; ``out`` is
-    replaced only with ``force``.
+    timing option. A source with a stale layer is refused unless ``allow_stale``. The
+    source and every layer in its stack are never written; ``out`` is replaced only with
+    ``force``.
     """
     t0 = time.perf_counter()
     timings = {}
@@ -99,6 +102,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
     out = Path(out)
     src = open_stage(source)
     check_layer_target(source, out, src, "retime", force)
+    warnings = check_fresh(src, source, allow_stale=allow_stale)
 
     t = time.perf_counter()
     root, skel, anim = find_take(src)
@@ -139,7 +143,6 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         raise UsageError(f"the retimed take would hold {inside} frame "
                          f"({tmap.start:g}-{tmap.end:g}); a speed that high leaves no motion "
                          f"(use <<allow_single_frame=True>> if that is what you want)")
-    warnings = []
 
     if mode == "offset":
         if range is not None or not tmap.is_uniform or tmap.slopes[0] <= 0:
@@ -161,7 +164,10 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
               "keys": Vt.Vec2dArray([tuple(map(float, k)) for k in keys]),
               "knots": Vt.Vec2dArray(list(zip(tmap.dst.tolist(), tmap.src.tolist()))),
               "curve": curve, "mode": mode, "keep_ends": bool(keep_ends),
-              "start": float(start), "end": float(end), "version": __version__}
+              "start": float(start), "end": float(end), "version": __version__,
+              # where the frames above are counted from, so that a refresh over a source
+              # reconverted at another rate or start frame keeps the moments, not the numbers
+              "time_origin": float(first), "time_rate": float(src_rate)}
     if speed is not None:
         record["speed"] = float(speed)
     if offset is not None:
@@ -183,7 +189,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
     out_frames = np.arange(start, end + 1, dtype=np.float64)
     with validated_output(out, what="retimed take", force=force) as tmp:
         layer = create_layer(tmp, out, rel)
-        write_stage_metadata(layer, default_prim=root.GetName(), fps=out_rate,
+        write_stage_metadata(layer, default_prim=default_prim_name(src, root), fps=out_rate,
                              frames_per_second=src.GetFramesPerSecond() if rate is None
                              else out_rate, start=start, end=end,
                              meters_per_unit=UsdGeom.GetStageMetersPerUnit(src),
@@ -325,7 +331,10 @@ def retime_record(layer_path) -> dict:
 
 def refresh(layer_path) -> RetimeResult:
     """Remake the retime layer ``layer_path`` from its own record against its source as it
-    resolves now: same keys, curve, mode and options, written in place atomically."""
+    resolves now: same keys, curve, mode and options, written in place atomically. Where the
+    source's rate or first frame changed since, every frame of the record (keys, holds,
+    range, offset) is re-expressed at the same instant (seconds from the take's first
+    frame), and the result's warnings say so, old -> new."""
     path = Path(layer_path)
     record = retime_record(path)
     source = (path.parent / record["source"]).resolve()
@@ -342,4 +351,54 @@ def refresh(layer_path) -> RetimeResult:
         elif key == "range":
             value = tuple(float(x) for x in list(value)[0])
         kwargs[param] = value
-    return retime(source, path, force=True, allow_single_frame=True, **kwargs)
+    notes = _re_express(path, record, source, kwargs)
+    result = retime(source, path, force=True, allow_single_frame=True, **kwargs)
+    result.warnings[:0] = notes
+    return result
+
+
+def _source_timing(source: Path) -> tuple:
+    """(first time sample, time codes per second) of the take ``source`` plays."""
+    stage = open_stage(source)
+    root, _skel, _anim = find_take(stage)
+    firsts = [a.GetTimeSamples()[0] for a in animated_attributes(root)]
+    return (min(firsts) if firsts else stage.GetStartTimeCode()), stage.GetTimeCodesPerSecond()
+
+
+def _re_express(path: Path, record: dict, source: Path, kwargs: dict) -> list:
+    """Move the frames of a retime's arguments ``kwargs`` (in place) from the timing the
+    record was made against to the source's timing now, at the same instants; [] when the
+    timing did not change, else one warning naming every change."""
+    state = record.get("source_state") or {}
+    was_first = record.get("time_origin", state.get("start"))
+    was_rate = record.get("time_rate", state.get("time_codes_per_second"))
+    if was_first is None or was_rate is None or "rate" in kwargs:
+        return []
+    first, rate = _source_timing(source)
+    if abs(first - was_first) < 1e-9 and abs(rate - was_rate) < 1e-9:
+        return []
+
+    def frame(f):
+        return first + (float(f) - was_first) * rate / was_rate
+    changes = []
+    if kwargs.get("keys"):
+        new = [(frame(a), frame(b)) for a, b in kwargs["keys"]]
+        changes += [f"key {a:g}:{b:g} -> {c:.6g}:{d:.6g}"
+                    for (a, b), (c, d) in zip(kwargs["keys"], new)]
+        kwargs["keys"] = new
+    if kwargs.get("holds"):
+        new = [(frame(f), c * rate / was_rate) for f, c in kwargs["holds"]]
+        changes += [f"hold {f:g}:{c:g} -> {g:.6g}:{d:.6g}"
+                    for (f, c), (g, d) in zip(kwargs["holds"], new)]
+        kwargs["holds"] = new
+    if kwargs.get("range") is not None:
+        a, b = kwargs["range"]
+        kwargs["range"] = (frame(a), frame(b))
+        changes.append(f"range {a:g}:{b:g} -> {kwargs['range'][0]:.6g}:{kwargs['range'][1]:.6g}")
+    if kwargs.get("offset") is not None:
+        o = kwargs["offset"]
+        kwargs["offset"] = o * rate / was_rate
+        changes.append(f"offset {o:g} -> {kwargs['offset']:.6g}")
+    return [f"{path}: warning: the source now plays at {rate:g} time codes/s from {first:g} "
+            f"(the layer was made at {was_rate:g} from {was_first:g}); the same instants are "
+            f"kept" + (": " + ", ".join(changes) if changes else "")]

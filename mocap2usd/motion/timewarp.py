@@ -270,6 +270,35 @@ def composed_map(record: dict, per_frame: int = 4):
     return t, s
 
 
+def composed_knots(record: dict, per_frame: int = 4) -> list:
+    """[(output time code, source time code in the original take, depth)] at every knot of
+    every stacked retime: the outer layer's own knots (depth 0) and, for each retime below
+    it (depth 1, 2, ...), the output times at which the composed map reaches one of that
+    layer's knots (found on the curve of :func:`composed_map`), sorted by output time."""
+    t, s = composed_map(record, per_frame)
+    outer = record_map(record)
+    rows = [(float(d), float(np.interp(d, t, s)), 0) for d in outer.dst]
+    cur = outer(t)                                  # t in the next layer's output time
+    inner, depth = record.get("previous"), 1
+    while inner:
+        if inner.get("operation") == "edit":
+            cur = _edit_map(inner, cur)
+        elif "knots" in inner:
+            m = record_map(inner)
+            for k in m.dst:
+                d = cur - k
+                hit = np.flatnonzero(d == 0)
+                cross = np.flatnonzero((d[:-1] * d[1:] < 0))
+                at = list(t[hit]) + [t[i] + (t[i + 1] - t[i]) * d[i] / (d[i] - d[i + 1])
+                                     for i in cross]
+                rows += [(float(x), float(np.interp(x, t, s)), depth) for x in at
+                         if not any(abs(x - r[0]) < 1e-9 for r in rows)]
+            cur = m(cur)
+        inner, depth = inner.get("previous"), depth + 1
+    rows.sort(key=lambda r: (r[0], r[2]))
+    return rows
+
+
 def _edit_map(record: dict, s: np.ndarray) -> np.ndarray:
     """Source frames of an edit layer's output frames ``s``: the same frames, except that a
     loop plays its window A..B over and over from A."""

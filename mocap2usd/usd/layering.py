@@ -22,7 +22,7 @@ from .stage import take_state, usd_error_text
 
 __all__ = ["LAYER_KINDS", "relative_asset", "check_layer_target", "source_record",
            "derived_provenance", "create_layer", "converter", "write_samples", "layer_record",
-           "sample_kind", "add_joint_names"]
+           "sample_kind", "add_joint_names", "relink"]
 
 #: The kinds of derived layer, each with the command that remakes one (``--refresh``).
 LAYER_KINDS = ("retime", "edit", "retarget")
@@ -162,3 +162,114 @@ def add_joint_names(layer: Sdf.Layer, skel_prim: Usd.Prim, names) -> None:
                              UsdSkel.Tokens.jointNames, Sdf.ValueTypeNames.TokenArray,
                              Sdf.VariabilityUniform)
     spec.default = Vt.TokenArray(list(names))
+
+
+def _layer_kind(layer: Sdf.Layer, path: Path) -> tuple:
+    """(kind, record) of the derived layer ``layer`` (retime, edit or retarget)."""
+    data = dict(layer.customLayerData.get("mocap2usd", {}))
+    for kind in LAYER_KINDS:
+        if data.get(kind):
+            return kind, dict(data[kind])
+    raise ConversionError(f"{path}: is not a layer mocap2usd made over a take (it records "
+                          f"no retime, edit or retarget)")
+
+
+def relink(layer_path, *, source=None, take=None, joint_map=None, force: bool = False) -> dict:
+    """Point the derived layer ``layer_path`` at inputs that moved or were renamed:
+    ``source`` (the layer it sits on: the take of a retime or edit, the character of a
+    retarget), ``take`` and ``joint_map`` (a retarget's other inputs). Each new file must be
+    the one the layer was made from (the recorded sha256); one whose bytes differ is
+    refused unless ``force`` (the layer then reads as stale until ``--refresh``). The layer
+    is rewritten in place, atomically; returns {what: (old path, new path)}."""
+    from ..files import atomic_output
+    path = Path(layer_path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    if source is None and take is None and joint_map is None:
+        raise UsageError("say what moved: <<source>>, <<take>> or <<joint_map>>")
+    from .stage import usd_diagnostics
+    with usd_diagnostics():
+        layer = Sdf.Layer.FindOrOpen(str(path))
+    if layer is None:
+        raise ConversionError(f"{path}: cannot be opened as USD")
+    kind, record = _layer_kind(layer, path)
+    changes = {}
+
+    def check(new, recorded_sha, what, old):
+        new = Path(new)
+        if not new.is_file():
+            raise FileNotFoundError(2, "No such file or directory", str(new))
+        if new.resolve() == path.resolve():
+            raise UsageError(f"{path}: a layer cannot be its own {what}")
+        now = sha256(new)
+        if recorded_sha and now != recorded_sha and not force:
+            raise ConversionError(
+                f"{new}: is not the {what} {path} was made from ({old}, sha256 "
+                f"{recorded_sha}; this file has sha256 {now}); if it is the same take "
+                f"re-made, relink with <<force=True>> and remake the layer with "
+                f"'mocap2usd {kind} --refresh {path}'")
+        return relative_asset(new, path.parent)
+
+    if source is not None:
+        old = record["source"]
+        rel = check(source, record.get("source_sha256"), "character" if kind == "retarget"
+                    else "source", old)
+        subs = list(layer.subLayerPaths)
+        hit = [i for i, sub in enumerate(subs)
+               if sub == old or layer.ComputeAbsolutePath(sub) == layer.ComputeAbsolutePath(old)]
+        if not hit:
+            raise ConversionError(f"{path}: sublayers no {old} (its record's source); it was "
+                                  f"edited by hand")
+        offsets = list(layer.subLayerOffsets)
+        subs[hit[0]] = rel
+        layer.subLayerPaths = subs
+        for i, off in enumerate(offsets):
+            layer.subLayerOffsets[i] = off
+        _relink_clips(layer, old, rel)
+        record["source"] = rel
+        changes["source"] = (old, rel)
+    for what, new in (("take", take), ("map", joint_map)):
+        if new is None:
+            continue
+        inputs = dict(record.get("inputs") or {})
+        if what not in inputs:
+            raise UsageError(f"{path}: a{'n' if kind[0] in 'aeiou' else ''} {kind} layer "
+                             f"records no {what}")
+        dep = dict(inputs[what])
+        rel = check(new, dep.get("sha256"), what, dep.get("path"))
+        changes[what] = (dep.get("path"), rel)
+        dep["path"] = rel
+        inputs[what] = dep
+        record["inputs"] = inputs
+    data = dict(layer.customLayerData)
+    provenance = dict(data.get("mocap2usd", {}))
+    provenance[kind] = record
+    data["mocap2usd"] = provenance
+    layer.customLayerData = data
+    with atomic_output(path, force=True) as tmp:
+        if not layer.Export(str(tmp)):
+            raise ConversionError(f"{path}: could not write the relinked layer")
+    layer.Reload(force=True)
+    return changes
+
+
+def _relink_clips(layer: Sdf.Layer, old: str, new: str) -> None:
+    """Clip asset paths in ``layer`` that name ``old`` name ``new`` instead."""
+    def visit(spec_path):
+        spec = layer.GetPrimAtPath(spec_path)
+        if spec is None or not spec.HasInfo("clips"):
+            return
+        clips = dict(spec.GetInfo("clips"))
+        changed = False
+        for name, clip in list(clips.items()):
+            clip = dict(clip)
+            assets = list(clip.get("assetPaths", []))
+            paths = [a.path if hasattr(a, "path") else str(a) for a in assets]
+            if old in paths:
+                clip["assetPaths"] = Sdf.AssetPathArray(
+                    [Sdf.AssetPath(new if p == old else p) for p in paths])
+                clips[name] = clip
+                changed = True
+        if changed:
+            spec.SetInfo("clips", clips)
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit)

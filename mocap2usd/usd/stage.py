@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import re
 from pathlib import Path
@@ -11,7 +12,7 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel
 
 from ..errors import ConversionError
 
-__all__ = ["open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes",
+__all__ = ["usd_diagnostics", "stage_kind", "STAGE_KINDS", "open_stage", "layer_stack", "usd_error_text", "find_take", "animated_attributes",
            "take_state", "attribute_samples", "stack_samples", "read_samples"]
 
 
@@ -29,6 +30,25 @@ def usd_error_text(exc) -> str:
     return "; ".join(found) if found else text.strip()
 
 
+@contextlib.contextmanager
+def usd_diagnostics():
+    """Collect the USD library's own warnings and status messages while the block runs
+    (yields a list that fills with their texts, each once, when the block ends) instead of
+    letting USD print them raw on stderr."""
+    from pxr import UsdUtils
+    delegate = UsdUtils.CoalescingDiagnosticDelegate()
+    said = []
+    try:
+        yield said
+    finally:
+        for d in delegate.TakeUncoalescedDiagnostics():
+            text = re.sub(r"\s*\((?:instantiating stage|in \w+).*\)\s*$", "",
+                          str(d.commentary)).strip()
+            if text and text not in said:
+                said.append(text)
+        del delegate
+
+
 def open_stage(path, complete: bool = True) -> Usd.Stage:
     """Open a USD file as a stage: FileNotFoundError if it is missing, ConversionError if
     USD cannot read it (USD raises Tf.ErrorException; callers get one clear message) or,
@@ -39,7 +59,8 @@ def open_stage(path, complete: bool = True) -> Usd.Stage:
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
     try:
-        stage = Usd.Stage.Open(str(path))
+        with usd_diagnostics():           # what USD says is in our message, not printed
+            stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
         raise ConversionError(f"{path}: cannot be opened as USD: {usd_error_text(e)}") \
             from None
@@ -76,18 +97,76 @@ def layer_stack(stage: Usd.Stage) -> list:
 
 
 def find_take(stage: Usd.Stage):
-    """(SkelRoot prim, Skeleton prim, SkelAnimation prim or None) of the stage's take."""
-    root = stage.GetDefaultPrim()
-    if not root or not root.IsA(UsdSkel.Root):
-        root = next((p for p in stage.Traverse() if p.IsA(UsdSkel.Root)), None)
+    """(SkelRoot prim, Skeleton prim, SkelAnimation prim or None) of the take the stage
+    plays, found through composition and the UsdSkel binding wherever it sits: a plain take,
+    a layer over one, a retarget layer over a character asset (whose SkelRoot need not be
+    the default prim), a shot that references or sublayers a take.
+
+    The Skeletons under a SkelRoot whose ``skel:animationSource`` resolves to a
+    SkelAnimation come first, those under the default prim before the rest of the stage;
+    with none animated, the first Skeleton (animation None: a character asset). Several
+    animated Skeletons in one scope are a ConversionError naming them."""
+    default = stage.GetDefaultPrim()
+    scopes = ([default] if default else []) + [stage.GetPseudoRoot()]
+    first = None
+    for scope in scopes:
+        found = []
+        for prim in Usd.PrimRange(scope, Usd.TraverseInstanceProxies()):
+            if not prim.IsA(UsdSkel.Skeleton):
+                continue
+            root = prim.GetParent()
+            while root and not root.IsPseudoRoot() and not root.IsA(UsdSkel.Root):
+                root = root.GetParent()
+            if not root or root.IsPseudoRoot():
+                continue
+            anim = UsdSkel.BindingAPI(prim).GetInheritedAnimationSource()
+            anim = anim if anim and anim.IsA(UsdSkel.Animation) else None
+            if anim is None:
+                first = first or (root, prim, None)
+                continue
+            found.append((root, prim, anim))
+        if len(found) == 1:
+            return found[0]
+        if len(found) > 1:
+            raise ConversionError(
+                f"{stage.GetRootLayer().identifier}: {len(found)} animated Skeletons ("
+                f"{', '.join(str(f[1].GetPath()) for f in found[:4])}); open the layer of one "
+                f"take, or reference only one in the stage given")
+    if first is not None:
+        return first
+    root = default if default and default.IsA(UsdSkel.Root) else next(
+        (p for p in stage.Traverse() if p.IsA(UsdSkel.Root)), None)
     if root is None:
         raise ConversionError(f"{stage.GetRootLayer().identifier}: no SkelRoot on the stage; "
                               f"is this a take?")
-    skel = next((p for p in Usd.PrimRange(root) if p.IsA(UsdSkel.Skeleton)), None)
-    if skel is None:
-        raise ConversionError(f"{root.GetPath()}: the SkelRoot holds no Skeleton")
-    anim = UsdSkel.BindingAPI(skel).GetInheritedAnimationSource()
-    return root, skel, (anim.GetPrim() if anim else None)
+    raise ConversionError(f"{root.GetPath()}: the SkelRoot holds no Skeleton")
+
+
+#: What a stage can be, for validate and inspect (see :func:`stage_kind`).
+STAGE_KINDS = {"take": "a take", "layer": "a layer mocap2usd made over a take or character",
+               "shot": "a shot that references or sublayers takes",
+               "character": "a character asset, no animation", "other": "no take"}
+
+
+def stage_kind(stage: Usd.Stage) -> str:
+    """What ``stage`` is: "layer" (its root layer is a retime, edit or retarget layer),
+    "take" (a take mocap2usd or another tool wrote: a SkelRoot whose Skeleton is defined
+    in the root layer, animated or with a SkelAnimation beside it), "shot" (its take comes
+    from layers it references or sublayers), "character" (a Skeleton with no SkelAnimation
+    anywhere on the stage), or "other" (no Skeleton under a SkelRoot)."""
+    data = dict(stage.GetRootLayer().customLayerData).get("mocap2usd", {})
+    if any(k in data for k in ("retime", "edit", "retarget")):
+        return "layer"
+    try:
+        root, skel, anim = find_take(stage)
+    except ConversionError:
+        return "other"
+    if data:
+        return "take"
+    if anim is None and not any(p.IsA(UsdSkel.Animation) for p in stage.Traverse()):
+        return "character"
+    spec = stage.GetRootLayer().GetPrimAtPath(skel.GetPath())
+    return "take" if spec is not None and spec.specifier == Sdf.SpecifierDef else "shot"
 
 
 def animated_attributes(root: Usd.Prim) -> list:

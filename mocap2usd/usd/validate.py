@@ -252,7 +252,12 @@ def check_array_lengths(prim, _range=None):
             value = attr.Get()
             if value is not None and not hasattr(value, "__len__"):
                 value = [value]               # a single value where an array belongs
-            if value is None:
+            if value is None and label == "jointNames" and _kind(prim.GetStage()) == "character":
+                out.append(_error(f"Missing_{label}", prim,
+                                  f"{label} is not authored: consumers name the {n} joints "
+                                  f"after their paths' last elements",
+                                  UsdValidation.ValidationErrorType.Info))
+            elif value is None:
                 out.append(_error(f"Missing_{label}", prim,
                                   f"{label} is not authored (UsdSkel needs it for all "
                                   f"{n} joints)"))
@@ -367,6 +372,8 @@ def check_binding(prim, _range=None):
     source = UsdSkel.Tokens.skelAnimationSource
     targets = prim.GetRelationship(source).GetTargets() if prim.HasRelationship(source) else []
     if not targets:
+        if _kind(prim.GetStage()) == "character":
+            return out                # an asset waits for a take to be bound to it
         out.append(_error("NoAnimationSource", prim, "no skel:animationSource: the skeleton "
                                                      "only shows its rest pose",
                           UsdValidation.ValidationErrorType.Warn))
@@ -386,18 +393,39 @@ def check_binding(prim, _range=None):
     return out
 
 
+#: Stage metadata a character asset needs (it plays no time of its own).
+ASSET_FIELDS = ("upAxis", "metersPerUnit", "defaultPrim")
+
+
+def _kind(stage) -> str:
+    """The stage's kind (:func:`~mocap2usd.usd.stage.stage_kind`), once per validation."""
+    from .stage import stage_kind
+    key = ("kind", stage.GetRootLayer().identifier)
+    with _cache_lock:
+        if _cache is not None and key in _cache:
+            return _cache[key]
+    kind = stage_kind(stage)
+    with _cache_lock:
+        if _cache is not None:
+            _cache[key] = kind
+    return kind
+
+
 def check_stage_metadata(stage, _range=None):
     root = stage.GetRootLayer()
     out = []
-    for key in STAGE_FIELDS:
+    fields = ASSET_FIELDS if _kind(stage) == "character" else STAGE_FIELDS
+    what = {"character": "a character asset's", "shot": "a shot's"}.get(_kind(stage), "")
+    for key in fields:
         if key == "defaultPrim":
             present = bool(root.defaultPrim) and bool(stage.GetDefaultPrim())
         else:
             present = root.pseudoRoot.HasInfo(key)
         if not present:
             out.append(_error(f"Missing_{key}", stage,
-                              f"root layer {root.identifier} does not author {key} (stage "
-                              f"metadata comes only from the root layer)"))
+                              f"{what + ' ' if what else ''}root layer {root.identifier} "
+                              f"does not author {key} (stage metadata comes only from the "
+                              f"root layer)"))
     if root.pseudoRoot.HasInfo("timeCodesPerSecond") and root.pseudoRoot.HasInfo(
             "framesPerSecond") and root.timeCodesPerSecond != root.framesPerSecond:
         out.append(_error("TimeCodesNotFrames", stage,
@@ -539,6 +567,14 @@ def register() -> None:
     _registered = True
 
 
+def stale_layer_findings(stage: Usd.Stage) -> list:
+    """The findings of the stale-layer check alone (what every command that reads a take
+    refuses or warns about), as :class:`Finding` s."""
+    return [Finding(severity=_SEVERITY.get(e.GetType(), "info"),
+                    validator=f"{KEYWORD}:RetimeSource.{e.GetName()}", site="/",
+                    message=e.GetMessage()) for e in check_retime_sources(stage)]
+
+
 def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
     """All findings for ``stage``: USD's own validators and ours (``ours_only``: just ours)."""
     register()
@@ -560,13 +596,20 @@ def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
     return out
 
 
-def validate_file(path, ours_only: bool = False) -> list:
-    """Open ``path`` as a stage and validate it (see :func:`validate_stage`)."""
+def validate_file(path, ours_only: bool = False, with_kind: bool = False):
+    """Open ``path`` as a stage and validate it (see :func:`validate_stage`); with
+    ``with_kind`` return (findings, what the stage is: a key of
+    :data:`~mocap2usd.usd.stage.STAGE_KINDS`, or None when it cannot be opened)."""
     try:
         stage = open_stage(path)
     except ConversionError as e:
-        return [Finding("error", f"{KEYWORD}:Open", "/", str(e))]
-    return validate_stage(stage, ours_only=ours_only)
+        found = [Finding("error", f"{KEYWORD}:Open", "/", str(e))]
+        return (found, None) if with_kind else found
+    found = validate_stage(stage, ours_only=ours_only)
+    if not with_kind:
+        return found
+    from .stage import stage_kind
+    return found, stage_kind(stage)
 
 
 @contextlib.contextmanager
