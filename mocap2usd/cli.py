@@ -382,14 +382,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_batch)
 
     p = sub.add_parser("export", help="write what a composed take plays as BVH or AMC",
-                       description="Evaluate TAKE (a take, or any retime layer over one) "
-                                   "through UsdSkel at every whole frame and write it as "
-                                   "BVH (the bind pose as the rest pose with world-aligned "
+                       description="Evaluate TAKE (a take, or any retime, edit or "
+                                   "retarget layer or shot over one) at every whole frame and write it as "
+                                   "BVH, Y-up (the bind pose as the rest pose with world-aligned "
                                    "joint frames, the root's and any moving joint's position "
                                    "channels, rotation channels in --order, Frame Time from "
                                    "the stage rate) or, for a take converted from Acclaim, "
                                    "as AMC for its ASF (--asf).")
-    p.add_argument("take", help="a take, or a retime layer over one")
+    p.add_argument("take", help="a take, or any retime, edit or retarget layer or "
+                                 "shot over one")
     p.add_argument("-o", "--output", required=True,
                    help="the file to write: .bvh, or .amc for a take converted from "
                         "Acclaim (with --asf)")
@@ -439,12 +440,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     p.set_defaults(func=cmd_relink)
 
-    p = sub.add_parser("inspect", help="what a take or retime layer holds",
+    p = sub.add_parser("inspect", help="what a take, layer or shot holds",
                        description="Print the layer stack (and which layer supplies the "
                                    "animation samples), frame range, fps, units and figure "
                                    "height, time samples per attribute, the joint tree, "
                                    "provenance and retime records, and a validation summary.")
-    p.add_argument("file", help="a take, or a retime layer over one")
+    p.add_argument("file", help="a take, or any retime, edit or retarget layer or "
+                                 "shot over one")
     p.add_argument("--json", action="store_true", help="print it all as JSON")
     p.set_defaults(func=cmd_inspect)
 
@@ -453,7 +455,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "evaluated through UsdSkel). .png: a contact sheet of "
                                    "frames with frame numbers and a ground grid; .gif: an "
                                    "animation. Needs mocap2usd[preview] (matplotlib).")
-    p.add_argument("file", help="a take, or a retime layer over one")
+    p.add_argument("file", help="a take, or any retime, edit or retarget layer or "
+                                 "shot over one")
     p.add_argument("-o", "--output", required=True, help="OUT.png or OUT.gif")
     p.add_argument("--frames", type=_frame_list, default=None, metavar="F1,F2,...",
                    help="contact-sheet frames (time codes), e.g. 1,150,300")
@@ -647,7 +650,7 @@ def cmd_retarget(args) -> int:
 def _report(args, result, text):
     """Warnings to stderr; the summary as JSON (``--json``) or as one line of text."""
     for w in getattr(result, "warnings", []):
-        print(w, file=sys.stderr)
+        print(w.for_cli(FLAGS) if hasattr(w, "for_cli") else w, file=sys.stderr)
     print(json.dumps(result.to_dict(), indent=2) if args.json else text)
     return EXIT_OK
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 import os
 import re
 
-__all__ = ["ParseError", "ConversionError", "UsageError", "located_warning", "render"]
+__all__ = ["ParseError", "ConversionError", "UsageError", "located_warning", "render",
+           "MarkedText"]
 
 _NAME = re.compile(r"<<(\w+)(?:=([^<>]*))?>>")
 
@@ -77,3 +78,16 @@ def located_warning(path, line, message: str) -> str:
     path = os.fspath(path)
     where = path if line is None else f"{path}:{line}"
     return f"{where}: warning: {message}"
+
+
+class MarkedText(str):
+    """A warning whose text names parameters: the Python form as the string itself, the
+    flag form from :meth:`for_cli` (like :class:`MessageError`)."""
+
+    def __new__(cls, template: str):
+        text = super().__new__(cls, render(template))
+        text.template = template
+        return text
+
+    def for_cli(self, flags: dict | None = None) -> str:
+        return render(self.template, flags or {})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -146,3 +147,30 @@ def intrude_on_save(monkeypatch, out, text="another run's\n"):
         Path(out).write_text(text)
         return save(self, force)
     monkeypatch.setattr(Sdf.Layer, "Save", save_and_intrude)
+
+
+#: How the USD library prints a diagnostic of its own on stderr ("Warning: in _ReportErrors
+#: at line 3326 of .../stage.cpp -- ..."): what no command may let through raw.
+_USD_RAW = re.compile(r"^(?:Warning|Error|Coding Error|Runtime Error|Fatal Error|Status): "
+                      r"in \S+ at line \d+ of ", re.M)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "usd_warnings_expected: the test's own pxr calls make "
+                                       "USD print (not the product's)")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Fail a test during which the USD library printed a raw diagnostic on stderr: every
+    command folds what USD says into its own messages."""
+    outcome = yield
+    report = outcome.get_result()
+    if call.when != "call" or not report.passed or \
+            item.get_closest_marker("usd_warnings_expected"):
+        return
+    raw = _USD_RAW.search(report.capstderr or "")
+    if raw:
+        line = (report.capstderr[raw.start():].splitlines() or [""])[0]
+        report.outcome = "failed"
+        report.longrepr = f"the USD library printed a raw diagnostic on stderr:\n  {line}"

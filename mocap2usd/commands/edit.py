@@ -673,7 +673,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     # out; then the layer holds every joint
     anim_joints, cols = animation_columns(fig, fig.rotations, fig.translations, anim_prim)
 
-    with validated_output(out, what="edited take", force=force) as tmp:
+    with validated_output(out, what="edited take", force=force,
+                          allow_stale=allow_stale) as tmp:
         layer = create_layer(tmp, out, rel)
         write_stage_metadata(layer, default_prim=default_prim_name(src, root),
                              fps=src.GetTimeCodesPerSecond(),

@@ -334,7 +334,8 @@ def preview_timemap(layer, out, *, size=None, force: bool = False) -> PreviewRes
     against the source frame it shows, from the layer's own record (stacked retimes: the
     composed map down to the original take), keys marked, holds and reversed spans in their
     own colours, the identity line for reference. ``data`` holds what was drawn, read back
-    from the figure: ``keys`` [(output, source)], ``curve`` (t, s) and ``spans``."""
+    from the figure: ``keys`` [(output, source)], ``curve`` (t, s), ``spans`` and ``knots``
+    [(output, source)] of every stacked retime (as ``inspect`` lists them)."""
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -343,7 +344,7 @@ def preview_timemap(layer, out, *, size=None, force: bool = False) -> PreviewRes
     except ImportError:
         raise UsageError("preview needs matplotlib: pip install 'mocap2usd[preview]'") from None
     from .retime import retime_record
-    from ..motion.timewarp import composed_map, record_map
+    from ..motion.timewarp import composed_knots, composed_map, record_map
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise UsageError(f"{out}: a time map is drawn as .png")
@@ -368,6 +369,11 @@ def preview_timemap(layer, out, *, size=None, force: bool = False) -> PreviewRes
     holds = [(float(f), float(c)) for f, c in record.get("holds", [])]
     keyline = ax.plot([k[0] for k in keys], [k[1] for k in keys], linestyle="none",
                       marker="o", color="black", gid="keys", label="keys")[0]
+    # every knot of every stacked retime, as inspect's table lists them
+    knots = composed_knots(record)
+    knotline = ax.plot([k[0] for k in knots], [k[1] for k in knots], linestyle="none",
+                       marker="|", markersize=9, color="dimgray", gid="knots",
+                       label="knots (all layers)")[0]
     for kind, colour in SPAN_COLOURS.items():
         ax.plot([], [], color=colour, linewidth=2, label=kind)
     ax.set_xlabel("output frame (time code)")
@@ -381,7 +387,8 @@ def preview_timemap(layer, out, *, size=None, force: bool = False) -> PreviewRes
     ax.grid(True, color=COLOURS["grid"], linewidth=0.5)
     data = {"keys": [tuple(map(float, p)) for p in keyline.get_xydata()] if keys else [],
             "curve": [t.tolist(), s.tolist()],
-            "spans": [(a, b, k) for a, b, k in spans]}
+            "spans": [(a, b, k) for a, b, k in spans],
+            "knots": [tuple(map(float, p)) for p in knotline.get_xydata()]}
     with atomic_output(out, force=force) as tmp:
         fig.savefig(str(tmp), format="png", dpi=100)
     return PreviewResult(output=str(out), kind="timemap", frames=[], width=width,

@@ -440,7 +440,8 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     provenance = derived_provenance(char_stage, "retarget", record)
     rel = record["source"]
     times = fig.times
-    with validated_output(out, what="retargeted character", force=force) as tmp:
+    with validated_output(out, what="retargeted character", force=force,
+                          allow_stale=allow_stale) as tmp:
         layer = create_layer(tmp, out, rel)
         write_stage_metadata(layer, default_prim=default_prim_name(char_stage, char.root),
                              fps=take_stage.GetTimeCodesPerSecond(),

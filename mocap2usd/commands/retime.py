@@ -187,7 +187,8 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
 
     rel = record["source"]
     out_frames = np.arange(start, end + 1, dtype=np.float64)
-    with validated_output(out, what="retimed take", force=force) as tmp:
+    with validated_output(out, what="retimed take", force=force,
+                          allow_stale=allow_stale) as tmp:
         layer = create_layer(tmp, out, rel)
         write_stage_metadata(layer, default_prim=default_prim_name(src, root), fps=out_rate,
                              frames_per_second=src.GetFramesPerSecond() if rate is None

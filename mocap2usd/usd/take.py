@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel, Vt
 
-from ..errors import ConversionError
+from ..errors import ConversionError, MarkedText
 from ..motion.kinematics import compose_transforms
 from ..motion.rotations import matrix_to_quat, quat_to_matrix
 from ..motion.sampling import resample
@@ -251,8 +251,8 @@ def check_fresh(stage: Usd.Stage, path, *, allow_stale: bool = False) -> list:
     warnings = [f"{path}: warning: {f.message}" for f in findings if not f.is_error]
     if errors and not allow_stale:
         raise ConversionError("\n".join(errors) + "\n(<<allow_stale=True>> goes on anyway)")
-    return [f"{path}: warning: {m} (going on: <<allow_stale=True>>)" for m in errors] + \
-        warnings
+    return [MarkedText(f"{path}: warning: {m} (going on: <<allow_stale=True>>)")
+            for m in errors] + warnings
 
 
 def open_take(path, *, what: str = "read", allow_stale: bool = False,

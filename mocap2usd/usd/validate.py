@@ -584,9 +584,12 @@ def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
         validators = reg.GetOrLoadValidatorsByName(names)
     else:
         validators = reg.GetOrLoadAllValidators()
-    with _shared_samples():
+    from .stage import usd_diagnostics
+    with _shared_samples(), usd_diagnostics() as said:
         errors = UsdValidation.ValidationContext(validators).Validate(stage)
-    out = []
+    # what the USD library said meanwhile (our validators name the same problems): kept
+    # as findings, never printed raw
+    out = [Finding("info", "usd:Diagnostic", "/", text) for text in said]
     for e in errors:
         sites = [str(s.GetPrim().GetPath()) if s.IsPrim() else "/" for s in e.GetSites()]
         out.append(Finding(severity=_SEVERITY.get(e.GetType(), "info"),
@@ -613,19 +616,23 @@ def validate_file(path, ours_only: bool = False, with_kind: bool = False):
 
 
 @contextlib.contextmanager
-def validated_output(out, *, validate: bool = True, what: str = "take", force: bool = True):
+def validated_output(out, *, validate: bool = True, what: str = "take", force: bool = True,
+                     allow_stale: bool = False):
     """Yield a temporary path beside ``out``; once the block has written it, validate it
     (unless ``validate`` is False) and only then rename it onto ``out``.
 
     A failed validation raises ConversionError naming every error, and like any other
     failure inside the block leaves nothing behind. Without ``force`` a file that appeared
     at ``out`` meanwhile is left as it is (see :func:`~mocap2usd.files.atomic_output`).
+    With ``allow_stale`` a stale layer below the new one (which the caller was told of) is
+    not held against it.
     """
     with atomic_output(out, force=force) as tmp:
         yield tmp
         if validate:
             trim_heap()
-            errors = [f for f in validate_file(tmp) if f.is_error]
+            errors = [f for f in validate_file(tmp) if f.is_error and not (
+                allow_stale and f.validator.startswith(f"{KEYWORD}:RetimeSource."))]
             if errors:
                 raise ConversionError(f"{out}: the written {what} does not validate:\n" +
                                       "\n".join(f"  {f}" for f in errors))

@@ -1,0 +1,70 @@
+"""Chains of commands as Blender sees them: its own USD and BVH importers on the end of
+convert -> retarget -> edit loop -> retime, and convert Z-up -> retime -> export BVH.
+
+Blender runs in its own environment (``tests/blender/make_env.py``); these skip without it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pxr import Usd, UsdGeom, UsdSkel
+
+from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF
+from test_blender import BVH_IMPORT, run_blender
+from usdeval import joint_world
+from mocap2usd.cli import main
+
+pytestmark = pytest.mark.blender
+
+RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+
+
+def _names(stage):
+    prim = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    return [str(j).rsplit("/", 1)[-1] for j in UsdSkel.Skeleton(prim).GetJointsAttr().Get()]
+
+
+def test_retarget_loop_retime_plays_in_blender_as_the_composed_stage(tmp_path):
+    take, hero = tmp_path / "walk.usdc", tmp_path / "hero.usdc"
+    loop, slow = tmp_path / "hero.loop.usdc", tmp_path / "hero.loop.slow.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
+    assert main(["retarget", str(take), "-o", str(hero), "--to", str(RIGIFY), "--map",
+                 "cmu-rigify"]) == 0
+    assert main(["edit", str(hero), "-o", str(loop), "--loop", "40:160"]) == 0
+    assert main(["retime", str(loop), "-o", str(slow), "--speed", "0.5"]) == 0
+    stage = Usd.Stage.Open(str(slow))
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    frames = [float(f) for f in np.linspace(start, end, 7).round()]
+    got = run_blender([{"file": str(slow), "frames": frames}], tmp_path)[0]
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    assert UsdGeom.GetStageUpAxis(stage) == "Z"            # Blender's own: no turn
+    want = joint_world(stage, frames)[:, :, 3, :3] * mpu
+    names = _names(stage)
+    idx = [names.index(b) for b in got["bones"]]
+    assert len(idx) == len(names) == 159
+    height = float(np.ptp(want[0, :, 2]))
+    assert height > 1.0
+    assert np.abs(np.array(got["heads"]) - want[:, idx]).max() <= 1e-5 * height
+
+
+def test_a_z_up_takes_retime_exported_to_bvh_stands_upright_in_blender(tmp_path):
+    take, slow, bvh = tmp_path / "z.usdc", tmp_path / "z.slow.usdc", tmp_path / "z.bvh"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take), "--up-axis",
+                 "Z", "--rate", "24", "--start-frame", "1001"]) == 0
+    assert main(["retime", str(take), "-o", str(slow), "--speed", "0.5"]) == 0
+    assert main(["export", str(slow), "-o", str(bvh)]) == 0
+    stage = Usd.Stage.Open(str(slow))
+    frames = [1001.0, 1040.0, 1090.0]
+    got = run_blender([{"file": str(bvh), "frames": [f - 1000 for f in frames],
+                        "import": BVH_IMPORT}], tmp_path)[0]
+    want = joint_world(stage, frames)[:, :, 3, :3]          # Z up, centimetres
+    names = [str(n) for n in UsdSkel.Skeleton(next(
+        p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))).GetJointNamesAttr().Get()]
+    common = [b for b in got["bones"] if b in names]
+    assert len(common) >= 25
+    heads = np.array(got["heads"])[:, [got["bones"].index(b) for b in common]]
+    want = want[:, [names.index(b) for b in common]]
+    height = float(np.ptp(want[0, :, 2]))
+    assert height > 100                                     # upright along Blender's +Z
+    assert np.abs(heads - want).max() <= 1e-5 * height
