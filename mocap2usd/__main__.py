@@ -1,7 +1,5 @@
 """``python -m mocap2usd`` is the ``mocap2usd`` command."""
 
-import sys
+from .launch import script
 
-from .cli import main
-
-sys.exit(main())
+script()

@@ -26,7 +26,8 @@ EXIT_OK, EXIT_INPUT, EXIT_USAGE = 0, 1, 2
 FLAGS = {"keys": "--key", "holds": "--hold", "keep_ends=False": "--no-keep-ends",
          "proxy=False": "--no-proxy", "allow_single_frame=True": "--allow-single-frame",
          "fmt": "--format", "trim": "--range", "input_dir": "INPUT_DIR",
-         "loop=auto": "--loop auto", "allow_stale=True": "--allow-stale", "joint_map": "--map"}
+         "loop=auto": "--loop auto", "allow_stale=True": "--allow-stale", "joint_map": "--map",
+         "allow_long=True": "--allow-long"}
 _DEFAULTS = ConvertOptions()
 
 
@@ -152,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_convert_options(p)
     p.add_argument("--no-validate", dest="validate", action="store_false",
                    help="skip validation of the written file before it is put in place")
+    p.add_argument("--allow-long", action="store_true",
+                   help="allow a result longer than its source and than 200,000 frames "
+                        "(refused by default: it takes minutes and gigabytes)")
     p.set_defaults(func=cmd_convert)
 
     p = sub.add_parser("validate", help="check a take with UsdValidation and our validators",
@@ -225,6 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="go on over a stale layer (one whose source changed since it was "
                         "made: what validate calls an error), with a warning, instead of "
                         "refusing; the fix is the layer's --refresh")
+    p.add_argument("--allow-long", action="store_true",
+                   help="allow a result longer than its source and than 200,000 frames "
+                        "(refused by default: it takes minutes and gigabytes)")
     p.set_defaults(func=cmd_retime)
 
     p = sub.add_parser("edit", help="loop, mirror, find foot contacts or put a take in place, "
@@ -306,6 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="go on over a stale layer (one whose source changed since it was "
                         "made: what validate calls an error), with a warning, instead of "
                         "refusing; the fix is the layer's --refresh")
+    p.add_argument("--allow-long", action="store_true",
+                   help="allow a result longer than its source and than 200,000 frames "
+                        "(refused by default: it takes minutes and gigabytes)")
     p.set_defaults(func=cmd_edit)
 
     p = sub.add_parser("retarget", help="put a take on a studio character's skeleton, as a "
@@ -569,7 +579,8 @@ def cmd_retime(args) -> int:
                         offset=args.offset, range=args.range, keep_ends=args.keep_ends,
                         curve=args.curve, mode=args.mode, rate=args.rate, holds=args.hold,
                         reverse=args.reverse, allow_single_frame=args.allow_single_frame,
-                        allow_stale=args.allow_stale, force=args.force)
+                        allow_stale=args.allow_stale, allow_long=args.allow_long,
+                        force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.mode} ({result.curve}) over "
                                  f"{result.source}, frames {result.start:g}-{result.end:g} "
                                  f"({result.frames}), {result.seconds:.2f} s")
@@ -598,7 +609,8 @@ def cmd_edit(args) -> int:
                       mirror=args.mirror, mirror_map=args.mirror_map,
                       mirror_axis=args.mirror_axis, loop=args.loop, blend=args.blend,
                       cycles=args.cycles, contacts=args.contacts, feet=args.feet,
-                      allow_stale=args.allow_stale, force=args.force)
+                      allow_stale=args.allow_stale, allow_long=args.allow_long,
+                      force=args.force)
     lines = [f"wrote {result.output}: {', '.join(result.operations)} over {result.source}, "
              f"frames {result.start:g}-{result.end:g} ({result.frames}), "
              f"{result.seconds:.2f} s"]
@@ -666,7 +678,8 @@ def _convert_options(args) -> ConvertOptions:
 def cmd_convert(args) -> int:
     from .commands.convert import convert
     result = convert(args.asf, args.amc, args.output, _convert_options(args),
-                     force=args.force, validate=args.validate, name=args.name)
+                     force=args.force, validate=args.validate, name=args.name,
+                     allow_long=args.allow_long)
     return _report(args, result, f"wrote {result.output}: {result.name}, {result.frames} "
                                  f"frames ({result.start:g}-{result.end:g}), "
                                  f"{result.joints} joints, {result.rate:g} fps, {result.units} "
@@ -807,27 +820,45 @@ def _silence_stdout():
         pass
 
 
+def _preload() -> None:
+    """Import numpy and the USD modules every command uses while a SIGTERM is deferred:
+    USD's module loader catches what an import raises and prints it as a warning."""
+    import numpy  # noqa: F401
+    from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, UsdUtils, UsdValidation, Vt  # noqa
+
+
 def _on_sigterm(signum, frame):
-    # unwind like Ctrl-C, so every temporary file is removed on the way out
-    raise SystemExit(128 + signum)
+    # unwind like Ctrl-C, so every temporary file is removed on the way out; the request is
+    # kept too, in case the exception is swallowed by what it interrupts
+    from .files import on_termination
+    on_termination(signum, frame)
 
 
 def main(argv=None) -> int:
     """Run the command line; returns the exit code (0 done, 1 bad input or a failed result,
     2 unusable arguments; 130/143 when interrupted or terminated)."""
     import signal
-    from .files import return_freed_memory
+    from .files import deferred_termination, return_freed_memory
     parser = build_parser()
-    args = parser.parse_args(argv)
+    with deferred_termination():
+        args = parser.parse_args(argv)
+        _preload()
     return_freed_memory()
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:                 # not the main thread: leave signals alone
         previous = None
     said = _UsdSaid(args.command)
+    import warnings
     try:
-        with said:
-            return args.func(args)
+        with said, warnings.catch_warnings():
+            # numpy's RuntimeWarnings about values our checks then refuse in a message of
+            # their own would only come before that message
+            warnings.simplefilter("ignore", RuntimeWarning)
+            code = args.func(args)
+        from .files import check_terminated
+        check_terminated()
+        return code
     except UsageError as e:
         print(f"mocap2usd {args.command}: error: {e.for_cli(FLAGS)}", file=sys.stderr)
         return EXIT_USAGE
@@ -841,11 +872,15 @@ def main(argv=None) -> int:
         _silence_stdout()
         return EXIT_OK
     except OSError as e:
-        name = e.filename if getattr(e, "filename", None) else str(e)
+        from .files import WRITE_ERRNOS
+        writing = e.errno in WRITE_ERRNOS
+        name = e.filename if getattr(e, "filename", None) else (
+            getattr(args, "output", None) if writing else None) or str(e)
         what = e.strerror or type(e).__name__
         if isinstance(e, IsADirectoryError) or (name and Path(str(name)).is_dir()):
             what = "is a directory, not a file"
-        print(f"mocap2usd {args.command}: error: cannot read {name}: {what}", file=sys.stderr)
+        print(f"mocap2usd {args.command}: error: cannot {'write' if writing else 'read'} "
+              f"{name}: {what}", file=sys.stderr)
         return EXIT_INPUT
     except UnicodeDecodeError:
         print(f"mocap2usd {args.command}: error: USD reported a problem in a message that is "
@@ -863,7 +898,17 @@ def main(argv=None) -> int:
         if not isinstance(e, Tf.ErrorException):
             raise
         from .usd.stage import usd_error_text
-        print(f"mocap2usd {args.command}: error: USD: {usd_error_text(e)}", file=sys.stderr)
+        text = usd_error_text(e)
+        out = getattr(args, "output", None)
+        for cause in ("No space left on device", "Read-only file system",
+                      "Disk quota exceeded", "File too large"):
+            if cause in text:          # a failed save: say which file, not USD's trace
+                print(f"mocap2usd {args.command}: error: cannot write {out or 'the output'}: "
+                      f"{cause}", file=sys.stderr)
+                return EXIT_INPUT
+        if len(text) > 300:
+            text = text[:297] + "..."
+        print(f"mocap2usd {args.command}: error: USD: {text}", file=sys.stderr)
         return EXIT_INPUT
     finally:
         said.report()

@@ -22,11 +22,61 @@ from .errors import ConversionError, UsageError
 from .options import FORMATS
 
 __all__ = ["sha256", "output_format", "check_target", "atomic_output", "scratch_dir",
-           "sweep_dead_temporaries", "TEMP_PATTERN", "return_freed_memory", "trim_heap"]
+           "sweep_dead_temporaries", "TEMP_PATTERN", "return_freed_memory", "trim_heap",
+           "on_termination", "check_terminated", "defer_termination", "deferred_termination",
+           "WRITE_ERRNOS"]
 
-#: Our temporary files: ``.<stem>.<pid>.<random>.tmp<ext>`` (and scratch folders).
-TEMP_PATTERN = re.compile(r"^\.(?:.*)\.(\d+)\.[^.]+\.tmp(\.[A-Za-z]+)?$|"
+#: Our temporary files: ``.<stem>.<pid>.<random>.tmp<ext>``, the USD library's own while
+#: it saves one of them (``.<stem>.<pid>.<random>.tmp.XXXXXX``: the extension replaced by
+#: six random letters and digits), and scratch folders.
+TEMP_PATTERN = re.compile(r"^\.(?:.*)\.(\d+)\.[^.]+\.tmp(\.[A-Za-z0-9]+)?$|"
                           r"^\.mocap2usd-(\d+)-[^.]+$")
+
+
+#: errno values that mean a file could not be written (not: could not be read).
+WRITE_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EDQUOT, errno.EFBIG}
+
+#: The signals that asked this process to end (SIGTERM): a handler that raises may be
+#: swallowed by code it interrupts (the USD library's module loader catches what an import
+#: raises), so the request is also kept here and checked before any output is put in place.
+_TERMINATED: list = []
+
+
+_DEFERRED = [False]
+
+
+def on_termination(signum, frame=None):
+    """A SIGTERM handler: note the request, then unwind like Ctrl-C (every temporary file
+    is removed on the way out), unless termination is deferred (see
+    :func:`deferred_termination`)."""
+    _TERMINATED.append(signum)
+    if not _DEFERRED[0]:
+        raise SystemExit(128 + signum)
+
+
+def defer_termination() -> None:
+    """From now on a SIGTERM is only noted, until :func:`deferred_termination` ends."""
+    _DEFERRED[0] = True
+
+
+@contextlib.contextmanager
+def deferred_termination():
+    """A block a SIGTERM must not interrupt with an exception (importing the USD library,
+    whose module loader would swallow it and print a traceback): the signal is noted, and
+    the process ends with it (SystemExit 128 + signal) as soon as the block is done."""
+    _DEFERRED[0] = True
+    try:
+        yield
+    finally:
+        _DEFERRED[0] = False
+        check_terminated()
+
+
+def check_terminated() -> None:
+    """SystemExit(128 + signal) if this process was asked to end, even where the handler's
+    own exception was swallowed."""
+    if _TERMINATED:
+        raise SystemExit(128 + _TERMINATED[0])
 
 
 def sha256(path) -> str:
@@ -124,7 +174,13 @@ def atomic_output(out, force: bool = True):
     os.close(fd)
     tmp = Path(tmp)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OSError as e:
+            if e.errno in WRITE_ERRNOS:    # a full disk names the file it could not write
+                raise ConversionError(f"{out}: cannot write it: {e.strerror}") from None
+            raise
+        check_terminated()          # a SIGTERM swallowed on the way: nothing is written
         # mkstemp makes the file private; give it the mode a plain open() would have
         umask = os.umask(0)
         os.umask(umask)

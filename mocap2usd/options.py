@@ -12,7 +12,7 @@ from .errors import UsageError
 
 __all__ = ["ConvertOptions", "DEFAULT_FPS", "UNITS", "MISSING_POLICIES", "GAP_POLICIES", "FORMATS",
            "HEIGHT_RANGE_M", "CURVES", "MODES", "IN_PLACE_MODES", "VIEWS", "PURPOSES", "JOINT_ORIENTS",
-           "UP_AXES", "ROTATION_ORDERS", "MAX_FRAMES", "RATE_RANGE", "METERS_PER_UNIT_RANGE",
+           "UP_AXES", "ROTATION_ORDERS", "MAX_FRAMES", "LONG_FRAMES", "check_long", "RATE_RANGE", "METERS_PER_UNIT_RANGE",
            "check_rate"]
 
 #: CMU's capture rate; no AMC file states its own.
@@ -28,6 +28,10 @@ FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdz"}
 #: The most frames a take (or a retimed or resampled take) may have: beyond it the numbers
 #: are a mistake (``--speed 1e-6``), not a take, and would exhaust memory.
 MAX_FRAMES = 10_000_000
+#: A request that makes a take longer than its source and longer than this many frames
+#: (``--rate 2400``, ``--speed 0.01``, ``--cycles 500``) takes minutes and gigabytes: it
+#: is refused unless asked for (``allow_long``).
+LONG_FRAMES = 200_000
 #: Plausible ranges for rates (frames per second) and metres per unit; outside them a
 #: value is refused rather than turned into infinities or denormals.
 RATE_RANGE = (1e-3, 1e6)
@@ -156,19 +160,25 @@ class ConvertOptions:
         return source_meters_per_unit if mpu is None else mpu
 
     def signature(self) -> str:
-        """The options as the stable string a take's provenance records (batch compares it)."""
-        return json.dumps({"fps": None if self.fps is None else float(self.fps),
-                           "units": self.units,
-                           "meters_per_unit": None if self.meters_per_unit is None
-                           else float(self.meters_per_unit), "proxy": bool(self.proxy),
-                           "proxy_purpose": self.proxy_purpose,
-                           "joint_orient": self.joint_orient,
-                           "rate": None if self.rate is None else float(self.rate),
-                           "start_frame": None if self.start_frame is None
-                           else float(self.start_frame),
-                           "up_axis": self.up_axis, "ground": self.ground,
-                           "origin": self.origin,
-                           "missing": self.missing, "gaps": self.gaps}, sort_keys=True)
+        """The options as the stable string a take's provenance records (batch compares it):
+        every field of the type, so a field added later cannot be left out; numbers as
+        floats, so ``30`` and ``30.0`` sign alike."""
+        values = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            values[f.name] = float(v) if isinstance(v, (int, float)) and \
+                not isinstance(v, bool) else v
+        return json.dumps(values, sort_keys=True)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def check_long(frames: float, source_frames: int, allow_long: bool, what: str) -> None:
+    """UsageError when ``frames`` output frames grow a ``source_frames`` take past
+    :data:`LONG_FRAMES`, unless ``allow_long``. ``what`` names the request."""
+    from .errors import UsageError
+    if frames > LONG_FRAMES and frames > source_frames and not allow_long:
+        raise UsageError(f"{what} would make {frames:,.0f} frames of a {source_frames:,}-frame "
+                         f"take: more than {LONG_FRAMES:,} takes minutes and gigabytes; use "
+                         f"<<allow_long=True>> if that is what you want")

@@ -194,12 +194,22 @@ def test_frame_numbers_that_do_not_step_by_one_are_refused_at_their_line(frames,
     _expect(_error(_take(frames)), line, message, message.split()[2])
 
 
-@pytest.mark.parametrize("policy", ["error", "hold", "interpolate"])
+@pytest.mark.parametrize("policy", ["hold", "interpolate"])
 def test_going_back_is_refused_even_when_gaps_are_filled(policy):
-    # and before a skip earlier in the file: filling cannot mend it
+    # a skip earlier in the file is filled; going back cannot be
     _expect(_error(_take([1, 3, 2]), gaps=policy), 11,
             "frame number 2 after frame 3: the take goes back to 2 (frames must increase "
             "by one)", "2")
+
+
+def test_the_first_problem_in_the_file_is_named_first():
+    # a skip above a repeat (or a step back) is what the reader names, not the later one
+    _expect(_error(_take([1, 3, 2])), 7,
+            "frame number 3 after frame 1: the take skips to 3 (frames must increase by one) "
+            "(use gaps='hold' or gaps='interpolate' to fill)", "3")
+    _expect(_error(_take([1, 2, 4, 5, 5])), 11,
+            "frame number 4 after frame 2: the take skips to 4 (frames must increase by one) "
+            "(use gaps='hold' or gaps='interpolate' to fill)", "4")
 
 
 def test_gaps_held_fill_with_the_frame_before_and_say_how_many():

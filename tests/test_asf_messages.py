@@ -240,13 +240,15 @@ def test_a_bad_value_is_named_with_its_line_and_token(pairs, line, message, toke
      40, "hierarchy has a cycle through 'head'", "head"),
     ((("root spine marker", "root spine"),), 25,
      "bone 'marker' is not reachable from root in :hierarchy", "marker"),
-    ((("length 1.0", "length abc"),), None,
+    # a bad units value names the line that gives it
+    ((("length 1.0", "length abc"),), 5,
      "':units length abc' is neither a positive number nor a unit word (m, cm, mm, in)", "abc"),
-    ((("length 1.0", "length 0"),), None,
+    ((("length 1.0", "length 0"),), 5,
      "':units length 0' is neither a positive number nor a unit word (m, cm, mm, in)", "0"),
-    ((("length 1.0", "length -2"),), None, "':units length -2' must be positive", None),
-    ((("length 1.0", "length 1e-320"),), None, "':units length 1e-320' must be positive", None),
-    ((("angle deg", "angle grad"),), None, "':units angle grad' is neither deg nor rad", "grad"),
+    ((("length 1.0", "length -2"),), 5, "':units length -2' must be positive", "-2"),
+    ((("length 1.0", "length 1e-320"),), 5, "':units length 1e-320' must be positive",
+     "1e-320"),
+    ((("angle deg", "angle grad"),), 4, "':units angle grad' is neither deg nor rad", "grad"),
 ])
 def test_a_broken_structure_is_named_with_its_line(pairs, line, message, token):
     _expect(_edit(*pairs), line, message, token)
@@ -352,8 +354,10 @@ def test_a_short_zero_direction_bone_and_a_stray_number_are_refused():
     (MINIMAL + ":hierarchy\n", 12, "section :hierarchy appears twice", ":hierarchy"),
     (MINIMAL.replace(":root", ":units\n  angle deg length"), 2,
      "units entry 'angle deg length' needs a key and a value", "length"),
-    (MINIMAL.replace(":root", ":units\n  length inf\n:root"), None,
-     "':units length inf' must be positive", None),
+    (MINIMAL.replace(":root", ":units\n  length inf\n:root"), 2,
+     "':units length inf' must be positive", "inf"),
+    (MINIMAL.replace(":root", ":units\n  length 1\n  mass 1 length 0.45\n:root"), 3,
+     "':units length' is given twice (lines 2 and 3); which one is meant?", "length"),
     (MINIMAL.replace("root a", "a tail\n    a b\n    b a").replace(
         "  end\n:hierarchy", "  end\n  begin\n    name b\n    direction 1 0 0\n    length 1\n"
                              "  end\n  begin\n    name tail\n    direction 1 0 0\n    length 1\n"

@@ -198,13 +198,14 @@ def test_no_module_of_the_package_imports_its_init():
 def test_every_public_module_declares_all_and_the_package_exports_what_it_names():
     import importlib
     import mocap2usd
-    for path in sorted((ROOT / "mocap2usd").glob("*.py")):
+    for path in sorted((ROOT / "mocap2usd").rglob("*.py")):
         if path.stem.startswith("_"):
             continue
-        mod = importlib.import_module(f"mocap2usd.{path.stem}")
-        assert hasattr(mod, "__all__"), path.name
+        dotted = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        mod = importlib.import_module(dotted)
+        assert hasattr(mod, "__all__"), dotted
         for name in mod.__all__:
-            assert hasattr(mod, name), (path.name, name)
+            assert hasattr(mod, name), (dotted, name)
     for name in mocap2usd.__all__:
         assert hasattr(mocap2usd, name), name
     assert isinstance(mocap2usd.forward_kinematics(

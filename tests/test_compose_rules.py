@@ -185,14 +185,19 @@ def test_inspect_reports_the_height_along_the_up_axis(tmp_path, capsys):
     assert heights[1] == pytest.approx(heights[0], rel=1e-6) and heights[0] > 1.0
 
 
-def test_inspect_lists_the_knots_of_every_stacked_retime(tmp_path, capsys):
+def _stacked_retime_rows(tmp_path, capsys):
+    """(a speed-2 retime over a 100:120 key retime of the sample, inspect's time map rows)."""
     take, keyed, fast = tmp_path / "w.usdc", tmp_path / "k.usdc", tmp_path / "f.usdc"
     _convert(take)
     assert main(["retime", str(take), "-o", str(keyed), "--key", "100:120"]) == 0
     assert main(["retime", str(keyed), "-o", str(fast), "--speed", "2"]) == 0
     capsys.readouterr()
     assert main(["inspect", str(fast), "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)["time_map"]
+    return fast, json.loads(capsys.readouterr().out)["time_map"]
+
+
+def test_inspect_lists_the_knots_of_every_stacked_retime(tmp_path, capsys):
+    _fast, rows = _stacked_retime_rows(tmp_path, capsys)
     # the lower key (source 100 at 120) plays at 60.5 after the speed-up
     assert [(d, s) for d, _k, s in rows] == [(1.0, 1.0), (60.5, 100.0), (120.5, 240.0)]
     assert rows[1][1] == "knot of the retime 1 below"
@@ -286,12 +291,6 @@ def test_a_shot_that_references_a_take_is_every_commands_input(tmp_path, capsys)
 
 def test_the_time_map_plot_marks_the_knots_inspects_table_lists(tmp_path, capsys):
     from mocap2usd.commands.preview import preview_timemap
-    take, keyed, fast = tmp_path / "w.usdc", tmp_path / "k.usdc", tmp_path / "f.usdc"
-    _convert(take)
-    assert main(["retime", str(take), "-o", str(keyed), "--key", "100:120"]) == 0
-    assert main(["retime", str(keyed), "-o", str(fast), "--speed", "2"]) == 0
-    capsys.readouterr()
-    assert main(["inspect", str(fast), "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)["time_map"]
+    fast, rows = _stacked_retime_rows(tmp_path, capsys)
     drawn = preview_timemap(fast, tmp_path / "map.png").data["knots"]
     assert drawn == [(d, s) for d, _k, s in rows]

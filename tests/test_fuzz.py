@@ -230,3 +230,172 @@ def test_damaged_usd_files_end_in_a_message(tmp_path, capsys, ext):
             argv += ["-o", out, "--frames", "1,50"]
         code, err = _run(argv, capsys, what)
         _check(code, out, err if code else "", what)
+
+
+# --- BVH and joint maps ------------------------------------------------------------------------
+
+BVH_EDITS = ["nest", "channels", "frames", "frame_time", "name", "brace"]
+
+
+def _bvh_sources() -> dict:
+    out = {}
+    if DATA.is_dir():
+        for name in ("mixamo-freebvh.bvh", "mocapbank.bvh"):
+            text = (DATA / "bvh" / name).read_bytes()
+            head, _, motion = text.partition(b"MOTION")
+            rows = motion.split(b"\n")
+            # the first few frames, with the frame count that says so
+            body = [r for r in rows[3:] if r.strip()][:FRAMES]
+            out[name] = head + b"MOTION\nFrames: " + str(len(body)).encode() + b"\n" + \
+                rows[2] + b"\n" + b"\n".join(body) + b"\n"
+    return out
+
+
+def mutate_bvh(data: bytes, rng: random.Random) -> tuple:
+    """(mutated BVH bytes, what was done): the generic mutations, or one that knows BVH
+    (a deeper hierarchy, odd channel lists, frame counts and times, clashing names)."""
+    if rng.random() < 0.5:
+        return mutate(data, rng, amc=False)
+    edit = rng.choice(BVH_EDITS)
+    lines = data.split(b"\n")
+    joints = [i for i, ln in enumerate(lines) if ln.strip().startswith(b"JOINT")]
+    if edit == "nest" and joints:
+        # a chain of extra joints under one of them: depth past Python's recursion limit
+        i = rng.choice(joints)
+        depth = rng.choice([3, 50, 1100])
+        chain = []
+        for d in range(depth):
+            chain += [b"JOINT deep%d" % d, b"{", b"OFFSET 0 1 0",
+                      b"CHANNELS 3 Zrotation Xrotation Yrotation"]
+        chain += [b"End Site", b"{", b"OFFSET 0 1 0", b"}"] + [b"}"] * depth
+        lines[i + 2:i + 2] = chain
+    elif edit == "channels":
+        k = next((i for i, ln in enumerate(lines) if ln.strip().startswith(b"CHANNELS")), 0)
+        lines[k] = rng.choice([b"CHANNELS 3 Xrotation Xrotation Yrotation", b"CHANNELS -1",
+                               b"CHANNELS 2 Zrotation", b"CHANNELS 3 Wrotation a b",
+                               b"CHANNELS 99999999999999999999 Zrotation"])
+    elif edit == "frames":
+        k = next((i for i, ln in enumerate(lines) if ln.startswith(b"Frames")), 0)
+        lines[k] = b"Frames: " + rng.choice([b"0", b"-3", b"1e3", b"99999999", b"2"])
+    elif edit == "frame_time":
+        k = next((i for i, ln in enumerate(lines) if ln.startswith(b"Frame Time")), 0)
+        lines[k] = b"Frame Time: " + rng.choice([b"1e9", b"5e-324", b"0", b"-0.03", b"nan",
+                                                 b"inf", b"0.0333333 0.1"])
+    elif edit == "name" and len(joints) >= 2:
+        a, b = rng.sample(joints, 2)
+        name = lines[a].split(None, 1)[1] if len(lines[a].split(None, 1)) > 1 else b"x"
+        lines[b] = lines[b].split(b"JOINT")[0] + b"JOINT " + rng.choice(
+            [name, name.replace(b"_", b" "), name + b" ", b"a b\tc"])
+    elif edit == "brace":
+        k = rng.randrange(len(lines))
+        lines.insert(k, rng.choice([b"{", b"}", b"}}", b"{ }"]))
+    return b"\n".join(lines), f"bvh:{edit}"
+
+
+def test_mutated_bvh_ends_in_a_message_or_a_take_that_exports(tmp_path, capsys):
+    sources = _bvh_sources()
+    if not sources:
+        pytest.skip(f"shared test data not found at {DATA}")
+    names = sorted(sources)
+    seen = {}
+    for k in range(max(CASES // 8, 40)):
+        if ONLY is not None and str(k) != ONLY:
+            continue
+        rng = random.Random(f"bvh:{SEED}:{k}")
+        name = names[k % len(names)]
+        data, kind = mutate_bvh(sources[name], rng)
+        d = tmp_path / f"b{k}"
+        d.mkdir()
+        (d / "m.bvh").write_bytes(data)
+        out = d / "t.usdc"
+        what = (f"BVH case {k} of seed {SEED} on {name} ({kind}); replay: "
+                f"MOCAP2USD_FUZZ_SEED={SEED} MOCAP2USD_FUZZ_ONLY={k}")
+        code, err = _run(["convert", d / "m.bvh", "-o", out], capsys, what)
+        _check(code, out, err, what)
+        if code == 0:
+            back = d / "back.bvh"
+            code2, err2 = _run(["export", out, "-o", back], capsys, what + " (export)")
+            _check(code2, back, err2, what + " (export)")
+            if code2 == 0:          # what we export, we read
+                again = d / "again.usdc"
+                code3, err3 = _run(["convert", back, "-o", again], capsys, what + " (again)")
+                assert code3 == 0, f"{what}: our own BVH does not read back\n{err3}"
+        seen[code] = seen.get(code, 0) + 1
+    assert seen.get(0, 0) > 0 and seen.get(1, 0) > 0, seen
+
+
+MAP_EDITS = ["dup_section", "dup_key", "deep", "truncate", "not_object", "value", "empty",
+             "bytes", "list"]
+
+
+def mutate_map(text: str, rng: random.Random) -> tuple:
+    edit = rng.choice(MAP_EDITS)
+    if edit == "dup_section":
+        return text.rstrip().rstrip("}") + ', "notes": 1, "joints": {"root": "spine"}}', edit
+    if edit == "dup_key":
+        return text.replace('"lfemur":', '"lfemur": "thigh_L", "lfemur":', 1), edit
+    if edit == "deep":
+        n = rng.choice([150, 1200])
+        return text.rstrip().rstrip("}") + ', "notes": ' + "[" * n + "]" * n + "}", edit
+    if edit == "truncate":
+        return text[:rng.randrange(len(text))], edit
+    if edit == "not_object":
+        return rng.choice(["[]", "3", '"joints"', "null"]), edit
+    if edit == "value":
+        return text.replace('"thigh_L"', rng.choice(["3", "null", '""', "[]", '{"a": 1}']),
+                            1), edit
+    if edit == "empty":
+        return rng.choice(["", "   \n", "{}", '{"joints": {}}']), edit
+    if edit == "bytes":
+        i = rng.randrange(len(text))
+        return text[:i] + rng.choice(["\x00", "\ufeff", "\\", '"', "\u2028"]) + text[i:], edit
+    return text.replace('"joints": {', '"joints": [{', 1).rstrip().rstrip("}") + "]}", edit
+
+
+def test_mutated_joint_maps_end_in_a_message(tmp_path, capsys):
+    from mocap2usd import convert
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    shipped = (HERE.parent / "mocap2usd" / "maps" / "cmu-rigify.json").read_text()
+    character = HERE / "data" / "rigify_human_metarig.usdc"
+    seen = {}
+    for k in range(max(CASES // 40, 30)):
+        if ONLY is not None and str(k) != ONLY:
+            continue
+        rng = random.Random(f"map:{SEED}:{k}")
+        text, kind = mutate_map(shipped, rng)
+        d = tmp_path / f"m{k}"
+        d.mkdir()
+        (d / "map.json").write_text(text, encoding="utf-8")
+        out = d / "hero.usdc"
+        what = (f"map case {k} of seed {SEED} ({kind}); replay: MOCAP2USD_FUZZ_SEED={SEED} "
+                f"MOCAP2USD_FUZZ_ONLY={k}")
+        if rng.random() < 0.5:
+            argv = ["retarget", take, "-o", out, "--to", character, "--map", d / "map.json"]
+        else:
+            (d / "pairs.json").write_text(text.replace('"joints"', '"pairs"'),
+                                          encoding="utf-8")
+            argv = ["edit", take, "-o", out, "--mirror", "--mirror-map", d / "pairs.json"]
+        code, err = _run(argv, capsys, what)
+        _check(code, out, err, what)
+        seen[code] = seen.get(code, 0) + 1
+    assert seen.get(1, 0) > 0, seen
+
+
+def test_no_usd_library_temporary_outlives_a_failed_run(tmp_path, capsys):
+    """After every refused or failed command of a short fuzz run, the folder holds no
+    temporary of ours nor of the USD library's (``.<stem>.<pid>.<rand>.tmp.XXXXXX``)."""
+    from mocap2usd.files import TEMP_PATTERN
+    sources = _sources()
+    asf, amc = sources["sample"]
+    for k in range(30):
+        rng = random.Random(f"tmp:{SEED}:{k}")
+        data, _kind = mutate(amc, rng, amc=True)
+        d = tmp_path / f"t{k}"
+        d.mkdir()
+        (d / "s.asf").write_bytes(asf)
+        (d / "m.amc").write_bytes(data)
+        for ext in (".usda", ".usdc"):
+            _run(["convert", d / "s.asf", d / "m.amc", "-o", d / f"t{ext}"], capsys)
+        left = [p.name for p in d.iterdir() if TEMP_PATTERN.match(p.name)]
+        assert not left, (k, left)

@@ -173,17 +173,30 @@ def test_matrix_to_quat_keeps_double_precision_on_any_rotation():
     assert np.abs(quat_to_matrix(matrix_to_quat(m)) - m).max() < 2e-14
 
 
-def test_sign_decisions_are_made_in_double_precision():
-    from mocap2usd.motion.rotations import axis_matrix, sign_continuous_block
-    # two single-precision quaternions whose dot is -7.5e-9 in doubles but 0 in singles:
-    # the second must flip
-    a = [0.3455841839313507, 0.8216181397438049, 0.3304370641708374, -1.3031572103500366]
-    b = [1.1511545181274414, -0.15954804420471191, 0.21600216627120972, 0.2594532370567322]
-    q = np.array([a, b], dtype=np.float32)
-    assert float(np.sum(q[0] * q[1])) == 0.0
-    want = q.astype(np.float64) * [[1], [-1]]
-    np.testing.assert_array_equal(sign_continuous(q), want)
-    np.testing.assert_array_equal(sign_continuous_block(q)[0], want)
+def test_sign_decisions_are_made_on_the_values_as_written():
+    from mocap2usd.motion.rotations import axis_matrix, sign_continuous_block, written_dots
+    # pairs whose dot is positive in doubles but negative once rounded to float32 (a turn
+    # of about 180 degrees between two samples): the second must flip, or the take written
+    # as quatf fails its own validator
+    rng = np.random.default_rng(30)
+    a = rng.normal(size=(200000, 4))
+    b = rng.normal(size=(200000, 4))
+    b -= (np.sum(a * b, axis=1) / np.sum(a * a, axis=1))[:, None] * a     # dot ~ 0
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    d64 = np.sum(a * b, axis=1)
+    a32, b32 = a.astype(np.float32), b.astype(np.float32)
+    d32 = (a32[:, 0] * b32[:, 0] + a32[:, 1] * b32[:, 1] + a32[:, 2] * b32[:, 2]
+           + a32[:, 3] * b32[:, 3])
+    k = int(np.flatnonzero((d64 > 0) & (d32 < 0))[0])
+    q = np.stack([a[k], b[k]])
+    np.testing.assert_array_equal(sign_continuous(q), q * [[1], [-1]])
+    np.testing.assert_array_equal(sign_continuous_block(q)[0], q * [[1], [-1]])
+    assert written_dots(sign_continuous(q)[1], q[0]) > 0
+    # and a written dot of exactly 0 keeps the sign (the validator asks only for >= 0)
+    z = int(np.flatnonzero((d32 == 0) & (d64 < 0))[0])
+    q = np.stack([a[z], b[z]])
+    np.testing.assert_array_equal(sign_continuous(q), q)
     angle = np.float32(0.3)
     np.testing.assert_array_equal(axis_matrix("y", angle), axis_matrix("y", float(angle)))
 

@@ -19,7 +19,7 @@ from ..files import check_target, output_format, scratch_dir
 from ..motion.joints import joint_layout, make_identifier
 from ..motion.kinematics import joint_arrays
 from ..motion.placement import place
-from ..options import DEFAULT_FPS, HEIGHT_RANGE_M, MAX_FRAMES, ConvertOptions
+from ..options import DEFAULT_FPS, HEIGHT_RANGE_M, MAX_FRAMES, ConvertOptions, check_long
 from ..usd.proxy import proxy_mesh
 from ..usd.stage import usd_error_text
 from ..motion.sampling import rate_positions, resample_joint_arrays
@@ -79,7 +79,8 @@ def check_prim_name(name) -> str:
 
 
 def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool = False,
-            validate: bool = True, name: str | None = None, **overrides) -> ConvertResult:
+            validate: bool = True, name: str | None = None, allow_long: bool = False,
+            **overrides) -> ConvertResult:
     """Convert one ASF/AMC pair, or one BVH file (``asf`` the .bvh, ``amc`` None), to a
     UsdSkel take at ``out`` (.usda, .usdc, .usd, .usdz).
 
@@ -87,7 +88,8 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     (``fps``, ``units``, ``meters_per_unit``, ``missing``, ``proxy``) shape the take; time
     code = AMC frame number. ``name`` is the root prim (defaultPrim), by default the AMC
     stem. The file appears only once complete and valid; an existing file is replaced only
-    with ``force``; a source never is. Raises :class:`ParseError` for bad input,
+    with ``force``; a source never is. A ``rate`` that grows the take past
+    :data:`~mocap2usd.options.LONG_FRAMES` frames needs ``allow_long``. Raises :class:`ParseError` for bad input,
     :class:`UsageError` for unusable options and :class:`ConversionError` otherwise.
     """
     t0 = time.perf_counter()
@@ -122,7 +124,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     layout = joint_layout(skel)
     # values too large for float32 become inf here; _check_finite reports them by name
     with np.errstate(over="ignore", invalid="ignore"):
-        arrays, placed, mesh, more = _take_arrays(motion, layout, skel, opts, src_mpu,
+        arrays, placed, mesh, more = _take_arrays(motion, layout, skel, opts, allow_long, src_mpu,
                                                   out_mpu, asf, amc)
     warnings += more
     rate = float(opts.take_rate)
@@ -206,7 +208,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
                          seconds=time.perf_counter() - t0, timings=timings)
 
 
-def _take_arrays(motion, layout, skel, opts, src_mpu, out_mpu, asf, amc):
+def _take_arrays(motion, layout, skel, opts, allow_long, src_mpu, out_mpu, asf, amc):
     """(joint arrays, placement record, figure mesh or None, warnings) of a take: FK in
     output units and joint frames, placed (up axis, ground, origin), resampled to the
     output rate, checked finite."""
@@ -220,6 +222,7 @@ def _take_arrays(motion, layout, skel, opts, src_mpu, out_mpu, asf, amc):
         if n_out > MAX_FRAMES:
             raise UsageError(f"<<rate>> {rate:g} would make {n_out:,.0f} frames of this "
                              f"{len(motion)}-frame take (at most {MAX_FRAMES:,})")
+        check_long(n_out, len(motion), allow_long, f"<<rate>> {rate:g}")
         arrays = resample_joint_arrays(arrays, rate_positions(len(motion), opts.fps, rate))
     _check_finite(arrays, layout, amc, src_mpu, out_mpu)
     mesh = proxy_mesh(skel, layout, arrays.bind) if opts.proxy else None

@@ -31,7 +31,7 @@ from ..usd.author import write_stage_metadata
 from ..errors import ConversionError, ParseError, UsageError
 from ..read.jointmaps import check_joints, read_joint_map
 from ..motion.kinematics import compose_transforms, homogeneous
-from ..options import IN_PLACE_MODES
+from ..options import IN_PLACE_MODES, check_long
 from ..usd.layering import (add_joint_names, create_layer, check_layer_target, derived_provenance,
                        layer_record, relative_asset, sample_kind, source_record,
                        write_samples)
@@ -554,7 +554,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
          yaw_smooth: float | None = None, mirror: bool = False, mirror_map=None,
          mirror_axis: str = "auto", loop=None, blend: int | None = None, cycles: int = 1,
          contacts: bool = False, feet=None, allow_stale: bool = False,
-         force: bool = False) -> EditResult:
+         allow_long: bool = False, force: bool = False) -> EditResult:
     """Write ``out``: a layer over ``source`` holding the edited take (see the module
     docstring for the order). ``in_place`` "xz" (travel over the ground plane, whatever
     the up axis) or "xz+yaw" (and the heading, smoothed over ``yaw_smooth`` seconds,
@@ -564,7 +564,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     or "auto", ``blend`` frames (default 0.2 s, at most half the cycle), ``cycles``
     repeats. ``contacts`` writes per-foot booleans (:data:`CONTACT_ATTRS`); ``feet``
     (left, right) names the foot joints. A source with a stale layer is refused unless
-    ``allow_stale``. The source is never written."""
+    ``allow_stale``; cycles that grow the take past
+    :data:`~mocap2usd.options.LONG_FRAMES` frames need ``allow_long``. The source is
+    never written."""
     t0 = time.perf_counter()
     _check_options(in_place, root_motion, yaw_smooth, mirror, mirror_map, mirror_axis, loop,
                    blend, cycles, contacts, feet)
@@ -592,6 +594,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         n = min(int(round(0.2 * fig.fps)), (b - a) // 2) if blend is None else blend
         if n > b - a:
             raise UsageError(f"<<blend>> {n} is longer than the cycle ({b - a} frames)")
+        check_long(cycles * (b - a) + 1, len(fig.times), allow_long,
+                   f"<<cycles>> {cycles}")
         fig, src_index, method = make_loop(fig, a, b, n, cycles)
         world = fig.world()
         travel = source_fig.translations[b, fig.root] - source_fig.translations[a, fig.root]
@@ -838,4 +842,5 @@ def refresh(layer_path) -> EditResult:
     if not source.is_file():
         raise ConversionError(f"{path}: its source {record['source']} cannot be found "
                               f"(resolved to {source})")
-    return edit(source, path, force=True, **_recorded_call(record, path.parent))
+    return edit(source, path, force=True, allow_long=True,
+                **_recorded_call(record, path.parent))

@@ -146,10 +146,11 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     angles = np.degrees(np.unwrap(euler_from_matrices(local, order), axis=0))
 
     lines, columns = ["HIERARCHY"], []
-    bvh_names = [str(n).replace(" ", "_").replace("\t", "_") or f"joint{j}"
-                 for j, n in enumerate(names)]
+    bvh_names, renamed = _bvh_names(names)
+    warnings += [f"{out}: warning: joints {a!r} and {b!r} are both {c!r} with white space "
+                 f"made '_'; the second is written as {d!r}" for a, b, c, d in renamed]
 
-    def write(j, depth):
+    def open_joint(j, depth):
         pad = "\t" * depth
         kind = "ROOT" if parents[j] < 0 else "JOINT"
         lines.append(f"{pad}{kind} {bvh_names[j]}")
@@ -168,15 +169,23 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
             e = rest_offset[end_site[j]] if j in end_site else np.zeros(3)
             lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{",
                           f"{pad}\t\tOFFSET {e[0]:.6f} {e[1]:.6f} {e[2]:.6f}", f"{pad}\t}}"])
-        else:
-            for c in children[j]:
-                write(c, depth + 1)
-        lines.append(f"{pad}}}")
+            return []
+        return list(children[j])
 
     roots = [j for j in range(nj) if parents[j] < 0]
     if len(roots) != 1:
         raise UsageError(f"{take}: the skeleton has {len(roots)} roots; BVH holds one")
-    write(roots[0], 0)
+    # depth first, children in order, with an explicit stack: any depth, no recursion
+    stack = [(roots[0], 0, None)]
+    while stack:
+        j, depth, kids = stack.pop()
+        if kids is None:
+            kids = open_joint(j, depth)
+        if kids:
+            stack.append((j, depth, kids[1:]))
+            stack.append((kids[0], depth + 1, None))
+        else:
+            lines.append("\t" * depth + "}")
     fps = fig.fps
     data = np.concatenate(columns, axis=1)
     lines += ["MOTION", f"Frames: {len(times)}", f"Frame Time: {1.0 / fps:.7f}"]
@@ -186,6 +195,24 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     return ExportResult(output=str(out), source=str(take), frames=len(times), joints=nj,
                         fps=float(fps), order=order, up_axis=up_axis, warnings=warnings,
                         seconds=time.perf_counter() - t0)
+
+
+def _bvh_names(names) -> tuple:
+    """(names BVH readers can split on white space, [(first, second, shared, new)]): white
+    space made ``_``, and a name that then repeats an earlier one made unique with a
+    number, so no two JOINT lines name the same joint."""
+    out, taken, renamed = [], {}, []
+    for j, n in enumerate(names):
+        name = "".join("_" if c.isspace() else c for c in str(n)) or f"joint{j}"
+        if name in taken:
+            k = 2
+            while f"{name}_{k}" in taken:
+                k += 1
+            renamed.append((names[taken[name]], str(n), name, f"{name}_{k}"))
+            name = f"{name}_{k}"
+        taken[name] = j
+        out.append(name)
+    return out, renamed
 
 
 def _check_up_axis(up_axis) -> str:

@@ -111,6 +111,10 @@ def resolve_map(map_arg) -> Path:
     p = Path(map_arg)
     if p.is_file():
         return p
+    if p.is_dir():
+        raise UsageError(f"<<map>> {map_arg}: is a directory; give the map's JSON file")
+    if p.exists():
+        raise UsageError(f"<<map>> {map_arg}: is not a regular file; give the map's JSON file")
     maps = shipped_maps()
     if str(map_arg) in maps:
         return maps[str(map_arg)]

@@ -30,7 +30,7 @@ from ..usd.layering import (check_layer_target, create_layer, derived_provenance
 from ..motion.sampling import resample
 from ..usd.stage import animated_attributes, find_take, open_stage, read_samples
 from ..usd.take import check_fresh, default_prim_name
-from ..options import CURVES, MAX_FRAMES, MODES, check_rate
+from ..options import CURVES, MAX_FRAMES, MODES, check_long, check_rate
 from ..motion.timewarp import TimeMap, build_time_map
 from ..usd.validate import validated_output
 
@@ -64,7 +64,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
            range=None, keep_ends: bool = True, curve: str = "linear", mode: str = "bake",
            rate: float | None = None, holds=(), reverse: bool = False,
            allow_single_frame: bool = False, allow_stale: bool = False,
-           force: bool = False) -> RetimeResult:
+           allow_long: bool = False, force: bool = False) -> RetimeResult:
     """Write ``out``: a layer over ``source`` that plays its take with new timing.
 
     ``keys`` [(src, dst), ...]: the pose at source frame src plays at output frame dst;
@@ -77,7 +77,9 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
     ``rate`` R
     resamples the take to R frames per second (the same instants; timeCodesPerSecond =
     framesPerSecond = R; the first frame keeps its time code); it combines with no other
-    timing option. A source with a stale layer is refused unless ``allow_stale``. The
+    timing option. A source with a stale layer is refused unless ``allow_stale``; a map
+    that grows the take past :data:`~mocap2usd.options.LONG_FRAMES` frames needs
+    ``allow_long``. The
     source and every layer in its stack are never written; ``out`` is replaced only with
     ``force``.
     """
@@ -138,6 +140,7 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         raise UsageError(f"the retimed take would span {tmap.end - tmap.start + 1:,.6g} "
                          f"frames ({tmap.start:g}-{tmap.end:g}); at most {MAX_FRAMES:,} "
                          f"(is <<speed>> or <<rate>> what you meant?)")
+    check_long(end - start + 1, len(all_times), allow_long, "the retime")
     inside = math.floor(tmap.end + 1e-9) - math.ceil(tmap.start - 1e-9) + 1
     if inside < 2 and not allow_single_frame:
         raise UsageError(f"the retimed take would hold {inside} frame "
@@ -353,7 +356,8 @@ def refresh(layer_path) -> RetimeResult:
             value = tuple(float(x) for x in list(value)[0])
         kwargs[param] = value
     notes = _re_express(path, record, source, kwargs)
-    result = retime(source, path, force=True, allow_single_frame=True, **kwargs)
+    result = retime(source, path, force=True, allow_single_frame=True, allow_long=True,
+                    **kwargs)
     result.warnings[:0] = notes
     return result
 

@@ -11,7 +11,7 @@ import numpy as np
 
 __all__ = ["axis_matrix", "euler_matrix", "axis_quat", "quat_multiply", "quat_conjugate",
            "quat_rotate", "quat_to_matrix", "matrix_to_quat", "normalize", "sign_continuous",
-           "sign_continuous_block"]
+           "sign_continuous_block", "written_dots"]
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 
@@ -140,19 +140,31 @@ def sign_continuous(q, axis: int = 0) -> np.ndarray:
     return np.moveaxis(sign_continuous_block(q)[0], 0, axis)
 
 
+def written_dots(a, b) -> np.ndarray:
+    """Dot products over the last axis of quaternions ``a`` and ``b`` as they are written
+    (``quatf``) and checked: both rounded to float32, summed x, y, z, w in float32, the
+    very sums the validator makes. A flip decided on these leaves no written dot < 0."""
+    a = np.asarray(a, dtype=np.float32)
+    b = np.asarray(b, dtype=np.float32)
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2] + \
+        a[..., 3] * b[..., 3]
+
+
 def sign_continuous_block(q, carry=None) -> tuple:
     """:func:`sign_continuous` along axis 0 of one block (T, ..., 4) of a longer series, as
     float64, and the carry for the next block. ``carry`` is (the previous block's last
     sample as given, its sign), or None for the first block; block by block gives the
-    same signs as the whole series at once."""
+    same signs as the whole series at once. Each flip is decided on the values as written
+    (:func:`written_dots`), so a turn of 180° between samples, whose dot rounds to the
+    other side of 0 in float32, still passes the validator."""
     q = np.asarray(q, dtype=np.float64)
     sign = np.empty(q.shape[:-1])
     if carry is None:
         sign[0] = 1.0
     else:
         last, last_sign = carry
-        sign[0] = last_sign * np.where(np.sum(q[0] * last, axis=-1) < 0, -1.0, 1.0)
+        sign[0] = last_sign * np.where(written_dots(q[0], last) < 0, -1.0, 1.0)
     if len(q) > 1:
-        step = np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0, -1.0, 1.0)
+        step = np.where(written_dots(q[1:], q[:-1]) < 0, -1.0, 1.0)
         sign[1:] = sign[:1] * np.cumprod(step, axis=0)
     return q * sign[..., None], (q[-1].copy(), sign[-1].copy())

@@ -242,16 +242,17 @@ def _check_frame_numbers(body, error, policy="error"):
     step = np.diff(frame_numbers)
     back = np.flatnonzero(step < 1)
     skips = np.flatnonzero(step > 1)
-    for bad in (back, skips if policy == "error" else back[:0]):
-        if len(bad):
-            g = int(bad[0])
-            a, b = int(frame_numbers[g]), int(frame_numbers[g + 1])
-            what = "repeats" if b == a else ("goes back to" if b < a else "skips to")
-            hint = "" if b <= a else " (use <<gaps=hold>> or <<gaps=interpolate>> to fill)"
-            raise error(int(lines[body["markers"][g + 1]]), f"frame number {b} after frame "
-                                                            f"{a}: the take {what} {b} (frames "
-                                                            f"must increase by one){hint}",
-                        str(b))
+    # the first problem in the file first: a gap above a repeat is named before it
+    bad = np.union1d(back, skips) if policy == "error" else back
+    if len(bad):
+        g = int(bad[0])
+        a, b = int(frame_numbers[g]), int(frame_numbers[g + 1])
+        what = "repeats" if b == a else ("goes back to" if b < a else "skips to")
+        hint = "" if b <= a else " (use <<gaps=hold>> or <<gaps=interpolate>> to fill)"
+        raise error(int(lines[body["markers"][g + 1]]), f"frame number {b} after frame "
+                                                        f"{a}: the take {what} {b} (frames "
+                                                        f"must increase by one){hint}",
+                    str(b))
     if not len(skips):
         return None
     g = int(skips[0])

@@ -112,7 +112,7 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
     """
     r = _Reader(path)
     sec = _read_sections(r, decode_text(data))
-    radians = _angle_unit(r, sec.units)
+    radians = _angle_unit(r, sec.units, sec.unit_lines)
     by_name = _bones_by_name(r, sec.bones)
     parent_of, order = _tree_order(r, sec.bones, sec.edges, by_name)
     bones = _make_bones(r, sec.root, order, by_name, parent_of, radians)
@@ -122,7 +122,7 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
                         sec.root["position"], dtype=np.float64), radians=radians,
                     header=sec.header, warnings=r.warnings,
                     sha256=hashlib.sha256(data).hexdigest())
-    _check_units(r, skel)
+    _check_units(r, skel, sec.unit_lines)
     return skel
 
 
@@ -135,6 +135,7 @@ class _Sections:
 
     def __init__(self):
         self.header, self.units, self.doc = {}, {}, []
+        self.unit_lines = {}               # units key -> the line that gives it
         self.root = {"order": ("tx", "ty", "tz", "rx", "ry", "rz"), "axis": "XYZ",
                      "position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0],
                      "line": None}
@@ -199,7 +200,12 @@ def _units_line(r, sec, n, toks):
     if len(toks) % 2:
         raise r.error(n, f"units entry '{' '.join(toks)}' needs a key and a value", toks[-1])
     for k, v in zip(toks[0::2], toks[1::2]):
-        sec.units[k.lower()] = v
+        key = k.lower()
+        if key in sec.unit_lines:
+            raise r.error(n, f"':units {key}' is given twice (lines {sec.unit_lines[key]} and "
+                             f"{n}); which one is meant?", k)
+        sec.units[key] = v
+        sec.unit_lines[key] = n
 
 
 def _root_line(r, sec, n, toks):
@@ -394,16 +400,18 @@ def _make_bones(r, root, order, by_name, parent_of, radians) -> list:
 
 # --- step 4: units check ---------------------------------------------------------------------
 
-def _check_units(r, skel):
+def _check_units(r, skel, lines):
     units = skel.units
+    line = lines.get("length")
     try:
         mpu = skel.meters_per_unit
     except (ValueError, ZeroDivisionError):
-        raise r.error(None, f"':units length {units.get('length')}' is neither a positive "
+        raise r.error(line, f"':units length {units.get('length')}' is neither a positive "
                             f"number nor a unit word (m, cm, mm, in)",
                       units.get("length")) from None
     if not mpu > 0 or mpu == float("inf"):
-        raise r.error(None, f"':units length {units.get('length')}' must be positive")
+        raise r.error(line, f"':units length {units.get('length')}' must be positive",
+                      units.get("length"))
 
 
 def _finish_bone(r, b):
@@ -440,12 +448,13 @@ def _limits(r, b, radians):
     return out
 
 
-def _angle_unit(r, units):
+def _angle_unit(r, units, lines):
     raw = units.get("angle", "deg")
     try:
         return _ANGLE_WORDS[raw.lower()]
     except KeyError:
-        raise r.error(None, f"':units angle {raw}' is neither deg nor rad", raw) from None
+        raise r.error(lines.get("angle"), f"':units angle {raw}' is neither deg nor rad",
+                      raw) from None
 
 
 def _int_or_none(tok):

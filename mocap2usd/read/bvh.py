@@ -29,6 +29,7 @@ import re
 import numpy as np
 
 from ..errors import ParseError
+from ..options import RATE_RANGE
 from .model import Bone, Motion, Skeleton
 from .text import decode_text
 
@@ -103,7 +104,7 @@ def parse_bvh(data: bytes, path="<bvh>"):
     if toks[0].upper() != "HIERARCHY":
         raise r.error(n, f"expected HIERARCHY, got '{toks[0]}' (is this a BVH file?)", toks[0])
     joints = []           # dicts: name, parent, offset, channels (file order), end, line
-    _read_joint(r, joints, parent=-1, root=True)
+    _read_hierarchy(r, joints)
     n, toks = r.next("MOTION")
     if toks[0].upper() != "MOTION":
         raise r.error(n, f"expected MOTION after the hierarchy, got '{toks[0]}'", toks[0])
@@ -118,6 +119,12 @@ def parse_bvh(data: bytes, path="<bvh>"):
     frame_time = r.number(n, toks[2], "Frame Time")
     if not frame_time > 0:
         raise r.error(n, f"Frame Time must be positive, not {toks[2]}", toks[2])
+    lo, hi = RATE_RANGE
+    if not lo <= 1.0 / frame_time <= hi:
+        # the file's own number, not a rate the user gave
+        raise r.error(n, f"Frame Time {toks[2]} s is {1.0 / frame_time:.3g} frames per second; "
+                         f"a take runs at {lo:g} to {hi:g} (is the Frame Time in seconds?)",
+                      toks[2])
     width = sum(len(j["channels"]) for j in joints)
     rows = r.items[r.i:]
     if len(rows) != frames:
@@ -130,30 +137,23 @@ def parse_bvh(data: bytes, path="<bvh>"):
     return _assemble(path, data, joints, values, frame_time)
 
 
-def _read_joint(r, joints, parent, root):
-    n, toks = r.next("ROOT" if root else "JOINT")
-    head = toks[0].upper()
-    want = "ROOT" if root else "JOINT"
-    if head != want or len(toks) < 2:
-        raise r.error(n, f"expected '{want} name', got '{' '.join(toks)}'", toks[0])
-    name = " ".join(toks[1:])                       # names may hold spaces
-    if any(j["name"] == name for j in joints):
-        raise r.error(n, f"joint name '{name}' appears twice", name)
-    me = {"name": name, "parent": parent, "line": n, "offset": None, "channels": [],
-          "end": None}
-    joints.append(me)
-    index = len(joints) - 1
-    _expect(r, "{")
-    while True:
+def _read_hierarchy(r, joints) -> None:
+    """Read the ROOT and every joint below it into ``joints`` (parents first), with an
+    explicit stack of the open joints: a hierarchy of any depth reads without recursion."""
+    names = set()
+    stack = [_open_joint(r, joints, names, parent=-1, root=True)]
+    while stack:
+        me = stack[-1]
+        name = me["name"]
         n, toks = r.next("a joint's OFFSET, CHANNELS, JOINT, End Site or '}'")
         key = toks[0].upper()
         if key == "OFFSET":
             me["offset"] = _offset(r, n, toks)
         elif key == "CHANNELS":
-            me["channels"] = _channels(r, n, toks, root)
+            me["channels"] = _channels(r, n, toks, me["parent"] < 0)
         elif key == "JOINT":
             r.i -= 1
-            _read_joint(r, joints, parent=index, root=False)
+            stack.append(_open_joint(r, joints, names, parent=me["index"], root=False))
         elif key == "END":
             if len(toks) != 2 or toks[1].lower() != "site":
                 raise r.error(n, f"expected 'End Site', got '{' '.join(toks)}'", toks[0])
@@ -164,11 +164,31 @@ def _read_joint(r, joints, parent, root):
             me["end"] = _offset(r, n2, t2)
             _expect(r, "}")
         elif key == "}":
-            break
+            if me["offset"] is None:
+                raise r.error(me["line"], f"joint '{name}' has no OFFSET")
+            stack.pop()
         else:
             raise r.error(n, f"unexpected '{toks[0]}' in joint '{name}'", toks[0])
-    if me["offset"] is None:
-        raise r.error(me["line"], f"joint '{name}' has no OFFSET")
+    for j in joints:
+        del j["index"]
+
+
+def _open_joint(r, joints, names, parent, root) -> dict:
+    """Read a ``ROOT name`` or ``JOINT name`` line and its ``{``; the new joint's dict."""
+    n, toks = r.next("ROOT" if root else "JOINT")
+    head = toks[0].upper()
+    want = "ROOT" if root else "JOINT"
+    if head != want or len(toks) < 2:
+        raise r.error(n, f"expected '{want} name', got '{' '.join(toks)}'", toks[0])
+    name = " ".join(toks[1:])                       # names may hold spaces
+    if name in names:
+        raise r.error(n, f"joint name '{name}' appears twice", name)
+    names.add(name)
+    me = {"name": name, "parent": parent, "line": n, "offset": None, "channels": [],
+          "end": None, "index": len(joints)}
+    joints.append(me)
+    _expect(r, "{")
+    return me
 
 
 def _expect(r, token):

@@ -26,32 +26,69 @@ class MapEntry:
     line: int          # 1-based line of the key in the file
 
 
-#: A JSON text as tokens: a string (``key`` set when a colon follows it) or a run of
-#: anything else, so a search from a token's end never starts inside a string.
-_TOKENS = re.compile(r'(?P<string>"(?:[^"\\]|\\.)*")(?P<key>\s*:)?|[^"]+')
+#: A JSON text as tokens: a string, a structural character, a run of anything else
+#: (numbers, literals), or blanks; found left to right, a token never starts inside a string.
+_TOKENS = re.compile(r'"(?:[^"\\]|\\.)*"|[{}\[\]:,]|[^"{}\[\]:,\s]+|\s+')
+#: How deep a map's objects and lists may nest (a map needs three levels).
+MAX_DEPTH = 100
 
 
-def _pairs_with_lines(text: str):
-    """A function giving each key's line, called in the order the keys appear: the JSON
-    decoder does not say where a key is, so each is found in the text after the last, the
-    first string followed by a colon that decodes (escapes and all) to the key; a value
-    naming a later key is no key."""
-    state = {"pos": 0}
-
-    def line_of(key):
-        found = next(m for m in _TOKENS.finditer(text, state["pos"])
-                     if m["key"] and json.loads(m["string"]) == key)
-        state["pos"] = found.end()
-        return text.count("\n", 0, found.start()) + 1
-    return line_of
+def _keys_with_lines(path, text: str) -> list:
+    """[(container names from the top, key, line)] of every object key in ``text``, in
+    order, in one pass (linear in the text, no recursion however deep it nests).
+    ParseError for a key given twice in one object (both lines named) and for nesting
+    deeper than :data:`MAX_DEPTH`."""
+    out = []
+    stack = []                        # open containers: [kind, name in parent, {key: line}]
+    line, pending, last_key = 1, None, None
+    for m in _TOKENS.finditer(text):
+        tok = m.group()
+        c = tok[0]
+        if c == '"':
+            pending = (tok, line)
+        elif c == ":" and pending is not None and stack and stack[-1][0] == "{":
+            key = json.loads(pending[0])
+            seen = stack[-1][2]
+            if key in seen:
+                raise ParseError(path, pending[1], f"key {key!r} is given twice in one object "
+                                                   f"(lines {seen[key]} and {pending[1]}); "
+                                                   f"JSON keeps only the last", token=key)
+            seen[key] = pending[1]
+            out.append((tuple(f[1] for f in stack[1:]), key, pending[1]))
+            last_key = key
+        elif c in "{[":
+            if len(stack) >= MAX_DEPTH:
+                raise ParseError(path, line, f"nested more than {MAX_DEPTH} levels deep; a map "
+                                             f"is an object of objects of joint names")
+            name = last_key if stack and stack[-1][0] == "{" else None
+            stack.append([c, name, {}])
+        elif c in "}]":
+            if stack:
+                stack.pop()
+            last_key = None
+        if c != '"':
+            pending = None if not c.isspace() else pending
+        line += tok.count("\n")
+    return out
 
 
 def read_joint_map(path, section: str, what: str) -> tuple:
     """(entries [MapEntry], the whole JSON object) of ``section`` in the map file ``path``;
-    ParseError (file:line) for anything that is not such a map."""
+    ParseError (file:line) for anything that is not such a map, a key given twice in one
+    object included. The text is read once, whatever its size or depth."""
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(21, "Is a directory", str(path))
+    if not path.exists():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    if not path.is_file():
+        raise ParseError(path, None, f"is not a regular file (a {what} is a JSON file)")
     raw = path.read_bytes()
     text = decode_text(raw)
+    if not text.strip():
+        raise ParseError(path, 1, f"is empty; a {what} is a JSON object whose \"{section}\" "
+                                  f"object maps joint names to joint names")
+    keys = _keys_with_lines(path, text)       # depth and duplicates first: json recurses
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
@@ -60,26 +97,15 @@ def read_joint_map(path, section: str, what: str) -> tuple:
     if not isinstance(data, dict) or not isinstance(data.get(section), dict):
         raise ParseError(path, 1, f"a {what} is a JSON object whose \"{section}\" object maps "
                                   f"joint names to joint names")
-    line_of = _pairs_with_lines(text)
-    # every key in order of appearance, so each finds its own line
     entries = []
-
-    def walk(obj, inside):
-        for k, v in obj.items():
-            line = line_of(k)
-            if inside:
-                if not isinstance(v, str) or not v:
-                    raise ParseError(path, line, f"joint {k!r} maps to {json.dumps(v)}; a "
-                                                 f"{what} maps a joint name to a joint name",
-                                     token=k)
-                entries.append(MapEntry(k, v, line))
-            elif isinstance(v, dict):
-                walk(v, k == section)
-            elif isinstance(v, list):
-                for item in v:
-                    if isinstance(item, dict):
-                        walk(item, False)
-    walk(data, False)
+    for where, key, line in keys:
+        if where != (section,):
+            continue
+        value = data[section][key]
+        if not isinstance(value, str) or not value:
+            raise ParseError(path, line, f"joint {key!r} maps to {json.dumps(value)}; a "
+                                         f"{what} maps a joint name to a joint name", token=key)
+        entries.append(MapEntry(key, value, line))
     return entries, data
 
 

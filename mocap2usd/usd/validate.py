@@ -16,6 +16,7 @@ from pxr import Sdf, Usd, UsdSkel, UsdValidation
 
 from ..errors import ConversionError
 from ..files import atomic_output, trim_heap
+from ..motion.rotations import written_dots
 from .stage import attribute_samples, open_stage, stack_samples
 
 __all__ = ["Finding", "validate_file", "validate_stage", "validated_output", "register",
@@ -126,11 +127,9 @@ def _quaternion_facts(q, offset, last, facts):
         facts[2] += len(bad)
     if last is not None:               # the step into the block, then the steps inside it
         q = np.concatenate([last[None], q])
-        x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
         offset -= 1
     if len(q) > 1:
-        dots = x[1:] * x[:-1] + y[1:] * y[:-1] + z[1:] * z[:-1] + w[1:] * w[:-1]
-        flips = np.argwhere(dots < 0)
+        flips = np.argwhere(written_dots(q[1:], q[:-1]) < 0)
         if len(flips):
             if facts[3] is None:
                 s, j = (int(v) for v in flips[0])
@@ -362,6 +361,33 @@ def check_bind_is_rest_composed(prim, _range=None):
     return []
 
 
+def check_readable(prim, _range=None):
+    """Every authored default value on the prim can be read: a damaged file (a crate array
+    that does not decompress) is an error here, not a figure that silently loses its mesh.
+    Time samples are read by the validators that check them."""
+    from pxr import Tf
+    out = []
+    for attr in prim.GetAttributes():
+        if attr.GetResolveInfo(Usd.TimeCode.Default()).GetSource() != \
+                Usd.ResolveInfoSourceDefault:
+            continue
+        try:
+            ok = attr.Get() is not None
+            why = "USD read no value"
+        except Tf.ErrorException as e:
+            ok, why = False, _usd_said(e)
+        if not ok:
+            out.append(_error("Unreadable", prim, f"{attr.GetName()} cannot be read ({why}): "
+                                                  f"is the file damaged?"))
+    return out
+
+
+def _usd_said(exc) -> str:
+    from .stage import usd_error_text
+    text = usd_error_text(exc)
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
 def check_binding(prim, _range=None):
     if not prim.IsA(UsdSkel.Skeleton):
         return []
@@ -527,6 +553,7 @@ _PRIM_VALIDATORS = {
     "AnimationBinding": (check_binding, "SkelBindingAPI and skel:animationSource are set."),
     "Finite": (check_finite, "Every authored floating-point value is finite at every "
                              "sample."),
+    "Readable": (check_readable, "Every authored value can be read (no damaged arrays)."),
 }
 _STAGE_VALIDATORS = {
     "StageMetadata": (check_stage_metadata, "Stage metadata a take needs is authored on the "
