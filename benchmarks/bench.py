@@ -50,6 +50,8 @@ TARGETS = {
     "resample": ("retime bake resampling", "frames/s", 100_000, True),
     "resample+write": ("retime resampling + writing", "frames/s", 50_000, True),
     "scaling": ("batch scaling, 2 jobs over 1", "x", 1.8, True),
+    "wall/convert": ("a command's wall time over convert's, same take", "x", 1.0, False),
+    "peak/convert": ("a command's peak RSS over convert's, per output frame", "x", 1.0, False),
     "overhead": ("batch per-take overhead", "ms", 50, False),
 }
 
@@ -250,35 +252,66 @@ def section_process():
 
 
 def _memory(frames: int, target: str):
-    print(f"memory: peak RSS of each command on a {frames:,}-frame take (135_06 repeated), "
-          f"each in its own process")
+    print(f"memory: wall time and peak RSS of each command on a {frames:,}-frame take "
+          f"(135_06 repeated), each in its own process, beside convert's")
     cli = [sys.executable, "-m", "mocap2usd"]
+    rigify = Path(__file__).resolve().parents[1] / "tests" / "data" / "rigify_human_metarig.usdc"
     with tempfile.TemporaryDirectory() as d:
         amc = Path(d) / "long.amc"
         repeated_amc(LONG_AMC, frames, amc)
         take = Path(d) / "long.usdc"
         _s, idle = _peak([sys.executable, "-c", "import mocap2usd.commands.convert"])
+        half = frames // 2
         runs = [("convert", cli + ["convert", LONG_ASF, amc, "-o", take], frames, target),
                 ("validate", cli + ["validate", take], frames, None),
                 ("retime --key (bake, same length)",
                  cli + ["retime", take, "-o", Path(d) / "k.usdc", "--key",
-                        f"{frames // 2}:{frames // 2 + 100}"], frames, None),
+                        f"{half}:{half + 100}"], frames, None),
                 ("retime --speed 0.5 (bake, twice the frames)",
-                 cli + ["retime", take, "-o", Path(d) / "s.usdc", "--speed", "0.5"],
-                 2 * frames - 1, None),
+                 cli + ["retime", take, "-o", Path(d) / "s.usdc", "--speed", "0.5",
+                        "--allow-long"], 2 * frames - 1, None),
                 ("retime --mode clips --speed 0.5",
                  cli + ["retime", take, "-o", Path(d) / "c.usdc", "--speed", "0.5",
-                        "--mode", "clips"], 2 * frames - 1, None),
+                        "--mode", "clips", "--allow-long"], 2 * frames - 1, None),
                 ("retime --mode offset --speed 0.5",
                  cli + ["retime", take, "-o", Path(d) / "o.usdc", "--speed", "0.5",
-                        "--mode", "offset"], 2 * frames - 1, None)]
+                        "--mode", "offset", "--allow-long"], 2 * frames - 1, None),
+                ("edit --contacts",
+                 cli + ["edit", take, "-o", Path(d) / "e.usdc", "--contacts"], frames, None),
+                ("edit --loop 1000:1400",
+                 cli + ["edit", take, "-o", Path(d) / "l.usdc", "--loop", "1000:1400"], 401,
+                 None),
+                ("edit --mirror",
+                 cli + ["edit", take, "-o", Path(d) / "m.usdc", "--mirror"], frames, None),
+                ("retarget onto Rigify",
+                 cli + ["retarget", take, "-o", Path(d) / "r.usdc", "--to", rigify, "--map",
+                        "cmu-rigify"], frames, None),
+                ("export BVH", cli + ["export", take, "-o", Path(d) / "x.bvh"], frames, None),
+                ("export AMC", cli + ["export", take, "-o", Path(d) / "x.amc", "--asf",
+                                      LONG_ASF], frames, None),
+                ("inspect", cli + ["inspect", take], frames, None),
+                ("preview (8 frames)", cli + ["preview", take, "-o", Path(d) / "p.png"],
+                 frames, None)]
         line("python importing mocap2usd.commands.convert", idle, "MiB")
+        base = None
         for label, args, out_frames, goal in runs:
-            secs, peak = _peak(args)
+            try:
+                secs, peak = _peak(args)
+            except RuntimeError as e:
+                print(f"  {label}: failed: {e}")
+                continue
             line(f"{label}: peak", peak, "MiB", goal)
-            line(f"  per frame above the import (/{out_frames:,})",
-                 (peak - idle) * 1024 * 1024 / out_frames, "bytes")
+            per_frame = (peak - idle) * 1024 * 1024 / out_frames
+            line(f"  per frame above the import (/{out_frames:,})", per_frame, "bytes")
             line("  time", secs, "s")
+            if base is None:
+                base = (secs, per_frame, peak)
+                continue
+            line("  wall time over convert's", secs / base[0], "x", "wall/convert")
+            # a command that writes more frames may use as much per output frame
+            line("  peak over convert's (per output frame when longer)",
+                 (per_frame / base[1]) if out_frames > frames else peak / base[2], "x",
+                 "peak/convert")
 
 
 def section_memory():

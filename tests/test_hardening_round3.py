@@ -297,43 +297,38 @@ def test_allow_long_goes_past_the_bound(tmp_path, monkeypatch):
 
 # --- 11. messages ---------------------------------------------------------------------------------
 
-def _full_disk(monkeypatch, method):
-    def full(self, *a, **k):
-        raise OSError(errno.ENOSPC, "No space left on device")
-    monkeypatch.setattr(Path, method, full)
+@pytest.fixture
+def full_disk(tmp_path):
+    """A folder on a filesystem of 64 KiB (a tmpfs), too small for any take's output."""
+    where = tmp_path / "full"
+    where.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs",
+                                            str(where)], capture_output=True).returncode:
+        pytest.skip("a small filesystem cannot be mounted here (needs root and mount)")
+    yield where
+    subprocess.run(["umount", "-l", str(where)], capture_output=True)
 
 
-@pytest.mark.parametrize("argv,suffix", [
-    (["export", "{take}", "-o", "{out}"], ".bvh"),
-    (["export", "{take}", "-o", "{out}", "--asf", str(SAMPLE_ASF)], ".amc"),
+@pytest.mark.parametrize("argv,name,said", [
+    (["export", "{take}", "-o", "{out}"], "x.bvh", "{out}: cannot write it"),
+    (["export", "{take}", "-o", "{out}", "--asf", str(SAMPLE_ASF)], "x.amc",
+     "{out}: cannot write it"),
+    (["preview", "{take}", "-o", "{out}", "--every", "10", "--size", "2400x2400"], "x.png",
+     "{out}: cannot write it"),
+    (["retime", "{take}", "-o", "{out}", "--speed", "0.5"], "x.usdc", "cannot write {out}"),
+    (["retime", "{take}", "-o", "{out}", "--speed", "0.5"], "x.usda", "cannot write {out}"),
 ])
-def test_a_full_disk_names_the_file_it_could_not_write(tmp_path, capsys, monkeypatch, argv,
-                                                       suffix):
+def test_a_full_disk_names_the_file_it_could_not_write(tmp_path, capsys, full_disk, argv,
+                                                       name, said):
     take = tmp_path / "w.usdc"
     _convert(take)
-    out = tmp_path / f"out{suffix}"
-    _full_disk(monkeypatch, "write_text")
+    out = full_disk / name
     capsys.readouterr()
     assert main([a.format(take=take, out=out) for a in argv]) == 1
     err = capsys.readouterr().err
-    assert err == f"mocap2usd export: error: {out}: cannot write it: No space left on device\n"
-    assert not list(tmp_path.glob("out*")) and not list(tmp_path.glob(".out*"))
-
-
-def test_a_full_disk_while_a_picture_is_saved_names_it(tmp_path, capsys, monkeypatch):
-    pytest.importorskip("matplotlib")
-    from matplotlib.figure import Figure
-    take = tmp_path / "w.usdc"
-    _convert(take)
-
-    def full(self, *a, **k):
-        raise OSError(errno.ENOSPC, "No space left on device")
-    monkeypatch.setattr(Figure, "savefig", full)
-    out = tmp_path / "p.png"
-    capsys.readouterr()
-    assert main(["preview", str(take), "-o", str(out), "--frames", "1"]) == 1
-    assert capsys.readouterr().err == \
-        f"mocap2usd preview: error: {out}: cannot write it: No space left on device\n"
+    assert err == f"mocap2usd {argv[0]}: error: {said.format(out=out)}: No space left on " \
+                  f"device\n"
+    assert not list(full_disk.iterdir())
 
 
 @pytest.mark.parametrize("frame_time,fps", [("1e9", "1e-09"), ("5e-324", "inf")])

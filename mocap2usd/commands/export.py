@@ -113,37 +113,55 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     bind = bind.transpose(0, 2, 1) if bind.shape == (len(paths), 4, 4) else fig.rest_world()
     turn = np.eye(4)
     turn[:3, :3] = _axis_turn(fig.up, "XYZ".index(up_axis))
-    world = turn @ fig.to_world @ fig.world()            # (F, J, 4, 4) column-vector
+    to_bvh = turn @ fig.to_world
     bind = turn @ bind
-    if not np.isfinite(world).all():
-        raise UsageError(f"{take}: the take holds non-finite joint transforms; validate it")
-
-    # world rotation of each joint relative to its bind orientation: BVH frames
-    rel = world[:, :, :3, :3] @ np.swapaxes(bind[None, :, :3, :3], -1, -2)
-    pos = world[:, :, :3, 3] * scale
+    bind_r_t = np.swapaxes(bind[:, :3, :3], -1, -2)
     bind_pos = bind[:, :3, 3] * scale
     nj = len(paths)
     children = [[c for c in range(nj) if parents[c] == j] for j in range(nj)]
     end_site = {j: children[j][0] for j in range(nj)
                 if len(children[j]) == 1 and not children[children[j][0]]}
-    local = np.empty_like(rel)
-    for j in range(nj):
-        p = parents[j]
-        local[:, j] = rel[:, j] if p < 0 else np.swapaxes(rel[:, p], -1, -2) @ rel[:, j]
-    # each joint's offset from its parent in the parent's BVH frame, per frame
-    offset = np.empty_like(pos)
-    for j in range(nj):
-        p = parents[j]
-        if p < 0:
-            offset[:, j] = pos[:, j]
+    nf = len(times)
+    # per frame, each joint's offset from its parent in the parent's BVH frame and its
+    # rotation channels; computed a block of frames at a time (a long take's matrices are
+    # never all held at once), the angles unwrapped across blocks
+    offset = np.empty((nf, nj, 3))
+    angles = np.empty((nf, nj, 3))
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    last = None
+    for a in range(0, nf, BLOCK):
+        b = min(nf, a + BLOCK)
+        world = to_bvh @ fig.world(slice(a, b))                  # (B, J, 4, 4)
+        if not np.isfinite(world).all():
+            raise UsageError(f"{take}: the take holds non-finite joint transforms; "
+                             f"validate it")
+        # world rotation of each joint relative to its bind orientation: BVH frames
+        rel = world[:, :, :3, :3] @ bind_r_t[None]
+        pos = world[:, :, :3, 3] * scale
+        del world
+        lo, hi = np.minimum(lo, pos.min(axis=(0, 1))), np.maximum(hi, pos.max(axis=(0, 1)))
+        local = np.empty_like(rel)
+        for j in range(nj):
+            p = parents[j]
+            if p < 0:
+                local[:, j] = rel[:, j]
+                offset[a:b, j] = pos[:, j]
+            else:
+                local[:, j] = np.swapaxes(rel[:, p], -1, -2) @ rel[:, j]
+                offset[a:b, j] = np.einsum("fji,fj->fi", rel[:, p], pos[:, j] - pos[:, p])
+        raw = euler_from_matrices(local, order)
+        del rel, local
+        if last is not None:        # continue the unwrap from the block before
+            raw = np.unwrap(np.concatenate([last[None], raw]), axis=0)[1:]
         else:
-            offset[:, j] = np.einsum("fji,fj->fi", rel[:, p], pos[:, j] - pos[:, p])
+            raw = np.unwrap(raw, axis=0)
+        last = raw[-1]
+        angles[a:b] = np.degrees(raw)
     rest_offset = np.array([bind_pos[j] - (bind_pos[parents[j]] if parents[j] >= 0 else 0)
                             for j in range(nj)])
-    size = max(float(np.ptp(pos)), 1e-12)
+    size = max(float(np.max(hi - lo)) if nf else 0.0, 1e-12)
     moves = [parents[j] < 0 or np.abs(offset[:, j] - rest_offset[j]).max() > 1e-6 * size
              for j in range(nj)]
-    angles = np.degrees(np.unwrap(euler_from_matrices(local, order), axis=0))
 
     lines, columns = ["HIERARCHY"], []
     bvh_names, renamed = _bvh_names(names)
@@ -187,14 +205,85 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
         else:
             lines.append("\t" * depth + "}")
     fps = fig.fps
-    data = np.concatenate(columns, axis=1)
     lines += ["MOTION", f"Frames: {len(times)}", f"Frame Time: {1.0 / fps:.7f}"]
-    body = "\n".join(" ".join(f"{v:.6f}" for v in row) for row in data)
     with atomic_output(out, force=force) as tmp:
-        tmp.write_text("\n".join(lines) + "\n" + body + "\n")
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write("\n".join(lines) + "\n")
+            for a in range(0, nf, BLOCK):
+                fh.write(format_rows(np.stack([c[a:a + BLOCK] for c in columns], axis=1)
+                                     .reshape(min(BLOCK, nf - a), -1)))
     return ExportResult(output=str(out), source=str(take), frames=len(times), joints=nj,
                         fps=float(fps), order=order, up_axis=up_axis, warnings=warnings,
                         seconds=time.perf_counter() - t0)
+
+
+#: Frames computed and written at a time: a long take's matrices and text are never all
+#: held at once.
+BLOCK = 8192
+#: Digits of the integer part :func:`format_rows` writes itself; larger values go through
+#: Python's own formatting.
+_INT_DIGITS = 12
+
+
+_SIX = []
+_POWERS = 10 ** np.arange(1, 13, dtype=np.int64)      # 10, 100, ..., 10**12
+
+
+def _six_digits() -> np.ndarray:
+    """(1000000, 6) uint8: the ASCII digits of 000000 ... 999999 (made once)."""
+    if not _SIX:
+        n = np.arange(1_000_000)
+        _SIX.append(np.stack([ord("0") + (n // 10 ** (5 - k)) % 10 for k in range(6)],
+                             axis=1).astype(np.uint8))
+    return _SIX[0]
+
+
+def format_rows(data: np.ndarray) -> str:
+    """The rows of ``data`` (N, C) as text, one line each, values ``%.6f`` separated by one
+    space: the same text as Python's formatting, made with numpy digit arithmetic (a
+    value's 6-decimal rounding, then its ASCII digits, leading zeros dropped), many times
+    faster than formatting 10 million numbers one by one."""
+    data = np.asarray(data, dtype=np.float64)
+    n, c = data.shape
+    if not n:
+        return ""
+    scaled = np.abs(data) * 1e6
+    if not np.isfinite(data).all() or scaled.max() >= 10 ** (_INT_DIGITS + 6) or c == 0:
+        return "".join(" ".join(f"{v:.6f}" for v in row) + "\n" for row in data)
+    q = np.rint(scaled).astype(np.int64)
+    # where the scaled value sits within a hair of a half, numpy's product may round the
+    # other way from the exact decimal: let Python decide those few
+    near = np.abs(scaled - np.floor(scaled) - 0.5) < 1e-6
+    if near.any():
+        idx = np.argwhere(near)
+        for i, j in idx:
+            q[i, j] = int(round(abs(float(f"{data[i, j]:.6f}")) * 1e6))
+    neg = np.signbit(data)
+    whole, frac = np.divmod(q, 1_000_000)
+    table = _six_digits()
+    # six integer digits, or twelve where a value needs them
+    wide = bool(whole.max() >= 1_000_000)
+    nd = 12 if wide else 6
+    width = 1 + nd + 1 + 6 + 1                  # sign, digits, point, 6 decimals, separator
+    out = np.empty((n, c, width), dtype=np.uint8)
+    out[..., 0] = ord("-")
+    if wide:
+        high, low = np.divmod(whole, 1_000_000)
+        out[..., 1:7] = table[high]
+        out[..., 7:13] = table[low]
+    else:
+        out[..., 1:7] = table[whole]
+    out[..., 1 + nd] = ord(".")
+    out[..., 2 + nd:8 + nd] = table[frac]
+    out[..., -1] = ord(" ")
+    out[:, -1, -1] = ord("\n")
+    # the integer part's own digits (at least the units digit), and the sign where negative
+    digits = 1 + np.searchsorted(_POWERS[:nd - 1], whole, side="right")
+    keep = np.empty(out.shape, dtype=bool)
+    keep[..., 0] = neg
+    keep[..., 1:1 + nd] = np.arange(nd, 0, -1) <= digits[..., None]
+    keep[..., 1 + nd:] = True
+    return out[keep].tobytes().decode("ascii")
 
 
 def _bvh_names(names) -> tuple:

@@ -64,11 +64,12 @@ class Figure:
     end: float | None = None
     prims: tuple = (None, None, None)
 
-    def world(self) -> np.ndarray:
-        """(F, J, 4, 4) skeleton-space joint transforms."""
+    def world(self, frames: slice = slice(None)) -> np.ndarray:
+        """(F, J, 4, 4) skeleton-space joint transforms (of ``frames`` only: a block of a
+        long take at a time)."""
         from ..motion.kinematics import homogeneous
-        return compose_transforms(homogeneous(self.rotations, self.translations),
-                                  self.parents)
+        return compose_transforms(homogeneous(self.rotations[frames],
+                                              self.translations[frames]), self.parents)
 
     def rest_world(self) -> np.ndarray:
         """(J, 4, 4) skeleton-space rest transforms."""
