@@ -27,7 +27,7 @@ from pxr import Usd, UsdGeom, UsdSkel
 
 from ..errors import UsageError
 from ..options import ROTATION_ORDERS
-from ..files import atomic_output, check_target
+from ..files import atomic_output, check_target, trim_heap
 from ..motion.rotations import axis_matrix, euler_matrix
 from ..usd.stage import open_stage
 from ..usd.take import check_fresh, open_take, read_take
@@ -104,13 +104,20 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     if out.suffix.lower() != ".bvh":
         raise UsageError(f"{out}: export_bvh writes .bvh")
     check_target(out, sources=[take], force=force)
-    stage, fig, warnings = open_take(take, what="export", allow_stale=allow_stale)
+    # float32: the samples' own precision, half the memory (every block is computed in
+    # float64)
+    stage, fig, warnings = open_take(take, what="export", allow_stale=allow_stale,
+                                     dtype=np.float32)
     _root, skel_prim, _anim = fig.prims
     skel = UsdSkel.Skeleton(skel_prim)
     paths, names, parents, times = fig.paths, fig.names, fig.parents, fig.times
     scale = fig.meters_per_unit / meters_per_unit
     bind = np.array(skel.GetBindTransformsAttr().Get() or [], dtype=np.float64)
     bind = bind.transpose(0, 2, 1) if bind.shape == (len(paths), 4, 4) else fig.rest_world()
+    # the stage's own copy of every sample is no longer needed
+    fig.prims = (None, None, None)
+    del stage, skel, skel_prim, _root, _anim
+    trim_heap()
     turn = np.eye(4)
     turn[:3, :3] = _axis_turn(fig.up, "XYZ".index(up_axis))
     to_bvh = turn @ fig.to_world
@@ -122,15 +129,15 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     end_site = {j: children[j][0] for j in range(nj)
                 if len(children[j]) == 1 and not children[children[j][0]]}
     nf = len(times)
-    # per frame, each joint's offset from its parent in the parent's BVH frame and its
-    # rotation channels; computed a block of frames at a time (a long take's matrices are
-    # never all held at once), the angles unwrapped across blocks
-    offset = np.empty((nf, nj, 3))
-    angles = np.empty((nf, nj, 3))
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    last = None
-    for a in range(0, nf, BLOCK):
-        b = min(nf, a + BLOCK)
+    rest_offset = np.array([bind_pos[j] - (bind_pos[parents[j]] if parents[j] >= 0 else 0)
+                            for j in range(nj)])
+
+    parent_or_0 = np.where(parents < 0, 0, parents)
+    roots_ = np.flatnonzero(parents < 0)
+
+    def block(a, b, with_angles):
+        """(positions (B, J, 3), each joint's offset from its parent in the parent's BVH
+        frame (B, J, 3), rotation channels (B, J, 3) radians or None) of frames a..b."""
         world = to_bvh @ fig.world(slice(a, b))                  # (B, J, 4, 4)
         if not np.isfinite(world).all():
             raise UsageError(f"{take}: the take holds non-finite joint transforms; "
@@ -139,29 +146,39 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
         rel = world[:, :, :3, :3] @ bind_r_t[None]
         pos = world[:, :, :3, 3] * scale
         del world
+        # every joint at once against its parent's frame (a root against the world's)
+        rel_p_t = np.swapaxes(rel[:, parent_or_0], -1, -2)
+        offset = (rel_p_t @ (pos - pos[:, parent_or_0])[..., None])[..., 0]
+        offset[:, roots_] = pos[:, roots_]
+        if not with_angles:
+            return pos, offset, None
+        local = rel_p_t @ rel
+        local[:, roots_] = rel[:, roots_]
+        return pos, offset, euler_from_matrices(local, order)
+
+    # two passes a block of frames at a time, so a long take's matrices, channels and text
+    # are never all held at once: the first finds the figure's size and the joints whose
+    # offset moves (they get position channels), the second writes the channels
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    drift = np.zeros(nj)
+    for a in range(0, nf, BLOCK):
+        pos, offset, _ = block(a, min(nf, a + BLOCK), False)
         lo, hi = np.minimum(lo, pos.min(axis=(0, 1))), np.maximum(hi, pos.max(axis=(0, 1)))
-        local = np.empty_like(rel)
-        for j in range(nj):
-            p = parents[j]
-            if p < 0:
-                local[:, j] = rel[:, j]
-                offset[a:b, j] = pos[:, j]
-            else:
-                local[:, j] = np.swapaxes(rel[:, p], -1, -2) @ rel[:, j]
-                offset[a:b, j] = np.einsum("fji,fj->fi", rel[:, p], pos[:, j] - pos[:, p])
-        raw = euler_from_matrices(local, order)
-        del rel, local
-        if last is not None:        # continue the unwrap from the block before
-            raw = np.unwrap(np.concatenate([last[None], raw]), axis=0)[1:]
-        else:
-            raw = np.unwrap(raw, axis=0)
-        last = raw[-1]
-        angles[a:b] = np.degrees(raw)
-    rest_offset = np.array([bind_pos[j] - (bind_pos[parents[j]] if parents[j] >= 0 else 0)
-                            for j in range(nj)])
+        drift = np.maximum(drift, np.abs(offset - rest_offset[None]).max(axis=(0, 2)))
     size = max(float(np.max(hi - lo)) if nf else 0.0, 1e-12)
-    moves = [parents[j] < 0 or np.abs(offset[:, j] - rest_offset[j]).max() > 1e-6 * size
-             for j in range(nj)]
+    moves = [parents[j] < 0 or drift[j] > 1e-6 * size for j in range(nj)]
+
+    def channels():
+        """The MOTION lines, a block of frames at a time, angles unwrapped across blocks."""
+        last = None
+        for a in range(0, nf, BLOCK):
+            _pos, offset, raw = block(a, min(nf, a + BLOCK), True)
+            raw = np.unwrap(raw if last is None else np.concatenate([last[None], raw]),
+                            axis=0)[0 if last is None else 1:]
+            last = raw[-1]
+            angles = np.degrees(raw)
+            yield format_rows(np.stack([offset[:, j] if kind == "offset" else angles[:, j]
+                                        for kind, j in columns], axis=1).reshape(len(raw), -1))
 
     lines, columns = ["HIERARCHY"], []
     bvh_names, renamed = _bvh_names(names)
@@ -179,8 +196,8 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
             [f"{a}rotation" for a in order]
         lines.append(f"{pad}\tCHANNELS {len(chans)} {' '.join(chans)}")
         if moves[j]:
-            columns.append(offset[:, j])
-        columns.append(angles[:, j])
+            columns.append(("offset", j))
+        columns.append(("angles", j))
         if j in end_site or not children[j]:
             # a leaf joint that is its parent's only child is the parent's End Site; any
             # other leaf gets an End Site where it is (BVH joints end in one)
@@ -209,9 +226,8 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     with atomic_output(out, force=force) as tmp:
         with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
             fh.write("\n".join(lines) + "\n")
-            for a in range(0, nf, BLOCK):
-                fh.write(format_rows(np.stack([c[a:a + BLOCK] for c in columns], axis=1)
-                                     .reshape(min(BLOCK, nf - a), -1)))
+            for text in channels():
+                fh.write(text)
     return ExportResult(output=str(out), source=str(take), frames=len(times), joints=nj,
                         fps=float(fps), order=order, up_axis=up_axis, warnings=warnings,
                         seconds=time.perf_counter() - t0)

@@ -106,6 +106,8 @@ def samples_at(attr: Usd.Attribute, frames: np.ndarray, kind: str) -> np.ndarray
         if value is None:
             raise ConversionError(f"{attr.GetPath()}: has no value")
         return np.repeat(np.asarray(value)[None], len(frames), axis=0)
+    if len(times) == len(frames) and np.array_equal(times, frames):
+        return values                   # a sample on every frame: the samples themselves
     return resample(times, values, frames, kind)
 
 
@@ -128,11 +130,13 @@ def default_prim_name(stage: Usd.Stage, root: Usd.Prim) -> str:
     return prim.GetName()
 
 
-def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = True) -> Figure:
+def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = True,
+              dtype=np.float64) -> Figure:
     """The take ``stage`` plays as a :class:`Figure`, sampled at every whole frame of the
     stage's range (rotations slerped as USD interpolates them, the short way; translations
-    linearly), joints the animation leaves out at their rest transforms. ``what`` names
-    the command in refusals ("retime", "edit", ...). ConversionError when the stage holds
+    linearly), joints the animation leaves out at their rest transforms, as ``dtype``
+    (float32 keeps a long take's arrays at the precision they are stored in, half the
+    memory). ``what`` names the command in refusals ("retime", "edit", ...). ConversionError when the stage holds
     no take that can be read."""
     root, skel_prim, anim_prim = find_take(stage)
     if anim_prim is None and need_animation:
@@ -159,9 +163,7 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
     if len(frames) < 1:
         raise ConversionError(f"{root.GetPath()}: the stage's range holds no whole frame")
     nj = len(paths)
-    rest_rot = matrix_to_quat(_unscaled(rest[:, :3, :3]))
-    rot = np.repeat(rest_rot[None], len(frames), axis=0)
-    trans = np.repeat(rest[None, :, :3, 3], len(frames), axis=0)
+    rot = trans = None
     animated = np.zeros(nj, dtype=bool)
     if anim_prim is not None:
         anim = UsdSkel.Animation(anim_prim)
@@ -174,9 +176,8 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
                                   f"validate the take")
         cols = np.array([index[p] for p in anim_paths], dtype=np.int64)
         if len(cols):
-            a_rot = samples_at(anim.GetRotationsAttr(), frames, "quat").astype(np.float64)
-            a_trans = samples_at(anim.GetTranslationsAttr(), frames, "linear").astype(
-                np.float64)
+            a_rot = samples_at(anim.GetRotationsAttr(), frames, "quat").astype(dtype)
+            a_trans = samples_at(anim.GetTranslationsAttr(), frames, "linear").astype(dtype)
             if a_rot.shape[1:] != (len(cols), 4) or a_trans.shape[1:] != (len(cols), 3):
                 raise ConversionError(f"{anim_prim.GetPath()}: rotations and translations "
                                       f"do not hold one value per joint; validate the take")
@@ -186,10 +187,18 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
                     np.abs(np.asarray(scales, dtype=np.float64) - 1).max() > 1e-3:
                 raise ConversionError(f"{anim_prim.GetPath()}: {what} handles takes whose "
                                       f"joint scales are 1 (as every capture's are)")
-            norm = np.linalg.norm(a_rot, axis=-1, keepdims=True)
-            rot[:, cols] = a_rot / np.where(norm > 0, norm, 1.0)
-            trans[:, cols] = a_trans
+            a_rot /= np.where((norm := np.linalg.norm(a_rot, axis=-1, keepdims=True)) > 0,
+                              norm, 1.0)
+            del norm
+            if np.array_equal(cols, np.arange(nj)):        # every joint, in order
+                rot, trans = a_rot, a_trans
+            else:
+                rot, trans = _rest_motion(rest, len(frames), dtype)
+                rot[:, cols] = a_rot
+                trans[:, cols] = a_trans
             animated[cols] = True
+    if rot is None:
+        rot, trans = _rest_motion(rest, len(frames), dtype)
     if not (np.isfinite(rot).all() and np.isfinite(trans).all()):
         raise ConversionError(f"{(anim_prim or skel_prim).GetPath()}: holds values that are "
                               f"not finite numbers; 'mocap2usd validate' says which")
@@ -202,6 +211,13 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
                   frames_per_second=stage.GetFramesPerSecond(),
                   start=stage.GetStartTimeCode(), end=stage.GetEndTimeCode(),
                   prims=(root, skel_prim, anim_prim))
+
+
+def _rest_motion(rest: np.ndarray, frames: int, dtype=np.float64) -> tuple:
+    """(rotations (F, J, 4), translations (F, J, 3)) of the rest pose at every frame."""
+    rest_rot = matrix_to_quat(_unscaled(rest[:, :3, :3]))
+    return (np.repeat(rest_rot[None].astype(dtype), frames, axis=0),
+            np.repeat(rest[None, :, :3, 3].astype(dtype), frames, axis=0))
 
 
 def _unscaled(m: np.ndarray) -> np.ndarray:
@@ -257,9 +273,10 @@ def check_fresh(stage: Usd.Stage, path, *, allow_stale: bool = False) -> list:
 
 
 def open_take(path, *, what: str = "read", allow_stale: bool = False,
-              need_animation: bool = True):
+              need_animation: bool = True, dtype=np.float64):
     """(stage, Figure, warnings) of the take the USD file ``path`` plays, refusing a stage
     with a stale layer unless ``allow_stale`` (see :func:`check_fresh`)."""
     stage = open_stage(path)
     warnings = check_fresh(stage, path, allow_stale=allow_stale)
-    return stage, read_take(stage, what=what, need_animation=need_animation), warnings
+    return stage, read_take(stage, what=what, need_animation=need_animation,
+                            dtype=dtype), warnings
