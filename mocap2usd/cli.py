@@ -613,7 +613,9 @@ def cmd_edit(args) -> int:
                       force=args.force)
     lines = [f"wrote {result.output}: {', '.join(result.operations)} over {result.source}, "
              f"frames {result.start:g}-{result.end:g} ({result.frames}), "
-             f"{result.seconds:.2f} s"]
+             f"{result.seconds:.2f} s" + ("" if result.motion_written else
+                                         "; the contact series only (the motion is the "
+                                         "source's, unchanged)")]
     if result.loop:
         lp = result.loop
         lines.append(f"loop: frames {lp['start']:g}-{lp['end']:g} ({lp['frames']} frames, "

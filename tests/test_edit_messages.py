@@ -432,7 +432,7 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
         "operations": ["loop", "mirror", "contacts", "in_place"],
         "start": 20.0, "end": 280.0, "frames": 261,
         "mirror": {"axis": "x", "pairs": _lr_pairs(names), "given_axis": "auto"},
-        "root_motion": "/walk/walk_RootMotion", "warnings": []}
+        "root_motion": "/walk/walk_RootMotion", "motion_written": True, "warnings": []}
 
     layer = Sdf.Layer.FindOrOpen(str(out))
     provenance = dict(layer.customLayerData["mocap2usd"])
@@ -867,3 +867,24 @@ def test_a_joint_paired_with_a_second_root_is_refused_naming_no_parent(sample_ta
                     mirror_axis="x") == (
         "cannot mirror: 'lhipjoint' pairs with 'lowerback', but their parents 'root' and "
         "'(none)' are not a pair")
+
+
+def test_contacts_alone_write_only_the_contact_series(tmp_path, capsys):
+    from pxr import Sdf
+    from mocap2usd.cli import main
+    from conftest import SAMPLE_AMC, SAMPLE_ASF
+    from mocap2usd import convert
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    out = tmp_path / "contacts.usda"
+    capsys.readouterr()
+    assert main(["edit", str(take), "-o", str(out), "--contacts"]) == 0
+    assert "; the contact series only (the motion is the source's, unchanged)" in \
+        capsys.readouterr().out
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    sampled = []
+    layer.Traverse(Sdf.Path.absoluteRootPath, lambda p: sampled.append(str(p))
+                   if p.IsPropertyPath() and layer.GetNumTimeSamplesForPath(p) else None)
+    assert sorted(s.rsplit(".", 1)[1] for s in sampled) == ["mocap2usd:contact:left",
+                                                            "mocap2usd:contact:right"]
+    assert main(["validate", str(out)]) == 0

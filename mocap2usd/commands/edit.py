@@ -81,6 +81,7 @@ class EditResult:
     mirror: dict | None = None
     contacts: dict | None = None
     root_motion: str | None = None
+    motion_written: bool = True     # False: the layer holds the contact series only
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
 
@@ -397,7 +398,7 @@ def detect_contacts(fig: Figure, points: dict, positions=None) -> tuple:
     floors slope and drift by centimetres over a take, and markers put the two feet's
     toes at different heights, so one level for the whole take would not do; a window
     longer than a stride always holds the point's own last or next step."""
-    pos = fig.world()[..., :3, 3] if positions is None else positions
+    pos = fig.positions() if positions is None else positions
     mpu = fig.meters_per_unit
     height_m = fig.height * mpu
     every = sorted({j for js in points.values() for j in js})
@@ -577,9 +578,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     fig = read_take(src, what="edit")
     root, skel_prim, anim_prim = fig.prims
     source_fig = fig
-    world = fig.world()
+    pos = fig.positions()
     # the source's extent beyond its joints (the figure mesh's radius), kept on the edit
-    pad = _source_pad(root, fig.times, world[..., :3, 3])
+    pad = _source_pad(root, fig.times, pos)
     # left/right pairs (names do not change): for the mirror, the feet and the heading
     partner, side = mirror_pairs(fig.names, mirror_map)
     steps, record = [], {}
@@ -597,7 +598,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         check_long(cycles * (b - a) + 1, len(fig.times), allow_long,
                    f"<<cycles>> {cycles}")
         fig, src_index, method = make_loop(fig, a, b, n, cycles)
-        world = fig.world()
+        pos = fig.positions()
         travel = source_fig.translations[b, fig.root] - source_fig.translations[a, fig.root]
         travel[fig.up] = 0.0
         info = {"request": "auto" if loop == "auto" else "window",
@@ -622,8 +623,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                                       f"{fig.names[p] if p >= 0 else '(none)'!r} and "
                                       f"{fig.names[q] if q >= 0 else '(none)'!r} are not a "
                                       f"pair")
-        fig = mirror_figure(fig, partner, axis, world)
-        world = fig.world()
+        fig = mirror_figure(fig, partner, axis)
+        pos = fig.positions()
         swapped = True
         info = {"axis": "xyz"[axis], "pairs": int(sum(1 for s in side if s == "left"))}
         if mirror_map is not None:
@@ -637,7 +638,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     contact_values = None
     if contacts:
         points = foot_points(fig, side, feet)
-        contact_values, rule = detect_contacts(fig, points, world[..., :3, 3])
+        contact_values, rule = detect_contacts(fig, points, pos)
         info = {**rule, "feet": Vt.StringArray([fig.names[points[s][0]]
                                                 for s in ("left", "right")])}
         if feet is not None:
@@ -654,15 +655,18 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                        if i != fig.up and i != _lateral_or(fig, partner, side))
         fig, root_travel, root_yaw = remove_root_motion(
             fig, in_place == "xz+yaw", forward, 0.5 if yaw_smooth is None else yaw_smooth)
-        world = fig.world()
+        pos = fig.positions()
         record["in_place"] = {"mode": in_place, "root_motion": bool(root_motion),
                               "yaw_smooth": 0.5 if yaw_smooth is None else float(yaw_smooth),
                               "forward_axis": "xyz"[forward]}
         steps.append("in_place")
 
+    # an edit that finds contacts alone leaves the motion as it is: the layer holds the
+    # contact series only, and the rest comes through from the source
+    motion_changed = bool(set(steps) - {"contacts"})
     # extents: the joints' bounds, padded as the source pads its own
-    pos = world[..., :3, 3]
-    extents = np.stack([pos.min(axis=1) - pad, pos.max(axis=1) + pad], axis=1)
+    extents = np.stack([pos.min(axis=1) - pad, pos.max(axis=1) + pad], axis=1) \
+        if motion_changed else None
 
     times = fig.times
     start, end = float(times[0]), float(times[-1])
@@ -689,17 +693,19 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         layer.documentation = (f"Edited by mocap2usd {__version__} ({', '.join(steps)}) "
                                f"over {rel}")
         T = Sdf.ValueTypeNames
-        series = [
-            (anim_prim.GetPath(), UsdSkel.Tokens.rotations, T.QuatfArray,
-             Sdf.VariabilityVarying, fig.rotations[:, cols].astype(np.float32)),
-            (anim_prim.GetPath(), UsdSkel.Tokens.translations, T.Float3Array,
-             Sdf.VariabilityVarying, fig.translations[:, cols].astype(np.float32))]
-        covered = {(anim_prim.GetPath(), UsdSkel.Tokens.rotations),
-                   (anim_prim.GetPath(), UsdSkel.Tokens.translations)}
-        for prim in (root, skel_prim):
-            series.append((prim.GetPath(), UsdGeom.Tokens.extent, T.Float3Array,
-                           Sdf.VariabilityVarying, extents.astype(np.float32)))
-            covered.add((prim.GetPath(), UsdGeom.Tokens.extent))
+        series, covered = [], set()
+        if motion_changed:
+            series = [
+                (anim_prim.GetPath(), UsdSkel.Tokens.rotations, T.QuatfArray,
+                 Sdf.VariabilityVarying, fig.rotations[:, cols].astype(np.float32)),
+                (anim_prim.GetPath(), UsdSkel.Tokens.translations, T.Float3Array,
+                 Sdf.VariabilityVarying, fig.translations[:, cols].astype(np.float32))]
+            covered = {(anim_prim.GetPath(), UsdSkel.Tokens.rotations),
+                       (anim_prim.GetPath(), UsdSkel.Tokens.translations)}
+            for prim in (root, skel_prim):
+                series.append((prim.GetPath(), UsdGeom.Tokens.extent, T.Float3Array,
+                               Sdf.VariabilityVarying, extents.astype(np.float32)))
+                covered.add((prim.GetPath(), UsdGeom.Tokens.extent))
         if contact_values is not None:
             prim_spec = Sdf.CreatePrimInLayer(layer, skel_prim.GetPath())
             for s, name in CONTACT_ATTRS.items():
@@ -715,7 +721,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         # everything else that moves under the take shows the source frame each output
         # frame plays (mirrored contacts swap sides)
         src_times = source_fig.times[src_index]
-        for attr in animated_attributes(root):
+        for attr in animated_attributes(root) if motion_changed else []:
             key = (attr.GetPrim().GetPath(), attr.GetName())
             if key in covered:
                 continue
@@ -740,7 +746,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                       end=end, frames=len(times), loop=result.get("loop"),
                       mirror=result.get("mirror"), contacts=result.get("contacts"),
                       root_motion=str(rm_path) if rm_path is not None else None,
-                      warnings=stale, seconds=time.perf_counter() - t0)
+                      motion_written=motion_changed, warnings=stale,
+                      seconds=time.perf_counter() - t0)
 
 
 def _complete_take(layer, skel_prim, anim_prim, names, anim_joints=None):

@@ -71,6 +71,14 @@ class Figure:
         return compose_transforms(homogeneous(self.rotations[frames],
                                               self.translations[frames]), self.parents)
 
+    def positions(self, block: int = 8192) -> np.ndarray:
+        """(F, J, 3) skeleton-space joint positions, computed a block of frames at a time
+        (a long take's (F, J, 4, 4) transforms are never all held at once)."""
+        out = np.empty(self.translations.shape[:2] + (3,))
+        for a in range(0, len(out), block):
+            out[a:a + block] = self.world(slice(a, a + block))[..., :3, 3]
+        return out
+
     def rest_world(self) -> np.ndarray:
         """(J, 4, 4) skeleton-space rest transforms."""
         return compose_transforms(self.rest, self.parents)
