@@ -372,7 +372,7 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
     ``drop``: then the rotation the dofs can express is written and the rest dropped. A
     take with a stale layer is refused unless ``allow_stale``."""
     from ..read.asf import read_asf
-    from ..motion.kinematics import axis_matrices, homogeneous, joint_frames
+    from ..motion.kinematics import axis_matrices, joint_frames
     from ..motion.placement import turn_to_up_axis
     from ..motion.rotations import quat_to_matrix
     t0 = time.perf_counter()
@@ -391,7 +391,7 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
         raise UsageError(f"{take}: the take did not come from an Acclaim ASF/AMC pair (its "
                          f"provenance names no ASF); export it as BVH instead")
     skel = read_asf(asf)
-    fig = read_take(stage, what="export")
+    fig = read_take(stage, what="export", dtype=np.float32)      # the samples' precision
     names = list(fig.names)
     missing = [b.name for b in skel.bones if b.name not in names]
     if missing:
@@ -402,7 +402,6 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
             raise UsageError(f"{asf}: bone '{b.name}' has translation or length dofs, which "
                              f"AMC export does not write back yet")
     times = fig.times
-    local = homogeneous(fig.rotations, fig.translations)                # column-vector
     j_of = [names.index(b.name) for b in skel.bones]
     c = axis_matrices(skel)
     r = quat_to_matrix(joint_frames(skel, prov.get("joint_orient", "asf")))
@@ -416,7 +415,7 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
     values = {}
     for bi, bone in enumerate(skel.bones):
         rot_dofs = [d for d in bone.dofs if d.startswith("r")]
-        lb = local[:, j_of[bi], :3, :3]
+        lb = quat_to_matrix(fig.rotations[:, j_of[bi]])           # (F, 3, 3), one joint
         if bi == 0:
             m = c[0].T @ q.T @ lb @ r[0].T
         else:
@@ -445,19 +444,29 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
                 raise UsageError(f"{take}: joint '{bone.name}' turns, but has no dofs in "
                                  f"{Path(asf).name}; use <<drop=True>> to leave it at rest")
         if bi == 0:
-            tr = local[:, j_of[0], :3, 3]
+            tr = fig.translations[:, j_of[0]].astype(np.float64)
             pos = (tr - shift) @ q / scale          # undo placement and units: ASF units
             for n, d in enumerate(("tx", "ty", "tz")):
                 cols[d] = pos[:, n]
         values[bone.name] = [cols[d] for d in bone.dofs] if bone.dofs else []
-    body = []
-    for f, t in enumerate(times):
-        body.append(f"{int(t)}")
-        for bone in skel.bones:
-            if bone.dofs:
-                body.append(bone.name + " " + " ".join(f"{v[f]:.6g}" for v in values[bone.name]))
+    # one "%" per bone line ("%.6g" per value), a block of frames at a time
+    moving = [b for b in skel.bones if b.dofs]
+    forms = [b.name + " " + " ".join(["%.6g"] * len(b.dofs)) for b in moving]
+    table = [np.stack(values[b.name], axis=1) for b in moving]           # (F, dofs) each
+
+    def frames_text():
+        for a in range(0, len(times), BLOCK):
+            rows = [t[a:a + BLOCK].tolist() for t in table]
+            out_lines = []
+            for k, t in enumerate(times[a:a + BLOCK].tolist()):
+                out_lines.append(str(int(t)))
+                out_lines += [form % tuple(r[k]) for form, r in zip(forms, rows)]
+            yield "\n".join(out_lines) + "\n"
     with atomic_output(out, force=force) as tmp:
-        tmp.write_text("\n".join(lines + body) + "\n")
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write("\n".join(lines) + "\n")
+            for text in frames_text():
+                fh.write(text)
     return ExportResult(output=str(out), source=str(take), frames=len(times),
                         joints=len(skel), fps=float(fig.fps), order="asf",
                         up_axis="Y", warnings=warnings,

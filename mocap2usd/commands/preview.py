@@ -63,12 +63,19 @@ class _Take:
 def evaluate(stage: Usd.Stage, times) -> _Take:
     """Joint world positions of the take the stage plays at ``times`` (time codes; between
     whole frames, linearly), and its feet's contacts where an edit wrote them."""
-    fig = read_take(stage, what="preview")
+    fig = read_take(stage, what="preview", dtype=np.float32)
     _root, skel_prim, _anim = fig.prims
-    world = (fig.to_world @ fig.world())[..., :3, 3]                  # (F, J, 3)
     times = np.asarray(times, dtype=np.float64)
-    pos = resample(fig.times, world, np.clip(times, fig.times[0], fig.times[-1]), "linear") \
-        if len(times) else np.zeros((0, len(fig.paths), 3))
+    if len(times):
+        # the frames either side of each time asked for, and only those
+        at = np.clip(times, fig.times[0], fig.times[-1])
+        i = np.clip(np.searchsorted(fig.times, at, side="right") - 1, 0, len(fig.times) - 1)
+        near = np.unique(np.concatenate([i, np.minimum(i + 1, len(fig.times) - 1)]))
+        world = (fig.to_world @ fig.world(near))[..., :3, 3]           # (N, J, 3)
+        pos = resample(fig.times[near], world, at, "linear") if len(near) > 1 else \
+            np.repeat(world[:1], len(at), axis=0)
+    else:
+        pos = np.zeros((0, len(fig.paths), 3))
     names = fig.names
     contacts = []
     from .edit import CONTACT_ATTRS
