@@ -314,14 +314,15 @@ def test_contacts_without_positions_are_read_from_the_figure(figure):
     assert all(own[f].tolist() == given[f].tolist() for f in ("left", "right"))
 
 
-def test_mirroring_without_the_world_given_computes_it(figure):
+def test_mirroring_a_block_of_frames_at_a_time_is_mirroring_all_at_once(figure):
     from mocap2usd.commands.edit import mirror_figure
     fig, _ = figure
     partner, _ = mirror_pairs(fig.names)
-    alone = mirror_figure(fig, partner, 0)
-    given = mirror_figure(fig, partner, 0, fig.world())
-    assert np.array_equal(alone.rotations, given.rotations)
-    assert np.array_equal(alone.translations, given.translations)
+    whole = mirror_figure(fig, partner, 0, block=len(fig.times))
+    for block in (1, 7, 64):
+        blocks = mirror_figure(fig, partner, 0, block=block)
+        assert np.array_equal(blocks.rotations, whole.rotations), block
+        assert np.array_equal(blocks.translations, whole.translations), block
 
 
 def _heading_reference(fig, forward, smooth_seconds):

@@ -36,7 +36,7 @@ from ..usd.layering import (add_joint_names, create_layer, check_layer_target, d
                        layer_record, relative_asset, sample_kind, source_record,
                        write_samples)
 from ..motion.rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_multiply,
-                        quat_to_matrix, sign_continuous)
+                        quat_to_matrix, sign_continuous, sign_continuous_block)
 from ..motion.sampling import resample, slerp
 from ..usd.stage import animated_attributes, open_stage
 from ..usd.take import (Figure, animation_columns, check_fresh, default_prim_name, read_take,
@@ -89,15 +89,20 @@ class EditResult:
         return asdict(self)
 
 
-def _locals_from_world(fig: Figure, world: np.ndarray) -> Figure:
-    """``fig`` with its local rotations and translations remade from skeleton-space
-    transforms (F, J, 4, 4); quaternions sign-continuous in time."""
-    local = world.copy()
-    for j, p in enumerate(fig.parents):
-        if p >= 0:
-            local[:, j] = np.linalg.inv(world[:, p]) @ world[:, j]
-    rot = sign_continuous(matrix_to_quat(local[..., :3, :3]), axis=0)
-    return replace(fig, rotations=rot, translations=local[..., :3, 3])
+def _local_parts(parents, world: np.ndarray) -> tuple:
+    """(rotations (F, J, 4), translations (F, J, 3)) joint-local, of rigid skeleton-space
+    transforms (F, J, 4, 4): every joint against its parent at once, the parent's inverse
+    its rotation's transpose."""
+    parents = np.asarray(parents)
+    p = np.where(parents < 0, 0, parents)
+    roots = parents < 0
+    of_parent = world[:, p]
+    r_p_t = np.swapaxes(of_parent[..., :3, :3], -1, -2)
+    rot = r_p_t @ world[..., :3, :3]
+    trans = (r_p_t @ (world[..., :3, 3] - of_parent[..., :3, 3])[..., None])[..., 0]
+    rot[:, roots] = world[:, roots][..., :3, :3]
+    trans[:, roots] = world[:, roots][..., :3, 3]
+    return matrix_to_quat(rot), trans
 
 
 # --- mirror ----------------------------------------------------------------------------------
@@ -182,22 +187,31 @@ def lateral_axis(fig: Figure, partner: np.ndarray, side) -> int:
     return axis
 
 
-def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, world=None) -> Figure:
+def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, block: int = 8192) -> Figure:
     """The take reflected across the skeleton-space plane through the origin normal to
     ``axis``, each joint playing its partner's motion: world W'_j = S · W_m(j) · C_j with S
     the reflection and C_j = W⁰_m(j)ᵀ · S · W⁰_j (W⁰: rest), so the rest pose maps onto
     itself, mirroring twice is the identity and each joint's position is the reflection of
-    its partner's. ``world``: ``fig.world()``, when the caller has it already."""
+    its partner's. Computed ``block`` frames at a time; quaternions sign-continuous in
+    time across blocks."""
     s = np.eye(3)
     s[axis, axis] = -1.0
     rest = fig.rest_world()[:, :3, :3]
     c = np.swapaxes(rest[partner], -1, -2) @ s @ rest              # (J, 3, 3), improper
-    world = (fig.world() if world is None else world)[:, partner]
-    out = np.zeros_like(world)
-    out[..., :3, :3] = s @ world[..., :3, :3] @ c
-    out[..., :3, 3] = world[..., :3, 3] * np.diag(s)
-    out[..., 3, 3] = 1.0
-    return _locals_from_world(fig, out)
+    rotations = np.empty(fig.rotations.shape)
+    translations = np.empty(fig.translations.shape)
+    carry = None
+    for a in range(0, len(fig.times), block):
+        b = min(len(fig.times), a + block)
+        world = fig.world(slice(a, b))[:, partner]
+        out = np.zeros_like(world)
+        out[..., :3, :3] = s @ world[..., :3, :3] @ c
+        out[..., :3, 3] = world[..., :3, 3] * np.diag(s)
+        out[..., 3, 3] = 1.0
+        del world
+        rot, translations[a:b] = _local_parts(fig.parents, out)
+        rotations[a:b], carry = sign_continuous_block(rot, carry)
+    return replace(fig, rotations=rotations, translations=translations)
 
 
 # --- loop ------------------------------------------------------------------------------------

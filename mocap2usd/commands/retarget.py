@@ -51,7 +51,7 @@ from ..motion.kinematics import compose_transforms
 from ..usd.layering import (add_joint_names, check_layer_target, create_layer, derived_provenance,
                        layer_record, relative_asset, source_record, write_samples)
 from ..motion.placement import turn_to_up_axis
-from ..motion.rotations import matrix_to_quat, quat_to_matrix, sign_continuous
+from ..motion.rotations import matrix_to_quat, quat_to_matrix, sign_continuous_block
 from ..usd.stage import open_stage
 from ..usd.take import check_fresh, default_prim_name, prim_world as _prim_world, read_take
 from ..usd.validate import validated_output
@@ -316,9 +316,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     turn = np.eye(4)
     turn[:3, :3] = _up_turn(fig.up, char.up) * scale
     src_to_world = turn @ _prim_world(take_skel)
-    src_world = src_to_world @ fig.world()                           # (F, J, 4, 4)
     src_rest = src_to_world @ compose_transforms(fig.rest, fig.parents)
-    rot_world = src_world[..., :3, :3] / scale
     rot_rest = src_rest[..., :3, :3] / scale
     dst_rest = char.to_world @ compose_transforms(char.rest, char.parents)
 
@@ -369,27 +367,46 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     up = char.up
     src_hips = [s for s, _ in (leg[0] for leg in legs)]
     dst_hips = [t for _, t in (leg[0] for leg in legs)]
-    # the hips follow the source's hip joints (their midpoint) scaled by k: the character's
-    # hip joints sit where k times the source's do, whatever lies between root and hips
-    hip_mid = k * src_world[:, src_hips][..., :3, 3].mean(axis=1)               # (F, 3)
     hip_offset = dst_rest[dst_hips, :3, 3].mean(axis=0) - dst_rest[hips, :3, 3]
+    feet = sorted({f for _, t in (leg[-1] for leg in legs)
+                   for f in [t] + _all_mapped_below(char.parents, mapped, t)})
+    src_feet = [pairs[f] for f in feet]
 
-    # each mapped joint's world rotation from its rest, (F, 3, 3)
-    turns = {}
-    for j, s in pairs.items():
-        turn = rot_world[:, s] @ rot_rest[s].T @ align[j]
-        if j in runs:
-            # unmapped source joints inside the run (CMU's lhand between lwrist and
-            # lfingers) bend it: swing the rest of the way onto it
-            a, b = runs[j]
-            now = src_world[:, b, :3, 3] - src_world[:, a, :3, 3]
-            turn = least_rotation(turn @ dst_dir[j], now) @ turn
-        turns[j] = turn
+    # the joints the feet hang from: all the lift's pass needs of the character
+    on_legs = set()
+    for f in feet:
+        while f >= 0 and f not in on_legs:
+            on_legs.add(f)
+            f = char.parents[f]
 
-    def solve(lift):
-        world = np.empty((nf, nj, 4, 4))
+    def solve(a, b, lift, only=None):
+        """(the source's world transforms (B, J_src, 4, 4), the character's (B, J, 4, 4))
+        at frames a..b, the hips lifted by ``lift``; ``only``: the character's joints to
+        place (the others are left unset)."""
+        src_world = src_to_world @ fig.world(slice(a, b))               # (B, J, 4, 4)
+        rot_world = src_world[..., :3, :3] / scale
+        n = len(src_world)
+        # the hips follow the source's hip joints (their midpoint) scaled by k: the
+        # character's hip joints sit where k times the source's do, whatever lies between
+        hip_mid = k * src_world[:, src_hips][..., :3, 3].mean(axis=1)           # (B, 3)
+        # each mapped joint's world rotation from its rest, (B, 3, 3)
+        turns = {}
+        for j, s in pairs.items():
+            if only is not None and j not in only:
+                continue
+            turn = rot_world[:, s] @ rot_rest[s].T @ align[j]
+            if j in runs:
+                # unmapped source joints inside the run (CMU's lhand between lwrist and
+                # lfingers) bend it: swing the rest of the way onto it
+                r0, r1 = runs[j]
+                now = src_world[:, r1, :3, 3] - src_world[:, r0, :3, 3]
+                turn = least_rotation(turn @ dst_dir[j], now) @ turn
+            turns[j] = turn
+        world = np.empty((n, nj, 4, 4))
         for j, p in enumerate(char.parents):
-            parent = np.broadcast_to(char.to_world, (nf, 4, 4)) if p < 0 else world[:, p]
+            if only is not None and j not in only:
+                continue
+            parent = np.broadcast_to(char.to_world, (n, 4, 4)) if p < 0 else world[:, p]
             placed = parent @ char.rest[j]                            # rest, under parent
             if j in turns:
                 placed[:, :3, :3] = turns[j] @ dst_rest[j, :3, :3]
@@ -397,36 +414,44 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
                     placed[:, :3, 3] = hip_mid - turns[j] @ hip_offset
                     placed[:, up, 3] += lift
             world[:, j] = placed
-        return world
+        return src_world, world
 
     # one constant lift: the character's lowest foot joint (mapped ankle or toe) each frame
     # follows k times the source's, their median difference over the take 0, so the take's
-    # floor (height 0) is the character's and its feet touch where the source's did
-    world = solve(0.0)
-    feet = sorted({f for _, t in (leg[-1] for leg in legs)
-                   for f in [t] + _all_mapped_below(char.parents, mapped, t)})
-    src_feet = [pairs[f] for f in feet]
-    scaled = k * src_world[:, src_feet, up, 3].min(axis=1)
-    lift = float(np.median(scaled - world[:, feet, up, 3].min(axis=1)))
-    world = solve(lift)
-    skel_space = np.linalg.inv(char.to_world) @ world
+    # floor (height 0) is the character's and its feet touch where the source's did. Two
+    # passes a block of frames at a time: a long take's transforms are never all held
+    gap = np.empty(nf)
+    for a in range(0, nf, BLOCK):
+        src_world, world = solve(a, min(nf, a + BLOCK), 0.0, only=on_legs)
+        gap[a:a + BLOCK] = k * src_world[:, src_feet, up, 3].min(axis=1) - \
+            world[:, feet, up, 3].min(axis=1)
+    lift = float(np.median(gap))
     anim_joints = sorted(pairs)
-    local = np.empty((nf, len(anim_joints), 4, 4))
-    for n, j in enumerate(anim_joints):
-        p = char.parents[j]
-        local[:, n] = skel_space[:, j] if p < 0 else \
-            np.linalg.inv(skel_space[:, p]) @ skel_space[:, j]
-    rotations = sign_continuous(matrix_to_quat(local[..., :3, :3]), axis=0)
-    translations = local[..., :3, 3]
-    if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
-        raise ConversionError("the retargeted motion is not finite; validate the take")
-
+    rotations = np.empty((nf, len(anim_joints), 4))
+    translations = np.empty((nf, len(anim_joints), 3))
+    extents = np.empty((nf, 2, 3))
     # the SkelRoot's extent per frame: joints' bounds, padded as the asset pads its rest
-    pos = world[..., :3, 3]
     pad = _rest_pad(char, dst_rest)
     to_root = np.linalg.inv(_prim_world(char.root))
-    pos_root = pos @ to_root[:3, :3].T + to_root[:3, 3]
-    extents = np.stack([pos_root.min(axis=1) - pad, pos_root.max(axis=1) + pad], axis=1)
+    to_skel = np.linalg.inv(char.to_world)
+    carry = None
+    for a in range(0, nf, BLOCK):
+        b = min(nf, a + BLOCK)
+        _src, world = solve(a, b, lift)
+        skel_space = to_skel @ world
+        local = np.empty((b - a, len(anim_joints), 4, 4))
+        for n, j in enumerate(anim_joints):
+            p = char.parents[j]
+            local[:, n] = skel_space[:, j] if p < 0 else \
+                np.linalg.inv(skel_space[:, p]) @ skel_space[:, j]
+        rotations[a:b], carry = sign_continuous_block(matrix_to_quat(local[..., :3, :3]),
+                                                      carry)
+        translations[a:b] = local[..., :3, 3]
+        pos_root = world[..., :3, 3] @ to_root[:3, :3].T + to_root[:3, 3]
+        extents[a:b] = np.stack([pos_root.min(axis=1) - pad, pos_root.max(axis=1) + pad],
+                                axis=1)
+    if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
+        raise ConversionError("the retargeted motion is not finite; validate the take")
 
     take_name = take_root.GetName()
     anim_path = char.root.GetPath().AppendChild(f"{take_name}_Retarget")
@@ -489,6 +514,10 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
                           start=float(times[0]), end=float(times[-1]), frames=len(times),
                           leg_ratio=float(k), warnings=stale,
                           seconds=time.perf_counter() - t0)
+
+
+#: Frames retargeted at a time: a long take's transforms are never all held at once.
+BLOCK = 4096
 
 
 def _rest_pad(char: Character, rest_world: np.ndarray) -> float:
