@@ -589,7 +589,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     src = open_stage(source)
     check_layer_target(source, out, src, "edit", force)
     stale = check_fresh(src, source, allow_stale=allow_stale)
-    fig = read_take(src, what="edit")
+    # contacts alone leave the motion as it is: read it at the samples' own precision
+    only_contacts = contacts and not (in_place or mirror or loop is not None)
+    fig = read_take(src, what="edit", dtype=np.float32 if only_contacts else np.float64)
     root, skel_prim, anim_prim = fig.prims
     source_fig = fig
     pos = fig.positions()
