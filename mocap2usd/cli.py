@@ -124,6 +124,19 @@ def _add_layer_arguments(p, kind: str, record: str):
                         f"option")
 
 
+def _add_allow(p, stale: bool = False, long: bool = False):
+    """--allow-stale and --allow-long, for the commands they apply to."""
+    if stale:
+        p.add_argument("--allow-stale", action="store_true",
+                       help="go on over a stale layer (one whose source changed since it "
+                            "was made: what validate calls an error), with a warning, instead "
+                            "of refusing; the fix is the layer's --refresh")
+    if long:
+        p.add_argument("--allow-long", action="store_true",
+                       help="allow a result longer than its source and than 200,000 frames "
+                            "(refused by default: it takes minutes and gigabytes)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mocap2usd",
@@ -153,9 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_convert_options(p)
     p.add_argument("--no-validate", dest="validate", action="store_false",
                    help="skip validation of the written file before it is put in place")
-    p.add_argument("--allow-long", action="store_true",
-                   help="allow a result longer than its source and than 200,000 frames "
-                        "(refused by default: it takes minutes and gigabytes)")
+    _add_allow(p, long=True)
     p.set_defaults(func=cmd_convert)
 
     p = sub.add_parser("validate", help="check a take with UsdValidation and our validators",
@@ -225,13 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "offset: a sublayer LayerOffset (pure --speed/--offset)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
-    p.add_argument("--allow-stale", action="store_true",
-                   help="go on over a stale layer (one whose source changed since it was "
-                        "made: what validate calls an error), with a warning, instead of "
-                        "refusing; the fix is the layer's --refresh")
-    p.add_argument("--allow-long", action="store_true",
-                   help="allow a result longer than its source and than 200,000 frames "
-                        "(refused by default: it takes minutes and gigabytes)")
+    _add_allow(p, stale=True, long=True)
     p.set_defaults(func=cmd_retime)
 
     p = sub.add_parser("edit", help="loop, mirror, find foot contacts or put a take in place, "
@@ -309,13 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the joints named *foot* or *ankle* on each side)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
-    p.add_argument("--allow-stale", action="store_true",
-                   help="go on over a stale layer (one whose source changed since it was "
-                        "made: what validate calls an error), with a warning, instead of "
-                        "refusing; the fix is the layer's --refresh")
-    p.add_argument("--allow-long", action="store_true",
-                   help="allow a result longer than its source and than 200,000 frames "
-                        "(refused by default: it takes minutes and gigabytes)")
+    _add_allow(p, stale=True, long=True)
     p.set_defaults(func=cmd_edit)
 
     p = sub.add_parser("retarget", help="put a take on a studio character's skeleton, as a "
@@ -350,10 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(cmu-rigify); required unless --refresh")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
-    p.add_argument("--allow-stale", action="store_true",
-                   help="go on over a stale layer (one whose source changed since it was "
-                        "made: what validate calls an error), with a warning, instead of "
-                        "refusing; the fix is the layer's --refresh")
+    _add_allow(p, stale=True)
     p.set_defaults(func=cmd_retarget)
 
     p = sub.add_parser("batch", help="convert every AMC below a folder",
@@ -423,10 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "its ASF's own frame")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
-    p.add_argument("--allow-stale", action="store_true",
-                   help="go on over a stale layer (one whose source changed since it was "
-                        "made: what validate calls an error), with a warning, instead of "
-                        "refusing; the fix is the layer's --refresh")
+    _add_allow(p, stale=True)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("relink", help="point a layer at a source that moved or was renamed",
@@ -497,10 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="image size in pixels (default 320 per sheet panel, 480x480 GIF)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
-    p.add_argument("--allow-stale", action="store_true",
-                   help="go on over a stale layer (one whose source changed since it was "
-                        "made: what validate calls an error), with a warning, instead of "
-                        "refusing; the fix is the layer's --refresh")
+    _add_allow(p, stale=True)
     p.set_defaults(func=cmd_preview)
     return parser
 
