@@ -50,6 +50,8 @@ TARGETS = {
     "resample": ("retime bake resampling", "frames/s", 100_000, True),
     "resample+write": ("retime resampling + writing", "frames/s", 50_000, True),
     "scaling": ("batch scaling, 2 jobs over 1", "x", 1.8, True),
+    "library": ("batch of the shared takes, --jobs 1, over a shell loop of amc2bvh", "x", 2.5,
+                False),
     "wall/convert": ("a command's wall time over convert's, same take", "x", 1.0, False),
     "peak/convert": ("a command's peak RSS over convert's, per output frame", "x", 1.0, False),
     "overhead": ("batch per-take overhead", "ms", 50, False),
@@ -180,6 +182,31 @@ def section_fk():
          "frames/s", "fk")
 
 
+def _author_floor(path: Path, frames: int, joints: int) -> None:
+    """The least a take's writing can cost: precomputed rotations, translations and
+    extents written through the Sdf API (one SetTimeSample per attribute and frame, in one
+    ChangeBlock) and saved as .usdc, nothing else."""
+    from pxr import Sdf, Vt
+    rng = np.random.default_rng(0)
+    rot = rng.normal(size=(frames, joints, 4)).astype(np.float32)
+    trans = rng.normal(size=(frames, joints, 3)).astype(np.float32)
+    ext = rng.normal(size=(frames, 2, 3)).astype(np.float32)
+    if path.exists():
+        path.unlink()
+    layer = Sdf.Layer.CreateNew(str(path))
+    prim = Sdf.CreatePrimInLayer(layer, "/t/a")
+    T = Sdf.ValueTypeNames
+    specs = [(Sdf.AttributeSpec(prim, "rotations", T.QuatfArray).path, Vt.QuatfArray, rot),
+             (Sdf.AttributeSpec(prim, "translations", T.Float3Array).path, Vt.Vec3fArray,
+              trans),
+             (Sdf.AttributeSpec(prim, "extent", T.Float3Array).path, Vt.Vec3fArray, ext)]
+    with Sdf.ChangeBlock():
+        for spec, kind, values in specs:
+            for f in range(frames):
+                layer.SetTimeSample(spec, float(f), kind.FromNumpy(values[f]))
+    layer.Save()
+
+
 def section_convert():
     print("convert: 135_06 to .usdc in process (read + FK + author + save), one core")
     from mocap2usd.commands.convert import convert
@@ -203,6 +230,11 @@ def section_convert():
             line(f"  stage {labels.get(stage, stage)}", checked.frames / secs, "frames/s")
         line("validation's share of convert", 100 * checked.timings["validate"] /
              checked.seconds, "%", "share")
+        floor = best_of(lambda: _author_floor(Path(d) / "floor.usdc", fast.frames,
+                                              fast.joints), n=5)
+        line("authoring floor: the same arrays through Sdf alone", fast.frames / floor,
+             "frames/s")
+        line("  convert (no validation) over that floor", fast.seconds / floor, "x")
     ours = mocap2usd.forward_kinematics(mocap2usd.read_amc(LONG_AMC, skel)).ends
     plain_ends = naive_fk(naive_read_frames(data)[:200], skel)
     agree = float(np.abs(plain_ends - ours[:200]).max())
@@ -387,9 +419,58 @@ def section_batch():
              "overhead")
 
 
+#: The shared Acclaim takes (ASF, AMC), as their README lists them.
+SHARED_PAIRS = [
+    ("cmu-fairmotion/01.asf", "cmu-fairmotion/01_01.amc"),
+    ("cmu-fairmotion/11.asf", "cmu-fairmotion/11_01.amc"),
+    ("cmu-usc-csci520/07-walk.asf", "cmu-usc-csci520/07_05-walk.amc"),
+    ("cmu-usc-csci520/09-run.asf", "cmu-usc-csci520/09_06-run.amc"),
+    ("cmu-usc-csci520/131-dance.asf", "cmu-usc-csci520/131_04-dance.amc"),
+    ("cmu-usc-csci520/135-martialArts.asf", "cmu-usc-csci520/135_06-martialArts.amc"),
+    ("cmu-roboschool/12.asf", "cmu-roboschool/02_01.amc"),
+    ("nctu-case/Skeleton.asf", "nctu-case/punch_kick.amc"),
+    ("nctu-case/Skeleton.asf", "nctu-case/running.amc"),
+    ("nctu-case/Skeleton.asf", "nctu-case/IK.amc"),
+    ("cmu-usc-csci520/07-walk.asf", "dm-control/zeros.amc"),
+    ("hdm05/HDM_dg.asf", "hdm05/HDM_dg_06-03_03_120.amc"),
+]
+
+
+def section_library():
+    print(f"library: the {len(SHARED_PAIRS)} shared Acclaim takes as one batch (whole "
+          f"'mocap2usd batch' process, best of 3) beside a shell loop of amc2bvh")
+    with tempfile.TemporaryDirectory() as d:
+        lib = Path(d) / "lib"
+        for i, (asf, amc) in enumerate(SHARED_PAIRS):
+            folder = lib / f"t{i:02d}"
+            folder.mkdir(parents=True)
+            (folder / Path(amc).name).write_bytes((DATA / amc).read_bytes())
+            (folder / Path(asf).name).write_bytes((DATA / asf).read_bytes())
+        cli = [sys.executable, "-m", "mocap2usd", "batch", lib, "--quiet", "--force"]
+        ours = {}
+        for jobs in (1, 2):
+            ours[jobs] = min(_peak(cli + ["-o", Path(d) / f"out{jobs}", "--jobs", str(jobs)])[0]
+                             for _ in range(3))
+            line(f"batch --jobs {jobs}", ours[jobs], "s")
+        line("scaling, 2 jobs over 1 (a small library: process start counts)",
+             ours[1] / ours[2], "x")
+        floor = min(_peak([sys.executable, "-c", "import numpy; from pxr import Sdf, Usd, "
+                           "UsdGeom, UsdSkel, UsdValidation, Vt"])[0] for _ in range(3))
+        line("  of which: python + importing numpy and pxr (once)", floor, "s")
+        if AMC2BVH is None:
+            print("  amc2bvh: skipped (no binary given: --amc2bvh PATH or MOCAP2USD_AMC2BVH)")
+            return
+        script = "; ".join(f"{AMC2BVH} {DATA / asf} {lib / f't{i:02d}' / Path(amc).name} -o "
+                           f"{Path(d) / f'a{i}.bvh'}" for i, (asf, amc) in enumerate(SHARED_PAIRS))
+        theirs = min(_peak(["sh", "-c", script])[0] for _ in range(3))
+        line("a shell loop of amc2bvh over the same takes", theirs, "s")
+        line("batch --jobs 1 over the amc2bvh loop", ours[1] / theirs, "x", "library")
+        line("  the import floor alone over the amc2bvh loop", floor / theirs, "x")
+
+
 SECTIONS = {"read": section_read, "fk": section_fk, "convert": section_convert,
             "process": section_process, "memory": section_memory, "retime": section_retime,
-            "batch": section_batch, "million": section_million}
+            "batch": section_batch, "library": section_library, "million": section_million}
 DEFAULT = [k for k in SECTIONS if k != "million"]
 AMC2BVH = None
 
