@@ -124,6 +124,45 @@ def _add_layer_arguments(p, kind: str, record: str):
                         f"option")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with errors people can act on: one line naming the command (no usage
+    block), the nearest option or choice to a typo, the ``--flag=-value`` form for a value
+    that starts with '-', and where to read the options."""
+
+    def add_argument(self, *args, **kwargs):
+        # choices read in any case where that is unambiguous (--up-axis z, --mode BAKE)
+        choices = kwargs.get("choices")
+        if choices and "type" not in kwargs and all(isinstance(c, str) for c in choices):
+            if all(c == c.lower() for c in choices):
+                kwargs["type"] = str.lower
+            elif all(c == c.upper() for c in choices):
+                kwargs["type"] = str.upper
+        return super().add_argument(*args, **kwargs)
+
+    def error(self, message):
+        import difflib
+        import re
+        hint = ""
+        m = re.match(r"argument (\S+?)(?:/\S+)?: invalid choice: '([^']*)' \(choose from "
+                     r"(.*)\)$", message)
+        if m:
+            choices = [c.strip(" '") for c in m.group(3).split(",")]
+            near = difflib.get_close_matches(m.group(2), choices, n=1, cutoff=0.5)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+        m = re.match(r"argument (\S+?)(?:/\S+)?: expected one argument$", message)
+        if m:
+            hint = (f" (a value that starts with '-' is written {m.group(1)}=VALUE, "
+                    f"e.g. {m.group(1)}=-5:0)")
+        m = re.match(r"unrecognized arguments: (\S+)", message)
+        if m:
+            given = m.group(1).split("=")[0]
+            options = [o for a in self._actions for o in a.option_strings]
+            near = difflib.get_close_matches(given, options, n=1, cutoff=0.6)
+            hint = f" (did you mean {near[0]}?)" if near else ""
+        self.exit(2, f"{self.prog}: error: {message}{hint}\n"
+                     f"('{self.prog} --help' lists the options)\n")
+
+
 def _add_allow(p, stale: bool = False, long: bool = False):
     """--allow-stale and --allow-long, for the commands they apply to."""
     if stale:
@@ -138,7 +177,7 @@ def _add_allow(p, stale: bool = False, long: bool = False):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="mocap2usd",
         description="Convert Acclaim motion capture (ASF skeleton + AMC motion) to OpenUSD "
                     "UsdSkel takes, and retime takes as new layers over the original.")
@@ -725,6 +764,8 @@ def cmd_batch(args) -> int:
 
 def cmd_export(args) -> int:
     from .commands.export import export_amc, export_bvh
+    if Path(args.output).suffix.lower() not in (".bvh", ".amc"):
+        raise UsageError(f"{args.output}: export writes .bvh, or .amc with --asf")
     if Path(args.output).suffix.lower() == ".amc":
         if args.asf is None:
             raise UsageError("an .amc export needs --asf, the skeleton the take came from")
@@ -833,7 +874,11 @@ def main(argv=None) -> int:
     from .files import deferred_termination, return_freed_memory
     parser = build_parser()
     with deferred_termination():
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:               # the command's own usage and options, not the top level's
+            commands = next(a for a in parser._actions
+                            if isinstance(a, argparse._SubParsersAction))
+            commands.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
         _preload()
     return_freed_memory()
     try:

@@ -24,7 +24,7 @@ from .options import FORMATS
 __all__ = ["sha256", "output_format", "check_target", "atomic_output", "scratch_dir",
            "sweep_dead_temporaries", "TEMP_PATTERN", "return_freed_memory", "trim_heap",
            "on_termination", "check_terminated", "defer_termination", "deferred_termination",
-           "WRITE_ERRNOS"]
+           "WRITE_ERRNOS", "sniff"]
 
 #: Our temporary files: ``.<stem>.<pid>.<random>.tmp<ext>``, the USD library's own while
 #: it saves one of them (``.<stem>.<pid>.<random>.tmp.XXXXXX``: the extension replaced by
@@ -251,3 +251,34 @@ def return_freed_memory() -> bool:
         return bool(_libc().mallopt(-3, 1 << 20))        # M_MMAP_THRESHOLD, in bytes
     except (OSError, AttributeError, TypeError):
         return False
+
+
+def sniff(path) -> str | None:
+    """What a file holds, from its first bytes, whatever its name: "bvh", "asf", "amc",
+    "usda", "usdc", "usdz", or None (unknown, or unreadable)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return None
+    if head.startswith(b"PXR-USDC"):
+        return "usdc"
+    if head.startswith(b"PK\x03\x04"):
+        return "usdz"
+    text = head.decode("latin-1").lstrip("\ufeff")
+    if text.startswith("#usda"):
+        return "usda"
+    words = [ln.strip() for ln in text.splitlines()
+             if ln.strip() and not ln.strip().startswith("#")]
+    if not words:
+        return None
+    first = words[0].upper()
+    if first.startswith("HIERARCHY"):
+        return "bvh"
+    if first.startswith((":VERSION", ":NAME", ":UNITS", ":DOCUMENTATION", ":ROOT",
+                         ":BONEDATA")):
+        return "asf"
+    if first.startswith((":FULLY-SPECIFIED", ":DEGREES", ":RADIANS")) or \
+            words[0].isdigit():
+        return "amc"
+    return None

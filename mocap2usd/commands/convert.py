@@ -64,6 +64,27 @@ def is_bvh(path) -> bool:
     return Path(path).suffix.lower() == ".bvh"
 
 
+def _check_kinds(asf, amc, out) -> None:
+    """UsageError naming a file of another kind given where a skeleton or motion belongs,
+    with the command that reads it (files are told by their content, not their name)."""
+    from ..files import sniff
+    first, second = sniff(asf), sniff(amc) if amc is not None else None
+    o = Path(out).name
+    if amc is not None and first == "bvh":
+        raise UsageError(f"{asf}: is a BVH file, which holds its own skeleton: "
+                         f"mocap2usd convert {asf} -o {o}")
+    if first == "amc" and second == "asf":
+        raise UsageError(f"{asf} is the motion and {amc} the skeleton: the skeleton (.asf) "
+                         f"comes first: mocap2usd convert {amc} {asf} -o {o}")
+    if amc is not None and second == "bvh":
+        raise UsageError(f"{amc}: is a BVH file, not AMC motion; a BVH converts on its own: "
+                         f"mocap2usd convert {amc} -o {o}")
+    for path, kind in ((asf, first), (amc, second)):
+        if kind in ("usda", "usdc", "usdz"):
+            raise UsageError(f"{path}: is already USD (a take?); convert reads ASF + AMC or "
+                             f"BVH. 'mocap2usd inspect {path}' shows what it holds")
+
+
 def take_name(amc) -> str:
     """The SkelRoot (defaultPrim) name for a take: its AMC stem as a valid identifier."""
     return make_identifier(Path(amc).stem, prefix="take_")
@@ -95,6 +116,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     t0 = time.perf_counter()
     opts = ConvertOptions.make(options, **overrides)
     signature = opts.signature()           # as asked: what batch compares
+    _check_kinds(asf, amc, out)
     bvh = is_bvh(asf) and amc is None
     if amc is None and not bvh:
         raise UsageError(f"{asf}: give the AMC motion too (or a .bvh file on its own)")

@@ -87,13 +87,7 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     ("Y", every BVH reader's, or "Z"). A take with a stale layer is refused unless
     ``allow_stale``."""
     t0 = time.perf_counter()
-    if order is None:
-        from pxr import Sdf
-        layer = Sdf.Layer.OpenAsAnonymous(str(take)) if Path(take).is_file() else None
-        order = (dict(layer.customLayerData).get("mocap2usd", {}).get(
-            "bvh_rotation_order") if layer else None) or "ZXY"
-    order = str(order).upper()
-    if order not in ROTATION_ORDERS:
+    if order is not None and str(order).upper() not in ROTATION_ORDERS:
         raise UsageError(f"<<order>> must be one of {', '.join(ROTATION_ORDERS)}, not "
                          f"{order!r}")
     up_axis = _check_up_axis(up_axis)
@@ -108,6 +102,10 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     # float64)
     stage, fig, warnings = open_take(take, what="export", allow_stale=allow_stale,
                                      dtype=np.float32)
+    if order is None:         # the source BVH's own order, where the take came from one
+        order = dict(stage.GetRootLayer().customLayerData).get("mocap2usd", {}).get(
+            "bvh_rotation_order") or "ZXY"
+    order = str(order).upper()
     _root, skel_prim, _anim = fig.prims
     skel = UsdSkel.Skeleton(skel_prim)
     paths, names, parents, times = fig.paths, fig.names, fig.parents, fig.times

@@ -58,6 +58,14 @@ def open_stage(path, complete: bool = True) -> Usd.Stage:
         raise IsADirectoryError(21, "Is a directory", str(path))
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
+    from ..files import sniff
+    kind = sniff(path)
+    if kind in ("bvh", "amc", "asf"):
+        what = {"bvh": "a BVH file", "amc": "AMC motion", "asf": "an ASF skeleton"}[kind]
+        how = (f"mocap2usd convert {path} -o TAKE.usdc" if kind == "bvh" else
+               f"mocap2usd convert SKELETON.asf {path} -o TAKE.usdc" if kind == "amc" else
+               f"mocap2usd convert {path} MOTION.amc -o TAKE.usdc")
+        raise ConversionError(f"{path}: is {what}, not USD: convert it first ({how})")
     try:
         with usd_diagnostics():           # what USD says is in our message, not printed
             stage = Usd.Stage.Open(str(path))

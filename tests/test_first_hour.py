@@ -1,0 +1,111 @@
+"""Mistakes a newcomer makes on the command line, and the messages that tell them what to
+type: typos in options and choices, a value starting with '-', files of another kind."""
+
+from __future__ import annotations
+
+import pytest
+
+from conftest import DATA, SAMPLE_AMC, SAMPLE_ASF
+from mocap2usd.cli import main
+
+
+def _err(argv, capsys):
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main([str(a) for a in argv])
+    assert e.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_a_mistyped_option_gets_the_commands_own_error_and_the_nearest_option(tmp_path,
+                                                                              capsys):
+    err = _err(["convert", SAMPLE_ASF, SAMPLE_AMC, "-o", tmp_path / "t.usdc", "--fsp", "30"],
+               capsys)
+    assert err == ("mocap2usd convert: error: unrecognized arguments: --fsp 30 (did you mean "
+                   "--fps?)\n('mocap2usd convert --help' lists the options)\n")
+
+
+def test_a_mistyped_choice_says_the_nearest_one_in_one_line(tmp_path, capsys):
+    err = _err(["retime", tmp_path / "t.usdc", "-o", tmp_path / "r.usdc", "--mode", "bak"],
+               capsys)
+    assert err == ("mocap2usd retime: error: argument --mode: invalid choice: 'bak' (choose "
+                   "from 'bake', 'clips', 'offset') (did you mean 'bake'?)\n"
+                   "('mocap2usd retime --help' lists the options)\n")
+    assert "usage:" not in err
+
+
+def test_a_mistyped_command_says_the_nearest_command(capsys):
+    err = _err(["convrt", "x"], capsys)
+    assert err.startswith("mocap2usd: error: argument COMMAND: invalid choice: 'convrt'")
+    assert "(did you mean 'convert'?)" in err
+
+
+def test_a_value_starting_with_a_dash_is_shown_how_to_write(tmp_path, capsys):
+    err = _err(["retime", tmp_path / "t.usdc", "-o", tmp_path / "r.usdc", "--key", "-5:0"],
+               capsys)
+    assert err == ("mocap2usd retime: error: argument --key: expected one argument (a value "
+                   "that starts with '-' is written --key=VALUE, e.g. --key=-5:0)\n"
+                   "('mocap2usd retime --help' lists the options)\n")
+
+
+@pytest.mark.parametrize("given,want", [("z", "Z"), ("Z", "Z"), ("y", "Y")])
+def test_choices_are_read_in_any_case(tmp_path, given, want):
+    from pxr import Usd, UsdGeom
+    out = tmp_path / "t.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(out), "--up-axis",
+                 given]) == 0
+    assert UsdGeom.GetStageUpAxis(Usd.Stage.Open(str(out))) == want
+
+
+def _bvh():
+    if not DATA.is_dir():
+        pytest.skip(f"shared test data not found at {DATA}")
+    return DATA / "bvh" / "mocapbank.bvh"
+
+
+def test_a_bvh_given_as_the_skeleton_is_named_with_the_command_that_reads_it(tmp_path,
+                                                                             capsys):
+    bvh = _bvh()
+    assert main(["convert", str(bvh), str(SAMPLE_AMC), "-o", str(tmp_path / "t.usdc")]) == 2
+    assert capsys.readouterr().err == (
+        f"mocap2usd convert: error: {bvh}: is a BVH file, which holds its own skeleton: "
+        f"mocap2usd convert {bvh} -o t.usdc\n")
+
+
+def test_a_bvh_given_as_the_motion_is_named(tmp_path, capsys):
+    bvh = _bvh()
+    assert main(["convert", str(SAMPLE_ASF), str(bvh), "-o", str(tmp_path / "t.usdc")]) == 2
+    assert capsys.readouterr().err == (
+        f"mocap2usd convert: error: {bvh}: is a BVH file, not AMC motion; a BVH converts on "
+        f"its own: mocap2usd convert {bvh} -o t.usdc\n")
+
+
+def test_skeleton_and_motion_swapped_say_which_comes_first(tmp_path, capsys):
+    assert main(["convert", str(SAMPLE_AMC), str(SAMPLE_ASF), "-o",
+                 str(tmp_path / "t.usdc")]) == 2
+    assert capsys.readouterr().err == (
+        f"mocap2usd convert: error: {SAMPLE_AMC} is the motion and {SAMPLE_ASF} the "
+        f"skeleton: the skeleton (.asf) comes first: mocap2usd convert {SAMPLE_ASF} "
+        f"{SAMPLE_AMC} -o t.usdc\n")
+
+
+@pytest.mark.parametrize("command", ["inspect", "validate", "retime", "preview", "export"])
+def test_a_capture_given_where_usd_belongs_says_convert_it_first(tmp_path, capsys, command):
+    extra = {"retime": ["-o", tmp_path / "r.usdc", "--speed", "2"],
+             "preview": ["-o", tmp_path / "p.png"], "export": ["-o", tmp_path / "x.bvh"]}
+    capsys.readouterr()
+    rc = main([command, str(SAMPLE_AMC), *map(str, extra.get(command, []))])
+    assert rc == 1
+    out = capsys.readouterr()
+    assert (f"{SAMPLE_AMC}: is AMC motion, not USD: convert it first (mocap2usd convert "
+            f"SKELETON.asf {SAMPLE_AMC} -o TAKE.usdc)") in out.err + out.out
+
+
+def test_usd_given_to_convert_points_at_inspect(tmp_path, capsys):
+    take = tmp_path / "t.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
+    capsys.readouterr()
+    assert main(["convert", str(take), "-o", str(tmp_path / "again.usdc")]) == 2
+    assert capsys.readouterr().err == (
+        f"mocap2usd convert: error: {take}: is already USD (a take?); convert reads ASF + "
+        f"AMC or BVH. 'mocap2usd inspect {take}' shows what it holds\n")
