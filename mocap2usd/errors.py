@@ -74,10 +74,12 @@ class UsageError(ConversionError):
 
 
 def located_warning(path, line, message: str) -> str:
-    """A compiler-style warning line: ``path:line: warning: message`` (no line: ``path:``)."""
+    """A compiler-style warning line: ``path:line: warning: message`` (no line: ``path:``);
+    ``<<name>>`` marks in it read as parameters in Python and as flags on the command line
+    (see :class:`MarkedText`)."""
     path = os.fspath(path)
     where = path if line is None else f"{path}:{line}"
-    return f"{where}: warning: {message}"
+    return MarkedText(f"{where}: warning: {message}")
 
 
 class MarkedText(str):

@@ -109,3 +109,43 @@ def test_usd_given_to_convert_points_at_inspect(tmp_path, capsys):
     assert capsys.readouterr().err == (
         f"mocap2usd convert: error: {take}: is already USD (a take?); convert reads ASF + "
         f"AMC or BVH. 'mocap2usd inspect {take}' shows what it holds\n")
+
+
+def test_refreshing_a_layer_with_the_wrong_command_names_the_right_one(tmp_path, capsys):
+    take, edited = tmp_path / "t.usdc", tmp_path / "e.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
+    assert main(["edit", str(take), "-o", str(edited), "--mirror"]) == 0
+    capsys.readouterr()
+    assert main(["retime", "--refresh", str(edited)]) == 1
+    assert capsys.readouterr().err == (
+        f"mocap2usd retime: error: {edited}: is not a retime layer (it records no retime); "
+        f"it is an edit layer: 'mocap2usd edit --refresh {edited}' remakes it\n")
+
+
+def test_the_command_line_speaks_flags_and_the_library_parameters(tmp_path, capsys):
+    from mocap2usd import convert
+    out = tmp_path / "t.usdc"
+    capsys.readouterr()
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(out),
+                 "--meters-per-unit", "0.5"]) == 0
+    err = capsys.readouterr().err
+    assert err.rstrip().endswith("(now 0.5 m per unit; set --meters-per-unit)")
+    assert "meters_per_unit" not in err
+    result = convert(SAMPLE_ASF, SAMPLE_AMC, tmp_path / "u.usdc", meters_per_unit=0.5)
+    assert result.warnings[-1].endswith("(now 0.5 m per unit; set meters_per_unit)")
+    assert "--" not in result.warnings[-1]
+
+
+def test_inspect_prints_plain_text_not_python_reprs(tmp_path, capsys):
+    take, late, hero = tmp_path / "t.usdc", tmp_path / "l.usdc", tmp_path / "h.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
+    assert main(["retime", str(take), "-o", str(late), "--key", "100:110"]) == 0
+    assert main(["retarget", str(late), "-o", str(hero), "--to",
+                 str(SAMPLE_ASF.parents[1] / "tests" / "data" / "rigify_human_metarig.usdc"),
+                 "--map", "cmu-rigify"]) == 0
+    for layer in (take, late, hero):
+        capsys.readouterr()
+        assert main(["inspect", str(layer)]) == 0
+        text = capsys.readouterr().out
+        for repr_mark in ("{'", "': ", "[(", "Vt.", "Gf.", "True", "False", "None"):
+            assert repr_mark not in text, (layer.name, repr_mark)

@@ -162,7 +162,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
         warnings.append(located_warning(
             asf, None, f"the rest figure is {height_m:.3g} m tall, outside "
                        f"{HEIGHT_RANGE_M[0]}-{HEIGHT_RANGE_M[1]} m; is the source unit right? "
-                       f"(now {src_mpu:.6g} m per unit; set meters_per_unit, --meters-per-unit)"))
+                       f"(now {src_mpu:.6g} m per unit; set <<meters_per_unit>>)"))
 
     take_root = name or take_name(amc)
     take = Take(name=take_root, layout=layout, times=times, joints=arrays,

@@ -172,6 +172,21 @@ def _time_map_rows(custom: dict) -> list:
     return rows
 
 
+def _text(value) -> str:
+    """A record's value as plain text, not a Python repr: mappings as ``key value`` pairs
+    separated by semicolons, sequences by commas, numbers in their shortest form."""
+    if isinstance(value, dict):
+        return "; ".join(f"{k} ({_text(v)})" if isinstance(v, dict) else f"{k} {_text(v)}"
+                         for k, v in sorted(value.items())) or "none"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_text(v) for v in value) if value else "none"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return "none" if value is None else str(value)
+
+
 def format_report(info: dict) -> str:
     """The human-readable text of ``mocap2usd inspect``."""
     anchor = Path(info["file"]).resolve().parent
@@ -207,13 +222,13 @@ def format_report(info: dict) -> str:
     prov = {k: v for k, v in info["provenance"].items()
             if k not in ("retime", "edit", "retarget")}
     if prov:
-        lines += ["", "provenance:"] + [f"  {k}: {v}" for k, v in sorted(prov.items())]
+        lines += ["", "provenance:"] + [f"  {k}: {_text(v)}" for k, v in sorted(prov.items())]
     rec = info.get("retarget") or info.get("edit") or info["retime"]
     depth = 0
     while rec:
         kind = rec.get("operation", "retime" if "knots" in rec else "edit")
         lines += ["", f"{kind}:" if depth == 0 else f"earlier {kind} ({depth}):"]
-        lines += [f"  {k}: {v}" for k, v in sorted(rec.items())
+        lines += [f"  {k}: {_text(v)}" for k, v in sorted(rec.items())
                   if k not in ("previous", "operation")]
         rec = rec.get("previous")
         depth += 1

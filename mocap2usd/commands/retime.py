@@ -24,7 +24,7 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 from .._version import __version__
 from ..usd.author import write_stage_metadata
-from ..errors import ConversionError, UsageError
+from ..errors import ConversionError, MarkedText, UsageError
 from ..usd.layering import (check_layer_target, create_layer, derived_provenance, layer_record,
                        sample_kind, source_record, write_samples)
 from ..motion.sampling import resample
@@ -223,13 +223,13 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
                 # past this, one knot per source frame would make every reader of the
                 # stage (validation, usdview, Blender) take minutes
                 knots = clip_times(tmap, [])
-                warnings.append(
+                warnings.append(MarkedText(
                     f"{out}: warning: the take has {len(all_times):,} frames, so the clip "
                     f"times hold only the map's own {len(knots)} knots, not one per source "
                     f"frame (at most {CLIP_KNOTS_MAX:,}): USD evaluates them exactly, but "
                     f"consumers that read held samples (Blender's USD importer) may show the "
-                    f"source frame before at some frames. Bake mode (mode='bake', --mode "
-                    f"bake) is exact in every consumer")
+                    f"source frame before at some frames. <<mode=bake>> is exact in every "
+                    f"consumer"))
             _write_clips(layer, root, rel, knots)
         else:
             scale = float((tmap.dst[-1] - tmap.dst[0]) / (tmap.src[-1] - tmap.src[0]))
@@ -304,11 +304,11 @@ def offset_warnings(out, sample_times, shift: float, scale: float) -> list:
     if not off.any():
         return []
     i = int(np.argmax(off))
-    return [f"{out}: warning: the layer offset puts {int(off.sum())} of {len(s)} source "
-            f"frames at fractional output times (source {s[i]:g} plays at {t[i]:.6g}); USD "
-            f"interpolates them exactly, but consumers that read held samples (Blender's "
-            f"USD importer) show the source frame before it there. Bake mode "
-            f"(mode='bake', --mode bake) is exact in every consumer"]
+    return [MarkedText(f"{out}: warning: the layer offset puts {int(off.sum())} of {len(s)} "
+                       f"source frames at fractional output times (source {s[i]:g} plays at "
+                       f"{t[i]:.6g}); USD interpolates them exactly, but consumers that read "
+                       f"held samples (Blender's USD importer) show the source frame before "
+                       f"it there. <<mode=bake>> is exact in every consumer")]
 
 
 def _write_clips(layer: Sdf.Layer, root: Usd.Prim, rel: str, times: np.ndarray):

@@ -91,10 +91,14 @@ def layer_record(layer_path, kind: str) -> dict:
         layer = None
     if layer is None:
         raise ConversionError(f"{path}: cannot be opened as USD")
-    record = dict(layer.customLayerData.get("mocap2usd", {}).get(kind) or {})
+    data = layer.customLayerData.get("mocap2usd", {})
+    record = dict(data.get(kind) or {})
     if not record:
+        other = next((k for k in LAYER_KINDS if k != kind and data.get(k)), None)
+        hint = f"; it is a{'n' if other[0] in 'aeiou' else ''} {other} layer: " \
+               f"'mocap2usd {other} --refresh {path}' remakes it" if other else ""
         raise ConversionError(f"{path}: is not a{'n' if kind[0] in 'aeiou' else ''} {kind} "
-                              f"layer (it records no {kind})")
+                              f"layer (it records no {kind}){hint}")
     return record
 
 
