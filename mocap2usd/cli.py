@@ -656,11 +656,28 @@ def cmd_edit(args) -> int:
                      f"{result.mirror['pairs']} joint pairs")
     if result.contacts:
         for side, spans in result.contacts.items():
-            lines.append(f"contacts {side}: " + (", ".join(f"{a:g}-{b:g}" for a, b in spans)
-                                                   or "none"))
+            lines.append(f"contacts {side}: {_contact_summary(spans)}")
     if result.root_motion:
         lines.append(f"root motion: {result.root_motion}")
     return _report(args, result, "\n".join(lines))
+
+
+#: Contact intervals listed in full by the summary line; past this, the first few and a
+#: count (--json lists them all).
+CONTACTS_LISTED = 6
+
+
+def _contact_summary(spans) -> str:
+    """A foot's contact intervals for the summary: all of a few; of many, the count, the
+    longest and the first few."""
+    if not spans:
+        return "none"
+    text = ", ".join(f"{a:g}-{b:g}" for a, b in spans[:CONTACTS_LISTED])
+    if len(spans) <= CONTACTS_LISTED:
+        return text
+    a, b = max(spans, key=lambda s: s[1] - s[0])
+    return (f"{len(spans)} contacts, the longest {a:g}-{b:g}; the first: {text}, ... "
+            f"(--json lists them all)")
 
 
 def cmd_retarget(args) -> int:

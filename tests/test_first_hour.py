@@ -149,3 +149,31 @@ def test_inspect_prints_plain_text_not_python_reprs(tmp_path, capsys):
         text = capsys.readouterr().out
         for repr_mark in ("{'", "': ", "[(", "Vt.", "Gf.", "True", "False", "None"):
             assert repr_mark not in text, (layer.name, repr_mark)
+
+
+def test_a_long_take_baked_as_text_warns_with_its_size(tmp_path, capsys, monkeypatch):
+    from mocap2usd.usd import layering
+    monkeypatch.setattr(layering, "TEXT_LAYER_FRAMES", 100)
+    take = tmp_path / "t.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
+    out = tmp_path / "slow.usda"
+    capsys.readouterr()
+    assert main(["retime", str(take), "-o", str(out), "--speed", "0.5"]) == 0
+    err = capsys.readouterr().err
+    size = out.stat().st_size / 2**20
+    assert err == (f"{out}: warning: 479 frames of samples as text make a {size:,.0f} MiB "
+                   f"layer, slow to open in every consumer; write .usdc for a long take "
+                   f"(crate is several times smaller and opens ~15x faster)\n")
+    assert main(["retime", str(take), "-o", str(tmp_path / "slow.usdc"), "--speed",
+                 "0.5"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_many_contacts_are_summarised_and_json_lists_them_all(tmp_path, capsys):
+    from mocap2usd.cli import _contact_summary
+    spans = [(float(a), float(a + 5)) for a in range(0, 100, 10)] + [(200.0, 290.0)]
+    assert _contact_summary(spans) == ("11 contacts, the longest 200-290; the first: 0-5, "
+                                       "10-15, 20-25, 30-35, 40-45, 50-55, ... (--json lists "
+                                       "them all)")
+    assert _contact_summary(spans[:2]) == "0-5, 10-15"
+    assert _contact_summary([]) == "none"

@@ -32,9 +32,9 @@ from ..errors import ConversionError, ParseError, UsageError
 from ..read.jointmaps import check_joints, read_joint_map
 from ..motion.kinematics import compose_transforms, homogeneous
 from ..options import IN_PLACE_MODES, check_long
-from ..usd.layering import (add_joint_names, create_layer, check_layer_target, derived_provenance,
-                       layer_record, relative_asset, sample_kind, source_record,
-                       write_samples)
+from ..usd.layering import (add_joint_names, create_layer, check_layer_target,
+                             derived_provenance, layer_record, relative_asset, sample_kind,
+                             source_record, text_layer_warning, write_samples)
 from ..motion.rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_multiply,
                         quat_to_matrix, sign_continuous, sign_continuous_block)
 from ..motion.sampling import resample, slerp
@@ -758,6 +758,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
         del layer
+    stale += text_layer_warning(out, len(times))
     return EditResult(output=str(out), source=str(source), operations=steps, start=start,
                       end=end, frames=len(times), loop=result.get("loop"),
                       mirror=result.get("mirror"), contacts=result.get("contacts"),

@@ -48,8 +48,9 @@ from ..errors import ConversionError, ParseError, UsageError
 from ..files import sha256
 from ..read.jointmaps import check_joints, read_joint_map
 from ..motion.kinematics import compose_transforms
-from ..usd.layering import (add_joint_names, check_layer_target, create_layer, derived_provenance,
-                       layer_record, relative_asset, source_record, write_samples)
+from ..usd.layering import (add_joint_names, check_layer_target, create_layer,
+                             derived_provenance, layer_record, relative_asset, source_record,
+                             text_layer_warning, write_samples)
 from ..motion.placement import turn_to_up_axis
 from ..motion.rotations import matrix_to_quat, quat_to_matrix, sign_continuous_block
 from ..usd.stage import open_stage
@@ -508,6 +509,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
         del layer
+    stale += text_layer_warning(out, len(times))
     return RetargetResult(output=str(out), take=str(take), character=str(character_path),
                           skeleton=str(char.skeleton.GetPath()), animation=str(anim_path),
                           map=str(map_path), mapped=len(pairs), joints=nj,

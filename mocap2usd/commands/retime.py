@@ -26,7 +26,7 @@ from .._version import __version__
 from ..usd.author import write_stage_metadata
 from ..errors import ConversionError, MarkedText, UsageError
 from ..usd.layering import (check_layer_target, create_layer, derived_provenance, layer_record,
-                       sample_kind, source_record, write_samples)
+                             sample_kind, source_record, text_layer_warning, write_samples)
 from ..motion.sampling import resample
 from ..usd.stage import animated_attributes, find_take, open_stage, read_samples
 from ..usd.take import check_fresh, default_prim_name
@@ -249,6 +249,8 @@ def retime(source, out, keys=(), *, speed: float | None = None, offset: float | 
         src = root = skel = anim = sampled = a = specs = None     # noqa: F841
         t = time.perf_counter()
     timings["validate"] = time.perf_counter() - t
+    if mode == "bake":
+        warnings += text_layer_warning(out, len(out_frames))
     return RetimeResult(output=str(out), source=str(source), mode=mode, curve=curve,
                         start=float(start), end=float(end), frames=len(out_frames),
                         knots=list(zip(tmap.dst.tolist(), tmap.src.tolist())),

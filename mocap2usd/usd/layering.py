@@ -22,7 +22,7 @@ from .stage import take_state, usd_error_text
 
 __all__ = ["LAYER_KINDS", "relative_asset", "check_layer_target", "source_record",
            "derived_provenance", "create_layer", "converter", "write_samples", "layer_record",
-           "sample_kind", "add_joint_names", "relink"]
+           "sample_kind", "add_joint_names", "relink", "text_layer_warning"]
 
 #: The kinds of derived layer, each with the command that remakes one (``--refresh``).
 LAYER_KINDS = ("retime", "edit", "retarget")
@@ -113,6 +113,22 @@ def create_layer(tmp: Path, out: Path, source_rel: str) -> Sdf.Layer:
                               f"{usd_error_text(e)}") from None
     layer.subLayerPaths.append(source_rel)
     return layer
+
+
+#: Frames past which a layer of baked samples written as text (.usda) gets a warning.
+TEXT_LAYER_FRAMES = 10_000
+
+
+def text_layer_warning(out: Path, frames: int) -> list:
+    """[a warning] when ``out`` is a .usda holding more than :data:`TEXT_LAYER_FRAMES`
+    frames of samples: text is many times the size of crate and slow to open."""
+    out = Path(out)
+    if output_format(out) != "usda" or frames <= TEXT_LAYER_FRAMES or not out.is_file():
+        return []
+    size = out.stat().st_size / 2**20
+    return [f"{out}: warning: {frames:,} frames of samples as text make a {size:,.0f} MiB "
+            f"layer, slow to open in every consumer; write .usdc for a long take (crate is "
+            f"several times smaller and opens ~15x faster)"]
 
 
 def sample_kind(type_name: Sdf.ValueTypeName) -> str:
