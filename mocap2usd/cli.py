@@ -391,21 +391,24 @@ def build_parser() -> argparse.ArgumentParser:
     _add_allow(p, stale=True)
     p.set_defaults(func=cmd_retarget)
 
-    p = sub.add_parser("batch", help="convert every AMC below a folder",
+    p = sub.add_parser("batch", help="convert every AMC and BVH take below a folder",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Convert every .amc below INPUT_DIR into OUTPUT_DIR, "
+                       description="Convert every .amc and .bvh below INPUT_DIR into "
+                                   "OUTPUT_DIR, "
                                    "mirroring the tree, in parallel. Takes whose output "
                                    "records the same source sha256 and options are skipped; "
                                    "a bad take is reported and does not stop the others. "
                                    "Writes OUTPUT_DIR/report.json and report.md.",
                        epilog="pairing, first rule that applies:\n"
                               "  1. the ASF of the same stem (walk.amc -> walk.asf)\n"
-                              "  2. CMU naming: 07_05-walk.amc -> 07.asf or 07-walk.asf\n"
-                              "  3. the only ASF in the AMC's folder\n"
-                              "  4. --asf PATH\n"
+                              "  2. Vicon naming: Forrest.Jumping.amc -> Forrest.asf\n"
+                              "  3. CMU naming: 07_05-walk.amc -> 07.asf or 07-walk.asf\n"
+                              "  4. the only ASF in the AMC's folder\n"
+                              "  5. --asf PATH\n"
+                              "(.bvh files need no pairing; extensions in any case)\n"
                               "a take none of these pairs is reported as unpaired.\n"
                               "exit 1 if any take failed or stayed unpaired.")
-    p.add_argument("input_dir", help="folder searched recursively for .amc files")
+    p.add_argument("input_dir", help="folder searched recursively for .amc and .bvh files")
     p.add_argument("-o", "--output", required=True, help="output folder (created if needed)")
     p.add_argument("--asf", default=None, metavar="PATH",
                    help="skeleton for takes that no other rule pairs")
@@ -707,10 +710,15 @@ def cmd_retarget(args) -> int:
                                  f"{result.seconds:.2f} s")
 
 
+def _cli_text(text) -> str:
+    """A message of the library's in the command line's words (flags for parameters)."""
+    return text.for_cli(FLAGS) if hasattr(text, "for_cli") else str(text)
+
+
 def _report(args, result, text):
     """Warnings to stderr; the summary as JSON (``--json``) or as one line of text."""
     for w in getattr(result, "warnings", []):
-        print(w.for_cli(FLAGS) if hasattr(w, "for_cli") else w, file=sys.stderr)
+        print(_cli_text(w), file=sys.stderr)
     print(json.dumps(result.to_dict(), indent=2) if args.json else text)
     return EXIT_OK
 
@@ -770,12 +778,14 @@ def cmd_batch(args) -> int:
     elif args.dry_run:
         for t in report.takes:
             print(f"{t.name}\t{t.asf or '-'}\t"
-                  f"{t.output if t.status == 'planned' else 'unpaired: ' + str(t.error)}")
+                  f"{t.output if t.status == 'planned' else 'unpaired: ' + _cli_text(t.error)}")
     else:
         for t in report.takes:
             if t.status in ("failed", "unpaired"):
-                print(f"{t.status}: {t.name}: {t.error}", file=sys.stderr)
+                print(f"{t.status}: {t.name}: {_cli_text(t.error)}", file=sys.stderr)
         print(report.summary_line())
+    if args.dry_run:          # a plan: it fails only when nothing could be converted
+        return EXIT_OK if report.count("planned") else EXIT_INPUT
     return EXIT_OK if report.ok else EXIT_INPUT
 
 

@@ -19,7 +19,7 @@ from mocap2usd.cli import main
 from mocap2usd.commands.convert import convert
 from mocap2usd.usd.validate import validate_file
 
-from conftest import DATA, SAMPLE_AMC, SAMPLE_FRAMES
+from conftest import DATA, SAMPLE_AMC, SAMPLE_ASF, SAMPLE_FRAMES
 from usdeval import joint_world
 
 
@@ -175,10 +175,34 @@ def test_rerun_skips_and_a_changed_source_reconverts_only_that_take(library, tmp
 
 def test_dry_run_lists_pairs_and_writes_nothing(library, tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["batch", str(library.root), "-o", str(out), "--dry-run"]) == 1   # unpaired
+    # a plan with an unpaired take still succeeds: it fails only when nothing is convertible
+    assert main(["batch", str(library.root), "-o", str(out), "--dry-run"]) == 0
     text = capsys.readouterr().out
     assert library.single[1] in text and f"{library.unpaired}\t-\tunpaired" in text
     assert not out.exists()
+
+
+def test_dry_run_of_a_library_with_nothing_convertible_fails(tmp_path, capsys):
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    (lib / "a.amc").write_bytes(SAMPLE_AMC.read_bytes())
+    assert main(["batch", str(lib), "-o", str(tmp_path / "out"), "--dry-run"]) == 1
+    assert "a.amc\t-\tunpaired: no ASF in the folder (give one with --asf)" in \
+        capsys.readouterr().out
+
+
+def test_vicon_subject_trial_names_pair_with_the_subjects_asf(tmp_path):
+    from mocap2usd.commands.batch import pair_asf
+    lib = tmp_path / "Forrest"
+    lib.mkdir()
+    for name in ("Forrest.ASF", "Other.asf"):
+        (lib / name).write_bytes(SAMPLE_ASF.read_bytes())
+    amc = lib / "Forrest.Jumping.AMC"
+    amc.write_bytes(SAMPLE_AMC.read_bytes())
+    assert pair_asf(amc) == (lib / "Forrest.ASF", "Vicon subject")
+    report = batch(tmp_path, tmp_path / "out", jobs=1, quiet=True)
+    assert [(t.name, t.status) for t in report.takes] == [("Forrest/Forrest.Jumping.AMC",
+                                                           "converted")]
 
 
 def test_dask_local_cluster_gives_the_same_outputs(library, tmp_path):

@@ -3,10 +3,12 @@
 Pairing (first rule that applies; a take none pairs is reported, never guessed):
 
 1. the ASF of the same stem in the AMC's folder (``walk.amc`` -> ``walk.asf``);
-2. the CMU naming: ``07_05-walk.amc`` -> the ASF whose stem is the subject number ``07``,
+2. the Vicon naming: ``Forrest.Jumping.AMC`` -> ``Forrest.ASF`` (the stem's part before
+   its first dot, any case of extension);
+3. the CMU naming: ``07_05-walk.amc`` -> the ASF whose stem is the subject number ``07``,
    alone or followed by a non-digit (``07.asf``, ``07-walk.asf``), if exactly one does;
-3. the only ASF in the AMC's folder;
-4. ``asf=PATH`` given by the caller.
+4. the only ASF in the AMC's folder;
+5. ``asf=PATH`` given by the caller.
 
 Local runs use the standard library's process pool; ``dask_scheduler`` sends the same
 function to a Dask cluster (``mocap2usd[dask]``). Outputs mirror the input tree.
@@ -24,7 +26,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..errors import ConversionError, UsageError
+from ..errors import ConversionError, MarkedText, UsageError
 from ..files import atomic_output, return_freed_memory, sha256, sweep_dead_temporaries
 from ..options import FORMATS, ConvertOptions
 
@@ -119,6 +121,11 @@ def pair_asf(amc: Path, fallback: Path | None = None):
     same = [a for a in asfs if a.stem == amc.stem]
     if same:
         return same[0], "same stem"
+    if "." in amc.stem:            # Vicon: <Subject>.<Trial>.amc beside <Subject>.asf
+        subject = amc.stem.split(".", 1)[0]
+        vicon = [a for a in asfs if a.stem.lower() == subject.lower()]
+        if len(vicon) == 1:
+            return vicon[0], "Vicon subject"
     m = _SUBJECT.match(amc.stem)
     if m:
         subject = m.group(1)
@@ -132,8 +139,8 @@ def pair_asf(amc: Path, fallback: Path | None = None):
         return asfs[0], "only ASF in folder"
     if fallback is not None:
         return fallback, "--asf"
-    return None, ("several ASF files in the folder, none by stem or subject number"
-                  if asfs else "no ASF in the folder")
+    return None, ("several ASF files in the folder, none by stem or subject (give one "
+                  "with <<asf>>)" if asfs else "no ASF in the folder (give one with <<asf>>)")
 
 
 def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc") -> list:
@@ -193,7 +200,7 @@ def run_job(job: Job, options: ConvertOptions, force: bool = False) -> TakeRepor
     from .convert import convert
     t0 = time.perf_counter()
     if job.asf is None and not job.bvh:
-        return TakeReport(name=job.name, status="unpaired", error=job.rule)
+        return TakeReport(name=job.name, status="unpaired", error=MarkedText(job.rule))
     if not Path(job.amc).is_file():
         why = "a dangling or looping symlink" if Path(job.amc).is_symlink() else "not a file"
         return TakeReport(name=job.name, status="failed", asf=job.asf, output=job.output,
@@ -289,7 +296,7 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
     if dry_run:
         paired = [bool(j.asf or j.bvh) for j in job_list]
         reps = [TakeReport(name=j.name, status="planned" if ok else "unpaired", asf=j.asf,
-                           output=j.output, error=None if ok else j.rule)
+                           output=j.output, error=None if ok else MarkedText(j.rule))
                 for j, ok in zip(job_list, paired)]
         return BatchReport(input=str(input_dir), output=str(output_dir), takes=reps,
                            seconds=time.perf_counter() - t0, jobs=n_jobs)
