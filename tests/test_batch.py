@@ -266,3 +266,28 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(library, tmp_path):
     lines = log.getvalue().splitlines()
     assert len(lines) == 3 and all(ln.startswith("[") and "converted" in ln for ln in lines)
     assert "\r" not in log.getvalue()
+
+
+def test_an_index_that_cannot_be_written_fails_before_any_take_converts(tmp_path, capsys):
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    (lib / "walk.asf").write_bytes(SAMPLE_ASF.read_bytes())
+    (lib / "walk.amc").write_bytes(SAMPLE_AMC.read_bytes())
+    out = tmp_path / "out"
+    index = tmp_path / "nowhere" / "library.usda"
+    assert main(["batch", str(lib), "-o", str(out), "--index", str(index)]) == 1
+    assert capsys.readouterr().err == (f"mocap2usd batch: error: {index}: cannot write the "
+                                       f"index there: no such folder\n")
+    assert not list(out.rglob("*.usdc"))
+
+
+def test_an_output_folder_that_is_a_file_fails_before_any_take(tmp_path, capsys):
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    (lib / "walk.asf").write_bytes(SAMPLE_ASF.read_bytes())
+    (lib / "walk.amc").write_bytes(SAMPLE_AMC.read_bytes())
+    out = tmp_path / "out"
+    out.write_text("a file")
+    assert main(["batch", str(lib), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"mocap2usd batch: error: {out}: cannot write there: ")

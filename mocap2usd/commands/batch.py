@@ -300,7 +300,7 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
                 for j, ok in zip(job_list, paired)]
         return BatchReport(input=str(input_dir), output=str(output_dir), takes=reps,
                            seconds=time.perf_counter() - t0, jobs=n_jobs)
-    output_dir.mkdir(parents=True, exist_ok=True)
+    _check_writable(output_dir, index)
     bar = _Progress(len(job_list), stream, quiet=quiet)
     results = {}
     work = [(j, options, force) for j in job_list]
@@ -325,6 +325,27 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
     if index:
         write_index(report, Path(index), fps=options.fps)
     return report
+
+
+def _check_writable(output_dir: Path, index) -> None:
+    """ConversionError, before any take is converted, when the output folder cannot be made
+    or written, or the index cannot be written where it was asked for."""
+    try:
+        output_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConversionError(f"{output_dir}: cannot write there: {e.strerror}") from None
+    if not output_dir.is_dir():
+        raise ConversionError(f"{output_dir}: cannot write there: not a folder")
+    if not os.access(output_dir, os.W_OK | os.X_OK):
+        raise ConversionError(f"{output_dir}: cannot write there: permission denied")
+    if index:
+        index = Path(index)
+        if index.is_dir():
+            raise ConversionError(f"{index}: cannot write the index: it is a folder")
+        parent = index.parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+            why = "no such folder" if not parent.is_dir() else "permission denied"
+            raise ConversionError(f"{index}: cannot write the index there: {why}")
 
 
 def _worker_init(main_pid: int):
