@@ -589,9 +589,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     src = open_stage(source)
     check_layer_target(source, out, src, "edit", force)
     stale = check_fresh(src, source, allow_stale=allow_stale)
-    # contacts alone leave the motion as it is: read it at the samples' own precision
-    only_contacts = contacts and not (in_place or mirror or loop is not None)
-    fig = read_take(src, what="edit", dtype=np.float32 if only_contacts else np.float64)
+    # the take at its samples' own precision (float32: half the memory of a long take);
+    # every step computes in float64 from it
+    fig = read_take(src, what="edit", dtype=np.float32)
     root, skel_prim, anim_prim = fig.prims
     source_fig = fig
     pos = fig.positions()

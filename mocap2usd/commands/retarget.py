@@ -287,7 +287,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     stale = check_fresh(take_stage, take, allow_stale=allow_stale) + \
         check_fresh(char_stage, character_path, allow_stale=allow_stale)
     char = read_character(char_stage, skeleton)
-    fig = read_take(take_stage, what="retarget")
+    fig = read_take(take_stage, what="retarget", dtype=np.float32)     # as stored: half the memory
     take_root, take_skel, _anim = fig.prims
 
     entries, _data = read_joint_map(map_path, "joints", "retarget map")

@@ -195,8 +195,14 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
                     np.abs(np.asarray(scales, dtype=np.float64) - 1).max() > 1e-3:
                 raise ConversionError(f"{anim_prim.GetPath()}: {what} handles takes whose "
                                       f"joint scales are 1 (as every capture's are)")
-            a_rot /= np.where((norm := np.linalg.norm(a_rot, axis=-1, keepdims=True)) > 0,
-                              norm, 1.0)
+            norm = np.linalg.norm(a_rot, axis=-1, keepdims=True)
+            if a_rot.dtype == np.float64:
+                a_rot /= np.where(norm > 0, norm, 1.0)
+            else:
+                # as stored, where already unit to float32 precision: dividing by a norm of
+                # 1 ± 1 ulp would only move them off the values written
+                off = np.abs(norm - 1.0) > 1e-6
+                a_rot /= np.where(off & (norm > 0), norm, 1.0)
             del norm
             if np.array_equal(cols, np.arange(nj)):        # every joint, in order
                 rot, trans = a_rot, a_trans
