@@ -144,8 +144,8 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
     stage's range (rotations slerped as USD interpolates them, the short way; translations
     linearly), joints the animation leaves out at their rest transforms, as ``dtype``
     (float32 keeps a long take's arrays at the precision they are stored in, half the
-    memory). ``what`` names the command in refusals ("retime", "edit", ...). ConversionError when the stage holds
-    no take that can be read."""
+    memory). ``what`` names the command in refusals ("retime", "edit", ...).
+    ConversionError when the stage holds no take that can be read."""
     root, skel_prim, anim_prim = find_take(stage)
     if anim_prim is None and need_animation:
         raise ConversionError(f"{skel_prim.GetPath()}: the Skeleton has no animation to "
