@@ -339,6 +339,10 @@ def _memory(frames: int, target: str):
             if base is None:
                 base = (secs, per_frame, peak)
                 continue
+            if target == "million":
+                # the cap at a million frames, twice it for a result twice as long
+                line("  peak under the cap (scaled by output frames)",
+                     peak * frames / max(out_frames, frames), "MiB", "million")
             line("  wall time over convert's", secs / base[0], "x", "wall/convert")
             # a command that writes more frames may use as much per output frame
             line("  peak over convert's (per output frame when longer)",
