@@ -218,7 +218,7 @@ def test_shot_options_are_in_the_batch_signature_and_inspect(tmp_path, capsys):
     assert main(args + ["--rate", "30", "--json"]) == 0          # other options: redone
     assert '"converted": 1' in capsys.readouterr().out
     text = format_report(inspect_take(take))
-    assert "rate: 30.0" in text and "up_axis: Y" in text and "start_time_code: 1.0" in text
+    assert "rate: 30\n" in text and "up_axis: Y" in text and "start_time_code: 1\n" in text
 
 
 def test_place_by_default_leaves_the_take_where_the_capture_put_it():
