@@ -294,3 +294,27 @@ def test_the_time_map_plot_marks_the_knots_inspects_table_lists(tmp_path, capsys
     fast, rows = _stacked_retime_rows(tmp_path, capsys)
     drawn = preview_timemap(fast, tmp_path / "map.png").data["knots"]
     assert drawn == [(d, s) for d, _k, s in rows]
+
+
+def test_an_edit_of_a_retarget_stays_sparse_unless_it_moves_a_joint_left_out(tmp_path):
+    from pxr import UsdSkel
+    take, hero = tmp_path / "w.usdc", tmp_path / "hero.usdc"
+    _convert(take)
+    assert main(["retarget", str(take), "-o", str(hero), "--to", str(RIGIFY), "--map",
+                 "cmu-rigify"]) == 0
+
+    def held(path):
+        stage = Usd.Stage.Open(str(path))
+        anim = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
+        return len(UsdSkel.Animation(anim).GetJointsAttr().Get())
+    loop = tmp_path / "loop.usdc"
+    assert main(["edit", str(hero), "-o", str(loop), "--loop", "20:140"]) == 0
+    assert held(hero) == held(loop) == 27            # the loop moves only the animated joints
+    inplace = tmp_path / "inplace.usdc"
+    assert main(["edit", str(hero), "-o", str(inplace), "--in-place", "xz"]) == 0
+    assert held(inplace) == 27                        # the root is one of the animated
+    # a mirror plays each joint its partner's rest-relative motion: joints the retarget left
+    # at rest whose partners' rests are not exact reflections move, so the layer holds all
+    mirrored = tmp_path / "mirror.usdc"
+    assert main(["edit", str(hero), "-o", str(mirrored), "--mirror"]) == 0
+    assert held(mirrored) == 159

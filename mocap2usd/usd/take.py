@@ -25,7 +25,7 @@ from pxr import Usd, UsdGeom, UsdSkel, Vt
 
 from ..errors import ConversionError, MarkedText
 from ..motion.kinematics import compose_transforms
-from ..motion.rotations import matrix_to_quat, quat_to_matrix
+from ..motion.rotations import matrix_to_quat
 from ..motion.sampling import resample
 from .stage import find_take, open_stage, read_samples
 
@@ -257,10 +257,18 @@ def animation_columns(fig: Figure, rotations: np.ndarray, translations: np.ndarr
     scale = max(fig.height, 1e-12)
     if not len(rest):
         return None, cols
-    moved_t = np.abs(translations[:, ~fig.animated] - rest[None, :, :3, 3]).max() / scale
-    moved_r = np.abs(quat_to_matrix(rotations[:, ~fig.animated])
-                     - _unscaled(rest[:, :3, :3])[None]).max()
-    if moved_t <= tolerance and moved_r <= tolerance:
+    left_out = np.flatnonzero(~fig.animated)
+    rest_q = matrix_to_quat(_unscaled(rest[:, :3, :3]))
+    moved = 0.0
+    for a in range(0, len(rotations), 8192):     # a block of frames at a time
+        q = rotations[a:a + 8192, left_out]
+        # q and -q are one rotation
+        turn = np.minimum(np.abs(q - rest_q).max(axis=-1), np.abs(q + rest_q).max(axis=-1))
+        shift = np.abs(translations[a:a + 8192, left_out] - rest[None, :, :3, 3]).max() / scale
+        moved = max(moved, float(turn.max()), float(shift))
+        if moved > tolerance:
+            break
+    if moved <= tolerance:
         return None, cols
     return list(fig.paths), np.arange(len(fig.paths))
 
