@@ -780,10 +780,16 @@ def cmd_batch(args) -> int:
             print(f"{t.name}\t{t.asf or '-'}\t"
                   f"{t.output if t.status == 'planned' else 'unpaired: ' + _cli_text(t.error)}")
     else:
+        warned = 0
         for t in report.takes:
             if t.status in ("failed", "unpaired"):
                 print(f"{t.status}: {t.name}: {_cli_text(t.error)}", file=sys.stderr)
-        print(report.summary_line())
+            for w in t.warnings if t.status == "converted" else []:
+                # a take that came out 4.6 m tall converted, but not as it should
+                print(f"{t.name}: {_cli_text(w)}", file=sys.stderr)
+                warned += 1
+        print(report.summary_line() + (f"; {warned} warning{'s' if warned != 1 else ''} "
+                                       f"(above, and in report.md)" if warned else ""))
     if args.dry_run:          # a plan: it fails only when nothing could be converted
         return EXIT_OK if report.count("planned") else EXIT_INPUT
     return EXIT_OK if report.ok else EXIT_INPUT

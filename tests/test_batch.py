@@ -291,3 +291,19 @@ def test_an_output_folder_that_is_a_file_fails_before_any_take(tmp_path, capsys)
     assert main(["batch", str(lib), "-o", str(out)]) == 1
     err = capsys.readouterr().err
     assert err.startswith(f"mocap2usd batch: error: {out}: cannot write there: ")
+
+
+def test_a_takes_warnings_show_on_the_terminal_and_are_counted(tmp_path, capsys):
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    (lib / "walk.amc").write_bytes(SAMPLE_AMC.read_bytes())
+    # a unit 100 times too large: the take converts, 67.8 m tall
+    (lib / "walk.asf").write_text(SAMPLE_ASF.read_text().replace("length 0.45",
+                                                                  "length 0.01", 1))
+    capsys.readouterr()
+    assert main(["batch", str(lib), "-o", str(tmp_path / "out"), "--quiet", "--jobs",
+                 "1"]) == 0
+    out = capsys.readouterr()
+    assert f"walk.amc: {lib / 'walk.asf'}: warning: the rest figure is 67.8 m tall" in out.err
+    assert "(now 2.54 m per unit; set --meters-per-unit)" in out.err
+    assert out.out.rstrip().endswith("; 1 warning (above, and in report.md)")
