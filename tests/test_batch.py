@@ -269,10 +269,7 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(library, tmp_path):
 
 
 def test_an_index_that_cannot_be_written_fails_before_any_take_converts(tmp_path, capsys):
-    lib = tmp_path / "lib"
-    lib.mkdir()
-    (lib / "walk.asf").write_bytes(SAMPLE_ASF.read_bytes())
-    (lib / "walk.amc").write_bytes(SAMPLE_AMC.read_bytes())
+    lib = _one_take_library(tmp_path)
     out = tmp_path / "out"
     index = tmp_path / "nowhere" / "library.usda"
     assert main(["batch", str(lib), "-o", str(out), "--index", str(index)]) == 1
@@ -282,10 +279,7 @@ def test_an_index_that_cannot_be_written_fails_before_any_take_converts(tmp_path
 
 
 def test_an_output_folder_that_is_a_file_fails_before_any_take(tmp_path, capsys):
-    lib = tmp_path / "lib"
-    lib.mkdir()
-    (lib / "walk.asf").write_bytes(SAMPLE_ASF.read_bytes())
-    (lib / "walk.amc").write_bytes(SAMPLE_AMC.read_bytes())
+    lib = _one_take_library(tmp_path)
     out = tmp_path / "out"
     out.write_text("a file")
     assert main(["batch", str(lib), "-o", str(out)]) == 1
@@ -307,3 +301,12 @@ def test_a_takes_warnings_show_on_the_terminal_and_are_counted(tmp_path, capsys)
     assert f"walk.amc: {lib / 'walk.asf'}: warning: the rest figure is 67.8 m tall" in out.err
     assert "(now 2.54 m per unit; set --meters-per-unit)" in out.err
     assert out.out.rstrip().endswith("; 1 warning (above, and in report.md)")
+
+
+def _one_take_library(tmp_path):
+    """A library of one take: the sample's walk.asf and walk.amc in ``tmp_path/lib``."""
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    (lib / "walk.asf").write_bytes(SAMPLE_ASF.read_bytes())
+    (lib / "walk.amc").write_bytes(SAMPLE_AMC.read_bytes())
+    return lib
