@@ -766,11 +766,13 @@ def test_a_mirror_map_that_is_not_one_says_so_in_full(sample_take, tmp_path):
     unknown = _pairs(tmp_path, {"lfemur": "rfemr"})
     with pytest.raises(ParseError) as e:
         edit(sample_take, tmp_path / "e.usda", mirror=True, mirror_map=unknown)
-    assert str(e.value) == f"{unknown}:3: joint 'rfemr' is not a joint of the take's skeleton"
+    assert str(e.value) == (f"{unknown}:3: joint 'rfemr' is not a joint of the take's "
+                            f"skeleton (did you mean 'rfemur' or 'lfemur'?)")
     key = _pairs(tmp_path, {"lfemr": "rfemur"})
     with pytest.raises(ParseError) as e:
         edit(sample_take, tmp_path / "e.usda", mirror=True, mirror_map=key)
-    assert str(e.value) == f"{key}:3: joint 'lfemr' is not a joint of the take's skeleton"
+    assert str(e.value) == (f"{key}:3: joint 'lfemr' is not a joint of the take's skeleton "
+                            f"(did you mean 'lfemur' or 'rfemur'?)")
     notmap = tmp_path / "list.json"
     notmap.write_text("[]\n")
     with pytest.raises(ParseError) as e:

@@ -117,3 +117,27 @@ def test_a_string_inside_a_value_that_looks_like_a_key_is_no_key(tmp_path):
     p = _write(tmp_path, '{"notes": "say \\"pairs\\": here",\n "pairs": {\n "a": "b"}}')
     entries, _ = read_joint_map(p, "pairs", "mirror map")
     assert entries == [MapEntry("a", "b", 3)]
+
+
+def test_every_bad_name_is_listed_at_once_with_its_nearest_names(tmp_path):
+    p = _write(tmp_path, '{"joints": {\n"root": "spine",\n"lfemr": "thigh_L",\n'
+                         '"rtibai": "shin_R",\n"zzz": "foot_L"\n}}')
+    entries, _ = read_joint_map(p, "joints", "retarget map")
+    with pytest.raises(ParseError) as e:
+        check_joints(p, entries, ["root", "lfemur", "rfemur", "rtibia", "ltibia"], "key",
+                     "the take")
+    assert (e.value.line, e.value.token) == (3, "lfemr")
+    assert str(e.value) == (f"{p}:3: joint 'lfemr' is not a joint of the take (did you "
+                            f"mean 'lfemur' or 'rfemur'?); 2 more not in it: 'rtibai' on "
+                            f"line 4 (did you mean 'rtibia' or 'ltibia'?), 'zzz' on line 5")
+
+
+def test_blenders_spelling_of_a_bone_resolves_to_its_usd_joint_and_back(tmp_path):
+    p = _write(tmp_path, '{"joints": {\n"root": "spine",\n"lfemur": "thigh.L",\n'
+                         '"rfemur": "thigh_R"\n}}')
+    entries, _ = read_joint_map(p, "joints", "retarget map")
+    as_usd = check_joints(p, entries, ["spine", "thigh_L", "thigh_R"], "value", "the rig")
+    assert [e.value for e in as_usd] == ["spine", "thigh_L", "thigh_R"]
+    as_blender = check_joints(p, entries, ["spine", "thigh.L", "thigh.R"], "value", "the rig")
+    assert [e.value for e in as_blender] == ["spine", "thigh.L", "thigh.R"]
+    assert [e.line for e in as_usd] == [2, 3, 4]

@@ -198,11 +198,12 @@ def test_each_unusable_map_is_refused_by_name_and_line(sample_take, tmp_path):
         f"'rfemur')")
     unknown = _map_file(tmp_path, {"root": "spine", "lfemr": "thigh_L"})
     assert _raises(ParseError, sample_take, out, map=unknown) == (
-        f"{unknown}:4: joint 'lfemr' is not a joint of the take's skeleton ({sample_take})")
-    elsewhere = _map_file(tmp_path, {"root": "spine", "lfemur": "thigh.L"})
+        f"{unknown}:4: joint 'lfemr' is not a joint of the take's skeleton ({sample_take}) "
+        f"(did you mean 'lfemur' or 'rfemur'?)")
+    elsewhere = _map_file(tmp_path, {"root": "spine", "lfemur": "thigh:L"})
     assert _raises(ParseError, sample_take, out, map=elsewhere) == (
-        f"{elsewhere}:4: joint 'thigh.L' is not a joint of the character's skeleton "
-        f"({SKELETON} in {RIGIFY})")
+        f"{elsewhere}:4: joint 'thigh:L' is not a joint of the character's skeleton "
+        f"({SKELETON} in {RIGIFY}) (did you mean 'thigh_L' or 'thigh_R'?)")
     no_root = _map_file(tmp_path, {k: v for k, v in shipped.items() if k != "root"})
     assert _raises(UsageError, sample_take, out, map=no_root) == (
         f"{no_root}: the map must name the take's root joint 'root' (its path carries the "

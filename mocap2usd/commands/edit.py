@@ -144,8 +144,8 @@ def mirror_pairs(names, mirror_map=None) -> tuple:
     side = [""] * len(names)
     if mirror_map is not None:
         entries, _data = read_joint_map(mirror_map, "pairs", "mirror map")
-        check_joints(mirror_map, entries, names, "key", "the take's skeleton")
-        check_joints(mirror_map, entries, names, "value", "the take's skeleton")
+        entries = check_joints(mirror_map, entries, names, "key", "the take's skeleton")
+        entries = check_joints(mirror_map, entries, names, "value", "the take's skeleton")
         for e in entries:
             a, b = index[e.key], index[e.value]
             if a == b or partner[a] != a or partner[b] != b:

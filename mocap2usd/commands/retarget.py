@@ -293,8 +293,8 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
     entries, _data = read_joint_map(map_path, "joints", "retarget map")
     if not entries:
         raise UsageError(f"{map_path}: the map names no joints")
-    check_joints(map_path, entries, fig.names, "key", f"the take's skeleton ({take})")
-    check_joints(map_path, entries, char.names, "value",
+    entries = check_joints(map_path, entries, fig.names, "key", f"the take's skeleton ({take})")
+    entries = check_joints(map_path, entries, char.names, "value",
                  f"the character's skeleton ({char.skeleton.GetPath()} in {character_path})")
     seen = {}
     for e in entries:

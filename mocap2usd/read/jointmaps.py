@@ -109,14 +109,38 @@ def read_joint_map(path, section: str, what: str) -> tuple:
     return entries, data
 
 
-def check_joints(path, entries, names, side: str, which: str) -> None:
-    """ParseError naming the first entry whose ``side`` ("key" or "value") joint is not in
-    ``names`` (the joints of ``which`` skeleton)."""
+def check_joints(path, entries, names, side: str, which: str) -> list:
+    """``entries`` with their ``side`` ("key" or "value") joint resolved among ``names``
+    (the joints of ``which`` skeleton): the name itself, else its Blender spelling the other
+    way (``thigh.L`` for ``thigh_L`` and back: Blender's USD exporter makes '.' '_').
+    ParseError naming every entry that resolves to none, each with its line and nearest
+    names (the same name in another case first), the first one's line in front."""
+    import difflib
     known = set(names)
+    lower = {}
+    for n in names:
+        lower.setdefault(n.lower(), []).append(n)
+    names = list(names)
+    out, bad = [], []
     for e in entries:
         joint = getattr(e, side)
-        if joint not in known:
-            close = sorted(n for n in known if n.lower() == joint.lower())
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ParseError(path, e.line, f"joint {joint!r} is not a joint of {which}{hint}",
-                             token=joint)
+        found = joint if joint in known else next(
+            (c for c in (joint.replace(".", "_"), joint.replace("_", ".")) if c in known), None)
+        if found is None:
+            # the same name in another case first, then the nearest spellings
+            near = sorted(lower.get(joint.lower(), [])) or \
+                difflib.get_close_matches(joint, names, n=2, cutoff=0.6)
+            bad.append((e, joint, near))
+            continue
+        out.append(MapEntry(found, e.value, e.line) if side == "key"
+                   else MapEntry(e.key, found, e.line))
+    if bad:
+        def hint(near):
+            return f" (did you mean {' or '.join(map(repr, near))}?)" if near else ""
+        (first, joint, near), rest = bad[0], bad[1:]
+        more = "" if not rest else (
+            f"; {len(rest)} more not in it: " +
+            ", ".join(f"{j!r} on line {e.line}{hint(n)}" for e, j, n in rest))
+        raise ParseError(path, first.line, f"joint {joint!r} is not a joint of "
+                                           f"{which}{hint(near)}{more}", token=joint)
+    return out
