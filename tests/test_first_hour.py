@@ -177,3 +177,26 @@ def test_many_contacts_are_summarised_and_json_lists_them_all(tmp_path, capsys):
                                        "them all)")
     assert _contact_summary(spans[:2]) == "0-5, 10-15"
     assert _contact_summary([]) == "none"
+
+
+@pytest.mark.parametrize("rate,frames,total", [(40, 12, 300), (30, 6, 200), (24, 24, 1000)])
+def test_gif_delays_keep_the_rate_on_average(rate, frames, total):
+    from mocap2usd.commands.preview import gif_delays
+    delays = gif_delays(frames, rate)
+    assert len(delays) == frames and sum(delays) == total
+    assert all(d >= 20 and d % 10 == 0 for d in delays)
+
+
+def test_a_gif_faster_than_viewers_play_says_its_real_speed(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    take, gif = tmp_path / "t.usdc", tmp_path / "t.gif"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
+    capsys.readouterr()
+    assert main(["preview", str(take), "-o", str(gif), "--range", "1:20", "--size",
+                 "120x120"]) == 0
+    assert capsys.readouterr().err == (
+        f"{gif}: warning: GIF delays are whole hundredths of a second of at least 20 ms in "
+        f"most viewers: it plays at 50 frames/s, not 120 (use a larger step)\n")
+    assert main(["preview", str(take), "-o", str(gif), "--range", "1:20", "--step", "3",
+                 "--size", "120x120", "--force"]) == 0
+    assert capsys.readouterr().err == ""

@@ -23,7 +23,7 @@ from ..usd.stage import open_stage
 from ..usd.take import check_fresh, read_take
 from ..motion.sampling import resample
 
-__all__ = ["preview", "preview_timemap", "PreviewResult", "evaluate", "VIEWS"]
+__all__ = ["preview", "preview_timemap", "PreviewResult", "evaluate", "VIEWS", "gif_delays"]
 
 COLOURS = {"figure": "#1f5fbf", "compare": "#e8491d", "trail": "#2a9d3a", "grid": "#c8c8c8",
            "contact": "#d62728"}
@@ -305,11 +305,27 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
                 images.append(Image.fromarray(rgb).convert("P", palette=Image.ADAPTIVE,
                                                            colors=64))
             rate = fps or main.fps / step
+            delays = gif_delays(len(images), rate)
+            played = 1000 * len(images) / max(sum(delays), 1)
+            # the delays keep the rate to within one hundredth of a second over the GIF
+            if abs(sum(delays) - 1000 * len(images) / rate) > 10:
+                warnings.append(f"{out}: warning: GIF delays are whole hundredths of a "
+                                f"second of at least 20 ms in most viewers: it plays at "
+                                f"{played:.3g} frames/s, not {rate:.3g} (use a larger step)")
             images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                           # GIF stores delays in hundredths of a second
-                           duration=max(10, int(round(1000 / rate))), loop=0, disposal=1)
+                           duration=delays, loop=0, disposal=1)
     return PreviewResult(output=str(out), kind=kind, frames=[float(t) for t in times],
                          width=int(width), height=int(height), view=view, warnings=warnings)
+
+
+def gif_delays(frames: int, rate: float) -> list:
+    """Per-frame GIF delays (ms, whole hundredths of a second, at least 20: many viewers
+    slow shorter ones) whose running sum keeps to ``rate`` frames per second: 40 fps
+    alternates 20 and 30 ms, so the GIF plays in real time on average."""
+    step = 1000.0 / rate
+    ends = np.maximum(np.round(np.arange(1, frames + 1) * step / 10) * 10,
+                      20 * np.arange(1, frames + 1))
+    return [int(d) for d in np.diff(np.concatenate([[0.0], ends]))]
 
 
 def _joint_index(take: _Take, name: str) -> int:
