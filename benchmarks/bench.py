@@ -287,7 +287,7 @@ def _memory(frames: int, target: str):
     print(f"memory: wall time and peak RSS of each command on a {frames:,}-frame take "
           f"(135_06 repeated), each in its own process, beside convert's")
     cli = [sys.executable, "-m", "mocap2usd"]
-    rigify = Path(__file__).resolve().parents[1] / "tests" / "data" / "rigify_human_metarig.usdc"
+    rigify = Path(__file__).resolve().parents[1] / "mocap2usd" / "characters" / "rigify.usdc"
     with tempfile.TemporaryDirectory() as d:
         amc = Path(d) / "long.amc"
         repeated_amc(LONG_AMC, frames, amc)

@@ -364,8 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "every frame of TAKE, to the character's Skeleton. Neither "
                                    "TAKE nor the asset is modified.",
                        epilog="example (a CMU walk on Blender's Rigify human metarig):\n"
-                              "  mocap2usd retarget walk.usdc -o hero.walk.usda --to "
-                              "hero.usdc --map cmu-rigify\n\n"
+                              "  mocap2usd retarget walk.usdc -o walk.rigify.usdc --to "
+                              "rigify --map cmu-rigify\n\n"
                               "the method: each mapped joint turns so its bone points where "
                               "the source's bone\npoints (whatever the rest poses) and twists "
                               "as the source's twists; positions\nfollow the character's "
@@ -380,7 +380,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_layer_arguments(p, "retarget", "(take, character, map and skeleton)")
     p.add_argument("--to", default=None, metavar="CHARACTER",
                    help="the character asset (.usd/.usda/.usdc/.usdz) holding a SkelRoot and "
-                        "its Skeleton; required unless --refresh")
+                        "its Skeleton, or the name of a shipped character (rigify: Blender's "
+                        "Rigify human metarig, written beside the output as rigify.usdc for "
+                        "the layer to sublayer); required unless --refresh")
     p.add_argument("--skeleton", default=None, metavar="PATH",
                    help="the character's Skeleton prim, when the asset holds several")
     p.add_argument("--map", default=None, metavar="MAP",
@@ -707,7 +709,10 @@ def cmd_retarget(args) -> int:
                                  f"of {result.character} ({result.mapped} of {result.joints} "
                                  f"joints mapped, legs x{result.leg_ratio:.4g}), frames "
                                  f"{result.start:g}-{result.end:g} ({result.frames}), "
-                                 f"{result.seconds:.2f} s")
+                                 f"{result.seconds:.2f} s"
+                                 + (f"; wrote the shipped {result.shipped_character} "
+                                    f"character as {result.character}"
+                                    if result.wrote_character else ""))
 
 
 def _cli_text(text) -> str:

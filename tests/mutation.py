@@ -102,7 +102,7 @@ def prepare(module: str) -> Path:
         f"pytest_add_cli_args = {_toml_list(PYTEST_ARGS)}\n"
         f"pytest_add_cli_args_test_selection = "
         f"{_toml_list('tests/' + t for t in TESTS[module])}\n"
-        'also_copy = ["samples/", "benchmarks/", "tests/data/"]\n')
+        'also_copy = ["samples/", "benchmarks/"]\n')
     target = work / "pyproject.toml"
     if not target.is_file() or target.read_text() != pyproject:
         target.write_text(pyproject)

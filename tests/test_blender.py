@@ -354,7 +354,7 @@ def test_a_retargeted_rigify_character_poses_in_blender_as_usdskel_says(tmp_path
     take = tmp_path / "walk.usdc"
     convert(asf, amc, take)
     out = tmp_path / "walk.rigify.usda"
-    retarget(take, out, to=ROOT / "tests" / "data" / "rigify_human_metarig.usdc",
+    retarget(take, out, to=ROOT / "mocap2usd" / "characters" / "rigify.usdc",
              map="cmu-rigify")
     frames = [1.0, 120.0, 260.0, 400.0, 517.0]
     got = run_blender([{"file": str(out), "frames": frames}], tmp_path)[0]

@@ -17,7 +17,7 @@ from mocap2usd.cli import main
 
 pytestmark = pytest.mark.blender
 
-RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+RIGIFY = ROOT / "mocap2usd" / "characters" / "rigify.usdc"
 
 
 def _names(stage):

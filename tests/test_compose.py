@@ -32,7 +32,7 @@ from mocap2usd.errors import ConversionError, UsageError
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 SAMPLE_ASF, SAMPLE_AMC = ROOT / "samples" / "walk.asf", ROOT / "samples" / "walk.amc"
-RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+RIGIFY = ROOT / "mocap2usd" / "characters" / "rigify.usdc"
 TOL = 1e-5          # of the figure's height
 
 SOURCES = ["plain", "zup24", "bvh", "bake", "clips", "edit", "retarget", "mixamo"]

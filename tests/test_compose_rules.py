@@ -17,7 +17,7 @@ from usdeval import joint_world
 from mocap2usd.cli import main
 from mocap2usd.usd.validate import validate_file
 
-RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+RIGIFY = ROOT / "mocap2usd" / "characters" / "rigify.usdc"
 
 
 def _convert(out, *extra):

@@ -141,7 +141,7 @@ def test_inspect_prints_plain_text_not_python_reprs(tmp_path, capsys):
     assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
     assert main(["retime", str(take), "-o", str(late), "--key", "100:110"]) == 0
     assert main(["retarget", str(late), "-o", str(hero), "--to",
-                 str(SAMPLE_ASF.parents[1] / "tests" / "data" / "rigify_human_metarig.usdc"),
+                 str(SAMPLE_ASF.parents[1] / "mocap2usd" / "characters" / "rigify.usdc"),
                  "--map", "cmu-rigify"]) == 0
     for layer in (take, late, hero):
         capsys.readouterr()
@@ -200,3 +200,98 @@ def test_a_gif_faster_than_viewers_play_says_its_real_speed(tmp_path, capsys):
     assert main(["preview", str(take), "-o", str(gif), "--range", "1:20", "--step", "3",
                  "--size", "120x120", "--force"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def _sample_take(tmp_path, capsys):
+    take = tmp_path / "walk.usdc"
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(take)]) == 0
+    capsys.readouterr()
+    return take
+
+
+def test_the_shipped_character_is_written_beside_the_layer_and_recorded_by_name(tmp_path,
+                                                                                capsys):
+    from pxr import Sdf, Usd
+
+    from mocap2usd._version import __version__
+    from mocap2usd.files import sha256
+    from mocap2usd.shipped import shipped_characters
+    from mocap2usd.usd.validate import validate_file
+    take = _sample_take(tmp_path, capsys)
+    out = tmp_path / "walk.rigify.usdc"
+    assert main(["retarget", str(take), "-o", str(out), "--to", "rigify", "--map",
+                 "cmu-rigify"]) == 0
+    copy = tmp_path / "rigify.usdc"
+    assert capsys.readouterr().out.rstrip().endswith(
+        f"; wrote the shipped rigify character as {copy}")
+    assert copy.read_bytes() == shipped_characters()["rigify"].read_bytes()
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    assert list(layer.subLayerPaths) == ["./rigify.usdc"]
+    record = layer.customLayerData["mocap2usd"]["retarget"]
+    assert dict(record["character"]) == {"shipped": "rigify", "package": "mocap2usd",
+                                         "version": __version__}
+    assert dict(record["inputs"]["map"])["shipped"] == "cmu-rigify"
+    assert "site-packages" not in str(dict(layer.customLayerData))
+    assert not [f for f in validate_file(out) if f.severity != "info"]
+    assert Usd.Stage.Open(str(out)).GetPrimAtPath("/root/metarig/walk_Retarget")
+
+    # a second take onto the same folder reuses the copy; the copy is never replaced
+    again = tmp_path / "again.rigify.usdc"
+    assert main(["retarget", str(take), "-o", str(again), "--to", "rigify", "--map",
+                 "cmu-rigify"]) == 0
+    assert "wrote the shipped" not in capsys.readouterr().out
+    before = sha256(copy)
+    copy.write_bytes(b"#usda 1.0\n")
+    err = _err_rc(["retarget", str(take), "-o", str(tmp_path / "third.usdc"), "--to",
+                   "rigify", "--map", "cmu-rigify"], capsys)
+    assert err == (f"mocap2usd retarget: error: --to rigify: {copy} is there and is not "
+                   f"mocap2usd's shipped rigify character; give that file itself as the "
+                   f"character, or move it away\n")
+    assert not (tmp_path / "third.usdc").exists() and before != sha256(copy)
+
+
+def _err_rc(argv, capsys, code=2):
+    capsys.readouterr()
+    assert main([str(a) for a in argv]) == code
+    return capsys.readouterr().err
+
+
+def test_a_failed_retarget_onto_the_shipped_character_leaves_no_copy(tmp_path, capsys):
+    take = _sample_take(tmp_path, capsys)
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"joints": {"nosuchjoint": "thigh_L"}}')
+    err = _err_rc(["retarget", str(take), "-o", str(tmp_path / "o.usdc"), "--to", "rigify",
+                   "--map", str(bad)], capsys, code=1)
+    assert "nosuchjoint" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json", "walk.usdc"]
+
+
+def test_an_unknown_character_name_lists_the_shipped_ones(tmp_path, capsys):
+    take = _sample_take(tmp_path, capsys)
+    err = _err_rc(["retarget", str(take), "-o", str(tmp_path / "o.usdc"), "--to", "rigfy",
+                   "--map", "cmu-rigify"], capsys)
+    assert err == ("mocap2usd retarget: error: --to rigfy: no such file, nor a shipped "
+                   "character (shipped: rigify)\n")
+
+
+def test_a_layer_made_with_another_shipped_map_is_stale_by_name(tmp_path, capsys):
+    from pxr import Sdf
+
+    from mocap2usd._version import __version__
+    from mocap2usd.usd.validate import validate_file
+    take = _sample_take(tmp_path, capsys)
+    out = tmp_path / "walk.rigify.usda"
+    assert main(["retarget", str(take), "-o", str(out), "--to", "rigify", "--map",
+                 "cmu-rigify"]) == 0
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    data = dict(layer.customLayerData)
+    record = dict(data["mocap2usd"]["retarget"])
+    record["inputs"] = {**record["inputs"],
+                        "map": {**record["inputs"]["map"], "sha256": "0" * 64}}
+    data["mocap2usd"] = {**data["mocap2usd"], "retarget": record}
+    layer.customLayerData = data
+    layer.Save()
+    errors = [f.message for f in validate_file(out) if f.severity == "error"]
+    assert len(errors) == 1 and errors[0].startswith(
+        f"{out}: made from the map shipped cmu-rigify of mocap2usd {__version__} with sha256 "
+        f"{'0' * 64}, which now has sha256 ")

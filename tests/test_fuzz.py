@@ -357,7 +357,7 @@ def test_mutated_joint_maps_end_in_a_message(tmp_path, capsys):
     take = tmp_path / "walk.usdc"
     convert(SAMPLE_ASF, SAMPLE_AMC, take)
     shipped = (HERE.parent / "mocap2usd" / "maps" / "cmu-rigify.json").read_text()
-    character = HERE / "data" / "rigify_human_metarig.usdc"
+    character = HERE.parent / "mocap2usd" / "characters" / "rigify.usdc"
     seen = {}
     for k in range(max(CASES // 40, 30)):
         if ONLY is not None and str(k) != ONLY:

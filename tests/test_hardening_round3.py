@@ -63,8 +63,8 @@ def _retarget_with_map(tmp_path, text):
     joint_map.write_text(text)
     from mocap2usd.commands.retarget import retarget
     with pytest.raises(ParseError) as e:
-        retarget(take, tmp_path / "out.usdc", to=ROOT / "tests" / "data" /
-                 "rigify_human_metarig.usdc", map=joint_map)
+        retarget(take, tmp_path / "out.usdc", to=ROOT / "mocap2usd" / "characters" /
+                 "rigify.usdc", map=joint_map)
     assert not (tmp_path / "out.usdc").exists()
     return e.value
 
@@ -351,7 +351,7 @@ def test_a_map_that_is_not_a_file_says_what_it_is(tmp_path, capsys, what):
     joint_map = str(tmp_path) if what == "dir" else os.devnull
     capsys.readouterr()
     rc = main(["retarget", str(take), "-o", str(tmp_path / "o.usdc"), "--to",
-               str(ROOT / "tests" / "data" / "rigify_human_metarig.usdc"), "--map", joint_map])
+               str(ROOT / "mocap2usd" / "characters" / "rigify.usdc"), "--map", joint_map])
     assert rc == 2
     want = "is a directory" if what == "dir" else "is not a regular file"
     assert capsys.readouterr().err == (f"mocap2usd retarget: error: --map {joint_map}: {want}; "

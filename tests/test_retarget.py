@@ -18,7 +18,7 @@ from mocap2usd.commands.retarget import retarget
 from mocap2usd.usd.validate import validate_file
 from usdeval import joint_world, write_character
 
-RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+RIGIFY = ROOT / "mocap2usd" / "characters" / "rigify.usdc"
 SHIPPED = ROOT / "mocap2usd" / "maps" / "cmu-rigify.json"
 
 #: The bones the test checks on Rigify (joint -> the joint its bone runs to), written out by

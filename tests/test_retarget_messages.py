@@ -19,7 +19,7 @@ from mocap2usd.commands.retarget import (least_rotation, leg_length, read_charac
                                 resolve_map, retarget, shipped_maps)
 from usdeval import joint_world, write_character
 
-RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+RIGIFY = ROOT / "mocap2usd" / "characters" / "rigify.usdc"
 SHIPPED = ROOT / "mocap2usd" / "maps" / "cmu-rigify.json"
 SKELETON = "/root/metarig/metarig"
 #: hip, knee and ankle of each leg, in the sample and in Rigify (written out from the map)
@@ -103,7 +103,7 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
         "output": str(out), "take": str(sample_take), "character": str(RIGIFY),
         "skeleton": SKELETON, "animation": "/root/metarig/walk_Retarget",
         "mapped": mapped, "joints": len(names), "start": 1.0, "end": 240.0, "frames": 240,
-        "warnings": []}
+        "warnings": [], "shipped_character": None, "wrote_character": False}
 
     layer = Sdf.Layer.FindOrOpen(str(out))
     record = dict(layer.customLayerData["mocap2usd"]["retarget"])
@@ -115,7 +115,9 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
     inputs = record.pop("inputs")
     assert {k: dict(v) for k, v in inputs.items()} == {
         "take": {"path": relative_asset(sample_take, tmp_path), "sha256": sha256(sample_take)},
-        "map": {"path": relative_asset(SHIPPED, tmp_path), "sha256": sha256(SHIPPED)}}
+        # a shipped map by name and version, never by a path into the installed package
+        "map": {"shipped": "cmu-rigify", "package": "mocap2usd", "version": __version__,
+                "sha256": sha256(SHIPPED)}}
     assert record == {
         "source": relative_asset(RIGIFY, tmp_path), "source_sha256": sha256(RIGIFY),
         "mode": "bake", "skeleton": SKELETON, "map_name": "cmu-rigify", "mapped": mapped,
@@ -355,7 +357,8 @@ def test_refresh_says_which_input_is_gone_and_finds_a_shipped_map_that_moved(sam
     result = refresh(out)                               # found again by its name
     assert Path(result.map).resolve() == SHIPPED.resolve()
     record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
-    assert record["inputs"]["map"]["path"] == relative_asset(SHIPPED, tmp_path)
+    assert (record["inputs"]["map"]["shipped"], "path" in record["inputs"]["map"]) == (
+        "cmu-rigify", False)
     for what, path in (("take", take), ("character", hero)):
         saved = path.read_bytes()
         path.unlink()

@@ -16,7 +16,7 @@ import test_validate as breaks
 from conftest import ROOT, SAMPLE_AMC, SAMPLE_ASF, module_scope
 
 SKEL, ANIM = "/walk/walk_Skeleton", "/walk/walk_Animation"
-RIGIFY = ROOT / "tests" / "data" / "rigify_human_metarig.usdc"
+RIGIFY = ROOT / "mocap2usd" / "characters" / "rigify.usdc"
 CMU_RIGIFY = ROOT / "mocap2usd" / "maps" / "cmu-rigify.json"
 
 

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +44,8 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 from .._version import __version__
 from ..usd.author import write_stage_metadata
 from ..errors import ConversionError, ParseError, UsageError
-from ..files import sha256
+from ..files import atomic_output, sha256
+from ..shipped import input_record, recorded_input, shipped_characters, shipped_maps
 from ..read.jointmaps import check_joints, read_joint_map
 from ..motion.kinematics import compose_transforms
 from ..usd.layering import (add_joint_names, check_layer_target, create_layer,
@@ -77,6 +77,10 @@ class RetargetResult:
     leg_ratio: float
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
+    #: the shipped character's name when ``to`` named one, and whether this run wrote its
+    #: copy beside the output
+    shipped_character: str | None = None
+    wrote_character: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -100,13 +104,6 @@ class Character:
     meters_per_unit: float
 
 
-def shipped_maps() -> dict:
-    """{name: path} of the retarget maps that ship with mocap2usd (``--map NAME``)."""
-    folder = resources.files("mocap2usd") / "maps"
-    return {Path(str(p)).stem: Path(str(p)) for p in folder.iterdir()
-            if str(p).endswith(".json")}
-
-
 def resolve_map(map_arg) -> Path:
     """A map file: an existing path, or the name of a shipped map."""
     p = Path(map_arg)
@@ -121,6 +118,32 @@ def resolve_map(map_arg) -> Path:
         return maps[str(map_arg)]
     raise UsageError(f"<<map>> {map_arg}: no such file, nor a shipped map (shipped: "
                      f"{', '.join(sorted(maps))})")
+
+
+def resolve_character(to, out: Path) -> tuple:
+    """The character asset for ``to``: an existing file, or the name of a shipped character
+    (see :func:`~mocap2usd.shipped.shipped_characters`), which is written beside ``out`` as
+    ``NAME.usdc`` so that the layer can sublayer it by a relative path (a file already there
+    with the same bytes is used as it is). Returns (path, shipped name or None, whether this
+    call wrote the file)."""
+    p = Path(to)
+    if p.exists() or str(to) not in shipped_characters():
+        if not p.exists():
+            raise UsageError(f"<<to>> {to}: no such file, nor a shipped character (shipped: "
+                             f"{', '.join(sorted(shipped_characters()))})")
+        return p, None, False
+    name = str(to)
+    shipped = shipped_characters()[name]
+    here = Path(out).parent / shipped.name
+    if here.exists():
+        if not here.is_file() or sha256(here) != sha256(shipped):
+            raise UsageError(f"<<to>> {name}: {here} is there and is not mocap2usd's shipped "
+                             f"{name} character; give that file itself as the character, "
+                             f"or move it away")
+        return here, name, False
+    with atomic_output(here, force=False) as tmp:
+        Path(tmp).write_bytes(shipped.read_bytes())
+    return here, name, True
 
 
 def read_character(stage: Usd.Stage, skeleton: str | None = None) -> Character:
@@ -271,15 +294,30 @@ def _mapped_below(parents, mapped: set, j: int, rest_world: np.ndarray):
 
 def retarget(take, out, *, to, map, skeleton: str | None = None,
              allow_stale: bool = False, force: bool = False) -> RetargetResult:
-    """Write ``out``: a layer over the character asset ``to`` whose Skeleton (``skeleton``,
+    """Write ``out``: a layer over the character asset ``to`` (a file, or a shipped
+    character's name, see :func:`resolve_character`) whose Skeleton (``skeleton``,
     or the only one) plays the composed motion of ``take`` (a take, retime or edit layer),
     through the joint map ``map`` (a JSON file, or a shipped map's name, see
     :func:`shipped_maps`). See the module docstring for the method. Neither the take nor the
     character asset is written. A take or character with a stale layer is refused unless
     ``allow_stale``."""
     t0 = time.perf_counter()
-    take, character_path, out = Path(take), Path(to), Path(out)
+    take, out = Path(take), Path(out)
     map_path = resolve_map(map)
+    character_path, shipped, wrote = resolve_character(to, out)
+    try:
+        result = _retarget(take, out, character_path, shipped, map_path, skeleton,
+                           allow_stale, force, t0)
+        result.shipped_character, result.wrote_character = shipped, wrote
+        return result
+    except BaseException:
+        if wrote:              # nothing of a failed run stays, the copied character neither
+            character_path.unlink(missing_ok=True)
+        raise
+
+
+def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stale, force,
+              t0) -> RetargetResult:
     char_stage = open_stage(character_path)
     take_stage = open_stage(take)
     check_layer_target(character_path, out, char_stage, "retarget", force,
@@ -460,13 +498,16 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
               "mode": "bake", "skeleton": str(char.skeleton.GetPath()),
               "inputs": {"take": {"path": relative_asset(take, out.parent),
                                   "sha256": sha256(take)},
-                         "map": {"path": relative_asset(map_path, out.parent),
-                                 "sha256": sha256(map_path)}},
+                         "map": input_record(map_path, out.parent, sha256(map_path),
+                                             shipped_maps())},
               "map_name": map_path.stem, "mapped": len(pairs), "leg_ratio": float(k),
               "source_leg": float(src_leg), "character_leg": float(dst_leg),
               "lift": float(lift),
               "start": float(fig.times[0]), "end": float(fig.times[-1]),
               "version": __version__}
+    if shipped:
+        record["character"] = {"shipped": shipped, "package": "mocap2usd",
+                               "version": __version__}
     provenance = derived_provenance(char_stage, "retarget", record)
     rel = record["source"]
     times = fig.times
@@ -542,7 +583,11 @@ def refresh(layer_path) -> RetargetResult:
     base = path.parent
     take = (base / record["inputs"]["take"]["path"]).resolve()
     character = (base / record["source"]).resolve()
-    joint_map = (base / record["inputs"]["map"]["path"]).resolve()
+    try:
+        joint_map = recorded_input(record["inputs"]["map"], base)
+    except KeyError:
+        raise ConversionError(f"{path}: its map {record['inputs']['map'].get('shipped')} "
+                              f"does not ship with this mocap2usd") from None
     if not joint_map.is_file() and record.get("map_name") in shipped_maps():
         joint_map = shipped_maps()[record["map_name"]]       # mocap2usd moved since
     for what, p in (("take", take), ("character", character), ("map", joint_map)):

@@ -256,8 +256,11 @@ def relink(layer_path, *, source=None, take=None, joint_map=None, force: bool = 
             raise UsageError(f"{path}: a{'n' if kind[0] in 'aeiou' else ''} {kind} layer "
                              f"records no {what}")
         dep = dict(inputs[what])
-        rel = check(new, dep.get("sha256"), what, dep.get("path"))
-        changes[what] = (dep.get("path"), rel)
+        was = dep.get("path") or f"shipped {dep.get('shipped')}"
+        rel = check(new, dep.get("sha256"), what, was)
+        changes[what] = (was, rel)
+        for key in ("shipped", "package", "version"):
+            dep.pop(key, None)
         dep["path"] = rel
         inputs[what] = dep
         record["inputs"] = inputs

@@ -17,6 +17,7 @@ from pxr import Sdf, Usd, UsdSkel, UsdValidation
 from ..errors import ConversionError
 from ..files import atomic_output, trim_heap
 from ..motion.rotations import written_dots
+from ..shipped import recorded_input
 from .stage import attribute_samples, open_stage, stack_samples
 
 __all__ = ["Finding", "validate_file", "validate_stage", "validated_output", "register",
@@ -488,16 +489,21 @@ def _stale_inputs(stage, layer, kind, record, sha256):
     title = kind.capitalize()
     out = []
     for name, dep in sorted((record.get("inputs") or {}).items()):
+        shipped = isinstance(dep, dict) and dep.get("shipped")
+        label = (f"shipped {dep['shipped']} of mocap2usd {dep.get('version')}" if shipped
+                 else (dep.get("path") if isinstance(dep, dict) else dep))
         try:
-            now = sha256(layer.ComputeAbsolutePath(dep["path"]))
+            now = sha256(layer.ComputeAbsolutePath(dep["path"]) if not shipped
+                         else recorded_input(dep, "."))
         except (OSError, KeyError, TypeError):
             out.append(_error(f"{title}InputMissing", stage,
-                              f"{where}: its {name} {dep.get('path')} cannot be read"))
+                              f"{where}: its {name} {label} cannot be read"
+                              + (" (this mocap2usd does not ship it)" if shipped else "")))
             continue
         if dep.get("sha256") and now != dep["sha256"]:
             out.append(_error(
                 f"Stale{title}", stage,
-                f"{where}: made from the {name} {dep['path']} with sha256 {dep['sha256']}, "
+                f"{where}: made from the {name} {label} with sha256 {dep['sha256']}, "
                 f"which now has sha256 {now}: its baked samples no longer match it. Remake "
                 f"it with 'mocap2usd {kind} --refresh {where}'"))
     return out

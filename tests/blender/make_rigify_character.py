@@ -5,7 +5,7 @@
 Rigify's human metarig (Blender's own, its rest pose and proportions), a simple mesh bound to
 it (one box along each bone, rigidly weighted to that bone), exported by Blender's own USD
 exporter: Z up, metres, +Y along each bone, joints named like ``thigh_L``. The committed
-``tests/data/rigify_human_metarig.usdc`` is this script's output.
+``mocap2usd/characters/rigify.usdc`` (``--to rigify``) is this script's output.
 """
 
 import sys
