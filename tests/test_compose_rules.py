@@ -234,15 +234,15 @@ def test_preview_warns_when_the_compared_ranges_do_not_overlap(tmp_path, capsys)
 
 
 def _readme_shot(tmp_path):
-    """The README's shot recipe, written as the README gives it."""
-    text = (ROOT / "README.md").read_text()
+    """The guide's shot recipe, written as docs/guide.md gives it."""
+    text = (ROOT / "docs" / "guide.md").read_text()
     block = re.search(r"```usda\n(#usda 1\.0.*?)```", text, flags=re.S).group(1)
     return block
 
 
-def test_the_readmes_shot_recipe_validates_as_a_shot(tmp_path, capsys):
-    take, late = tmp_path / "punch_kick.usdc", tmp_path / "punch_kick.late.usda"
-    _convert(take, "--rate", 24, "--start-frame", 1001)
+def test_the_guides_shot_recipe_validates_as_a_shot(tmp_path, capsys):
+    take, late = tmp_path / "punch_kick.usdc", tmp_path / "punch_kick.late.usdc"
+    _convert(take, "--rate", 24, "--start-frame", 1001, "--up-axis", "Z")
     assert main(["retime", str(take), "-o", str(late), "--key", "1031:1033"]) == 0
     shot = tmp_path / "shot.usda"
     shot.write_text(_readme_shot(tmp_path))
@@ -275,7 +275,8 @@ def test_a_shot_that_references_a_take_is_every_commands_input(tmp_path, capsys)
     take = tmp_path / "t.usdc"
     _convert(take)
     shot = tmp_path / "shot.usda"
-    shot.write_text(_readme_shot(tmp_path).replace("punch_kick.late.usda", "t.usdc")
+    shot.write_text(_readme_shot(tmp_path).replace("punch_kick.late.usdc", "t.usdc")
+                    .replace('upAxis = "Z"', 'upAxis = "Y"')
                     .replace("timeCodesPerSecond = 24", "timeCodesPerSecond = 120")
                     .replace("framesPerSecond = 24", "framesPerSecond = 120")
                     .replace("startTimeCode = 1001", "startTimeCode = 1")
