@@ -206,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-validate", dest="validate", action="store_false",
                    help="skip validation of the written file before it is put in place")
     _add_allow(p, long=True)
+    _add_progress(p)
     p.set_defaults(func=cmd_convert)
 
     p = sub.add_parser("validate", help="check a take with UsdValidation and our validators",
@@ -217,6 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ours-only", action="store_true",
                    help="run only the mocap2usd validators")
     p.add_argument("--json", action="store_true", help="print findings as JSON")
+    _add_progress(p, summary=False)
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("retime", help="warp a take's timing into a new layer over it",
@@ -276,6 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     _add_allow(p, stale=True, long=True)
+    _add_progress(p)
     p.set_defaults(func=cmd_retime)
 
     p = sub.add_parser("edit", help="loop, mirror, find foot contacts or put a take in place, "
@@ -354,6 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     _add_allow(p, stale=True, long=True)
+    _add_progress(p)
     p.set_defaults(func=cmd_edit)
 
     p = sub.add_parser("retarget", help="put a take on a studio character's skeleton, as a "
@@ -391,6 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     _add_allow(p, stale=True)
+    _add_progress(p)
     p.set_defaults(func=cmd_retarget)
 
     p = sub.add_parser("batch", help="convert every AMC and BVH take below a folder",
@@ -408,6 +413,14 @@ def build_parser() -> argparse.ArgumentParser:
                               "  4. the only ASF in the AMC's folder\n"
                               "  5. --asf PATH\n"
                               "(.bvh files need no pairing; extensions in any case)\n"
+                              "a takes.toml in INPUT_DIR gives folders and takes their own "
+                              "options:\n"
+                              "  [\"vicon\"]                      # every take below it\n"
+                              "  fps = 100\n"
+                              "  meters-per-unit = 0.001\n"
+                              "  [\"vicon/Forrest.Jumping.amc\"]  # one take\n"
+                              "  start-frame = 1001\n"
+                              "  name = \"forrest_jump\"\n"
                               "a take none of these pairs is reported as unpaired.\n"
                               "exit 1 if any take failed or stayed unpaired.")
     p.add_argument("input_dir", help="folder searched recursively for .amc and .bvh files")
@@ -427,8 +440,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--index", default=None, metavar="LIBRARY.usda",
                    help="also write a layer with a 'take' variant set on /Library, one "
                         "variant referencing each converted take")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    settings = p.add_mutually_exclusive_group()
+    settings.add_argument("--settings", default=None, metavar="TAKES.toml",
+                          help="per-folder and per-take options (fps, rate, start-frame, "
+                               "up-axis, units, meters-per-unit, name, ...) over this "
+                               "command's (default: INPUT_DIR/takes.toml when there is one)")
+    settings.add_argument("--no-settings", action="store_true",
+                          help="ignore INPUT_DIR/takes.toml")
+    p.add_argument("--update", action="store_true",
+                   help="replace outputs whose options (or name) changed since they were "
+                        "converted; without it such a rerun is refused, naming the outputs "
+                        "and the layers over them that would go stale")
     _add_convert_options(p)
+    _add_progress(p)
     p.set_defaults(func=cmd_batch)
 
     p = sub.add_parser("export", help="write what a composed take plays as BVH or AMC",
@@ -464,6 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     _add_allow(p, stale=True)
+    _add_progress(p)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("relink", help="point a layer at a source that moved or was renamed",
@@ -495,6 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", help="a take, or any retime, edit or retarget layer or "
                                  "shot over one")
     p.add_argument("--json", action="store_true", help="print it all as JSON")
+    _add_progress(p, summary=False)
     p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("preview", help="draw a take as a PNG contact sheet or a GIF",
@@ -535,6 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     _add_allow(p, stale=True)
+    _add_progress(p)
     p.set_defaults(func=cmd_preview)
     return parser
 
@@ -721,11 +748,34 @@ def _cli_text(text) -> str:
 
 
 def _report(args, result, text):
-    """Warnings to stderr; the summary as JSON (``--json``) or as one line of text."""
+    """Warnings to stderr; the summary as JSON (``--json``) or as one line of text (none
+    with ``--quiet``)."""
     for w in getattr(result, "warnings", []):
         print(_cli_text(w), file=sys.stderr)
-    print(json.dumps(result.to_dict(), indent=2) if args.json else text)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    elif not getattr(args, "quiet", False):
+        print(text)
     return EXIT_OK
+
+
+def _add_progress(parser, summary: bool = True) -> None:
+    """--quiet and --progress, for a command whose work can take more than a moment."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--quiet", action="store_true",
+                       help="no progress bar" + (" and no summary line (warnings, errors "
+                                                 "and --json still print)" if summary else ""))
+    group.add_argument("--progress", action="store_true",
+                       help="show the progress bar even when stderr is not a terminal "
+                            "(default: only on a terminal)")
+
+
+def _progress_shown(args) -> bool:
+    if getattr(args, "quiet", False):
+        return False
+    if getattr(args, "progress", False):
+        return True
+    return hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
 
 
 def _convert_options(args) -> ConvertOptions:
@@ -777,7 +827,11 @@ def cmd_batch(args) -> int:
     report = batch(args.input_dir, args.output, asf=args.asf, jobs=args.jobs,
                    fmt=args.format, force=args.force, dry_run=args.dry_run,
                    dask_scheduler=args.dask_scheduler, index=args.index, quiet=args.quiet,
+                   settings=False if args.no_settings else args.settings, update=args.update,
+                   show_bar=_progress_shown(args),
                    options=_convert_options(args))
+    for w in report.warnings:
+        print(_cli_text(w), file=sys.stderr)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     elif args.dry_run:
@@ -793,8 +847,9 @@ def cmd_batch(args) -> int:
                 # a take that came out 4.6 m tall converted, but not as it should
                 print(f"{t.name}: {_cli_text(w)}", file=sys.stderr)
                 warned += 1
-        print(report.summary_line() + (f"; {warned} warning{'s' if warned != 1 else ''} "
-                                       f"(above, and in report.md)" if warned else ""))
+        if not args.quiet:
+            print(report.summary_line() + (f"; {warned} warning{'s' if warned != 1 else ''} "
+                                           f"(above, and in report.md)" if warned else ""))
     if args.dry_run:          # a plan: it fails only when nothing could be converted
         return EXIT_OK if report.count("planned") else EXIT_INPUT
     return EXIT_OK if report.ok else EXIT_INPUT
@@ -930,7 +985,10 @@ def main(argv=None) -> int:
             # numpy's RuntimeWarnings about values our checks then refuse in a message of
             # their own would only come before that message
             warnings.simplefilter("ignore", RuntimeWarning)
-            code = args.func(args)
+            from .progress import shown
+            # batch draws its own bar of takes (its workers are other processes)
+            with shown(args.command, _progress_shown(args) and args.command != "batch"):
+                code = args.func(args)
         from .files import check_terminated
         check_terminated()
         return code

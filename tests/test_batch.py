@@ -16,6 +16,7 @@ from pxr import Sdf, Usd
 
 from mocap2usd.commands.batch import batch, pair_asf
 from mocap2usd.cli import main
+from mocap2usd.errors import UsageError
 from mocap2usd.commands.convert import convert
 from mocap2usd.usd.validate import validate_file
 
@@ -166,8 +167,12 @@ def test_rerun_skips_and_a_changed_source_reconverts_only_that_take(library, tmp
     amc.write_text(amc.read_text() + "# edited\n")
     third = batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True)
     assert [t.name for t in third.takes if t.status == "converted"] == [lib.edit]
-    # other options: everything is redone
-    fourth = batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True, fps=60)
+    # other options: refused, as they would replace every output; with update, all redone
+    with pytest.raises(UsageError) as e:
+        batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True, fps=60)
+    assert f"{n} outputs would be replaced although their sources did not change" in str(e.value)
+    assert "its options changed: fps default -> 60.0" in str(e.value)
+    fourth = batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True, fps=60, update=True)
     assert fourth.count("converted") == n
     assert batch(lib.root, out, asf=_fallback(lib), jobs=2, quiet=True, fps=60,
                  force=True).count("converted") == n
@@ -262,7 +267,8 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(library, tmp_path):
     batch(library.root / library.folder, tmp_path / "a", jobs=1, progress=tty)
     batch(library.root / library.folder, tmp_path / "b", jobs=1, progress=log)
     bar = tty.getvalue()
-    assert "\r[" in bar and "3/3 takes" in bar and "frames/s" in bar and "ETA" in bar
+    assert "\rmocap2usd batch: 100%" in bar and "3/3 [" in bar and "takes/s" in bar \
+        and "frames/s" in bar
     lines = log.getvalue().splitlines()
     assert len(lines) == 3 and all(ln.startswith("[") and "converted" in ln for ln in lines)
     assert "\r" not in log.getvalue()
@@ -295,8 +301,7 @@ def test_a_takes_warnings_show_on_the_terminal_and_are_counted(tmp_path, capsys)
     (lib / "walk.asf").write_text(SAMPLE_ASF.read_text().replace("length 0.45",
                                                                   "length 0.01", 1))
     capsys.readouterr()
-    assert main(["batch", str(lib), "-o", str(tmp_path / "out"), "--quiet", "--jobs",
-                 "1"]) == 0
+    assert main(["batch", str(lib), "-o", str(tmp_path / "out"), "--jobs", "1"]) == 0
     out = capsys.readouterr()
     assert f"walk.amc: {lib / 'walk.asf'}: warning: the rest figure is 67.8 m tall" in out.err
     assert "(now 2.54 m per unit; set --meters-per-unit)" in out.err

@@ -413,6 +413,11 @@ def test_a_rerun_with_one_option_changed_reconverts(tmp_path, name):
     assert [t.status for t in first.takes] == ["converted"]
     again = batch(lib, tmp_path / "out", jobs=1, quiet=True)
     assert [t.status for t in again.takes] == ["skipped"]
-    changed = batch(lib, tmp_path / "out", jobs=1, quiet=True,
+    # a rerun that would replace the output is refused, saying which option changed
+    with pytest.raises(UsageError) as e:
+        batch(lib, tmp_path / "out", jobs=1, quiet=True,
+              options=ConvertOptions(**{name: OTHER[name]}))
+    assert f"its options changed: {name.replace('_', '-')} " in str(e.value)
+    changed = batch(lib, tmp_path / "out", jobs=1, quiet=True, update=True,
                     options=ConvertOptions(**{name: OTHER[name]}))
     assert [t.status for t in changed.takes] == ["converted"], name

@@ -278,7 +278,7 @@ def test_a_retimed_take_that_fails_validation_is_named_and_not_left(sample_take,
     import importlib
     validate_mod = importlib.import_module("mocap2usd.usd.validate")
     bad = validate_mod.Finding("error", "mocap2usd:Test.Planted", "/", "planted")
-    monkeypatch.setattr(validate_mod, "validate_file", lambda path, ours_only=False: [bad])
+    monkeypatch.setattr(validate_mod, "validate_file", lambda path, ours_only=False, shown_as=None: [bad])
     out = tmp_path / "r.usda"
     text = _message(ConversionError, retime, sample_take, out, speed=2)
     assert text == f"{out}: the written retimed take does not validate:\n  {bad}"

@@ -26,7 +26,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..errors import ConversionError, MarkedText, UsageError
+from ..errors import ConversionError, MarkedText, UsageError, located_warning
 from ..files import atomic_output, return_freed_memory, sha256, sweep_dead_temporaries
 from ..options import FORMATS, ConvertOptions
 
@@ -47,6 +47,10 @@ class Job:
     asf: str | None
     output: str
     rule: str = ""
+    #: this take's own options and root prim name, from the library's settings file
+    #: (None: the batch's options, and the name convert gives it)
+    options: ConvertOptions | None = None
+    take_name: str | None = None
 
     @property
     def bvh(self) -> bool:
@@ -74,6 +78,8 @@ class BatchReport:
     takes: list
     seconds: float = 0.0
     jobs: int = 1
+    #: the run's own warnings (the settings file's, layers made stale), not a take's
+    warnings: list = field(default_factory=list)
 
     def count(self, status) -> int:
         return sum(1 for t in self.takes if t.status == status)
@@ -106,6 +112,7 @@ class BatchReport:
 
     def to_dict(self) -> dict:
         return {"input": self.input, "output": self.output, "summary": self.summary(),
+                "warnings": [str(w) for w in self.warnings],
                 "takes": [asdict(t) for t in self.takes]}
 
 
@@ -143,8 +150,11 @@ def pair_asf(amc: Path, fallback: Path | None = None):
                   "with <<asf>>)" if asfs else "no ASF in the folder (give one with <<asf>>)")
 
 
-def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc") -> list:
-    """Jobs for every AMC below ``input_dir`` (sorted), outputs mirroring the tree."""
+def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc", settings=None,
+         options: ConvertOptions | None = None) -> list:
+    """Jobs for every AMC and BVH below ``input_dir`` (sorted), outputs mirroring the tree;
+    ``settings`` (a :class:`~mocap2usd.read.settings.TakeSettings`) gives takes their own
+    options over ``options``."""
     input_dir, output_dir = Path(input_dir), Path(output_dir)
     if not input_dir.is_dir():
         raise UsageError(f"{input_dir}: not a folder")
@@ -159,31 +169,52 @@ def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc") -> list:
     for amc in sorted(p for p in input_dir.rglob("*") if p.suffix.lower() in (".amc", ".bvh")
                       and (p.is_file() or p.is_symlink())):
         rel = amc.relative_to(input_dir)
+        own, take_name = settings.for_take(rel.as_posix(), options or ConvertOptions()) \
+            if settings is not None else (None, None)
+        if own == (options or ConvertOptions()):
+            own = None
         if amc.suffix.lower() == ".bvh":
             out = (output_dir / rel).with_suffix(ext)
             jobs.append(Job(name=rel.as_posix(), amc=str(amc.resolve()), asf=None,
-                            output=str(out.resolve()), rule="bvh"))
+                            output=str(out.resolve()), rule="bvh", options=own,
+                            take_name=take_name))
             continue
         skel, rule = pair_asf(amc, fallback)
         out = (output_dir / rel).with_suffix(ext)
         jobs.append(Job(name=rel.as_posix(), amc=str(amc.resolve()),
                         asf=str(skel.resolve()) if skel else None,
-                        output=str(out.resolve()), rule=rule))
+                        output=str(out.resolve()), rule=rule, options=own,
+                        take_name=take_name))
     return jobs
 
 
 # --- one take ------------------------------------------------------------------------------
 
-def up_to_date(job: Job, options: ConvertOptions) -> dict | None:
-    """The provenance of ``job.output`` if it records the same sources and options."""
-    out = Path(job.output)
-    if not out.is_file():
+def _provenance(path: Path):
+    """(mocap2usd provenance dict, defaultPrim) of a take we wrote, or None for a file that
+    is not one (or cannot be read)."""
+    if not path.is_file():
         return None
     try:
         from pxr import Sdf
-        layer = Sdf.Layer.OpenAsAnonymous(str(out))
-        data = dict(layer.customLayerData.get("mocap2usd", {})) if layer else {}
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))
+        if not layer:
+            return None
+        data = dict(layer.customLayerData.get("mocap2usd", {}))
+        return (data, layer.defaultPrim) if data.get("options") else None
     except Exception:
+        return None
+
+
+def up_to_date(job: Job, options: ConvertOptions) -> dict | None:
+    """The provenance of ``job.output`` if it records the same sources and options (the
+    job's own, from the settings file, where it has them) and name."""
+    options = job.options or options
+    found = _provenance(Path(job.output))
+    if found is None:
+        return None
+    data, prim = found
+    if job.take_name is not None and prim != job.take_name:
         return None
     if job.bvh:
         same = (data.get("options") == options.signature()
@@ -214,8 +245,10 @@ def run_job(job: Job, options: ConvertOptions, force: bool = False) -> TakeRepor
                               bytes=Path(job.output).stat().st_size,
                               seconds=time.perf_counter() - t0)
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
-        r = convert(job.amc, None, job.output, options, force=True) if job.bvh else \
-            convert(job.asf, job.amc, job.output, options, force=True)
+        own = job.options or options
+        r = convert(job.amc, None, job.output, own, force=True, name=job.take_name) \
+            if job.bvh else convert(job.asf, job.amc, job.output, own, force=True,
+                                    name=job.take_name)
         return TakeReport(name=job.name, status="converted", asf=job.asf, output=r.output,
                           frames=r.frames, joints=r.joints, seconds=time.perf_counter() - t0,
                           bytes=Path(r.output).stat().st_size, warnings=list(r.warnings))
@@ -233,40 +266,43 @@ def _run_job_tuple(args):
 # --- the run ---------------------------------------------------------------------------------
 
 class _Progress:
-    """A one-line bar on a terminal, a log line per take otherwise."""
+    """A bar of takes (tqdm: takes/s, frames, time left) on a terminal, a log line per take
+    otherwise; nothing when quiet."""
 
-    def __init__(self, total, stream, quiet=False):
+    def __init__(self, total, stream, quiet=False, bar=None):
         self.total, self.stream, self.quiet = total, stream, quiet
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.tty = (hasattr(stream, "isatty") and stream.isatty()) if bar is None else bar
         self.done = self.frames = 0
+        self.bar = None
         self.t0 = time.perf_counter()
+        if self.tty and not quiet:
+            from tqdm import tqdm
+            from ..progress import width
+            self.bar = tqdm(total=total, desc="mocap2usd batch", unit=" takes", file=stream,
+                            ncols=width(), nrows=24, mininterval=0.2, leave=True)
 
     def update(self, rep: TakeReport):
         self.done += 1
         self.frames += rep.frames
         if self.quiet:
             return
-        dt = max(time.perf_counter() - self.t0, 1e-9)
-        if self.tty:
-            rate = self.done / dt
-            eta = (self.total - self.done) / rate if rate else 0
-            filled = int(30 * self.done / max(self.total, 1))
-            self.stream.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {self.done}/"
-                              f"{self.total} takes, {self.frames / dt:,.0f} frames/s, "
-                              f"{rate:.1f} takes/s, ETA {int(eta) // 60}:{int(eta) % 60:02d} ")
+        if self.bar is not None:
+            dt = max(time.perf_counter() - self.t0, 1e-9)
+            self.bar.set_postfix_str(f"{self.frames / dt:,.0f} frames/s", refresh=False)
+            self.bar.update(1)
             if rep.status in ("failed", "unpaired"):
-                self.stream.write(f"\n{rep.status}: {rep.name}: {rep.error}\n")
+                self.bar.write(f"{rep.status}: {rep.name}: {rep.error}", file=self.stream)
         else:
             detail = f"{rep.frames} frames, {rep.seconds:.2f} s" if rep.status == "converted" \
                 else (rep.error or "")
             self.stream.write(f"[{self.done}/{self.total}] {rep.status} {rep.name}"
                               f"{': ' + detail if detail else ''}\n")
-        self.stream.flush()
+            self.stream.flush()
 
     def close(self):
-        if self.tty and not self.quiet:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def _sweep_temporaries(output_dir: Path):
@@ -276,19 +312,34 @@ def _sweep_temporaries(output_dir: Path):
 
 def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str = "usdc",
           force: bool = False, dry_run: bool = False, dask_scheduler: str | None = None,
-          index: str | None = None, progress=None, quiet: bool = False,
+          index: str | None = None, progress=None, quiet: bool = False, show_bar=None,
+          settings=None, update: bool = False,
           options: ConvertOptions | None = None, **overrides) -> BatchReport:
-    """Convert every AMC below ``input_dir`` into ``output_dir`` (see the module docstring).
+    """Convert every AMC and BVH below ``input_dir`` into ``output_dir`` (see the module
+    docstring).
 
     ``options`` (a :class:`~mocap2usd.options.ConvertOptions`) or its fields as keywords
-    (fps, units, meters_per_unit, missing, proxy) apply to every take. Writes
+    (fps, units, meters_per_unit, missing, proxy) apply to every take; ``settings``, a
+    settings file (:mod:`mocap2usd.read.settings`; default ``input_dir/takes.toml`` when
+    there is one, False for none), gives folders and takes their own. An existing output
+    that a conversion would replace although its sources did not change (its options did,
+    or it is not a take mocap2usd wrote) is refused, naming the layers over it that would
+    go stale, unless ``update`` (replace those) or ``force`` (reconvert every take). Writes
     ``report.json`` and ``report.md`` in ``output_dir`` (not on a dry run) and, with
-    ``index``, a layer with a ``take`` variant per converted take.
+    ``index``, a layer with a ``take`` variant per converted take. Progress goes to
+    ``progress`` (a stream, default stderr): a bar when ``show_bar`` (default: when the
+    stream is a terminal), else a line per take; nothing when ``quiet``.
     """
     t0 = time.perf_counter()
     options = ConvertOptions.make(options, **overrides)
     output_dir = Path(output_dir)
-    job_list = plan(input_dir, output_dir, asf=asf, fmt=fmt)
+    take_settings = _settings(input_dir, settings)
+    job_list = plan(input_dir, output_dir, asf=asf, fmt=fmt, settings=take_settings,
+                    options=options)
+    notes = [] if take_settings is None else [
+        located_warning(take_settings.path, line, f"[{table}] names no take or folder below "
+                                                  f"{input_dir}")
+        for table, line in take_settings.unused()]
     n_jobs = jobs or os.cpu_count() or 1
     if n_jobs < 1:
         raise UsageError(f"<<jobs>> must be at least 1, not {n_jobs}")
@@ -299,9 +350,11 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
                            output=j.output, error=None if ok else MarkedText(j.rule))
                 for j, ok in zip(job_list, paired)]
         return BatchReport(input=str(input_dir), output=str(output_dir), takes=reps,
-                           seconds=time.perf_counter() - t0, jobs=n_jobs)
+                           seconds=time.perf_counter() - t0, jobs=n_jobs, warnings=notes)
     _check_writable(output_dir, index)
-    bar = _Progress(len(job_list), stream, quiet=quiet)
+    if not force:
+        notes += _check_replacing(job_list, options, output_dir, update)
+    bar = _Progress(len(job_list), stream, quiet=quiet, bar=show_bar)
     results = {}
     work = [(j, options, force) for j in job_list]
     try:
@@ -320,11 +373,105 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
     reps = [results[j.name] for j in job_list]
     report = BatchReport(input=str(input_dir), output=str(output_dir), takes=reps,
                          seconds=time.perf_counter() - t0,
-                         jobs=1 if dask_scheduler is None and n_jobs == 1 else n_jobs)
+                         jobs=1 if dask_scheduler is None and n_jobs == 1 else n_jobs,
+                         warnings=notes)
     write_reports(report, output_dir)
     if index:
         write_index(report, Path(index), fps=options.fps)
     return report
+
+
+def _settings(input_dir, settings):
+    """The library's settings (None without a file): ``settings`` a path, None for
+    ``input_dir/takes.toml`` when there is one, False for none."""
+    from ..read.settings import SETTINGS_NAME, read_settings
+    if settings is False:
+        return None
+    if settings is None:
+        found = Path(input_dir) / SETTINGS_NAME
+        return read_settings(found) if found.is_file() else None
+    path = Path(settings)
+    if not path.is_file():
+        raise UsageError(f"<<settings>> {settings}: no such file")
+    return read_settings(path)
+
+
+#: Outputs named one by one in a refusal to replace them (the rest are counted).
+LISTED = 5
+
+
+def _check_replacing(job_list, options, output_dir: Path, update: bool) -> list:
+    """Refuse (UsageError) to replace outputs whose sources are unchanged: ones whose
+    recorded options differ from this run's, and files mocap2usd did not write; with
+    ``update``, warnings naming them and the layers they make stale instead."""
+    replacing = []
+    for job in job_list:
+        out = Path(job.output)
+        if not (job.asf or job.bvh) or not out.exists():
+            continue
+        found = _provenance(out)
+        if found is None:
+            replacing.append((job, "it is not a take mocap2usd wrote"))
+            continue
+        data, prim = found
+        want = job.options or options
+        if data.get("options") != want.signature():
+            was, now = json.loads(data["options"]), json.loads(want.signature())
+            changed = ", ".join(f"{k.replace('_', '-')} {_shown(was.get(k))} -> "
+                                f"{_shown(now[k])}" for k in sorted(now) if was.get(k) != now[k])
+            replacing.append((job, f"its options changed: {changed}"))
+        elif job.take_name is not None and prim != job.take_name:
+            replacing.append((job, f"its name changed: {prim} -> {job.take_name}"))
+    if not replacing:
+        return []
+    stale = layers_over({Path(j.output).resolve() for j, _ in replacing}, output_dir)
+    lines = [f"{j.output}: {why}" for j, why in replacing[:LISTED]]
+    if len(replacing) > LISTED:
+        lines.append(f"and {len(replacing) - LISTED} more")
+    over = [f"{layer} (over {Path(src).name})" for layer, src in stale[:LISTED]]
+    if len(stale) > LISTED:
+        over.append(f"and {len(stale) - LISTED} more")
+    if not update:
+        raise UsageError(
+            f"{len(replacing)} output{'s' if len(replacing) != 1 else ''} would be replaced "
+            f"although {'their' if len(replacing) != 1 else 'its'} sources did not "
+            f"change:\n  " + "\n  ".join(lines) +
+            (f"\nlayers over them would go stale:\n  " + "\n  ".join(over) if over else "") +
+            "\nuse <<update>> to replace them (or <<force>> to reconvert every take)")
+    return [MarkedText(f"{line} (replaced by <<update>>)") for line in lines] + \
+        [MarkedText(f"{layer}: now stale; remake it with --refresh") for layer in over]
+
+
+def _shown(value) -> str:
+    return "default" if value is None else repr(value)
+
+
+def layers_over(outputs: set, folder: Path) -> list:
+    """[(layer, source)] of the mocap2usd layers below ``folder`` (retime, edit, retarget)
+    whose recorded source or take is one of ``outputs`` (resolved paths)."""
+    from pxr import Sdf
+    from ..usd.layering import LAYER_KINDS
+    found = []
+    for path in sorted(folder.rglob("*")):
+        if path.suffix.lower() not in (".usda", ".usdc", ".usd") or path.resolve() in outputs \
+                or not path.is_file():
+            continue
+        try:
+            layer = Sdf.Layer.OpenAsAnonymous(str(path))
+            data = dict(layer.customLayerData.get("mocap2usd", {})) if layer else {}
+        except Exception:
+            continue
+        for kind in LAYER_KINDS:
+            record = data.get(kind)
+            if not isinstance(record, dict):
+                continue
+            deps = [record.get("source")] + [d.get("path") for d in dict(
+                record.get("inputs") or {}).values() if isinstance(d, dict)]
+            for dep in deps:
+                if dep and (path.parent / dep).resolve() in outputs:
+                    found.append((str(path), str((path.parent / dep).resolve())))
+                    break
+    return found
 
 
 def _check_writable(output_dir: Path, index) -> None:

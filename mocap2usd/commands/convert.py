@@ -20,6 +20,7 @@ from ..motion.joints import joint_layout, make_identifier
 from ..motion.kinematics import joint_arrays
 from ..motion.placement import place
 from ..options import DEFAULT_FPS, HEIGHT_RANGE_M, MAX_FRAMES, ConvertOptions, check_long
+from .. import progress
 from ..usd.proxy import proxy_mesh
 from ..usd.stage import usd_error_text
 from ..motion.sampling import rate_positions, resample_joint_arrays
@@ -127,6 +128,7 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     timings = {}
 
     t = time.perf_counter()
+    progress.stage(f"reading {Path(amc if amc is not None else asf).name}")
     if bvh:
         skel, motion = read_bvh(asf)
         amc = asf                          # the motion's file, in messages and names

@@ -28,6 +28,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from .._version import __version__
 from ..usd.author import write_stage_metadata
+from .. import progress
 from ..errors import ConversionError, ParseError, UsageError
 from ..read.jointmaps import check_joints, read_joint_map
 from ..motion.kinematics import compose_transforms, homogeneous
@@ -607,6 +608,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         if len(fig.times) < 3:
             raise UsageError(f"{source}: the take holds {len(fig.times)} frame"
                              f"{'s' if len(fig.times) != 1 else ''}; there is nothing to loop")
+        progress.stage("finding the loop" if loop == "auto" else "looping")
         a, b, dist = _loop_window(fig, loop, source)
         n = min(int(round(0.2 * fig.fps)), (b - a) // 2) if blend is None else blend
         if n > b - a:
@@ -639,6 +641,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                                       f"{fig.names[p] if p >= 0 else '(none)'!r} and "
                                       f"{fig.names[q] if q >= 0 else '(none)'!r} are not a "
                                       f"pair")
+        progress.stage("mirroring")
         fig = mirror_figure(fig, partner, axis)
         pos = fig.positions()
         swapped = True
@@ -654,6 +657,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     contact_values = None
     if contacts:
         points = foot_points(fig, side, feet)
+        progress.stage("finding contacts")
         contact_values, rule = detect_contacts(fig, points, pos)
         info = {**rule, "feet": Vt.StringArray([fig.names[points[s][0]]
                                                 for s in ("left", "right")])}

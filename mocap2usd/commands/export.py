@@ -26,6 +26,7 @@ import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
 from ..errors import UsageError
+from .. import progress
 from ..options import ROTATION_ORDERS
 from ..files import atomic_output, check_target, trim_heap
 from ..motion.rotations import axis_matrix, euler_matrix
@@ -159,7 +160,9 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     # offset moves (they get position channels), the second writes the channels
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     drift = np.zeros(nj)
+    bar = progress.stage("measuring the figure", total=nf)
     for a in range(0, nf, BLOCK):
+        bar.update(min(nf, a + BLOCK) - a)
         pos, offset, _ = block(a, min(nf, a + BLOCK), False)
         lo, hi = np.minimum(lo, pos.min(axis=(0, 1))), np.maximum(hi, pos.max(axis=(0, 1)))
         drift = np.maximum(drift, np.abs(offset - rest_offset[None]).max(axis=(0, 2)))
@@ -169,7 +172,9 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     def channels():
         """The MOTION lines, a block of frames at a time, angles unwrapped across blocks."""
         last = None
+        bar = progress.stage("writing", total=nf)
         for a in range(0, nf, BLOCK):
+            bar.update(min(nf, a + BLOCK) - a)
             _pos, offset, raw = block(a, min(nf, a + BLOCK), True)
             raw = np.unwrap(raw if last is None else np.concatenate([last[None], raw]),
                             axis=0)[0 if last is None else 1:]
@@ -453,7 +458,9 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
     table = [np.stack(values[b.name], axis=1) for b in moving]           # (F, dofs) each
 
     def frames_text():
+        bar = progress.stage("writing", total=len(times))
         for a in range(0, len(times), BLOCK):
+            bar.update(min(len(times), a + BLOCK) - a)
             rows = [t[a:a + BLOCK].tolist() for t in table]
             out_lines = []
             for k, t in enumerate(times[a:a + BLOCK].tolist()):

@@ -78,6 +78,8 @@ def joint_tree(joints) -> list:
 def inspect_take(path) -> dict:
     """Everything ``mocap2usd inspect`` reports, as a JSON-friendly dict."""
     path = Path(path)
+    from .. import progress
+    progress.stage(f"reading {path.name}")
     stage = open_stage(path)
     root, skel_prim, anim_prim = find_take(stage)
     skel = UsdSkel.Skeleton(skel_prim)
@@ -104,6 +106,7 @@ def inspect_take(path) -> dict:
         source = sample_source(rot, times[len(times) // 2] if times else mid)
     data = _plain(dict(stage.GetRootLayer().customLayerData))
     from ..usd.validate import validate_stage
+    progress.stage(f"validating {path.name}")
     findings = validate_stage(stage)
     return {
         "file": str(path),

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
+from .. import progress
 from ..errors import ConversionError, UsageError
 from ..files import atomic_output, check_target
 from ..options import VIEWS
@@ -293,7 +294,9 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
             ax = fig.add_axes([0, 0, 1, 1])
             figs, text = panel(ax, 0)
             images = []
+            bar = progress.stage("drawing", total=len(times))
             for k in np.arange(len(times)):
+                bar.update()
                 if k:
                     if opos is not None:
                         figs[0].set_segments(project(other_segments(k), view, centre, extent))

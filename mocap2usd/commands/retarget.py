@@ -43,6 +43,7 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from .._version import __version__
 from ..usd.author import write_stage_metadata
+from .. import progress
 from ..errors import ConversionError, ParseError, UsageError
 from ..files import atomic_output, sha256
 from ..shipped import input_record, recorded_input, shipped_characters, shipped_maps
@@ -460,7 +461,9 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # floor (height 0) is the character's and its feet touch where the source's did. Two
     # passes a block of frames at a time: a long take's transforms are never all held
     gap = np.empty(nf)
+    bar = progress.stage("placing the feet", total=nf)
     for a in range(0, nf, BLOCK):
+        bar.update(min(nf, a + BLOCK) - a)
         src_world, world = solve(a, min(nf, a + BLOCK), 0.0, only=on_legs)
         gap[a:a + BLOCK] = k * src_world[:, src_feet, up, 3].min(axis=1) - \
             world[:, feet, up, 3].min(axis=1)
@@ -474,8 +477,10 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     to_root = np.linalg.inv(_prim_world(char.root))
     to_skel = np.linalg.inv(char.to_world)
     carry = None
+    bar = progress.stage("retargeting", total=nf)
     for a in range(0, nf, BLOCK):
         b = min(nf, a + BLOCK)
+        bar.update(b - a)
         _src, world = solve(a, b, lift)
         skel_space = to_skel @ world
         local = np.empty((b - a, len(anim_joints), 4, 4))

@@ -391,8 +391,11 @@ def joint_arrays(motion: Motion, layout: JointLayout, scale: float = 1.0,
     carry = None                                   # (last source sample, its sign)
     translations = np.empty((nf, nj, 3), dtype=np.float32)
     bounds = np.empty((nf, 2, 3))
+    from .. import progress
+    bar = progress.stage("forward kinematics", total=nf)
     for a in range(0, nf, chunk):
         b = min(a + chunk, nf)
+        bar.update(b - a)
         part = motion.slice(a, b)
         fk = _fk_cf(part)
         local = fk["local"][bones]                                # (J_bones, 4, F)

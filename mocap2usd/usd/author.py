@@ -155,13 +155,17 @@ def write_take(layer: Sdf.Layer, take: Take) -> None:
     q_from, v_from = Vt.QuatfArray.FromNumpy, Vt.Vec3fArray.FromNumpy
     set_sample = layer.SetTimeSample
     rp, tp, ep, sp = rot.path, trans.path, root_extent.path, skel_extent.path
+    from .. import progress
+    bar = progress.stage("writing", total=len(times))
     with Sdf.ChangeBlock():
-        for f, t in enumerate(times):
-            set_sample(rp, t, q_from(rots[f]))
-            set_sample(tp, t, v_from(tr[f]))
-            e = v_from(ext[f])
-            set_sample(ep, t, e)
-            set_sample(sp, t, e)
+        for a in range(0, len(times), 4096):       # a block between progress updates
+            for f, t in enumerate(times[a:a + 4096], a):
+                set_sample(rp, t, q_from(rots[f]))
+                set_sample(tp, t, v_from(tr[f]))
+                e = v_from(ext[f])
+                set_sample(ep, t, e)
+                set_sample(sp, t, e)
+            bar.update(min(4096, len(times) - a))
 
 
 def _write_proxy(root, name: str, mesh: ProxyMesh, purpose: str, skel_path):

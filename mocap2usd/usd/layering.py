@@ -166,10 +166,18 @@ def write_samples(layer: Sdf.Layer, series, times) -> None:
             prim_spec, name, type_name, variability)
         specs.append((spec.path, converter(type_name), values))
     times = [float(t) for t in times]
+    from .. import progress
+    bar = progress.stage("writing", total=len(specs) * len(times), unit="samples")
     with Sdf.ChangeBlock():
         for path, convert, values in specs:
-            for f, t in enumerate(times):
-                layer.SetTimeSample(path, t, convert(values[f]))
+            for a in range(0, len(times), SAMPLE_BLOCK):
+                for f, t in enumerate(times[a:a + SAMPLE_BLOCK], a):
+                    layer.SetTimeSample(path, t, convert(values[f]))
+                bar.update(min(SAMPLE_BLOCK, len(times) - a))
+
+
+#: Samples written between two progress updates.
+SAMPLE_BLOCK = 4096
 
 
 def add_joint_names(layer: Sdf.Layer, skel_prim: Usd.Prim, names) -> None:

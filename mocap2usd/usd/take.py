@@ -184,6 +184,8 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
                                   f"validate the take")
         cols = np.array([index[p] for p in anim_paths], dtype=np.int64)
         if len(cols):
+            from .. import progress
+            progress.stage(f"reading the take ({len(frames):,} frames)")
             a_rot = samples_at(anim.GetRotationsAttr(), frames, "quat").astype(dtype)
             a_trans = samples_at(anim.GetTranslationsAttr(), frames, "linear").astype(dtype)
             if a_rot.shape[1:] != (len(cols), 4) or a_trans.shape[1:] != (len(cols), 3):

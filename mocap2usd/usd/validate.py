@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
+from pathlib import Path
 from dataclasses import dataclass
 
 import numpy as np
@@ -632,10 +633,13 @@ def validate_stage(stage: Usd.Stage, ours_only: bool = False) -> list:
     return out
 
 
-def validate_file(path, ours_only: bool = False, with_kind: bool = False):
+def validate_file(path, ours_only: bool = False, with_kind: bool = False,
+                  shown_as: str | None = None):
     """Open ``path`` as a stage and validate it (see :func:`validate_stage`); with
     ``with_kind`` return (findings, what the stage is: a key of
     :data:`~mocap2usd.usd.stage.STAGE_KINDS`, or None when it cannot be opened)."""
+    from .. import progress
+    progress.stage(f"validating {shown_as or Path(str(path)).name}")
     try:
         stage = open_stage(path)
     except ConversionError as e:
@@ -664,7 +668,8 @@ def validated_output(out, *, validate: bool = True, what: str = "take", force: b
         yield tmp
         if validate:
             trim_heap()
-            errors = [f for f in validate_file(tmp) if f.is_error and not (
+            errors = [f for f in validate_file(tmp, shown_as=Path(out).name)
+                      if f.is_error and not (
                 allow_stale and f.validator.startswith(f"{KEYWORD}:RetimeSource."))]
             if errors:
                 raise ConversionError(f"{out}: the written {what} does not validate:\n" +
