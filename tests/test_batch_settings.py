@@ -89,7 +89,8 @@ def test_a_rerun_that_would_replace_outputs_is_refused_naming_the_layers_it_woul
     assert main(["batch", str(lib), "-o", str(out), "--jobs", "1", "--update"]) == 0
     err = capsys.readouterr().err
     assert f"{take}: its options changed: rate 30.0 -> 24.0 (replaced by --update)" in err
-    assert f"{late} (over 07_05-walk.usdc): now stale; remake it with --refresh" in err
+    assert (f"{late} (over 07_05-walk.usdc): now stale; remake it with 'mocap2usd retime "
+            f"--refresh {late}'") in err
     assert _stage(take)[0] == 24.0
 
 

@@ -295,3 +295,33 @@ def test_a_layer_made_with_another_shipped_map_is_stale_by_name(tmp_path, capsys
     assert len(errors) == 1 and errors[0].startswith(
         f"{out}: made from the map shipped cmu-rigify of mocap2usd {__version__} with sha256 "
         f"{'0' * 64}, which now has sha256 ")
+
+
+@pytest.mark.parametrize("text,want", [
+    ("captured at fps:30 by a Vicon system", 30.0), ("fps = 60", 60.0),
+    ("recorded at 120 Hz", 120.0), ("60 frames per second", 60.0), ("100fps", 100.0),
+    ("Synthetic skeleton, 31 bones", None), ("see fps notes", None)])
+def test_a_frame_rate_stated_in_the_asf_documentation_is_found(text, want):
+    from mocap2usd.read.asf import documented_rate
+    found = documented_rate(["first line", text], [5, 6])
+    assert (found[0] if found else None) == want
+    if found:
+        assert found[1] == 6
+
+
+def test_a_documented_rate_other_than_the_default_is_noted_with_its_line(tmp_path, capsys):
+    from mocap2usd.commands.convert import convert
+    asf = tmp_path / "doc.asf"
+    asf.write_text(SAMPLE_ASF.read_text().replace(
+        ":documentation", ":documentation\n  captured at fps:30 by a Vicon system", 1))
+    line = asf.read_text().splitlines().index("  captured at fps:30 by a Vicon system") + 1
+    capsys.readouterr()
+    assert main(["convert", str(asf), str(SAMPLE_AMC), "-o", str(tmp_path / "a.usdc")]) == 0
+    assert capsys.readouterr().err == (
+        f"{asf}:{line}: warning: its :documentation states 30 fps, but AMC files carry no "
+        f"rate, so the take is 120 fps (CMU's); set --fps 30 if that is the capture rate\n")
+    result = convert(asf, SAMPLE_AMC, tmp_path / "b.usdc")
+    assert result.warnings[-1].endswith("set fps=30 if that is the capture rate")
+    # said once the rate is given, or when the file states none
+    assert not convert(asf, SAMPLE_AMC, tmp_path / "c.usdc", fps=30).warnings
+    assert not convert(SAMPLE_ASF, SAMPLE_AMC, tmp_path / "d.usdc").warnings

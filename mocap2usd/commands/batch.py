@@ -428,7 +428,7 @@ def _check_replacing(job_list, options, output_dir: Path, update: bool) -> list:
     lines = [f"{j.output}: {why}" for j, why in replacing[:LISTED]]
     if len(replacing) > LISTED:
         lines.append(f"and {len(replacing) - LISTED} more")
-    over = [f"{layer} (over {Path(src).name})" for layer, src in stale[:LISTED]]
+    over = [f"{layer} (over {Path(src).name})" for layer, src, _kind in stale[:LISTED]]
     if len(stale) > LISTED:
         over.append(f"and {len(stale) - LISTED} more")
     if not update:
@@ -439,7 +439,8 @@ def _check_replacing(job_list, options, output_dir: Path, update: bool) -> list:
             (f"\nlayers over them would go stale:\n  " + "\n  ".join(over) if over else "") +
             "\nuse <<update>> to replace them (or <<force>> to reconvert every take)")
     return [MarkedText(f"{line} (replaced by <<update>>)") for line in lines] + \
-        [MarkedText(f"{layer}: now stale; remake it with --refresh") for layer in over]
+        [MarkedText(f"{layer} (over {Path(src).name}): now stale; remake it with "
+                    f"'mocap2usd {kind} --refresh {layer}'") for layer, src, kind in stale]
 
 
 def _shown(value) -> str:
@@ -447,7 +448,7 @@ def _shown(value) -> str:
 
 
 def layers_over(outputs: set, folder: Path) -> list:
-    """[(layer, source)] of the mocap2usd layers below ``folder`` (retime, edit, retarget)
+    """[(layer, source, kind)] of the mocap2usd layers below ``folder`` (retime, edit, retarget)
     whose recorded source or take is one of ``outputs`` (resolved paths)."""
     from pxr import Sdf
     from ..usd.layering import LAYER_KINDS
@@ -469,7 +470,7 @@ def layers_over(outputs: set, folder: Path) -> list:
                 record.get("inputs") or {}).values() if isinstance(d, dict)]
             for dep in deps:
                 if dep and (path.parent / dep).resolve() in outputs:
-                    found.append((str(path), str((path.parent / dep).resolve())))
+                    found.append((str(path), str((path.parent / dep).resolve()), kind))
                     break
     return found
 

@@ -137,6 +137,12 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
         motion = read_amc(amc, skel, missing=opts.missing, gaps=opts.gaps)
     if opts.fps is None:                   # the capture rate: the file's, or CMU's
         opts = replace(opts, fps=float(motion.fps) if bvh else DEFAULT_FPS)
+        stated = None if bvh else skel.documented_fps
+        if stated is not None and stated[0] != opts.fps:
+            skel.warnings.append(located_warning(
+                asf, stated[1], f"its :documentation states {stated[0]:g} fps, but AMC files "
+                                f"carry no rate, so the take is {opts.fps:g} fps (CMU's); "
+                                f"set <<fps={stated[0]:g}>> if that is the capture rate"))
     timings["read"] = time.perf_counter() - t
     warnings = list(skel.warnings) + list(motion.warnings)
 
@@ -276,7 +282,7 @@ def _check_finite(arrays, layout, amc, src_mpu, out_mpu):
                 f"{amc}: the take's {what} of {at} is not a finite number once in output "
                 f"units (float32 holds at most ~3.4e38): a value in the files is too large "
                 f"for the unit ({src_mpu:.6g} m per source unit, {out_mpu:g} m per output "
-                f"unit); check the AMC values, the ASF lengths and --meters-per-unit")
+                f"unit); check the AMC values, the ASF lengths and <<meters_per_unit>>")
 
 
 def _write_layer(path, fmt, take, timings, out):

@@ -121,7 +121,8 @@ def parse_asf(data: bytes, path="<asf>") -> Skeleton:
                     documentation="\n".join(sec.doc), root_position=np.asarray(
                         sec.root["position"], dtype=np.float64), radians=radians,
                     header=sec.header, warnings=r.warnings,
-                    sha256=hashlib.sha256(data).hexdigest())
+                    sha256=hashlib.sha256(data).hexdigest(),
+                    documented_fps=documented_rate(sec.doc, sec.doc_lines))
     _check_units(r, skel, sec.unit_lines)
     return skel
 
@@ -134,7 +135,7 @@ class _Sections:
     (line, parent, child)."""
 
     def __init__(self):
-        self.header, self.units, self.doc = {}, {}, []
+        self.header, self.units, self.doc, self.doc_lines = {}, {}, [], []
         self.unit_lines = {}               # units key -> the line that gives it
         self.root = {"order": ("tx", "ty", "tz", "rx", "ry", "rz"), "axis": "XYZ",
                      "position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0],
@@ -172,6 +173,7 @@ def _read_sections(r, text) -> _Sections:
                 section = "documentation"
                 if rest:
                     sec.doc.append(" ".join(rest))
+                    sec.doc_lines.append(n)
                 continue
             if key not in _SECTION_KEYS:
                 r.warn(n, f"unknown section {head} ignored")
@@ -187,6 +189,7 @@ def _read_sections(r, text) -> _Sections:
             _LINE_READERS[section](r, sec, n, toks)
         elif section == "documentation":
             sec.doc.append(" ".join(toks))
+            sec.doc_lines.append(n)
         elif section != "unknown":
             raise r.error(n, f"'{toks[0]}' outside any section", toks[0])
     if sec.bone is not None:
@@ -194,6 +197,23 @@ def _read_sections(r, text) -> _Sections:
     if not sec.bones and not sec.edges:
         raise r.error(None, "no :bonedata found; is this an ASF file?")
     return sec
+
+
+#: A frame rate stated in prose: "fps:30", "fps = 60", "30 fps", "120 Hz", "60 frames per
+#: second" (Vicon and course exporters write these in :documentation).
+_RATE = re.compile(r"(?i)\bfps\s*[:=]?\s*(\d+(?:\.\d+)?)\b|"
+                   r"\b(\d+(?:\.\d+)?)\s*(?:fps|hz|frames?\s*(?:per|/)\s*s(?:ec(?:ond)?)?)\b")
+
+
+def documented_rate(doc: list, lines: list):
+    """(rate, line) of the first frame rate the :documentation lines state, or None."""
+    for text, n in zip(doc, lines):
+        m = _RATE.search(text)
+        if m:
+            value = float(m.group(1) or m.group(2))
+            if value > 0:
+                return value, n
+    return None
 
 
 def _units_line(r, sec, n, toks):

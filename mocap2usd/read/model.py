@@ -70,6 +70,8 @@ class Skeleton:
     header: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     sha256: str = ""
+    #: (rate, line) a frame rate the ASF's :documentation states ("fps:30"), or None
+    documented_fps: tuple | None = None
 
     def __post_init__(self):
         self._index = {b.name: i for i, b in enumerate(self.bones)}
