@@ -542,6 +542,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="draw a second take (e.g. a retime of this one) in another colour")
     p.add_argument("--trail", default=None, metavar="JOINT",
                    help="draw this joint's path over the range (e.g. rhand)")
+    p.add_argument("--follow", action=argparse.BooleanOptionalAction, default=None,
+                   help="keep the figure centred in every panel or GIF frame at one scale "
+                        "(default: on in the front and side views when the take travels "
+                        "further than its own size, so a walker is not a speck on its "
+                        "path; --no-follow frames the whole path)")
     p.add_argument("--range", type=_range, default=None, metavar="A:B",
                    help="frames A..B (GIF frames; contact-sheet range for --every and --trail)")
     p.add_argument("--step", type=int, default=1, metavar="N",
@@ -902,12 +907,13 @@ def cmd_preview(args) -> int:
                                      f" keys, {result.width}x{result.height}")
     result = preview(args.file, args.output, frames=args.frames, every=args.every,
                      view=args.view, compare=args.compare, trail=args.trail, fps=args.fps,
-                     range=args.range, step=args.step, size=args.size,
+                     range=args.range, step=args.step, size=args.size, follow=args.follow,
                      allow_stale=args.allow_stale, force=args.force)
     n = len(result.frames)
     return _report(args, result, f"wrote {result.output}: {result.kind}, {n} frame"
                                  f"{'s' if n != 1 else ''}, {result.width}x{result.height}, "
-                                 f"{result.view} view")
+                                 f"{result.view} view"
+                                 + (", following the figure" if result.follow else ""))
 
 
 class _UsdSaid:

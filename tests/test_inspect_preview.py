@@ -119,7 +119,9 @@ def test_preview_draws_what_usd_evaluates(takes, tmp_path):
     pa, pb = np.asarray(PIL.open(a)), np.asarray(PIL.open(b))
     fa, fb = _pixels_near(PIL.open(a), COLOURS["figure"]), _pixels_near(PIL.open(b),
                                                                           COLOURS["figure"])
-    assert (fa == fb).mean() > 0.999
+    # the legend (top right) names each file; the figures below it are the same pixels
+    top = fa.shape[0] // 5
+    assert (fa[top:] == fb[top:]).mean() > 0.999
     assert pa.shape == pb.shape
 
 
@@ -142,3 +144,59 @@ def test_preview_needs_png_or_gif_and_force(takes, tmp_path, capsys):
     assert main(["preview", str(takes[0]), "-o", str(out)]) == 0
     assert main(["preview", str(takes[0]), "-o", str(out)]) == 2
     assert "--force" in capsys.readouterr().err
+
+
+def _blue_centres(png, cols, rows):
+    """Per panel of a contact sheet, the mean x of the figure's blue pixels, as a fraction
+    of the panel's width."""
+    from PIL import Image
+    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    blue = (img[..., 2] > 150) & (img[..., 0] < 80) & (img[..., 1] < 140)
+    h, w = blue.shape[0] // rows, blue.shape[1] // cols
+    out = []
+    for r in range(rows):
+        for c in range(cols):
+            ys, xs = np.nonzero(blue[r * h:(r + 1) * h, c * w:(c + 1) * w])
+            if len(xs):
+                out.append(xs.mean() / w)
+    return np.array(out)
+
+
+def test_a_travelling_take_is_followed_in_the_side_view_and_framed_whole_otherwise(
+        sample_take, tmp_path):
+    pytest.importorskip("matplotlib")
+    from mocap2usd.commands.preview import preview
+    followed = preview(sample_take, tmp_path / "f.png", view="side")
+    whole = preview(sample_take, tmp_path / "w.png", view="side", follow=False)
+    top = preview(sample_take, tmp_path / "t.png", view="top")
+    assert (followed.follow, whole.follow, top.follow) == (True, False, False)
+    f = _blue_centres(tmp_path / "f.png", 3, 3)
+    w = _blue_centres(tmp_path / "w.png", 3, 3)
+    assert len(f) == len(w) == 8
+    # followed: every panel's figure near its middle; whole path: the figure walks across
+    assert np.abs(f - 0.5).max() < 0.12
+    assert np.ptp(w) > 0.4
+
+
+def test_every_sheet_and_gif_has_a_legend_naming_what_is_drawn(sample_take, tmp_path,
+                                                               monkeypatch):
+    pytest.importorskip("matplotlib")
+    from matplotlib.axes import Axes
+
+    from mocap2usd.commands.edit import edit
+    from mocap2usd.commands.preview import preview
+    labels = []
+    real = Axes.legend
+
+    def spy(self, *args, handles=None, **kwargs):
+        labels.append([h.get_label() for h in handles])
+        return real(self, *args, handles=handles, **kwargs)
+    monkeypatch.setattr(Axes, "legend", spy)
+    preview(sample_take, tmp_path / "a.png", frames=[1, 50, 100])
+    assert labels == [[sample_take.name]]                    # on the first panel only
+    labels.clear()
+    contacts = tmp_path / "c.usdc"
+    edit(sample_take, contacts, contacts=True)
+    preview(contacts, tmp_path / "b.gif", range=(1, 30), step=10, compare=sample_take,
+            trail="rhand")
+    assert labels == [["c.usdc", sample_take.name, "path of rhand", "foot on the ground"]]

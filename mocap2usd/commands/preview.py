@@ -42,6 +42,7 @@ class PreviewResult:
     view: str
     data: dict = field(default_factory=dict)    # timemap: what was drawn, read back
     warnings: list = field(default_factory=list)
+    follow: bool = False   # the camera kept the figure centred, at one scale
 
     def to_dict(self):
         return asdict(self)
@@ -124,7 +125,8 @@ def project(p: np.ndarray, view: str, centre: np.ndarray, size: float) -> np.nda
 
 def preview(take, out, *, frames=None, every=None, view: str = "front", compare=None,
             trail: str | None = None, fps: float | None = None, range=None, step: int = 1,
-            size=None, allow_stale: bool = False, force: bool = False) -> PreviewResult:
+            size=None, follow: bool | None = None, allow_stale: bool = False,
+            force: bool = False) -> PreviewResult:
     """Render ``take`` to ``out`` (.png contact sheet or .gif animation).
 
     PNG: ``frames`` (list of time codes) or ``every`` N frames over ``range`` (default: 8
@@ -132,8 +134,12 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
     whole take) at ``fps`` (default the take's). ``compare`` draws a second take in another
     colour, with its own skeleton, each frame paired with the other take's at the same
     time in seconds from its first frame (a warning when the ranges do not overlap);
-    ``trail`` draws a joint's path. ``size`` (width, height) in pixels. A take with a stale
-    layer is refused unless ``allow_stale``.
+    ``trail`` draws a joint's path. ``size`` (width, height) in pixels. ``follow`` keeps the
+    figure centred in each panel or GIF frame at one scale (the largest the figure needs
+    in any of them); None follows a take that travels further than its own size in the
+    front and side views, and frames the whole path otherwise. A legend names each take's
+    colour, the trail and the contact marks. A take with a stale layer is refused unless
+    ``allow_stale``.
     """
     try:
         import matplotlib
@@ -226,6 +232,16 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
         return mid, half
 
     mid, half = bounds(np.concatenate(everything + [grid.reshape(-1, 3)]))
+    # the camera that follows: each frame's own middle of the figure(s), one scale for all
+    drawn = project(pos, view, centre, extent)                          # (T, J, 2)
+    if opos is not None:
+        drawn = np.concatenate([drawn, project(opos, view, centre, extent)], axis=1)
+    f_lo, f_hi = drawn.min(axis=1), drawn.max(axis=1)
+    f_mid = (f_lo + f_hi) / 2                                           # (T, 2)
+    f_half = max(float(np.max(f_hi - f_lo)) / 2, 1e-9) * 1.4
+    if follow is None:
+        follow = view in ("front", "side") and float(np.max(np.ptp(f_mid, axis=0))) > f_half
+    follow = bool(follow)
     if kind == "png":
         cols = max(1, math.ceil(math.sqrt(len(times))))
         rows = math.ceil(len(times) / cols)
@@ -252,16 +268,22 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
             return np.zeros((0, 2))
         return project(pos[k][js], view, centre, extent)
 
+    def frame_view(ax, k):
+        m, h = (f_mid[k], f_half) if follow else (mid, half)
+        ax.set_xlim(m[0] - h, m[0] + h)
+        ax.set_ylim(m[1] - h, m[1] + h)
+
     def panel(ax, k, title=True):
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
+        frame_view(ax, k)
         ax.set_aspect("equal")
         ax.set_axis_off()
         ax.add_collection(LineCollection(project(grid, view, centre, extent),
                                          colors=COLOURS["grid"], linewidths=0.6))
+        keys = []
         if trail_pts is not None:
             t2 = project(trail_pts, view, centre, extent)
-            ax.plot(t2[:, 0], t2[:, 1], color=COLOURS["trail"], linewidth=1.2)
+            keys += ax.plot(t2[:, 0], t2[:, 1], color=COLOURS["trail"], linewidth=1.2,
+                            label=f"path of {trail}")
         figs = []
         if opos is not None:
             figs.append(LineCollection(project(other_segments(k), view, centre, extent),
@@ -272,12 +294,14 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
                                    label=Path(take).name))
         for coll in figs:
             ax.add_collection(coll)
-        if opos is not None and (k == 0 or kind == "gif"):
-            # which colour is which take
-            ax.legend(handles=figs, loc="lower right", fontsize=7, frameon=False)
         # feet touching the ground (edit --contacts): a dot on each of the foot's joints
         marks.append(ax.scatter(*contact_marks(k).T, s=18, color=COLOURS["contact"],
-                                zorder=5))
+                                zorder=5, label="foot on the ground"))
+        if k == 0 or kind == "gif":
+            # which colour is which take, what the trail and the dots are: on the sheet's
+            # first panel, on every frame of a GIF
+            ax.legend(handles=figs[::-1] + keys + ([marks[-1]] if main.contacts else []),
+                      loc="upper right", fontsize=7, frameon=False)
         text = ax.text(0.03, 0.97, f"frame {times[k]:g}", transform=ax.transAxes, va="top",
                        fontsize=9, color="black") if title else None
         return figs, text
@@ -298,6 +322,7 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
             for k in np.arange(len(times)):
                 bar.update()
                 if k:
+                    frame_view(ax, k)
                     if opos is not None:
                         figs[0].set_segments(project(other_segments(k), view, centre, extent))
                     figs[-1].set_segments(project(segments(pos[k]), view, centre, extent))
@@ -318,7 +343,8 @@ def preview(take, out, *, frames=None, every=None, view: str = "front", compare=
             images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                            duration=delays, loop=0, disposal=1)
     return PreviewResult(output=str(out), kind=kind, frames=[float(t) for t in times],
-                         width=int(width), height=int(height), view=view, warnings=warnings)
+                         width=int(width), height=int(height), view=view, warnings=warnings,
+                         follow=follow)
 
 
 def gif_delays(frames: int, rate: float) -> list:
