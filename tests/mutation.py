@@ -51,6 +51,7 @@ TESTS = {
     "placement": ["test_shot.py"],
     # the feature modules
     "edit": ["test_edit.py", "test_edit_messages.py", "test_edit_rules.py"],
+    "contacts": ["test_edit_rules.py", "test_edit.py", "test_retarget.py"],
     "retarget": ["test_retarget.py", "test_retarget_messages.py", "test_jointmaps.py"],
     "layering": ["test_layering.py", "test_retime.py", "test_edit.py", "test_retarget.py",
                  "test_validate_messages.py"],
@@ -58,7 +59,7 @@ TESTS = {
 }
 CORE = ["amc", "asf", "kinematics", "rotations", "timewarp", "sampling", "retime", "author",
         "validate", "joints", "placement"]
-FEATURES = ["edit", "retarget", "layering", "jointmaps"]
+FEATURES = ["edit", "contacts", "retarget", "layering", "jointmaps"]
 
 #: Tests left out everywhere: Blender and process pools (slow, and they test the core
 #: modules through paths other tests cover directly), GIFs, the import-order test.

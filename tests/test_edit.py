@@ -400,6 +400,7 @@ def test_contacts_are_listed_by_inspect_and_marked_by_preview(contacts, tmp_path
         png = tmp_path / f"f{frame:g}.png"
         preview(out, png, frames=[frame])
         rgb = np.asarray(Image.open(png).convert("RGB")).astype(int)
+        rgb = rgb[rgb.shape[0] // 5:]           # below the legend, which shows the dot too
         return int(((rgb[..., 0] > 180) & (rgb[..., 1] < 80) & (rgb[..., 2] < 80)).sum())
     assert red(touching) > 10
     assert red(neither) == 0

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from pxr import Usd
 
-from mocap2usd.commands.edit import (contact_intervals, detect_contacts, find_loop, foot_points,
-                                     mirror_pairs, _runs_touching, _speeds)
+from mocap2usd.commands.edit import find_loop, mirror_pairs
+from mocap2usd.motion.contacts import (_runs_touching, _speeds, contact_intervals,
+                                       detect_contacts, foot_points)
 from mocap2usd.usd.take import read_take
 from usdeval import joint_world
 
@@ -295,7 +296,7 @@ def _tiny(names, parents):
 
 
 def test_a_foot_joint_is_it_and_every_joint_below_it_whatever_its_index():
-    from mocap2usd.commands.edit import _is_below
+    from mocap2usd.motion.contacts import _is_below
     fig = _tiny(["lfoot", "ltoe", "ltip", "rfoot", "rtoe"], [-1, 0, 1, -1, 3])
     points = foot_points(fig, [""] * 5, feet=("lfoot", "rfoot"))
     assert points == {"left": [0, 1, 2], "right": [3, 4]}
