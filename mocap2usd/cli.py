@@ -389,6 +389,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "the layer to sublayer); required unless --refresh")
     p.add_argument("--skeleton", default=None, metavar="PATH",
                    help="the character's Skeleton prim, when the asset holds several")
+    p.add_argument("--flat-feet", action=argparse.BooleanOptionalAction, default=True,
+                   help="feet and toes take the source's turn from its own stance, so where "
+                        "the source's foot stands flat the character's does (as at its "
+                        "rest, which rigs build standing on flat feet); --no-flat-feet "
+                        "makes them point along the source's foot bones like every other "
+                        "joint (default: flat feet)")
     p.add_argument("--map", default=None, metavar="MAP",
                    help="the joint map: a JSON file, or the name of a shipped map "
                         "(cmu-rigify); required unless --refresh")
@@ -723,7 +729,8 @@ def cmd_retarget(args) -> int:
         given = [flag for flag, used in (
             ("TAKE", args.take is not None), ("--output", args.output is not None),
             ("--to", args.to is not None), ("--map", args.map is not None),
-            ("--skeleton", args.skeleton is not None)) if used]
+            ("--skeleton", args.skeleton is not None),
+            ("--no-flat-feet", not args.flat_feet)) if used]
         if given:
             raise UsageError(f"--refresh remakes a layer from its own record; it takes no "
                              f"{given[0]}")
@@ -735,7 +742,8 @@ def cmd_retarget(args) -> int:
         if missing:
             raise UsageError(f"give {', '.join(missing)} (or --refresh LAYER)")
         result = retarget(args.take, args.output, to=args.to, map=args.map,
-                          skeleton=args.skeleton, allow_stale=args.allow_stale,
+                          skeleton=args.skeleton, flat_feet=args.flat_feet,
+                          allow_stale=args.allow_stale,
                           force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.take} on {result.skeleton} "
                                  f"of {result.character} ({result.mapped} of {result.joints} "

@@ -28,13 +28,15 @@ CHAIN = [("spine", "spine_001"), ("spine_001", "spine_002"), ("spine_002", "spin
 for _s in "LR":
     CHAIN += [(f"shoulder_{_s}", f"upper_arm_{_s}"), (f"upper_arm_{_s}", f"forearm_{_s}"),
               (f"forearm_{_s}", f"hand_{_s}"), (f"hand_{_s}", f"f_middle_01_{_s}"),
-              (f"thigh_{_s}", f"shin_{_s}"), (f"shin_{_s}", f"foot_{_s}"),
-              (f"foot_{_s}", f"toe_{_s}")]
+              (f"thigh_{_s}", f"shin_{_s}"), (f"shin_{_s}", f"foot_{_s}")]
 TIPS = {"spine_006": ("head", "head_end")}
 for _s, _c in (("L", "l"), ("R", "r")):
-    TIPS.update({f"toe_{_s}": (f"{_c}toes", f"{_c}toes_end"),
-                 f"f_middle_01_{_s}": (f"{_c}fingers", f"{_c}fingers_end"),
+    TIPS.update({f"f_middle_01_{_s}": (f"{_c}fingers", f"{_c}fingers_end"),
                  f"thumb_01_{_s}": (f"{_c}thumb", f"{_c}thumb_end")})
+#: The feet and toes (character joint -> source joint): they take the source's turn from
+#: its stance, not its bones' directions (the two rests' feet differ by 20° and more).
+FEET = {f"{j}_{_s}": f"{_c}{src}" for _s, _c in (("L", "l"), ("R", "r"))
+        for j, src in (("foot", "foot"), ("toe", "toes"))}
 
 
 def _names(stage):
@@ -123,7 +125,8 @@ def test_every_mapped_bone_points_where_the_source_bone_points(takes, on_rigify,
     outs, _ = on_rigify
     inverse = {v: k for k, v in _map().items()}
     pairs, *_ = _bone_directions(takes[name], outs[name], inverse)
-    assert len(pairs) == 5 + 14 + 7         # every chain bone but the root's, and tips
+    assert len(pairs) == 5 + 12 + 5         # every chain bone but the root's and the
+    #                                          feet's, and the tips but the toes
     for joint, d_t, d_s in pairs:
         worst = _degrees(d_t, d_s).max()
         assert worst < 1.0, (joint, worst)
@@ -138,11 +141,11 @@ def _signed_twist(primary, a, b):
 
 
 @pytest.mark.parametrize("name", ["07_05-walk", "punch_kick"])
-def test_the_twist_follows_the_source_at_hands_and_feet(takes, on_rigify, name):
-    """A second direction per extremity: the thumb bone for the hand (wrist -> fingers),
-    the toe bone for the foot (ankle -> ball). The angle between the character's and the
-    source's second direction, about the source's bone, stays what it was (within 5°)
-    whatever the source's twist does."""
+def test_the_twist_follows_the_source_at_the_hands(takes, on_rigify, name):
+    """A second direction per hand: the thumb bone (the hand runs wrist -> fingers). The
+    angle between the character's and the source's second direction, about the source's
+    bone, stays what it was (within 5°) whatever the source's twist does. (The feet turn
+    exactly as the source's feet turn: see the flat-foot test.)"""
     outs, _ = on_rigify
     stage = Usd.Stage.Open(str(outs[name]))
     times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
@@ -153,8 +156,7 @@ def test_the_twist_follows_the_source_at_hands_and_feet(takes, on_rigify, name):
         return w[:, names.index(b), :3, 3] - w[:, names.index(a), :3, 3]
     for s, c in (("L", "l"), ("R", "r")):
         for (ta, tb), (sa, sb, sc) in (
-                ((f"hand_{s}", f"thumb_01_{s}"), (f"{c}wrist", f"{c}fingers", f"{c}thumb")),
-                ((f"foot_{s}", f"toe_{s}"), (f"{c}foot", f"{c}toes", f"{c}toes"))):
+                ((f"hand_{s}", f"thumb_01_{s}"), (f"{c}wrist", f"{c}fingers", f"{c}thumb")),):
             primary = d(src, sn, sa, sb)
             second_s = d(src, sn, sc, sc + "_end")
             second_t = dst[:, dn.index(tb), :3, 1]
@@ -165,6 +167,71 @@ def test_the_twist_follows_the_source_at_hands_and_feet(takes, on_rigify, name):
             own = _signed_twist(primary, second_s, np.broadcast_to(
                 np.array([0.0, 0.0, 1.0]), second_s.shape))
             assert np.ptp(np.unwrap(np.radians(own))) > np.radians(5) or name != "punch_kick"
+
+
+def _turn_from_rest(world, rest, j):
+    """(T, 3, 3) joint ``j``'s world rotation from its rest (ΔR = R·R⁰ᵀ)."""
+    return world[:, j, :3, :3] @ rest[j, :3, :3].T
+
+
+def _tilt(turn):
+    """(T,) degrees between the up axis (Z) and the up axis turned by ``turn``."""
+    return np.degrees(np.arccos(np.clip(turn[:, 2, 2], -1, 1)))
+
+
+def _flat_frames(take):
+    """{"l": (F,) bool, "r": ...}: the frames each source foot lies flat (the contact rule
+    on every joint of the foot), from the take as it is read back."""
+    from mocap2usd.commands.edit import mirror_pairs
+    from mocap2usd.motion.contacts import flat_frames, foot_points
+    from mocap2usd.usd.take import read_take
+    fig = read_take(Usd.Stage.Open(str(take)))
+    flat = flat_frames(fig, foot_points(fig, mirror_pairs(fig.names, None)[1]))
+    return {"l": flat["left"], "r": flat["right"]}
+
+
+@pytest.mark.parametrize("name", ["07_05-walk", "punch_kick"])
+def test_a_foot_that_stands_flat_on_the_source_stands_flat_on_the_character(takes, on_rigify,
+                                                                             name):
+    """Where the source's foot lies flat, the character's foot is its rest turned about the
+    up axis only (the tilt of its up axis under 4° at the median, where CMU's own feet are
+    20°+ from their rest; at three quarters of those frames under 8°), and everywhere each
+    foot and toe turns as the
+    source's foot turns (the same rotation between any two frames, to 0.5°)."""
+    outs, _ = on_rigify
+    stage = Usd.Stage.Open(str(outs[name]))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    src, sn = _source_world(takes[name], times)
+    dst, dn = _target_world(outs[name], times)
+    src_rest, _ = _rest_world(takes[name])
+    dst_rest, _ = _rest_world(outs[name])
+    flat = _flat_frames(takes[name])
+    for t_name, s_name in FEET.items():
+        on = flat[s_name[0]]
+        assert on.sum() > 15, (t_name, on.sum())
+        d_t = _turn_from_rest(dst, dst_rest, dn.index(t_name))
+        d_s = _turn_from_rest(src, src_rest, sn.index(s_name))
+        if t_name.startswith("foot"):
+            # (a toe bends on its own: only how it turns is the source's, below)
+            tilt = _tilt(d_t[on])
+            assert np.median(tilt) < 4.0 and np.percentile(tilt, 75) < 8.0, (t_name, tilt)
+            assert np.median(_tilt(d_s[on])) > 15.0      # the source's own: the check bites
+        # between any two frames, the character's foot turns as the source's does
+        rel_t = d_t @ d_t[0].T
+        rel_s = d_s @ d_s[0].T
+        cos = (np.trace(rel_t @ np.swapaxes(rel_s, -1, -2), axis1=1, axis2=2) - 1) / 2
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5, t_name
+
+
+def test_the_layer_records_how_each_foot_was_calibrated(on_rigify):
+    from pxr import Sdf
+    outs, _ = on_rigify
+    record = Sdf.Layer.FindOrOpen(str(outs["07_05-walk"])).customLayerData["mocap2usd"]
+    feet = {k: dict(v) for k, v in dict(record["retarget"]["feet"]).items()}
+    assert sorted(feet) == sorted(FEET)
+    for joint, entry in feet.items():
+        assert entry["method"] == "stance" and entry["stance_frames"] > 15
+        assert 15.0 < entry["tilt_degrees"] < 35.0, (joint, entry)
 
 
 def _leg(world, names, legs):
@@ -217,7 +284,9 @@ def test_the_hips_travel_the_source_path_times_the_leg_ratio_and_feet_stay_down(
         [("thigh_L", "shin_L", "foot_L"), ("thigh_R", "shin_R", "foot_R")])
     assert 1.0 < k < 1.3 and travelled > 3.0
     assert err < 0.01 * travelled
-    assert feet < 0.02, feet
+    # (2.0 cm with the feet along their bones; flat feet put the ball where the character's
+    # rest foot has it, and the ball is the lowest mapped foot joint at toe-off)
+    assert feet < 0.025, feet
 
 
 @pytest.fixture(scope=module_scope)

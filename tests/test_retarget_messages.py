@@ -11,6 +11,7 @@ import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from conftest import ROOT, intrude_on_save
+from mocap2usd.cli import main
 from mocap2usd import __version__
 from mocap2usd.errors import ConversionError, ParseError, UsageError
 from mocap2usd.usd.layering import relative_asset
@@ -112,6 +113,10 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
     assert record.pop("leg_ratio") == leg_ratio
     assert isinstance(record.pop("lift"), float)
     assert record.pop("source_state")                    # take_state's own tests pin it
+    assert record.pop("flat_feet") is True
+    feet = {k: dict(v) for k, v in dict(record.pop("feet")).items()}
+    assert sorted(feet) == ["foot_L", "foot_R", "toe_L", "toe_R"]
+    assert {v["method"] for v in feet.values()} == {"stance"}
     inputs = record.pop("inputs")
     assert {k: dict(v) for k, v in inputs.items()} == {
         "take": {"path": relative_asset(sample_take, tmp_path), "sha256": sha256(sample_take)},
@@ -449,10 +454,11 @@ def _scaled_copy(sample_take, tmp_path, scale=1.2, renamed=None, longer=None):
 
 def test_a_scaled_copy_of_the_takes_skeleton_plays_the_take_scaled(sample_take, tmp_path):
     """Every joint of a character 1.2 times the take's skeleton turns as the take's does
-    and sits 1.2 times as far from the origin: no lift, no bend, no slide."""
+    and sits 1.2 times as far from the origin: no lift, no bend, no slide (with the feet
+    following their bones: flat feet would stand this rest's tipped feet flat)."""
     hero, mapping = _scaled_copy(sample_take, tmp_path)
     out = tmp_path / "copy.out.usda"
-    result = retarget(sample_take, out, to=hero, map=mapping)
+    result = retarget(sample_take, out, to=hero, map=mapping, flat_feet=False)
     assert result.mapped == result.joints == 38
     record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
     assert record["leg_ratio"] == pytest.approx(1.2, rel=1e-12)
@@ -473,7 +479,7 @@ def test_ankle_named_joints_and_deeper_toes_count_as_feet(sample_take, tmp_path)
     hero, mapping = _scaled_copy(sample_take, tmp_path, renamed=renamed,
                                  longer={"ltoes_end": 3.0, "rtoes_end": 3.0})
     out = tmp_path / "feet.usda"
-    retarget(sample_take, out, to=hero, map=mapping)
+    retarget(sample_take, out, to=hero, map=mapping, flat_feet=False)
     record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
     assert record["leg_ratio"] == pytest.approx(1.2, rel=1e-12)
     times = list(range(1, 241))
@@ -488,10 +494,11 @@ def test_ankle_named_joints_and_deeper_toes_count_as_feet(sample_take, tmp_path)
     assert abs(record["lift"]) > 0.1
 
 
+@pytest.mark.parametrize("flat_feet", [True, False])
 def test_on_rigify_the_lowest_foot_joint_follows_the_takes_with_median_difference_0(
-        sample_take, tmp_path):
+        sample_take, tmp_path, flat_feet):
     out = tmp_path / "walk.rigify.usda"
-    retarget(sample_take, out, to=RIGIFY, map="cmu-rigify")
+    retarget(sample_take, out, to=RIGIFY, map="cmu-rigify", flat_feet=flat_feet)
     record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
     k = record["leg_ratio"]
     times = list(range(1, 241))
@@ -609,8 +616,9 @@ RIGIFY_RUNS = {("spine", "spine_001"): ("lowerback", "upperback"),     # root: n
 
 
 def test_every_rigify_bone_points_exactly_along_its_source_run(sample_take, tmp_path):
+    """The direction transfer itself, feet included (flat feet turn them otherwise)."""
     out = tmp_path / "walk.rigify.usda"
-    retarget(sample_take, out, to=RIGIFY, map="cmu-rigify")
+    retarget(sample_take, out, to=RIGIFY, map="cmu-rigify", flat_feet=False)
     times = list(range(1, 241, 7))
     take = Usd.Stage.Open(str(sample_take))
     src = joint_world(take, times)[..., 3, :3]
@@ -782,6 +790,24 @@ def test_a_source_bone_that_collapses_in_motion_is_not_finite_motion(sample_take
     out = tmp_path / "x.usda"
     with pytest.raises(ConversionError) as e, warnings.catch_warnings():
         warnings.simplefilter("error")          # the message alone, no numpy warnings
-        retarget(take, out, to=RIGIFY, map="cmu-rigify")
+        retarget(take, out, to=RIGIFY, map="cmu-rigify", flat_feet=False)
     assert str(e.value) == "the retargeted motion is not finite; validate the take"
     assert not out.exists()
+    if moving:          # flat feet turn the toe as the source's toe turns: no direction needed
+        retarget(take, out, to=RIGIFY, map="cmu-rigify")
+        assert out.is_file()
+
+
+def test_no_flat_feet_is_recorded_and_kept_by_refresh(sample_take, tmp_path, capsys):
+    out = tmp_path / "walk.rigify.usdc"
+    assert main(["retarget", str(sample_take), "-o", str(out), "--to", str(RIGIFY), "--map",
+                 "cmu-rigify", "--no-flat-feet"]) == 0
+    record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
+    assert (record["flat_feet"], dict(record["feet"])) == (False, {})
+    before = out.read_bytes()
+    assert main(["retarget", "--refresh", str(out)]) == 0
+    assert out.read_bytes() == before                 # the same layer, feet and all
+    capsys.readouterr()
+    assert main(["retarget", "--refresh", str(out), "--no-flat-feet"]) == 2
+    assert capsys.readouterr().err == ("mocap2usd retarget: error: --refresh remakes a layer "
+                                       "from its own record; it takes no --no-flat-feet\n")

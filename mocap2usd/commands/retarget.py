@@ -27,6 +27,13 @@ units first), for each mapped character joint τ playing source joint s:
   next bone down the mapped chain; where unmapped source joints bend a run (CMU's lhand
   between lwrist and lfingers), τ swings the rest of the way onto it each frame.
 
+* the feet and toes (``flat_feet``, the default) take the source's world turn from its rest
+  with its stance taken out: C takes the up axis onto g, the median of the world's up in
+  the source foot's rest frame over the frames it lies flat, and τ turns by ΔR_s(t) · C.
+  Where the source stands as it usually stands, the character's foot is its rest turned
+  about the up axis (rigs are built standing on flat feet; a capture's rest is rarely its
+  stance: CMU's feet stand 20° and more from theirs); elsewhere it turns as the source's.
+
 Limits: no IK, so a character whose thigh-to-shin or foot proportions differ from the
 source's plants its feet a little off the captured floor; hands are not constrained to what
 they held; joints the map leaves out keep their rest transforms.
@@ -48,6 +55,7 @@ from ..errors import ConversionError, ParseError, UsageError
 from ..files import atomic_output, sha256
 from ..shipped import input_record, recorded_input, shipped_characters, shipped_maps
 from ..read.jointmaps import check_joints, read_joint_map
+from ..motion.contacts import _is_below, detect_contacts, flat_frames
 from ..motion.kinematics import compose_transforms
 from ..usd.layering import (add_joint_names, check_layer_target, create_layer,
                              derived_provenance, layer_record, relative_asset, source_record,
@@ -293,22 +301,25 @@ def _mapped_below(parents, mapped: set, j: int, rest_world: np.ndarray):
     return max(sorted(found), key=cosine)
 
 
-def retarget(take, out, *, to, map, skeleton: str | None = None,
+def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool = True,
              allow_stale: bool = False, force: bool = False) -> RetargetResult:
     """Write ``out``: a layer over the character asset ``to`` (a file, or a shipped
     character's name, see :func:`resolve_character`) whose Skeleton (``skeleton``,
     or the only one) plays the composed motion of ``take`` (a take, retime or edit layer),
     through the joint map ``map`` (a JSON file, or a shipped map's name, see
     :func:`shipped_maps`). See the module docstring for the method. Neither the take nor the
-    character asset is written. A take or character with a stale layer is refused unless
-    ``allow_stale``."""
+    character asset is written. ``flat_feet`` (the default) gives the feet and toes the
+    source's turn from its stance, so they stand as the character's rest feet do where the
+    source's stand (the character's rest is taken as standing on flat feet, as rigs are
+    built); False transfers their bones' directions like every other joint's. A take or
+    character with a stale layer is refused unless ``allow_stale``."""
     t0 = time.perf_counter()
     take, out = Path(take), Path(out)
     map_path = resolve_map(map)
     character_path, shipped, wrote = resolve_character(to, out)
     try:
         result = _retarget(take, out, character_path, shipped, map_path, skeleton,
-                           allow_stale, force, t0)
+                           allow_stale, force, t0, flat_feet)
         result.shipped_character, result.wrote_character = shipped, wrote
         return result
     except BaseException:
@@ -318,7 +329,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None,
 
 
 def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stale, force,
-              t0) -> RetargetResult:
+              t0, flat_feet) -> RetargetResult:
     char_stage = open_stage(character_path)
     take_stage = open_stage(take)
     check_layer_target(character_path, out, char_stage, "retarget", force,
@@ -412,6 +423,11 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                    for f in [t] + _all_mapped_below(char.parents, mapped, t)})
     src_feet = [pairs[f] for f in feet]
 
+    # the feet: standing flat where the source stands (see the module docstring)
+    foot_turns, stance = _stance_calibration(fig, legs, pairs, feet, char.parents,
+                                             char.names, src_to_world, scale, rot_rest,
+                                             up) if flat_feet else ({}, {})
+
     # the joints the feet hang from: all the lift's pass needs of the character
     on_legs = set()
     for f in feet:
@@ -433,6 +449,12 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         turns = {}
         for j, s in pairs.items():
             if only is not None and j not in only:
+                continue
+            if j in foot_turns:
+                # a foot or toe: the source's turn from its rest, with the stance tilt
+                # taken out, so the character's foot lies as its rest does where the
+                # source's stands
+                turns[j] = rot_world[:, s] @ rot_rest[s].T @ foot_turns[j]
                 continue
             turn = rot_world[:, s] @ rot_rest[s].T @ align[j]
             if j in runs:
@@ -506,6 +528,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                          "map": input_record(map_path, out.parent, sha256(map_path),
                                              shipped_maps())},
               "map_name": map_path.stem, "mapped": len(pairs), "leg_ratio": float(k),
+              "flat_feet": bool(flat_feet), "feet": stance,
               "source_leg": float(src_leg), "character_leg": float(dst_leg),
               "lift": float(lift),
               "start": float(fig.times[0]), "end": float(fig.times[-1]),
@@ -568,6 +591,78 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
 BLOCK = 4096
 
 
+#: Stance frames averaged for a foot's calibration (spread over the take), at most.
+STANCE_SAMPLES = 20_000
+
+
+def _stance_calibration(fig, legs, pairs, feet, dst_parents, dst_names, src_to_world, scale,
+                        rot_rest, up) -> tuple:
+    """({character foot or toe joint: C (3, 3)}, record): for each leg whose source foot
+    touches the ground somewhere in the take (the contact rule of ``edit --contacts`` on its
+    ankle and the joints below it), each mapped joint from the ankle down gets the rotation
+    C taking the up axis onto g, the mean direction, in the source joint's rest frame, of
+    the world's up while the foot is in contact (g = ΔR_sᵀ·up averaged over those frames,
+    ΔR_s its world turn from rest). Its world turn on the character is then ΔR_s·C: where
+    the source foot stands as it usually stands, the character's foot is its rest turned
+    about the up axis only, flat as it is at rest; elsewhere it turns as the source's turns.
+    A leg with no contact keeps the direction transfer of the other joints."""
+    parents = fig.parents
+    kids = {j: [] for j in range(len(parents))}
+    for j, p in enumerate(parents):
+        if p >= 0:
+            kids[int(p)].append(j)
+
+    def below(j):
+        out, stack = [], [j]
+        while stack:
+            c = stack.pop()
+            out.append(c)
+            stack.extend(kids[c])
+        return out
+    points = {n: below(leg[-1][0]) for n, leg in enumerate(legs)}
+    every = sorted({j for js in points.values() for j in js})
+    nf = len(fig.times)
+    pos = np.empty((nf, len(every), 3))
+    for a in range(0, nf, BLOCK):
+        pos[a:a + BLOCK] = fig.world(slice(a, a + BLOCK))[:, every][..., :3, 3]
+    remap = {j: i for i, j in enumerate(every)}
+    local = {n: [remap[j] for j in js] for n, js in points.items()}
+    # calibrate on the frames the foot lies flat (heel and toe down); a foot that never
+    # does (a dancer on her toes) on its contacts
+    flat = flat_frames(fig, local, positions=pos)
+    on, _rule = detect_contacts(fig, local, positions=pos)
+    e_up = np.eye(3)[up]
+    out, record = {}, {}
+    t_of = {t: s for t, s in pairs.items()}
+    for n, leg in enumerate(legs):
+        frames = np.flatnonzero(flat[n]) if flat[n].any() else np.flatnonzero(on[n])
+        ankle_t = leg[-1][1]
+        joints = [t for t in feet if t == ankle_t or _is_below(dst_parents, t, ankle_t)]
+        if not len(frames):
+            for t in joints:                      # never stands: nothing to calibrate on
+                record[dst_names[t]] = {"method": "direction", "stance_frames": 0}
+            continue
+        stood = int(len(frames))
+        if len(frames) > STANCE_SAMPLES:
+            frames = frames[np.linspace(0, len(frames) - 1, STANCE_SAMPLES).astype(int)]
+        for t in joints:
+            sj = t_of[t]
+            ups = np.empty((len(frames), 3))
+            for a in range(0, len(frames), BLOCK):
+                idx = frames[a:a + BLOCK]
+                w = (src_to_world[:3, :3] @ fig.world(idx)[:, sj, :3, :3]) / scale
+                turn = w @ rot_rest[sj].T                                  # ΔR_s, (B, 3, 3)
+                ups[a:a + BLOCK] = np.einsum("bji,j->bi", turn, e_up)      # ΔR_sᵀ·up
+            # the median direction: a few frames of heel strike or toe-off that pass the
+            # flat rule do not tip it
+            g = np.median(ups, axis=0)
+            out[t] = least_rotation(e_up, g)
+            record[dst_names[t]] = {"method": "stance", "stance_frames": stood,
+                                    "tilt_degrees": float(np.degrees(np.arccos(np.clip(
+                                        g @ e_up / max(np.linalg.norm(g), 1e-300), -1, 1))))}
+    return out, record
+
+
 def _rest_pad(char: Character, rest_world: np.ndarray) -> float:
     """How far the asset's rest extent reaches beyond its rest joints, or a tenth of the
     figure's height when it authors none. The extent is in the SkelRoot's own space, so
@@ -599,5 +694,5 @@ def refresh(layer_path) -> RetargetResult:
         if not p.is_file():
             raise ConversionError(f"{path}: its {what} {p} cannot be found")
     return retarget(take, path, to=character, map=joint_map, skeleton=record.get("skeleton"),
-                    force=True)
+                    flat_feet=bool(record.get("flat_feet", False)), force=True)
 

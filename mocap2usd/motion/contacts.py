@@ -16,7 +16,7 @@ from ..errors import UsageError
 if TYPE_CHECKING:                      # the figure type only; no import of USD here
     from ..usd.take import Figure
 
-__all__ = ["CONTACT_RULE", "foot_points", "detect_contacts", "contact_intervals"]
+__all__ = ["CONTACT_RULE", "foot_points", "detect_contacts", "flat_frames", "contact_intervals"]
 
 #: Contact thresholds as fractions of the figure's height (height, and speed per second);
 #: the half-baseline speeds are measured over, the factor both grow by while a contact
@@ -71,18 +71,22 @@ def _is_below(parents, j, ancestor) -> bool:
     return False
 
 
-def detect_contacts(fig: Figure, points: dict, positions=None) -> tuple:
-    """({"left": (F,) bool, "right": ...}, rule): a foot's contact starts at a frame where
-    one of its points is within ``CONTACT_RULE["height"]`` × figure height of that point's
-    ground and moves slower than ``speed`` × height per second (over ±``speed_seconds``), and
-    lasts while one is within ``hold`` times both; contacts shorter than ``min_seconds``
-    are dropped.
-
-    A point's ground is the lowest it gets within ``window_seconds`` either side: captured
-    floors slope and drift by centimetres over a take, and markers put the two feet's
-    toes at different heights, so one level for the whole take would not do; a window
-    longer than a stride always holds the point's own last or next step."""
+def flat_frames(fig: Figure, points: dict, positions=None) -> dict:
+    """{foot: (F,) bool} the frames where *every* point of the foot is down (within the
+    contact rule's height of its ground, and slower than its speed): the foot lies flat,
+    heel and toe both on the floor, not rolling onto either."""
     pos = fig.positions() if positions is None else positions
+    lift, speed, rule = _lift_and_speed(fig, points, pos)
+    every = sorted({j for js in points.values() for j in js})
+    down = (lift < rule["height_m"]) & (speed < rule["speed_m_per_s"])
+    return {foot: down[:, [every.index(j) for j in js]].all(axis=1)
+            for foot, js in points.items()}
+
+
+def _lift_and_speed(fig, points, pos):
+    """(lift (F, P), speed (F, P), rule): each point's height over its ground (the lowest
+    it gets within ``window_seconds`` either side) and its speed, in metres and metres per
+    second, for the points of ``points`` in sorted order."""
     mpu = fig.meters_per_unit
     height_m = fig.height * mpu
     every = sorted({j for js in points.values() for j in js})
@@ -96,7 +100,23 @@ def detect_contacts(fig: Figure, points: dict, positions=None) -> tuple:
             "speed_m_per_s": CONTACT_RULE["speed"] * height_m,
             "window_frames": r,
             "min_frames": max(1, int(round(CONTACT_RULE["min_seconds"] * fig.fps)))}
-    lift = h - ground
+    return h - ground, speed, rule
+
+
+def detect_contacts(fig: Figure, points: dict, positions=None) -> tuple:
+    """({"left": (F,) bool, "right": ...}, rule): a foot's contact starts at a frame where
+    one of its points is within ``CONTACT_RULE["height"]`` × figure height of that point's
+    ground and moves slower than ``speed`` × height per second (over ±``speed_seconds``), and
+    lasts while one is within ``hold`` times both; contacts shorter than ``min_seconds``
+    are dropped.
+
+    A point's ground is the lowest it gets within ``window_seconds`` either side: captured
+    floors slope and drift by centimetres over a take, and markers put the two feet's
+    toes at different heights, so one level for the whole take would not do; a window
+    longer than a stride always holds the point's own last or next step."""
+    pos = fig.positions() if positions is None else positions
+    every = sorted({j for js in points.values() for j in js})
+    lift, speed, rule = _lift_and_speed(fig, points, pos)
     down = (lift < rule["height_m"]) & (speed < rule["speed_m_per_s"])
     k = CONTACT_RULE["hold"]
     held = (lift < k * rule["height_m"]) & (speed < k * rule["speed_m_per_s"])
