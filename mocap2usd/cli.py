@@ -378,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
                               "character's.\n\n"
                               "a map is JSON: {\"joints\": {\"lfemur\": \"thigh_L\", ...}} "
                               "(source joint -> character\njoint; other keys are notes); "
-                              "shipped maps: cmu-rigify.\n\n"
+                              "shipped maps: cmu-rigify, mixamo-rigify, cmu-mixamo; --map auto finds\none from the joint names (and --write-map FILE keeps it).\n\n"
                               "remake a layer whose take, character or map changed:\n"
                               "  mocap2usd retarget --refresh hero.walk.usda")
     _add_layer_arguments(p, "retarget", "(take, character, map and skeleton)")
@@ -396,8 +396,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "makes them point along the source's foot bones like every other "
                         "joint (default: flat feet)")
     p.add_argument("--map", default=None, metavar="MAP",
-                   help="the joint map: a JSON file, or the name of a shipped map "
-                        "(cmu-rigify); required unless --refresh")
+                   help="the joint map: a JSON file, the name of a shipped map (cmu-rigify, "
+                        "mixamo-rigify, cmu-mixamo), or auto: pair the joints by their "
+                        "names in each skeleton's convention (Acclaim, Mixamo/HumanIK, "
+                        "Rigify, Unreal, SMPL, BVH), checked against both hierarchies, "
+                        "and print the pairs; required unless --refresh")
+    p.add_argument("--write-map", default=None, metavar="FILE",
+                   help="also write the map used (auto or given) to FILE as JSON, to fix "
+                        "and reuse with --map FILE")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     _add_allow(p, stale=True)
@@ -730,7 +736,8 @@ def cmd_retarget(args) -> int:
             ("TAKE", args.take is not None), ("--output", args.output is not None),
             ("--to", args.to is not None), ("--map", args.map is not None),
             ("--skeleton", args.skeleton is not None),
-            ("--no-flat-feet", not args.flat_feet)) if used]
+            ("--no-flat-feet", not args.flat_feet),
+            ("--write-map", args.write_map is not None)) if used]
         if given:
             raise UsageError(f"--refresh remakes a layer from its own record; it takes no "
                              f"{given[0]}")
@@ -743,8 +750,15 @@ def cmd_retarget(args) -> int:
             raise UsageError(f"give {', '.join(missing)} (or --refresh LAYER)")
         result = retarget(args.take, args.output, to=args.to, map=args.map,
                           skeleton=args.skeleton, flat_feet=args.flat_feet,
+                          write_map=args.write_map,
                           allow_stale=args.allow_stale,
                           force=args.force)
+    if result.map_conventions and not args.json and not args.quiet:
+        # the pairs auto found, for the user to check (and --write-map to keep)
+        print(f"map auto: {result.map_conventions[0]} -> {result.map_conventions[1]}, "
+              f"{len(result.map_joints)} joints:")
+        for k, v in result.map_joints.items():
+            print(f"  {k} -> {v}")
     return _report(args, result, f"wrote {result.output}: {result.take} on {result.skeleton} "
                                  f"of {result.character} ({result.mapped} of {result.joints} "
                                  f"joints mapped, legs x{result.leg_ratio:.4g}), frames "

@@ -378,11 +378,11 @@ def test_an_unknown_joint_in_a_map_exits_1_naming_the_joint_and_its_line(takes, 
     # its names, to what it lacks
     assert code == 2 and "the map names no leg" in err and "thigh.L" not in err
     assert not out.exists()
-    bad.write_text('{\n  "joints": {\n    "root": "spine",\n    "lfemur": "thigh-L"\n  }\n}\n')
+    bad.write_text('{\n  "joints": {\n    "root": "spine",\n    "lfemur": "thighL"\n  }\n}\n')
     code = main(["retarget", str(takes["07_05-walk"]), "-o", str(out), "--to", str(RIGIFY),
                  "--map", str(bad)])
     err = capsys.readouterr().err
-    assert code == 1 and f"{bad}:4:" in err and "'thigh-L'" in err and "thigh_L" in err
+    assert code == 1 and f"{bad}:4:" in err and "'thighL'" in err and "thigh_L" in err
     assert not out.exists()
     bad.write_text('{"joints": {"root": "spine", "lfemr": "thigh_L"}}')
     assert main(["retarget", str(takes["07_05-walk"]), "-o", str(out), "--to", str(RIGIFY),

@@ -104,7 +104,8 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
         "output": str(out), "take": str(sample_take), "character": str(RIGIFY),
         "skeleton": SKELETON, "animation": "/root/metarig/walk_Retarget",
         "mapped": mapped, "joints": len(names), "start": 1.0, "end": 240.0, "frames": 240,
-        "warnings": [], "shipped_character": None, "wrote_character": False}
+        "warnings": [], "shipped_character": None, "wrote_character": False,
+        "map_joints": json.loads(SHIPPED.read_text())["joints"], "map_conventions": None}
 
     layer = Sdf.Layer.FindOrOpen(str(out))
     record = dict(layer.customLayerData["mocap2usd"]["retarget"])
@@ -114,6 +115,9 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
     assert isinstance(record.pop("lift"), float)
     assert record.pop("source_state")                    # take_state's own tests pin it
     assert record.pop("flat_feet") is True
+    # the shipped character, given by its path, is known by its bytes
+    assert dict(record.pop("character")) == {"shipped": "rigify", "package": "mocap2usd",
+                                             "version": __version__}
     feet = {k: dict(v) for k, v in dict(record.pop("feet")).items()}
     assert sorted(feet) == ["foot_L", "foot_R", "toe_L", "toe_R"]
     assert {v["method"] for v in feet.values()} == {"stance"}
@@ -207,9 +211,9 @@ def test_each_unusable_map_is_refused_by_name_and_line(sample_take, tmp_path):
     assert _raises(ParseError, sample_take, out, map=unknown) == (
         f"{unknown}:4: joint 'lfemr' is not a joint of the take's skeleton ({sample_take}) "
         f"(did you mean 'lfemur' or 'rfemur'?)")
-    elsewhere = _map_file(tmp_path, {"root": "spine", "lfemur": "thigh:L"})
+    elsewhere = _map_file(tmp_path, {"root": "spine", "lfemur": "thighL"})
     assert _raises(ParseError, sample_take, out, map=elsewhere) == (
-        f"{elsewhere}:4: joint 'thigh:L' is not a joint of the character's skeleton "
+        f"{elsewhere}:4: joint 'thighL' is not a joint of the character's skeleton "
         f"({SKELETON} in {RIGIFY}) (did you mean 'thigh_L' or 'thigh_R'?)")
     no_root = _map_file(tmp_path, {k: v for k, v in shipped.items() if k != "root"})
     assert _raises(UsageError, sample_take, out, map=no_root) == (

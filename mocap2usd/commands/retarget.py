@@ -54,7 +54,8 @@ from .. import progress
 from ..errors import ConversionError, ParseError, UsageError
 from ..files import atomic_output, sha256
 from ..shipped import input_record, recorded_input, shipped_characters, shipped_maps
-from ..read.jointmaps import check_joints, read_joint_map
+from ..read.jointmaps import MapEntry, check_joints, read_joint_map
+from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
 from ..motion.contacts import _is_below, detect_contacts, flat_frames
 from ..motion.kinematics import compose_transforms
 from ..usd.layering import (add_joint_names, check_layer_target, create_layer,
@@ -86,6 +87,10 @@ class RetargetResult:
     leg_ratio: float
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
+    #: the map used (source joint -> character joint); for ``map="auto"`` the two
+    #: skeletons' conventions it was found in
+    map_joints: dict = field(default_factory=dict)
+    map_conventions: list | None = None
     #: the shipped character's name when ``to`` named one, and whether this run wrote its
     #: copy beside the output
     shipped_character: str | None = None
@@ -113,8 +118,14 @@ class Character:
     meters_per_unit: float
 
 
-def resolve_map(map_arg) -> Path:
-    """A map file: an existing path, or the name of a shipped map."""
+#: ``map="auto"``: the map is found from the two skeletons' joint names and topology.
+AUTO = "auto"
+
+
+def resolve_map(map_arg):
+    """A map file: an existing path, or the name of a shipped map; :data:`AUTO` as it is."""
+    if str(map_arg) == AUTO and not Path(map_arg).exists():
+        return AUTO
     p = Path(map_arg)
     if p.is_file():
         return p
@@ -153,6 +164,68 @@ def resolve_character(to, out: Path) -> tuple:
     with atomic_output(here, force=False) as tmp:
         Path(tmp).write_bytes(shipped.read_bytes())
     return here, name, True
+
+
+def _no_auto_map(src_names, dst_names, take, character) -> str:
+    parts = []
+    for what, names, where in (("take's", src_names, take), ("character's", dst_names,
+                                                            character)):
+        conv, score = convention_of(names)
+        parts.append(f"the {what} joints ({where}) are {conv} names" if conv else
+                     f"the {what} joints ({where}: {', '.join(list(names)[:4])}, ...) match "
+                     f"no convention mocap2usd knows ({score} parts)")
+    return (f"<<map>> auto cannot pair the skeletons: {'; '.join(parts)}. Conventions: "
+            f"{', '.join(CONVENTIONS)}; write a map (JSON {{\"joints\": {{\"source\": "
+            f"\"character\"}}}})")
+
+
+def _with_convention_hint(error: ParseError, entries, src_names, dst_names) -> ParseError:
+    """``error`` (a map joint not in a skeleton) with, where the map's names are of another
+    convention than the skeleton's, which each is and what to do."""
+    hints = []
+    for side, names, what in (("key", src_names, "take"), ("value", dst_names, "character")):
+        mine, _ = convention_of([getattr(e, side) for e in entries])
+        theirs, _ = convention_of(names)
+        if mine and theirs and mine != theirs:
+            hints.append(f"the map's {what} joints are {mine} names, the {what}'s are "
+                         f"{theirs} names")
+    if not hints:
+        return error
+    shipped = ", ".join(sorted(shipped_maps()))
+    return ParseError(error.path, error.line,
+                      f"{error.message}; {'; '.join(hints)}: use a map for them (shipped: "
+                      f"{shipped}) or <<map=auto>>", token=error.token)
+
+
+def _unmapped_limbs(entries, src_names, dst_names, map_path) -> list:
+    """Warnings for each limb both skeletons have (by their conventions) that the map
+    leaves partly or wholly unmapped: those joints keep their rest pose."""
+    src_conv, _ = convention_of(src_names)
+    dst_conv, _ = convention_of(dst_names)
+    if src_conv is None or dst_conv is None:
+        return []
+    src_parts, dst_parts = parts_of(src_names, src_conv), parts_of(dst_names, dst_conv)
+    mapped = {e.value for e in entries}
+    out = []
+    for limb, parts in LIMBS:
+        if not all(p in src_parts and p in dst_parts for p in parts):
+            continue
+        left = [dst_names[dst_parts[p]] for p in parts if dst_names[dst_parts[p]] not in mapped]
+        if left:
+            out.append(f"{map_path}: warning: the map leaves the {limb} "
+                       f"({', '.join(left)}) unmapped: "
+                       f"{'they keep' if len(left) > 1 else 'it keeps'} its rest pose")
+    return out
+
+
+def _write_map(path: Path, joints: dict, found, map_path, force: bool) -> None:
+    """Write the map used as a map file (``--write-map``), atomically."""
+    import json
+    data = found.to_json() if found is not None else {
+        "description": f"the map mocap2usd used, from {map_path}", "joints": joints}
+    with atomic_output(path, force=force) as tmp:
+        Path(tmp).write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n",
+                             encoding="utf-8")
 
 
 def read_character(stage: Usd.Stage, skeleton: str | None = None) -> Character:
@@ -302,12 +375,14 @@ def _mapped_below(parents, mapped: set, j: int, rest_world: np.ndarray):
 
 
 def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool = True,
-             allow_stale: bool = False, force: bool = False) -> RetargetResult:
+             write_map=None, allow_stale: bool = False, force: bool = False) -> RetargetResult:
     """Write ``out``: a layer over the character asset ``to`` (a file, or a shipped
     character's name, see :func:`resolve_character`) whose Skeleton (``skeleton``,
     or the only one) plays the composed motion of ``take`` (a take, retime or edit layer),
-    through the joint map ``map`` (a JSON file, or a shipped map's name, see
-    :func:`shipped_maps`). See the module docstring for the method. Neither the take nor the
+    through the joint map ``map`` (a JSON file, a shipped map's name, see
+    :func:`shipped_maps`, or "auto": found from the two skeletons' joint names and
+    topology, see :mod:`mocap2usd.motion.naming`); ``write_map`` a file to write the map
+    used to (JSON, to fix and reuse). See the module docstring for the method. Neither the take nor the
     character asset is written. ``flat_feet`` (the default) gives the feet and toes the
     source's turn from its stance, so they stand as the character's rest feet do where the
     source's stand (the character's rest is taken as standing on flat feet, as rigs are
@@ -319,7 +394,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
     character_path, shipped, wrote = resolve_character(to, out)
     try:
         result = _retarget(take, out, character_path, shipped, map_path, skeleton,
-                           allow_stale, force, t0, flat_feet)
+                           allow_stale, force, t0, flat_feet, write_map)
         result.shipped_character, result.wrote_character = shipped, wrote
         return result
     except BaseException:
@@ -329,7 +404,12 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
 
 
 def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stale, force,
-              t0, flat_feet) -> RetargetResult:
+              t0, flat_feet, write_map) -> RetargetResult:
+    if shipped is None:
+        # a copy of a shipped character (a refresh, or the user's own copy) is recorded so
+        digest = sha256(character_path)
+        shipped = next((n for n, p in shipped_characters().items() if sha256(p) == digest),
+                       None)
     char_stage = open_stage(character_path)
     take_stage = open_stage(take)
     check_layer_target(character_path, out, char_stage, "retarget", force,
@@ -340,12 +420,25 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     fig = read_take(take_stage, what="retarget", dtype=np.float32)     # as stored: half the memory
     take_root, take_skel, _anim = fig.prims
 
-    entries, _data = read_joint_map(map_path, "joints", "retarget map")
-    if not entries:
-        raise UsageError(f"{map_path}: the map names no joints")
-    entries = check_joints(map_path, entries, fig.names, "key", f"the take's skeleton ({take})")
-    entries = check_joints(map_path, entries, char.names, "value",
-                 f"the character's skeleton ({char.skeleton.GetPath()} in {character_path})")
+    found = None
+    if map_path == AUTO:
+        found = auto_map(fig.names, fig.parents, char.names, char.parents)
+        if found is None or not found.joints:
+            raise UsageError(_no_auto_map(fig.names, char.names, take, character_path))
+        entries = [MapEntry(k, v, None) for k, v in found.joints.items()]
+    else:
+        entries, _data = read_joint_map(map_path, "joints", "retarget map")
+        if not entries:
+            raise UsageError(f"{map_path}: the map names no joints")
+        try:
+            entries = check_joints(map_path, entries, fig.names, "key",
+                                   f"the take's skeleton ({take})")
+            entries = check_joints(map_path, entries, char.names, "value",
+                                   f"the character's skeleton ({char.skeleton.GetPath()} in "
+                                   f"{character_path})")
+        except ParseError as e:
+            raise _with_convention_hint(e, entries, fig.names, char.names) from None
+    map_warnings = _unmapped_limbs(entries, fig.names, char.names, map_path)
     seen = {}
     for e in entries:
         if e.value in seen:
@@ -525,9 +618,10 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
               "mode": "bake", "skeleton": str(char.skeleton.GetPath()),
               "inputs": {"take": {"path": relative_asset(take, out.parent),
                                   "sha256": sha256(take)},
-                         "map": input_record(map_path, out.parent, sha256(map_path),
-                                             shipped_maps())},
-              "map_name": map_path.stem, "mapped": len(pairs), "leg_ratio": float(k),
+                         "map": {"auto": True} if found is not None else input_record(
+                             map_path, out.parent, sha256(map_path), shipped_maps())},
+              "map_name": AUTO if found is not None else map_path.stem, "mapped": len(pairs),
+              "leg_ratio": float(k),
               "flat_feet": bool(flat_feet), "feet": stance,
               "source_leg": float(src_leg), "character_leg": float(dst_leg),
               "lift": float(lift),
@@ -536,6 +630,12 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     if shipped:
         record["character"] = {"shipped": shipped, "package": "mocap2usd",
                                "version": __version__}
+    if found is not None:
+        # what was paired, and in which conventions (the skeletons, recorded above, are
+        # what it was found from)
+        record["inputs"]["map"] = {"auto": True, "source_convention": found.source,
+                                   "target_convention": found.target,
+                                   "joints": dict(found.joints)}
     provenance = derived_provenance(char_stage, "retarget", record)
     rel = record["source"]
     times = fig.times
@@ -550,7 +650,8 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                              up_axis="XYZ"[char.up])
         layer.customLayerData = {"mocap2usd": provenance}
         layer.documentation = (f"Retargeted by mocap2usd {__version__}: {take.name} onto "
-                               f"{character_path.name} through {map_path.name}")
+                               f"{character_path.name} through "
+                               f"{'an auto map' if found is not None else map_path.name}")
         T = Sdf.ValueTypeNames
         anim = Sdf.CreatePrimInLayer(layer, anim_path)
         anim.specifier = Sdf.SpecifierDef
@@ -578,10 +679,15 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
         del layer
-    stale += text_layer_warning(out, len(times))
+    stale += text_layer_warning(out, len(times)) + map_warnings
+    used = {e.key: e.value for e in entries}
+    if write_map is not None:
+        _write_map(Path(write_map), used, found, map_path, force)
     return RetargetResult(output=str(out), take=str(take), character=str(character_path),
                           skeleton=str(char.skeleton.GetPath()), animation=str(anim_path),
                           map=str(map_path), mapped=len(pairs), joints=nj,
+                          map_joints=used, map_conventions=(
+                              [found.source, found.target] if found is not None else None),
                           start=float(times[0]), end=float(times[-1]), frames=len(times),
                           leg_ratio=float(k), warnings=stale,
                           seconds=time.perf_counter() - t0)
@@ -683,15 +789,20 @@ def refresh(layer_path) -> RetargetResult:
     base = path.parent
     take = (base / record["inputs"]["take"]["path"]).resolve()
     character = (base / record["source"]).resolve()
+    if record["inputs"]["map"].get("auto"):
+        joint_map = AUTO
+    else:
+        joint_map = None
     try:
-        joint_map = recorded_input(record["inputs"]["map"], base)
+        joint_map = joint_map or recorded_input(record["inputs"]["map"], base)
     except KeyError:
         raise ConversionError(f"{path}: its map {record['inputs']['map'].get('shipped')} "
                               f"does not ship with this mocap2usd") from None
-    if not joint_map.is_file() and record.get("map_name") in shipped_maps():
+    if joint_map != AUTO and not joint_map.is_file() and \
+            record.get("map_name") in shipped_maps():
         joint_map = shipped_maps()[record["map_name"]]       # mocap2usd moved since
     for what, p in (("take", take), ("character", character), ("map", joint_map)):
-        if not p.is_file():
+        if p != AUTO and not p.is_file():
             raise ConversionError(f"{path}: its {what} {p} cannot be found")
     return retarget(take, path, to=character, map=joint_map, skeleton=record.get("skeleton"),
                     flat_feet=bool(record.get("flat_feet", False)), force=True)

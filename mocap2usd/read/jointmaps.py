@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ParseError
+from ..motion.joints import make_identifier
 from .text import decode_text
 
 __all__ = ["MapEntry", "read_joint_map", "check_joints"]
@@ -112,7 +113,8 @@ def read_joint_map(path, section: str, what: str) -> tuple:
 def check_joints(path, entries, names, side: str, which: str) -> list:
     """``entries`` with their ``side`` ("key" or "value") joint resolved among ``names``
     (the joints of ``which`` skeleton): the name itself, else its Blender spelling the other
-    way (``thigh.L`` for ``thigh_L`` and back: Blender's USD exporter makes '.' '_').
+    way (``thigh.L`` for ``thigh_L`` and back: Blender's USD exporter makes '.' '_'), else
+    its spelling as a USD identifier (``mixamorig:Hips`` is the joint ``mixamorig_Hips``).
     ParseError naming every entry that resolves to none, each with its line and nearest
     names (the same name in another case first), the first one's line in front."""
     import difflib
@@ -125,7 +127,8 @@ def check_joints(path, entries, names, side: str, which: str) -> list:
     for e in entries:
         joint = getattr(e, side)
         found = joint if joint in known else next(
-            (c for c in (joint.replace(".", "_"), joint.replace("_", ".")) if c in known), None)
+            (c for c in (joint.replace(".", "_"), joint.replace("_", "."),
+                         make_identifier(joint)) if c in known), None)
         if found is None:
             # the same name in another case first, then the nearest spellings
             near = sorted(lower.get(joint.lower(), [])) or \

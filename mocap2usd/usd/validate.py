@@ -490,6 +490,8 @@ def _stale_inputs(stage, layer, kind, record, sha256):
     title = kind.capitalize()
     out = []
     for name, dep in sorted((record.get("inputs") or {}).items()):
+        if isinstance(dep, dict) and dep.get("auto"):
+            continue        # found from the take and the character, checked on their own
         shipped = isinstance(dep, dict) and dep.get("shipped")
         label = (f"shipped {dep['shipped']} of mocap2usd {dep.get('version')}" if shipped
                  else (dep.get("path") if isinstance(dep, dict) else dep))
