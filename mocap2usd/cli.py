@@ -696,10 +696,13 @@ def cmd_edit(args) -> int:
                                          "source's, unchanged)")]
     if result.loop:
         lp = result.loop
-        lines.append(f"loop: frames {lp['start']:g}-{lp['end']:g} ({lp['frames']} frames, "
-                     f"{lp['seconds']:.2f} s{', chosen by --loop auto' if lp['request'] == 'auto' else ''}"
-                     f"; distance {lp['distance']:.4g}), blend {lp['blend']} frames "
-                     f"({lp['method']}), {lp['cycles']} cycle{'s' if lp['cycles'] != 1 else ''}")
+        auto = ", chosen by --loop auto" if lp["request"] == "auto" else ""
+        lines.append(f"loop: a cycle of {lp['frames']} frames, {lp['start']:g}-{lp['end']:g} "
+                     f"({lp['seconds']:.2f} s{auto}; distance {lp['distance']:.4g}; seam "
+                     f"acceleration {lp['seam']:.2g}x the cycle's 99th percentile; each pose "
+                     f"once, frame {lp['end'] + 1:g} would be {lp['start']:g} again), blend "
+                     f"{lp['blend']} frames ({lp['method']}), {lp['cycles']} "
+                     f"cycle{'s' if lp['cycles'] != 1 else ''}")
     if result.mirror:
         lines.append(f"mirror: across the plane normal to {result.mirror['axis']}, "
                      f"{result.mirror['pairs']} joint pairs")

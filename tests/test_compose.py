@@ -234,16 +234,24 @@ def test_a_mirror_of_any_take_reflects_each_joints_partner(sources, tmp_path, so
 
 
 @pytest.mark.parametrize("source", SOURCES)
-def test_a_loop_of_any_take_ends_on_its_first_pose(sources, tmp_path, source):
+def test_a_loop_of_any_take_comes_back_to_its_first_pose(sources, tmp_path, source):
+    """Played twice, the second cycle's first frame is the first cycle's first pose (and a
+    cycle holds each pose once, so its own last frame is not)."""
     src = source_of(sources, source)
     out = tmp_path / "l.usdc"
-    assert operation("loop", src, out, tmp_path) == 0
+    stage = Usd.Stage.Open(str(src))
+    t = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    n = len(t)
+    assert _run("edit", src, "-o", out, "--loop",
+                f"{int(t[n // 10])}:{int(t[n // 10 + n // 2])}", "--cycles", "2") == 0
     stage = Usd.Stage.Open(str(out))
     from usdeval import skeleton_query
     query = skeleton_query(stage)
     t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    period = (t1 - t0 + 1) / 2
+    assert period == n // 2 + 1
     a = np.array(query.ComputeJointLocalTransforms(Usd.TimeCode(t0)))
-    b = np.array(query.ComputeJointLocalTransforms(Usd.TimeCode(t1)))
+    b = np.array(query.ComputeJointLocalTransforms(Usd.TimeCode(t0 + period)))
     np.testing.assert_allclose(a[:, :3, :3], b[:, :3, :3], atol=1e-4)
 
 

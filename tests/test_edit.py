@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pxr import Gf, Usd, UsdGeom
 
-from conftest import module_scope, SAMPLE_AMC, SAMPLE_ASF, shared
+from conftest import data_path, module_scope, SAMPLE_AMC, SAMPLE_ASF, shared
 from mocap2usd import convert
 from mocap2usd.cli import main
 from mocap2usd.commands.edit import (CONTACT_ATTRS, edit, mirror_pairs, refresh)
@@ -249,13 +249,23 @@ def test_loop_auto_finds_one_or_two_strides(walk, looped):
     assert min(abs(cycles - 1), abs(cycles - 2)) < 0.15, (result.loop, stride)
 
 
-def test_the_loop_ends_on_its_start_pose(looped):
+def test_a_loop_holds_each_pose_once_and_its_next_frame_would_be_its_first(looped, walk,
+                                                                          tmp_path):
+    """Played cyclically (as Blender sets up an action), the seam pose shows once: the
+    cycle's last frame is not its first pose, and the frame after it, where a second cycle
+    starts, is."""
     out, result = looped
     rot, times = _rotations(out)
     assert times[0] == result.loop["start"] and times[-1] == result.loop["end"]
-    assert _angles(rot[0], rot[-1]).max() < 1e-4
-    pos, _ = _positions(out, [times[0], times[-1]])
-    names = joint_names(_stage(out))
+    assert len(times) == result.loop["frames"] == result.loop["end"] - result.loop["start"] + 1
+    assert _angles(rot[0], rot[-1]).max() > 1e-3
+    twice = tmp_path / "twice.usda"
+    edit(walk, twice, loop=(result.loop["start"], result.loop["end"]), cycles=2)
+    rot2, times2 = _rotations(twice)
+    p = result.loop["frames"]
+    assert _angles(rot2[0], rot2[p]).max() < 1e-4
+    pos, _ = _positions(twice, [times2[0], times2[p]])
+    names = joint_names(_stage(twice))
     rel = pos - pos[:, names.index("root"):names.index("root") + 1]
     assert np.abs(rel[0] - rel[1]).max() < 1e-5 * 200
 
@@ -295,8 +305,8 @@ def test_cycles_walk_on_by_the_same_travel_each_time(walk, looped, tmp_path):
     edit(walk, out, loop=(result.loop["start"], result.loop["end"]), cycles=3)
     stage = _stage(out)
     a, p = result.loop["start"], result.loop["frames"]
-    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (a, a + 3 * p)
-    starts = [a + k * p for k in range(4)]
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (a, a + 3 * p - 1)
+    starts = [a + k * p for k in range(3)]
     pos, _ = _positions(out, starts)
     root = joint_names(stage).index("root")
     steps = np.diff(pos[:, root], axis=0)
@@ -304,16 +314,16 @@ def test_cycles_walk_on_by_the_same_travel_each_time(walk, looped, tmp_path):
     assert np.linalg.norm(travel) > 100                  # a metre and more, in cm
     assert np.abs(steps - travel).max() < 1e-5 * _height(walk)
     rot, _ = _rotations(out)
-    for k in range(1, 4):
+    for k in range(1, 3):
         assert _angles(rot[0], rot[k * p]).max() < 1e-4
 
 
 def test_a_loop_at_the_first_frame_closes_by_the_seam_difference(walk, tmp_path):
     out = tmp_path / "first.usda"
-    result = edit(walk, out, loop=(1, 150))
+    result = edit(walk, out, loop=(1, 150), cycles=2)
     assert result.loop["method"] == "seam difference"
     rot, _ = _rotations(out)
-    assert _angles(rot[0], rot[-1]).max() < 1e-4
+    assert _angles(rot[0], rot[150]).max() < 1e-4      # frame 151, the second cycle's first
 
 
 # --- contacts --------------------------------------------------------------------------------
@@ -550,3 +560,45 @@ def test_an_edit_records_exactly_the_call_that_remakes_it(sample_take, tmp_path,
         if kwargs["in_place"] == "xz+yaw":
             want.setdefault("yaw_smooth", 0.5)
     assert _recorded_call(layer_record(out, "edit"), out.parent) == want
+
+
+def _seam_figure(path, cycle):
+    """The loop played twice, from UsdSkel: the largest mean joint angular acceleration
+    (|Δω| per frame step, mean over joints) across the seam over the 99th percentile
+    inside the cycle; written here from the quaternions (w, x, y, z) UsdSkel returns."""
+    rot, _ = _rotations(path)
+    omega = _omega(rot)
+    acc = np.linalg.norm(np.diff(omega, axis=0), axis=-1).mean(axis=-1)
+    return acc[cycle - 2:cycle + 1].max() / np.percentile(acc[1:cycle - 3], 99)
+
+
+def test_auto_loop_prefers_a_seam_no_harder_than_its_cycle(tmp_path):
+    """On a dance the closest-ending window (0.5 s) hitches at its seam, 5× its cycle's
+    own acceleration; auto takes the best window whose seam is within its cycle's range."""
+    from mocap2usd.commands.edit import default_blend, find_loop, seam_ratio
+    from mocap2usd.usd.take import read_take
+    asf = data_path("cmu-usc-csci520/131-dance.asf")
+    amc = sorted(asf.parent.glob("131_*.amc"))[0]
+    take = tmp_path / "dance.usdc"
+    convert(asf, amc, take)
+    fig = read_take(_stage(take))
+    a, b, _ = find_loop(fig)
+    assert seam_ratio(fig, a, b, default_blend(fig, a, b)) > 2       # the check bites
+    out = tmp_path / "d.usdc"
+    result = edit(take, out, loop="auto")
+    assert result.loop["seam"] <= 1.0 and not result.warnings
+    twice = tmp_path / "twice.usdc"
+    edit(take, twice, loop=(result.loop["start"], result.loop["end"]), cycles=2)
+    assert _seam_figure(twice, result.loop["frames"]) <= 1.0 + 1e-6
+
+
+def test_auto_loop_says_when_no_seam_is_smooth(walk, tmp_path, monkeypatch, capsys):
+    from mocap2usd.commands import edit as edit_mod
+    monkeypatch.setattr(edit_mod, "seam_ratio", lambda fig, a, b, blend: 2.0 + a / 1e7)
+    capsys.readouterr()
+    assert main(["edit", str(walk), "-o", str(tmp_path / "l.usdc"), "--loop", "auto"]) == 0
+    err = capsys.readouterr().err
+    assert f"{walk}: warning: --loop auto: no cycle of the " in err
+    assert "turns at its seam within its own range; the smoothest, frames " in err
+    assert "accelerates 2x its cycle's 99th percentile there (give the window with --loop " \
+           "A:B, or a longer --blend)" in err

@@ -114,7 +114,7 @@ def test_the_edges_of_each_option_are_accepted(kw):
     ((0, 10), "loop 0:10 must be two frames A < B inside the take (1-240) of {source}"),
     ((1, 241), "loop 1:241 must be two frames A < B inside the take (1-240) of {source}"),
     ((7, 8), "loop 7:8 holds no motion to cycle (at least 3 frames)"),
-    ((7, 9), "blend 8 is longer than the cycle (2 frames)"),
+    ((7, 9), "blend 8 is longer than the cycle (3 frames)"),
 ])
 def test_each_unusable_loop_window_is_refused_saying_why(sample_take, tmp_path, loop, message):
     blend = 8 if loop == (7, 9) else None
@@ -152,7 +152,8 @@ def test_a_take_too_short_to_loop_says_how_long_it_is(sample_take, tmp_path):
     # shortest auto cycle: 0.5 s is 60 frames, so 61 frames are enough to search
     enough = _copy(sample_take, tmp_path, "enough.usda", _range(1, 61))
     result = edit(enough, tmp_path / "e61.usda", loop="auto")
-    assert (result.loop["start"], result.loop["end"]) == (1.0, 61.0)
+    # frames 1-60, a cycle of 60 frames: the 61st would be the first again
+    assert (result.loop["start"], result.loop["end"], result.loop["frames"]) == (1.0, 60.0, 60)
 
 
 def _frozen(stage):
@@ -410,7 +411,8 @@ def _lr_pairs(names):
 def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp_path):
     source = _copy(sample_take, tmp_path)
     out = tmp_path / "e.usda"
-    result = edit(source, out, loop=(20, 150), blend=8, cycles=2, mirror=True, contacts=True,
+    # frames 20-149 a cycle (130 frames): frame 150 would be frame 20 again
+    result = edit(source, out, loop=(20, 149), blend=8, cycles=2, mirror=True, contacts=True,
                   in_place="xz+yaw", yaw_smooth=0.25, root_motion=True).to_dict()
     src = Usd.Stage.Open(str(source))
     fps, height = 120.0, _rest_height(src)
@@ -425,12 +427,16 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
     loop = result.pop("loop")
     assert loop.pop("distance") == pytest.approx(distance, rel=1e-5)
     assert loop.pop("travel") == pytest.approx(travel, abs=1e-4)
-    assert loop == {"request": "window", "start": 20.0, "end": 150.0, "frames": 130,
+    from mocap2usd.commands.edit import seam_ratio
+    from mocap2usd.usd.take import read_take
+    seam = seam_ratio(read_take(src, dtype=np.float32), 19, 149, 8)   # as edit reads it
+    assert loop.pop("seam") == pytest.approx(seam, rel=1e-6)
+    assert loop == {"request": "window", "start": 20.0, "end": 149.0, "frames": 130,
                     "seconds": 130 / 120, "blend": 8, "cycles": 2, "method": "pre-roll"}
     assert result == {
         "output": str(out), "source": str(source),
         "operations": ["loop", "mirror", "contacts", "in_place"],
-        "start": 20.0, "end": 280.0, "frames": 261,
+        "start": 20.0, "end": 279.0, "frames": 260,
         "mirror": {"axis": "x", "pairs": _lr_pairs(names), "given_axis": "auto"},
         "root_motion": "/walk/walk_RootMotion", "motion_written": True, "warnings": []}
 
@@ -442,6 +448,7 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
     assert loop_record.pop("distance") == pytest.approx(distance, rel=1e-5)
     assert isinstance(loop_record["travel"], Gf.Vec3d)
     assert list(loop_record.pop("travel")) == pytest.approx(travel, abs=1e-4)
+    assert loop_record.pop("seam") == pytest.approx(seam, rel=1e-6)
     assert loop_record == {**loop, "blend_given": True}
     rule = dict(record.pop("contacts"))
     height_m = height * 0.01
@@ -456,11 +463,11 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
         "in_place": {"mode": "xz+yaw", "root_motion": True, "yaw_smooth": 0.25,
                      "forward_axis": "z"},
         "source": "./take.usda", "source_sha256": sha256(source), "mode": "bake",
-        "start": 20.0, "end": 280.0, "version": __version__, "operation": "edit"}
+        "start": 20.0, "end": 279.0, "version": __version__, "operation": "edit"}
 
     # the layer: the source's rates, units and axis; the edit's range; what it did
     assert (layer.startTimeCode, layer.endTimeCode, layer.timeCodesPerSecond,
-            layer.framesPerSecond, layer.defaultPrim) == (20.0, 280.0, 120.0, 120.0, "walk")
+            layer.framesPerSecond, layer.defaultPrim) == (20.0, 279.0, 120.0, 120.0, "walk")
     assert (layer.pseudoRoot.GetInfo("metersPerUnit"), layer.pseudoRoot.GetInfo("upAxis")) \
         == (0.01, "Y")
     assert layer.documentation == \
@@ -469,7 +476,7 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
 
     # the contact attributes: custom bools at every frame, their runs what edit returned
     skel = layer.GetPrimAtPath(SKEL)
-    frames = [float(t) for t in range(20, 281)]
+    frames = [float(t) for t in range(20, 280)]
     for side, joints in (("left", ["lfoot", "ltoes", "ltoes_end"]),
                          ("right", ["rfoot", "rtoes", "rtoes_end"])):
         spec = skel.attributes[f"mocap2usd:contact:{side}"]
@@ -512,7 +519,7 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
     for name, kind in (("rotations", Vt.QuatfArray), ("translations", Vt.Vec3fArray)):
         path = anim.path.AppendProperty(name)
         assert layer.ListTimeSamplesForPath(path) == frames
-        assert isinstance(layer.QueryTimeSample(path, 280.0), kind)
+        assert isinstance(layer.QueryTimeSample(path, 279.0), kind)
 
 
 def test_extents_pad_the_joints_as_the_source_pads_them(sample_take, tmp_path):
@@ -568,10 +575,10 @@ def test_everything_else_that_moves_shows_the_source_frame_each_output_frame_pla
         sample_take, tmp_path):
     source = _copy(sample_take, tmp_path, change=_tagged)
     looped = tmp_path / "loop.usda"
-    edit(source, looped, loop=(20, 150), cycles=2)
-    # output frame 20 + u plays source frame 20 + u - 130 c, c = min(u // 130, 1)
-    want = [20.0 + u - 130 * min(u // 130, 1) for u in range(261)]
-    assert _samples(looped, SKEL, "custom:frame", range(20, 281)) == want
+    edit(source, looped, loop=(20, 149), cycles=2)
+    # output frame 20 + u plays source frame 20 + u - 130 c, c = u // 130
+    want = [20.0 + u - 130 * (u // 130) for u in range(260)]
+    assert _samples(looped, SKEL, "custom:frame", range(20, 280)) == want
     mirrored = tmp_path / "mirror.usda"
     edit(source, mirrored, mirror=True)                 # no loop: every frame its own
     assert _samples(mirrored, SKEL, "custom:frame", range(1, 241)) == \

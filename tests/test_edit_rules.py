@@ -408,13 +408,13 @@ def _loop_reference(fig, a, b, blend, cycles):
     trans[period] = fig.translations[a].copy()
     trans[period][r] = trans[period][r] + travel
     out_p, src = [], []
-    for u in range(cycles * period + 1):
-        c = min(u // period, cycles - 1)
+    for u in range(cycles * period):             # each pose once: frame b would be frame a
+        c = u // period
         p = trans[u - c * period].copy()
         p[r] = p[r] + c * travel
         out_p.append(p)
         src.append(a + u - c * period)
-    out_q = [rot[u - min(u // period, cycles - 1) * period] for u in range(len(src))]
+    out_q = [rot[u - (u // period) * period] for u in range(len(src))]
     return np.array(out_q), np.array(out_p), src, "pre-roll" if pre else "seam difference"
 
 
@@ -424,8 +424,8 @@ def test_a_loop_is_the_documented_cycle_frame_by_frame(figure, a, b, blend, cycl
     from mocap2usd.commands.edit import make_loop
     fig, _ = figure
     looped, src, method = make_loop(fig, a, b, blend, cycles)
-    if blend == 0:              # no blend: frames a..b-1 each cycle, frame a's pose last
-        want_q = fig.rotations[[a + u % (b - a) for u in range(cycles * (b - a) + 1)]]
+    if blend == 0:              # no blend: frames a..b-1 each cycle
+        want_q = fig.rotations[[a + u % (b - a) for u in range(cycles * (b - a))]]
         assert method == "pre-roll"
     else:
         want_q, want_p, want_src, want_method = _loop_reference(fig, a, b, blend, cycles)
@@ -436,7 +436,7 @@ def test_a_loop_is_the_documented_cycle_frame_by_frame(figure, a, b, blend, cycl
     dots = np.abs(np.sum(looped.rotations * want_q, axis=-1))
     assert np.abs(dots - 1).max() < 1e-5
     assert looped.times.tolist() == [float(fig.times[a] + u)
-                                     for u in range(cycles * (b - a) + 1)]
+                                     for u in range(cycles * (b - a))]
 
 
 def _across(degrees, half=0.5):

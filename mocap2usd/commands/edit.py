@@ -29,7 +29,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from .._version import __version__
 from ..usd.author import write_stage_metadata
 from .. import progress
-from ..errors import ConversionError, ParseError, UsageError
+from ..errors import ConversionError, MarkedText, ParseError, UsageError
 from ..read.jointmaps import check_joints, read_joint_map
 from ..motion.contacts import (CONTACT_RULE, contact_intervals, detect_contacts,  # noqa: F401
                                foot_points)
@@ -256,6 +256,12 @@ def find_loop(fig: Figure) -> tuple:
     move (mean angular speed at least ``min_motion`` of the take's median, and
     ``min_speed``). Searched at about ``coarse_fps`` frames per second, then refined frame
     by frame among windows that move too."""
+    return loop_candidates(fig, 1)[0]
+
+
+def loop_candidates(fig: Figure, count: int) -> list:
+    """[(a, b, distance)] the best window of each of the ``count`` best cycle lengths, best
+    first (see :func:`find_loop`, whose window is the first)."""
     nf = len(fig.times)
     step = max(1, int(round(fig.fps / LOOP_SEARCH["coarse_fps"])))
     shortest = max(2, int(math.ceil(LOOP_SEARCH["min_seconds"] * fig.fps)))
@@ -272,7 +278,7 @@ def find_loop(fig: Figure) -> tuple:
     # a still take's speeds are rounding noise: the absolute floor keeps it from "moving"
     floor = max(LOOP_SEARCH["min_motion"] * float(np.median(speed)),
                 LOOP_SEARCH["min_speed"])
-    best = (np.inf, 0, 0)
+    coarse = []
     grid = np.arange(0, nf, step)
     for lag in range(int(math.ceil(shortest / step)), longest // step + 1):
         a = grid[grid + lag * step < nf]        # never empty: lag * step <= longest < nf
@@ -280,11 +286,21 @@ def find_loop(fig: Figure) -> tuple:
         d = _distance(rot, vel, lift, a, b)
         d[(cum[b] - cum[a]) / (b - a) < floor] = np.inf
         k = int(np.argmin(d))
-        if d[k] < best[0]:
-            best = (float(d[k]), int(a[k]), int(b[k]))
-    if not np.isfinite(best[0]):
+        coarse.append((float(d[k]), int(a[k]), int(b[k])))
+    # stable: of equally good windows, the shortest cycle first
+    coarse = sorted((c for c in coarse if np.isfinite(c[0])), key=lambda c: c[0])[:count]
+    if not coarse:
         raise UsageError("<<loop=auto>> found no window that moves; give the window (A:B)")
-    _, a0, b0 = best
+    out = []
+    for _, a0, b0 in coarse:
+        found = _refined(rot, vel, lift, cum, floor, a0, b0, step, shortest, longest, nf)
+        if found not in out:
+            out.append(found)
+    return sorted(out, key=lambda w: w[2])          # stable too
+
+
+def _refined(rot, vel, lift, cum, floor, a0, b0, step, shortest, longest, nf) -> tuple:
+    """The best window frame by frame within a coarse step of (a0, b0)."""
     da, db = np.meshgrid(np.arange(-step + 1, step), np.arange(-step + 1, step))
     a = np.clip(a0 + da.ravel(), 0, nf - 1)
     b = np.clip(b0 + db.ravel(), 0, nf - 1)
@@ -303,7 +319,10 @@ def _smoothstep(u):
 
 def make_loop(fig: Figure, a: int, b: int, blend: int, cycles: int) -> tuple:
     """(Figure of ``cycles`` cycles, (F,) index of the source frame each output frame
-    shows, method): frames a..b (indices) made a seamless cycle, repeated.
+    shows, method): frames a..b−1 (indices) made a seamless cycle of b − a frames, repeated:
+    frame b, which is not written, would be frame a again (moved by the cycle's travel),
+    so a consumer that plays the output cyclically shows each pose once. ``b`` may be one
+    past the take's last frame.
 
     Over the last ``blend`` frames of the cycle each joint's rotation is slerped (the
     short way, smoothstep weights 0 → 1) towards the pose the take had one cycle earlier
@@ -314,11 +333,12 @@ def make_loop(fig: Figure, a: int, b: int, blend: int, cycles: int) -> tuple:
     difference (q_a · q_b⁻¹). Cycle k (0-based) plays the cycle moved by k·D.
     """
     period = b - a
-    rot = fig.rotations[a:b + 1].copy()
-    trans = fig.translations[a:b + 1].copy()
+    # frames a..b; frame b (the seam, set to frame a's pose below) may lie past the take
+    rot = np.concatenate([fig.rotations[a:b], fig.rotations[a:a + 1]]).astype(np.float64)
+    trans = np.concatenate([fig.translations[a:b], fig.translations[a:a + 1]]).astype(
+        np.float64)
     r = fig.root
-    travel = fig.translations[b, r] - fig.translations[a, r]
-    travel[fig.up] = 0.0
+    travel = cycle_travel(fig, a, b)
     method = "pre-roll" if a - blend >= 0 else "seam difference"
     if blend:
         k = np.arange(blend + 1)
@@ -329,9 +349,11 @@ def make_loop(fig: Figure, a: int, b: int, blend: int, cycles: int) -> tuple:
             target_trans = fig.translations[a - blend + k].copy()
             target_trans[:, r] += travel
         else:
-            seam = quat_multiply(fig.rotations[a], quat_conjugate(fig.rotations[b]))
+            # the frame after the cycle (past the take's end: its last frame, held)
+            after = min(b, len(fig.times) - 1)
+            seam = quat_multiply(fig.rotations[a], quat_conjugate(fig.rotations[after]))
             target_rot = quat_multiply(seam[None], rot[t])
-            shift = fig.translations[a] - fig.translations[b]
+            shift = fig.translations[a] - fig.translations[after]
             shift[r] += travel
             target_trans = trans[t] + shift[None]
         rot[t] = slerp(rot[t], target_rot, w).astype(np.float64)
@@ -340,8 +362,8 @@ def make_loop(fig: Figure, a: int, b: int, blend: int, cycles: int) -> tuple:
     rot[period] = fig.rotations[a]
     trans[period] = fig.translations[a]
     trans[period, r] += travel
-    u = np.arange(cycles * period + 1)
-    c = np.minimum(u // period, cycles - 1)
+    u = np.arange(cycles * period)
+    c = u // period
     local = u - c * period
     out_rot = sign_continuous(rot[local], axis=0)
     out_trans = trans[local]
@@ -425,8 +447,62 @@ def _check_options(in_place_mode, root_motion, yaw_smooth, mirror_flag, mirror_m
                          "<<contacts>>")
 
 
+def cycle_travel(fig: Figure, a: int, b: int) -> np.ndarray:
+    """(3,) the root's travel over the ground plane in one cycle a..b−1: from frame a to
+    frame b (where b is one past the take's end, its last step carried on)."""
+    t = fig.translations[:, fig.root].astype(np.float64)
+    end = t[b] if b < len(t) else t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0)
+    travel = end - t[a]
+    travel[fig.up] = 0.0
+    return travel
+
+
+#: ``--loop auto``: cycle lengths tried for a smooth seam, best distance first.
+SEAM_CANDIDATES = 12
+
+
+def default_blend(fig: Figure, a: int, b: int) -> int:
+    """The blend a loop a..b−1 gets unless told: 0.2 s, at most half the cycle."""
+    return min(int(round(0.2 * fig.fps)), (b - a) // 2)
+
+
+def seam_ratio(fig: Figure, a: int, b: int, blend: int) -> float:
+    """How hard the loop a..b−1 (with ``blend``) turns at its seam: the largest mean joint
+    angular acceleration (|Δω| between frames, mean over joints) of the two frame steps
+    across the seam, over the 99th percentile of the same inside the cycle (the cycle
+    played twice; ≤ 1: no harder than the cycle itself turns)."""
+    looped, _, _ = make_loop(fig, a, b, blend, 2)
+    vel = _velocities(looped.rotations, fig.fps)                   # (F, J, 3)
+    acc = np.linalg.norm(np.diff(vel, axis=0), axis=-1).mean(axis=-1)   # (F-1,)
+    p = b - a
+    seam = acc[max(p - 2, 0):p + 1].max()
+    inside = acc[1:max(p - 3, 2)]
+    return float(seam / max(np.percentile(inside, 99), 1e-12))
+
+
+def _auto_loop(fig: Figure) -> tuple:
+    """(a, b, distance, seam ratio, warning or None): the best window by distance among
+    those whose seam turns no harder than their cycle (:func:`seam_ratio` ≤ 1); none such,
+    the one whose seam is smoothest, with a warning saying so."""
+    tried = []
+    for a, b, d in loop_candidates(fig, SEAM_CANDIDATES):
+        ratio = seam_ratio(fig, a, b, default_blend(fig, a, b))
+        if ratio <= 1.0:
+            return a, b, d, ratio, None
+        tried.append((ratio, a, b, d))
+    ratio, a, b, d = min(tried)
+    first = fig.times[0]
+    warning = (
+        f"warning: <<loop=auto>>: no cycle of the {len(tried)} best found turns at its seam "
+        f"within its own range; the smoothest, frames {first + a:g}-{first + b - 1:g}, "
+        f"accelerates {ratio:.3g}x its cycle's 99th percentile there (give the window with "
+        f"<<loop>> A:B, or a longer <<blend>>)")
+    return a, b, d, ratio, warning
+
+
 def _loop_window(fig: Figure, loop, source) -> tuple:
-    """(a, b, distance or None) frame indices of the loop window."""
+    """(a, b, distance or None): the cycle's first frame index and the index one past its
+    last (the frame that would be its first again)."""
     if loop == "auto":
         return find_loop(fig)
     try:
@@ -439,11 +515,11 @@ def _loop_window(fig: Figure, loop, source) -> tuple:
     if not first <= a_t < b_t <= last:
         raise UsageError(f"<<loop>> {a_t:g}:{b_t:g} must be two frames A < B inside the take "
                          f"({first:g}-{last:g}) of {source}")
-    a, b = int(a_t - first), int(b_t - first)
-    if b - a < 2:
+    a, b = int(a_t - first), int(b_t - first) + 1          # frame B + 1 is frame A again
+    if b - a < 3:
         raise UsageError(f"<<loop>> {a_t:g}:{b_t:g} holds no motion to cycle (at least 3 "
                          f"frames)")
-    return a, b, float(loop_distance(fig, [a], [b])[0])
+    return a, b, float(loop_distance(fig, [a], [min(b, len(fig.times) - 1)])[0])
 
 
 def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
@@ -489,20 +565,27 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
             raise UsageError(f"{source}: the take holds {len(fig.times)} frame"
                              f"{'s' if len(fig.times) != 1 else ''}; there is nothing to loop")
         progress.stage("finding the loop" if loop == "auto" else "looping")
-        a, b, dist = _loop_window(fig, loop, source)
-        n = min(int(round(0.2 * fig.fps)), (b - a) // 2) if blend is None else blend
+        seam_warning = seam = None
+        if loop == "auto" and blend is None:
+            a, b, dist, seam, seam_warning = _auto_loop(fig)
+        else:
+            a, b, dist = _loop_window(fig, loop, source)
+        n = default_blend(fig, a, b) if blend is None else blend
         if n > b - a:
             raise UsageError(f"<<blend>> {n} is longer than the cycle ({b - a} frames)")
-        check_long(cycles * (b - a) + 1, len(fig.times), allow_long,
+        check_long(cycles * (b - a), len(fig.times), allow_long,
                    f"<<cycles>> {cycles}")
         fig, src_index, method = make_loop(fig, a, b, n, cycles)
         pos = fig.positions()
-        travel = source_fig.translations[b, fig.root] - source_fig.translations[a, fig.root]
-        travel[fig.up] = 0.0
+        travel = cycle_travel(source_fig, a, b)
         info = {"request": "auto" if loop == "auto" else "window",
-                "start": float(source_fig.times[a]), "end": float(source_fig.times[b]),
+                "start": float(source_fig.times[a]),
+                "end": float(source_fig.times[a] + (b - a - 1)),
                 "frames": b - a, "seconds": (b - a) / fig.fps, "distance": dist, "blend": n,
-                "cycles": int(cycles), "method": method, "travel": Gf.Vec3d(*travel.tolist())}
+                "cycles": int(cycles), "method": method, "travel": Gf.Vec3d(*travel.tolist()),
+                "seam": seam if seam is not None else seam_ratio(source_fig, a, b, n)}
+        if seam_warning is not None:
+            stale.append(MarkedText(f"{source}: {seam_warning}"))
         steps.append("loop")
         record["loop"] = info
         result["loop"] = {k: (list(v) if k == "travel" else v) for k, v in info.items()}
