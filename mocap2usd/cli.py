@@ -334,11 +334,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the skeleton-space axis to reflect (default auto: from the paired "
                         "joints at rest, snapped to the nearest axis)")
     p.add_argument("--loop", type=_loop, default=None, metavar="A:B|auto",
-                   help="make frames A..B a seamless cycle: frame B becomes frame A's pose, "
-                        "the last --blend frames blend towards the pose the take had one "
-                        "cycle earlier, the root's travel per cycle is kept. auto picks the "
-                        "window of 0.5-4 s whose ends are closest in joint rotations, joint "
-                        "angular velocities (x 0.1 s) and root height, and says which")
+                   help="make frames A..B a seamless cycle of B-A+1 frames, each pose once: "
+                        "frame B+1 (not written) would be frame A again, so a consumer "
+                        "playing it cyclically shows no repeated pose; the last --blend "
+                        "frames blend towards the pose the take had one cycle earlier, the "
+                        "root's travel per cycle is kept. auto picks, of the windows of "
+                        "0.5-4 s whose ends are closest in joint rotations, angular "
+                        "velocities (x 0.1 s) and root height, the best whose seam turns no "
+                        "harder than its cycle, and says which (and when none does)")
     p.add_argument("--blend", type=int, default=None, metavar="N",
                    help="frames the loop's seam is blended over (default 0.2 s, at most half "
                         "the cycle)")

@@ -271,7 +271,7 @@ def test_joints_whose_bvh_names_collide_are_made_unique_and_said(tmp_path, capsy
      "--rate 200000 would make 398,334 frames of a 240-frame take: more than 200,000 takes "
      "minutes and gigabytes; use --allow-long if that is what you want"),
     (["edit", "{take}", "-o", "{out}", "--loop", "1:200", "--cycles", "1100"],
-     "--cycles 1100 would make 218,901 frames of a 240-frame take: more than 200,000 takes "
+     "--cycles 1100 would make 220,000 frames of a 240-frame take: more than 200,000 takes "
      "minutes and gigabytes; use --allow-long if that is what you want"),
 ])
 def test_a_request_for_a_very_long_take_is_refused_unless_asked(tmp_path, capsys, argv,

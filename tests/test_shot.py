@@ -215,7 +215,10 @@ def test_shot_options_are_in_the_batch_signature_and_inspect(tmp_path, capsys):
     assert main(args + ["--rate", "24", "--start-frame", "1001", "--up-axis", "Z",
                         "--json"]) == 0
     assert '"skipped": 1' in capsys.readouterr().out
-    assert main(args + ["--rate", "30", "--json"]) == 0          # other options: redone
+    # other options: refused (they would replace the take), then redone with --update
+    assert main(args + ["--rate", "30", "--json"]) == 2
+    assert "its options changed: rate 24.0 -> 30.0" in capsys.readouterr().err
+    assert main(args + ["--rate", "30", "--json", "--update"]) == 0
     assert '"converted": 1' in capsys.readouterr().out
     text = format_report(inspect_take(take))
     assert "rate: 30\n" in text and "up_axis: Y" in text and "start_time_code: 1\n" in text
