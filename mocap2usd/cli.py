@@ -404,6 +404,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "names in each skeleton's convention (Acclaim, Mixamo/HumanIK, "
                         "Rigify, Unreal, SMPL, BVH), checked against both hierarchies, "
                         "and print the pairs; required unless --refresh")
+    p.add_argument("--plant", action=argparse.BooleanOptionalAction, default=None,
+                   help="keep each character foot put through every contact of the "
+                        "source's foot (found as edit --contacts finds them), with a "
+                        "two-bone IK on the leg that blends in and out over 0.1 s, keeps the "
+                        "knee in the leg's plane and never straightens it fully; the foot "
+                        "keeps its turn (default: on where the source's feet touch the "
+                        "ground; --no-plant: the legs follow the source's directions only)")
     p.add_argument("--write-map", default=None, metavar="FILE",
                    help="also write the map used (auto or given) to FILE as JSON, to fix "
                         "and reuse with --map FILE")
@@ -743,7 +750,8 @@ def cmd_retarget(args) -> int:
             ("--to", args.to is not None), ("--map", args.map is not None),
             ("--skeleton", args.skeleton is not None),
             ("--no-flat-feet", not args.flat_feet),
-            ("--write-map", args.write_map is not None)) if used]
+            ("--write-map", args.write_map is not None),
+            ("--plant/--no-plant", args.plant is not None)) if used]
         if given:
             raise UsageError(f"--refresh remakes a layer from its own record; it takes no "
                              f"{given[0]}")
@@ -756,7 +764,7 @@ def cmd_retarget(args) -> int:
             raise UsageError(f"give {', '.join(missing)} (or --refresh LAYER)")
         result = retarget(args.take, args.output, to=args.to, map=args.map,
                           skeleton=args.skeleton, flat_feet=args.flat_feet,
-                          write_map=args.write_map,
+                          plant=args.plant, write_map=args.write_map,
                           allow_stale=args.allow_stale,
                           force=args.force)
     if result.map_conventions and not args.json and not args.quiet:
@@ -770,6 +778,11 @@ def cmd_retarget(args) -> int:
                                  f"joints mapped, legs x{result.leg_ratio:.4g}), frames "
                                  f"{result.start:g}-{result.end:g} ({result.frames}), "
                                  f"{result.seconds:.2f} s"
+                                 + ("; feet planted through " + ", ".join(
+                                     f"{v} contacts ({k})"
+                                     for k, v in result.plant["contacts"].items())
+                                    + f", hips down by up to {result.plant['hip_drop_max']:.3g}"
+                                    if result.plant else "")
                                  + (f"; wrote the shipped {result.shipped_character} "
                                     f"character as {result.character}"
                                     if result.wrote_character else ""))

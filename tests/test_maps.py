@@ -115,7 +115,8 @@ def test_map_auto_prints_and_writes_the_map_it_chose_and_refresh_finds_it_again(
 def test_a_mixamo_take_on_rigify_points_every_mapped_bone_where_the_source_does(skeletons,
                                                                                tmp_path):
     out = tmp_path / "m.usdc"
-    retarget(skeletons["mixamo"], out, to=RIGIFY, map="mixamo-rigify", flat_feet=False)
+    retarget(skeletons["mixamo"], out, to=RIGIFY, map="mixamo-rigify", flat_feet=False,
+             plant=False)
     take, char = Usd.Stage.Open(str(skeletons["mixamo"])), Usd.Stage.Open(str(out))
     times = np.arange(take.GetStartTimeCode(), take.GetEndTimeCode() + 0.5)
     fig = read_take(take)

@@ -96,7 +96,8 @@ def on_rigify(takes, tmp_path_factory):
     outs = {}
     for name, take in takes.items():
         outs[name] = folder / f"{name}.rigify.usda"
-        retarget(take, outs[name], to=RIGIFY, map="cmu-rigify")
+        # the direction transfer alone: the plant below bends planted legs on purpose
+        retarget(take, outs[name], to=RIGIFY, map="cmu-rigify", plant=False)
     return outs, before
 
 
@@ -316,7 +317,7 @@ def test_a_second_cmu_skeleton_renamed_through_a_map_keeps_directions_and_scales
     hero, mapping, joints = renamed_character
     before = hero.read_bytes()
     out = tmp_path / "walk.hero.usda"
-    retarget(takes["07_05-walk"], out, to=hero, map=mapping)
+    retarget(takes["07_05-walk"], out, to=hero, map=mapping, plant=False)
     assert hero.read_bytes() == before
     inverse = {v: k for k, v in joints.items()}
     chain = [("c_lfemur", "c_ltibia"), ("c_ltibia", "c_lfoot"), ("c_rfemur", "c_rtibia"),
@@ -415,7 +416,7 @@ def test_a_retime_layer_is_retargeted_as_it_plays(takes, tmp_path):
     slow = tmp_path / "slow.usda"
     retime(takes["07_05-walk"], slow, speed=0.5)
     out = tmp_path / "slow.rigify.usda"
-    retarget(slow, out, to=RIGIFY, map="cmu-rigify")
+    retarget(slow, out, to=RIGIFY, map="cmu-rigify", plant=False)
     inverse = {v: k for k, v in _map().items()}
     pairs, *_ = _bone_directions(slow, out, inverse)
     assert max(_degrees(d_t, d_s).max() for _, d_t, d_s in pairs) < 1.0
@@ -458,3 +459,104 @@ def test_a_layer_usd_cannot_save_is_an_error_naming_the_output_and_leaves_nothin
         retarget(sample_take, out, to=RIGIFY, map=SHIPPED)
     assert str(e.value) == f"{out}: could not save the layer"
     assert list(tmp_path.iterdir()) == []
+
+
+# --- foot plant -------------------------------------------------------------------------------
+
+@pytest.fixture(scope=module_scope)
+def planted(takes, on_rigify, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("planted")
+    outs = {}
+    for name, take in takes.items():
+        outs[name] = folder / f"{name}.planted.usdc"
+        retarget(take, outs[name], to=RIGIFY, map="cmu-rigify")       # planted by default
+    return outs
+
+
+def _legs_world(out, times):
+    world, names = _target_world(out, times)
+    return world, names
+
+
+@pytest.mark.parametrize("name", ["07_05-walk", "punch_kick"])
+def test_a_planted_foot_stays_put_while_the_source_foot_lies_flat(takes, on_rigify, planted,
+                                                                  name):
+    """Through each stretch the source foot lies flat (heel and toe down), the character's
+    ankle does not move over the ground (under 0.5 mm; unplanted it slides up to 13 mm on
+    the walk); the foot keeps its turn; nothing above the hips' drop changes."""
+    from mocap2usd.motion.contacts import contact_intervals
+    outs, _ = on_rigify
+    stage = Usd.Stage.Open(str(planted[name]))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    got, names = _target_world(planted[name], times)
+    loose, _ = _target_world(outs[name], times)
+    flat = _flat_frames(takes[name])
+    slid = 0.0
+    for side, s in (("L", "l"), ("R", "r")):
+        a = names.index(f"foot_{side}")
+        for lo, hi in contact_intervals(flat[s]):
+            if hi - lo < 6:
+                continue
+            ground = got[lo:hi + 1, a, :2, 3]
+            assert np.linalg.norm(ground - ground[0], axis=1).max() < 5e-4, (side, lo, hi)
+            was = loose[lo:hi + 1, a, :2, 3]
+            slid = max(slid, float(np.linalg.norm(was - was[0], axis=1).max()))
+        # the foot's turn is the unplanted foot's at every frame
+        np.testing.assert_allclose(got[:, a, :3, :3], loose[:, a, :3, :3], atol=1e-5)
+    assert slid > 2e-3 or name != "07_05-walk"        # unplanted, the walk's feet do slide
+    # the arms and head turn exactly as unplanted
+    for joint in ("upper_arm_L", "forearm_R", "spine_006"):
+        j = names.index(joint)
+        np.testing.assert_allclose(got[:, j, :3, :3], loose[:, j, :3, :3], atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["07_05-walk", "punch_kick"])
+def test_planted_legs_never_straighten_fully_stay_in_their_plane_and_do_not_pop(
+        takes, on_rigify, planted, name):
+    outs, _ = on_rigify
+    stage = Usd.Stage.Open(str(planted[name]))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    got, names = _target_world(planted[name], times)
+    loose, _ = _target_world(outs[name], times)
+    for side in "LR":
+        h, k, a = (names.index(f"{j}_{side}") for j in ("thigh", "shin", "foot"))
+        # the frames the IK bent the leg (the hips' drop alone moves it rigidly)
+        shift = got[:, h, :3, 3] - loose[:, h, :3, 3]
+        before_knee = loose[:, k, :3, 3] + shift
+        moved = np.linalg.norm(got[:, k, :3, 3] - before_knee, axis=1) > 1e-6
+        assert moved.any()
+        thigh = got[:, k, :3, 3] - got[:, h, :3, 3]
+        shin = got[:, a, :3, 3] - got[:, k, :3, 3]
+        reach = np.linalg.norm(got[:, a, :3, 3] - got[:, h, :3, 3], axis=1)
+        length = np.linalg.norm(thigh, axis=1) + np.linalg.norm(shin, axis=1)
+        assert (reach[moved] <= 0.995 * length[moved] * (1 + 1e-5)).all()   # float32 as stored
+        # the knee in the plane of hip, ankle and the unplanted knee
+        normal = np.cross(before_knee - got[:, h, :3, 3], got[:, a, :3, 3] - got[:, h, :3, 3])
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+        off = np.abs(np.sum(thigh * normal, axis=1))
+        assert off[moved].max() < 1e-4, off[moved].max()
+        # no pop: the ankle never steps further in a frame than it does unplanted (+5 mm)
+        step = np.linalg.norm(np.diff(got[:, a, :3, 3], axis=0), axis=1)
+        was = np.linalg.norm(np.diff(loose[:, a, :3, 3], axis=0), axis=1)
+        assert step.max() < was.max() + 5e-3
+
+
+def test_no_plant_and_refresh_keep_their_choice(takes, tmp_path, capsys):
+    from pxr import Sdf
+    out = tmp_path / "w.usdc"
+    assert main(["retarget", str(takes["07_05-walk"]), "-o", str(out), "--to", str(RIGIFY),
+                 "--map", "cmu-rigify"]) == 0
+    line = capsys.readouterr().out
+    assert "; feet planted through 3 contacts (foot_L), 2 contacts (foot_R), hips down by " \
+           "up to " in line
+    record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
+    assert dict(record["plant"]["contacts"]) == {"foot_L": 3, "foot_R": 2}
+    before = out.read_bytes()
+    assert main(["retarget", "--refresh", str(out)]) == 0
+    assert out.read_bytes() == before
+    capsys.readouterr()
+    assert main(["retarget", str(takes["07_05-walk"]), "-o", str(out), "--to", str(RIGIFY),
+                 "--map", "cmu-rigify", "--no-plant", "--force"]) == 0
+    assert "planted" not in capsys.readouterr().out
+    assert dict(Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
+                )["plant"] == {}

@@ -105,7 +105,8 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
         "skeleton": SKELETON, "animation": "/root/metarig/walk_Retarget",
         "mapped": mapped, "joints": len(names), "start": 1.0, "end": 240.0, "frames": 240,
         "warnings": [], "shipped_character": None, "wrote_character": False,
-        "map_joints": json.loads(SHIPPED.read_text())["joints"], "map_conventions": None}
+        "map_joints": json.loads(SHIPPED.read_text())["joints"], "map_conventions": None,
+        "plant": {}}
 
     layer = Sdf.Layer.FindOrOpen(str(out))
     record = dict(layer.customLayerData["mocap2usd"]["retarget"])
@@ -115,6 +116,8 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
     assert isinstance(record.pop("lift"), float)
     assert record.pop("source_state")                    # take_state's own tests pin it
     assert record.pop("flat_feet") is True
+    # the sample's feet never lie flat (heel and toe down at once): nothing to plant
+    assert dict(record.pop("plant")) == {}
     # the shipped character, given by its path, is known by its bytes
     assert dict(record.pop("character")) == {"shipped": "rigify", "package": "mocap2usd",
                                              "version": __version__}

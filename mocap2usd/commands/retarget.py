@@ -34,7 +34,11 @@ units first), for each mapped character joint τ playing source joint s:
   about the up axis (rigs are built standing on flat feet; a capture's rest is rarely its
   stance: CMU's feet stand 20° and more from theirs); elsewhere it turns as the source's.
 
-Limits: no IK, so a character whose thigh-to-shin or foot proportions differ from the
+* the feet are planted (``plant``): through each stretch the source foot lies flat, a
+  two-bone IK on the character's leg holds its ankle at its median place there, eased in
+  and out over ``PLANT_BLEND_SECONDS``, the hips lowered (smoothly) where a leg cannot reach.
+
+Limits: a character whose thigh-to-shin or foot proportions differ from the
 source's plants its feet a little off the captured floor; hands are not constrained to what
 they held; joints the map leaves out keep their rest transforms.
 """
@@ -56,7 +60,7 @@ from ..files import atomic_output, sha256
 from ..shipped import input_record, recorded_input, shipped_characters, shipped_maps
 from ..read.jointmaps import MapEntry, check_joints, read_joint_map
 from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
-from ..motion.contacts import _is_below, detect_contacts, flat_frames
+from ..motion.contacts import _is_below, contact_intervals, detect_contacts, flat_frames
 from ..motion.kinematics import compose_transforms
 from ..usd.layering import (add_joint_names, check_layer_target, create_layer,
                              derived_provenance, layer_record, relative_asset, source_record,
@@ -91,6 +95,9 @@ class RetargetResult:
     #: skeletons' conventions it was found in
     map_joints: dict = field(default_factory=dict)
     map_conventions: list | None = None
+    #: {"contacts": {character ankle: contacts planted}, "blend_seconds", "reach",
+    #: "hip_drop_max" (stage units)}, {} when the feet were not planted
+    plant: dict = field(default_factory=dict)
     #: the shipped character's name when ``to`` named one, and whether this run wrote its
     #: copy beside the output
     shipped_character: str | None = None
@@ -375,7 +382,8 @@ def _mapped_below(parents, mapped: set, j: int, rest_world: np.ndarray):
 
 
 def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool = True,
-             write_map=None, allow_stale: bool = False, force: bool = False) -> RetargetResult:
+             plant: bool | None = None, write_map=None, allow_stale: bool = False,
+             force: bool = False) -> RetargetResult:
     """Write ``out``: a layer over the character asset ``to`` (a file, or a shipped
     character's name, see :func:`resolve_character`) whose Skeleton (``skeleton``,
     or the only one) plays the composed motion of ``take`` (a take, retime or edit layer),
@@ -386,7 +394,10 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
     character asset is written. ``flat_feet`` (the default) gives the feet and toes the
     source's turn from its stance, so they stand as the character's rest feet do where the
     source's stand (the character's rest is taken as standing on flat feet, as rigs are
-    built); False transfers their bones' directions like every other joint's. A take or
+    built); False transfers their bones' directions like every other joint's. ``plant``
+    (None: wherever the source's feet touch the ground, if they ever do) keeps each
+    character foot put through each of the source foot's contacts with a two-bone IK on
+    its leg, blending in and out over ``PLANT_BLEND_SECONDS``; False never. A take or
     character with a stale layer is refused unless ``allow_stale``."""
     t0 = time.perf_counter()
     take, out = Path(take), Path(out)
@@ -394,7 +405,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
     character_path, shipped, wrote = resolve_character(to, out)
     try:
         result = _retarget(take, out, character_path, shipped, map_path, skeleton,
-                           allow_stale, force, t0, flat_feet, write_map)
+                           allow_stale, force, t0, flat_feet, write_map, plant)
         result.shipped_character, result.wrote_character = shipped, wrote
         return result
     except BaseException:
@@ -404,7 +415,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
 
 
 def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stale, force,
-              t0, flat_feet, write_map) -> RetargetResult:
+              t0, flat_feet, write_map, plant) -> RetargetResult:
     if shipped is None:
         # a copy of a shipped character (a refresh, or the user's own copy) is recorded so
         digest = sha256(character_path)
@@ -517,9 +528,11 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     src_feet = [pairs[f] for f in feet]
 
     # the feet: standing flat where the source stands (see the module docstring)
+    contacts, flat = _leg_contacts(fig, legs) if (flat_feet or plant is not False) else \
+        ({}, {})
     foot_turns, stance = _stance_calibration(fig, legs, pairs, feet, char.parents,
                                              char.names, src_to_world, scale, rot_rest,
-                                             up) if flat_feet else ({}, {})
+                                             up, contacts, flat) if flat_feet else ({}, {})
 
     # the joints the feet hang from: all the lift's pass needs of the character
     on_legs = set()
@@ -576,13 +589,31 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # floor (height 0) is the character's and its feet touch where the source's did. Two
     # passes a block of frames at a time: a long take's transforms are never all held
     gap = np.empty(nf)
+    ankles = np.empty((len(legs), nf, 3))          # each leg's ankle, before any plant
+    thighs = np.empty((len(legs), nf, 3))          # and its hip joint
     bar = progress.stage("placing the feet", total=nf)
     for a in range(0, nf, BLOCK):
         bar.update(min(nf, a + BLOCK) - a)
         src_world, world = solve(a, min(nf, a + BLOCK), 0.0, only=on_legs)
         gap[a:a + BLOCK] = k * src_world[:, src_feet, up, 3].min(axis=1) - \
             world[:, feet, up, 3].min(axis=1)
+        for n, leg in enumerate(legs):
+            ankles[n, a:a + BLOCK] = world[:, leg[-1][1], :3, 3]
+            thighs[n, a:a + BLOCK] = world[:, leg[0][1], :3, 3]
     lift = float(np.median(gap))
+    ankles[..., up] += lift
+    thighs[..., up] += lift
+    # planted where the source foot lies flat (heel and toe down): before and after, as it
+    # strikes with the heel and rolls off the toes, it turns about them as the source's does
+    planted = plant is not False and any(c.any() for c in flat.values())
+    plants = [_plant_goals(flat[n], ankles[n], fig.fps) for n in range(len(legs))] \
+        if planted else []
+    # where a planted leg could not reach its foot, the hips come down as far as it needs
+    # (smoothly), as a person's do at the end of a long step
+    drop = _hip_drop(plants, ankles, thighs, legs, dst_rest, up, fig.fps) if planted else \
+        np.zeros(nf)
+    del ankles, thighs
+    subtrees = {j: np.array(_subtree(char.parents, j)) for leg in legs for _, j in leg}
     anim_joints = sorted(pairs)
     rotations = np.empty((nf, len(anim_joints), 4))
     translations = np.empty((nf, len(anim_joints), 3))
@@ -596,7 +627,10 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     for a in range(0, nf, BLOCK):
         b = min(nf, a + BLOCK)
         bar.update(b - a)
-        _src, world = solve(a, b, lift)
+        _src, world = solve(a, b, lift - drop[a:b])
+        for n, leg in enumerate(legs if planted else ()):
+            goal, weight = plants[n]
+            _two_bone_ik(world, [t for _, t in leg], goal[a:b], weight[a:b], subtrees)
         skel_space = to_skel @ world
         local = np.empty((b - a, len(anim_joints), 4, 4))
         for n, j in enumerate(anim_joints):
@@ -623,6 +657,10 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
               "map_name": AUTO if found is not None else map_path.stem, "mapped": len(pairs),
               "leg_ratio": float(k),
               "flat_feet": bool(flat_feet), "feet": stance,
+              "plant": {"contacts": {char.names[leg[-1][1]]: len(contact_intervals(flat[n]))
+                                     for n, leg in enumerate(legs)},
+                        "blend_seconds": PLANT_BLEND_SECONDS, "reach": PLANT_REACH,
+                        "hip_drop_max": float(drop.max())} if planted else {},
               "source_leg": float(src_leg), "character_leg": float(dst_leg),
               "lift": float(lift),
               "start": float(fig.times[0]), "end": float(fig.times[-1]),
@@ -686,7 +724,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     return RetargetResult(output=str(out), take=str(take), character=str(character_path),
                           skeleton=str(char.skeleton.GetPath()), animation=str(anim_path),
                           map=str(map_path), mapped=len(pairs), joints=nj,
-                          map_joints=used, map_conventions=(
+                          map_joints=used, plant=record["plant"], map_conventions=(
                               [found.source, found.target] if found is not None else None),
                           start=float(times[0]), end=float(times[-1]), frames=len(times),
                           leg_ratio=float(k), warnings=stale,
@@ -697,21 +735,131 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
 BLOCK = 4096
 
 
+#: Seconds a planted foot blends in before its contact and out after it.
+PLANT_BLEND_SECONDS = 0.1
+
+
+def _subtree(parents, j) -> list:
+    """``j`` and every joint below it."""
+    kids = _children(parents)
+    out, stack = [], [j]
+    while stack:
+        c = stack.pop()
+        out.append(c)
+        stack.extend(kids[c])
+    return out
+
+
+def _plant_goals(on: np.ndarray, ankle: np.ndarray, fps: float) -> tuple:
+    """((F, 3) goal, (F,) weight) for one leg's ankle: through each contact of ``on`` the
+    goal is the ankle's median place over the contact (the foot stays put, at the height it
+    has there), weight 1; over ``PLANT_BLEND_SECONDS`` before and after, the weight eases
+    from 0 to 1 and back (smoothstep), towards the nearer contact's goal; elsewhere 0."""
+    nf = len(on)
+    goal = ankle.copy()
+    weight = np.zeros(nf)
+    nb = max(1, int(round(PLANT_BLEND_SECONDS * fps)))
+    for s, e in contact_intervals(on):
+        place = np.median(ankle[s:e + 1], axis=0)
+        lo, hi = max(0, s - nb), min(nf, e + nb + 1)
+        t = np.arange(lo, hi)
+        u = np.where(t < s, (t - (s - nb)) / nb, np.where(t > e, (e + nb - t) / nb, 1.0))
+        w = u * u * (3 - 2 * u)
+        better = w > weight[lo:hi]
+        weight[lo:hi] = np.where(better, w, weight[lo:hi])
+        goal[lo:hi][better] = place
+    return goal, weight
+
+
+#: A planted leg is never straighter than this share of its full length.
+PLANT_REACH = 0.995
+
+
+def _hip_drop(plants, ankles, thighs, legs, dst_rest, up, fps) -> np.ndarray:
+    """(F,) how far (stage units, along the up axis) the hips must come down each frame so
+    every planted leg reaches its goal at no more than ``PLANT_REACH`` of its length: the
+    least drop per leg and frame, the largest over the legs, then spread over the plant's
+    blend time either side and smoothed the same, so it eases in and out."""
+    nf = ankles.shape[1]
+    need = np.zeros(nf)
+    e = np.eye(3)[up]
+    for n, leg in enumerate(legs):
+        goal, weight = plants[n]
+        hip, knee, ankle = (t for _, t in leg)
+        length = float(np.linalg.norm(dst_rest[knee, :3, 3] - dst_rest[hip, :3, 3]) +
+                       np.linalg.norm(dst_rest[ankle, :3, 3] - dst_rest[knee, :3, 3]))
+        reach = PLANT_REACH * length
+        target = ankles[n] + weight[:, None] * (goal - ankles[n])
+        d = target - thighs[n]
+        de = d @ e
+        far = np.linalg.norm(d, axis=-1) > reach
+        disc = de ** 2 - (np.sum(d * d, axis=-1) - reach ** 2)
+        drop = np.where(disc >= 0, -de - np.sqrt(np.maximum(disc, 0)), -de)
+        need = np.maximum(need, np.where(far & (weight > 0), np.maximum(drop, 0), 0.0))
+    nb = max(1, int(round(PLANT_BLEND_SECONDS * fps)))
+    padded = np.pad(need, nb, mode="edge")
+    held = np.lib.stride_tricks.sliding_window_view(padded, 2 * nb + 1).max(axis=-1)
+    kernel = np.ones(2 * nb + 1) / (2 * nb + 1)
+    return np.convolve(np.pad(held, nb, mode="edge"), kernel, mode="valid")
+
+
+def _rotate_about(world, joints, rot, centre) -> None:
+    """Turn the joints ``joints`` of ``world`` (B, J, 4, 4) rigidly by ``rot`` (B, 3, 3)
+    about ``centre`` (B, 3), in place."""
+    w = world[:, joints]
+    w[..., :3, :3] = rot[:, None] @ w[..., :3, :3]
+    w[..., :3, 3] = centre[:, None] + np.einsum("bij,bkj->bki", rot,
+                                               w[..., :3, 3] - centre[:, None])
+    world[:, joints] = w
+
+
+def _two_bone_ik(world, leg, goal, weight, subtrees) -> None:
+    """Move the ankle of ``leg`` (hip, knee, ankle joint indices) towards ``goal`` (B, 3)
+    by ``weight`` (B,), in place in ``world`` (B, J, 4, 4): the thigh swings about the hip
+    and the shin about the knee (rigidly, with everything below them), the knee staying in
+    the plane of the hip, the goal and its own place before, and never straighter than
+    just short of full length; the foot keeps its world orientation. Frames of weight 0
+    are left as they are."""
+    idx = np.flatnonzero(weight > 0)
+    if not len(idx):
+        return
+    hip, knee, ankle = leg
+    w = world[idx]
+    h, k0, a0 = (w[:, j, :3, 3] for j in leg)
+    l1 = np.linalg.norm(k0 - h, axis=-1)
+    l2 = np.linalg.norm(a0 - k0, axis=-1)
+    target = a0 + weight[idx, None] * (goal[idx] - a0)
+    d_vec = target - h
+    d = np.clip(np.linalg.norm(d_vec, axis=-1), np.abs(l1 - l2) + 1e-9 * (l1 + l2),
+                (l1 + l2) * PLANT_REACH)
+    u = d_vec / np.maximum(np.linalg.norm(d_vec, axis=-1), 1e-300)[:, None]
+    target = h + u * d[:, None]                      # as near the goal as the leg reaches
+    pole = k0 - h
+    v = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
+    v /= np.maximum(np.linalg.norm(v, axis=-1), 1e-300)[:, None]
+    along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
+    across = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
+    new_knee = h + along[:, None] * u + across[:, None] * v
+    orient = w[:, ankle, :3, :3].copy()
+    swing1 = least_rotation(k0 - h, new_knee - h)
+    _rotate_about(w, subtrees[hip], swing1, h)
+    a1 = w[:, ankle, :3, 3]
+    swing2 = least_rotation(a1 - new_knee, target - new_knee)
+    _rotate_about(w, subtrees[knee], swing2, new_knee)
+    # the foot as it was in the world (flat where it stood flat), at its new place
+    back = orient @ np.swapaxes(w[:, ankle, :3, :3], -1, -2)
+    _rotate_about(w, subtrees[ankle], back, w[:, ankle, :3, 3].copy())
+    world[idx] = w
+
+
 #: Stance frames averaged for a foot's calibration (spread over the take), at most.
 STANCE_SAMPLES = 20_000
 
 
-def _stance_calibration(fig, legs, pairs, feet, dst_parents, dst_names, src_to_world, scale,
-                        rot_rest, up) -> tuple:
-    """({character foot or toe joint: C (3, 3)}, record): for each leg whose source foot
-    touches the ground somewhere in the take (the contact rule of ``edit --contacts`` on its
-    ankle and the joints below it), each mapped joint from the ankle down gets the rotation
-    C taking the up axis onto g, the mean direction, in the source joint's rest frame, of
-    the world's up while the foot is in contact (g = ΔR_sᵀ·up averaged over those frames,
-    ΔR_s its world turn from rest). Its world turn on the character is then ΔR_s·C: where
-    the source foot stands as it usually stands, the character's foot is its rest turned
-    about the up axis only, flat as it is at rest; elsewhere it turns as the source's turns.
-    A leg with no contact keeps the direction transfer of the other joints."""
+def _leg_contacts(fig, legs) -> tuple:
+    """({leg: (F,) bool} the frames each leg's source foot touches the ground, {leg: (F,)
+    bool} the frames it lies flat): the rule of ``edit --contacts`` on the source ankle and
+    every joint below it."""
     parents = fig.parents
     kids = {j: [] for j in range(len(parents))}
     for j, p in enumerate(parents):
@@ -733,10 +881,24 @@ def _stance_calibration(fig, legs, pairs, feet, dst_parents, dst_names, src_to_w
         pos[a:a + BLOCK] = fig.world(slice(a, a + BLOCK))[:, every][..., :3, 3]
     remap = {j: i for i, j in enumerate(every)}
     local = {n: [remap[j] for j in js] for n, js in points.items()}
-    # calibrate on the frames the foot lies flat (heel and toe down); a foot that never
-    # does (a dancer on her toes) on its contacts
-    flat = flat_frames(fig, local, positions=pos)
     on, _rule = detect_contacts(fig, local, positions=pos)
+    return on, flat_frames(fig, local, positions=pos)
+
+
+def _stance_calibration(fig, legs, pairs, feet, dst_parents, dst_names, src_to_world, scale,
+                        rot_rest, up, on, flat) -> tuple:
+    """({character foot or toe joint: C (3, 3)}, record): for each leg whose source foot
+    touches the ground somewhere in the take (the contact rule of ``edit --contacts`` on its
+    ankle and the joints below it), each mapped joint from the ankle down gets the rotation
+    C taking the up axis onto g, the mean direction, in the source joint's rest frame, of
+    the world's up while the foot is in contact (g = ΔR_sᵀ·up averaged over those frames,
+    ΔR_s its world turn from rest). Its world turn on the character is then ΔR_s·C: where
+    the source foot stands as it usually stands, the character's foot is its rest turned
+    about the up axis only, flat as it is at rest; elsewhere it turns as the source's turns.
+    A leg with no contact keeps the direction transfer of the other joints. ``on`` and
+    ``flat`` are :func:`_leg_contacts`'; the calibration uses the frames the foot lies flat
+    (heel and toe down), or for a foot that never does (a dancer on her toes) its
+    contacts."""
     e_up = np.eye(3)[up]
     out, record = {}, {}
     t_of = {t: s for t, s in pairs.items()}
@@ -805,5 +967,6 @@ def refresh(layer_path) -> RetargetResult:
         if p != AUTO and not p.is_file():
             raise ConversionError(f"{path}: its {what} {p} cannot be found")
     return retarget(take, path, to=character, map=joint_map, skeleton=record.get("skeleton"),
-                    flat_feet=bool(record.get("flat_feet", False)), force=True)
+                    flat_feet=bool(record.get("flat_feet", False)),
+                    plant=None if record.get("plant") else False, force=True)
 
