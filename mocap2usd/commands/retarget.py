@@ -913,17 +913,17 @@ def _stance_calibration(fig, legs, pairs, feet, dst_parents, dst_names, src_to_w
         stood = int(len(frames))
         if len(frames) > STANCE_SAMPLES:
             frames = frames[np.linspace(0, len(frames) - 1, STANCE_SAMPLES).astype(int)]
-        for t in joints:
-            sj = t_of[t]
-            ups = np.empty((len(frames), 3))
-            for a in range(0, len(frames), BLOCK):
-                idx = frames[a:a + BLOCK]
-                w = (src_to_world[:3, :3] @ fig.world(idx)[:, sj, :3, :3]) / scale
-                turn = w @ rot_rest[sj].T                                  # ΔR_s, (B, 3, 3)
-                ups[a:a + BLOCK] = np.einsum("bji,j->bi", turn, e_up)      # ΔR_sᵀ·up
+        src_joints = [t_of[t] for t in joints]
+        ups = np.empty((len(joints), len(frames), 3))
+        for a in range(0, len(frames), BLOCK):           # one pass for the leg's joints
+            world = fig.world(frames[a:a + BLOCK])[:, src_joints, :3, :3]
+            for i, sj in enumerate(src_joints):
+                turn = (src_to_world[:3, :3] @ world[:, i]) / scale @ rot_rest[sj].T   # ΔR_s
+                ups[i, a:a + BLOCK] = np.einsum("bji,j->bi", turn, e_up)          # ΔR_sᵀ·up
+        for i, t in enumerate(joints):
             # the median direction: a few frames of heel strike or toe-off that pass the
             # flat rule do not tip it
-            g = np.median(ups, axis=0)
+            g = np.median(ups[i], axis=0)
             out[t] = least_rotation(e_up, g)
             record[dst_names[t]] = {"method": "stance", "stance_frames": stood,
                                     "tilt_degrees": float(np.degrees(np.arccos(np.clip(
