@@ -61,6 +61,9 @@ from ..shipped import input_record, recorded_input, shipped_characters, shipped_
 from ..read.jointmaps import MapEntry, check_joints, read_joint_map
 from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
 from ..motion.contacts import _is_below, contact_intervals, detect_contacts, flat_frames
+from ..motion.plant import (PLANT_BLEND_SECONDS, PLANT_REACH, hip_drop, plant_goals, subtree,
+                            two_bone_ik)
+from ..motion.rotations import least_rotation
 from ..motion.kinematics import compose_transforms
 from ..usd.layering import (add_joint_names, check_layer_target, create_layer,
                              derived_provenance, layer_record, relative_asset, source_record,
@@ -276,27 +279,6 @@ def read_character(stage: Usd.Stage, skeleton: str | None = None) -> Character:
                      rest=np.array(rest).transpose(0, 2, 1), to_world=_prim_world(prim),
                      up="XYZ".index(UsdGeom.GetStageUpAxis(stage)),
                      meters_per_unit=UsdGeom.GetStageMetersPerUnit(stage))
-
-
-def least_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) the least rotation taking unit vectors ``a`` onto ``b`` (..., 3); for
-    opposite vectors, a half turn about an axis across ``a``; a zero vector gives NaN
-    (callers check the motion is finite), without numpy's warnings."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
-        b = b / np.linalg.norm(b, axis=-1, keepdims=True)
-        v = np.cross(a, b)
-        c = np.sum(a * b, axis=-1)
-        k = np.zeros(a.shape[:-1] + (3, 3))
-        k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-        k = k - np.swapaxes(k, -1, -2)
-        r = np.eye(3) + k + (k @ k) / (1 + c)[..., None, None]
-    opposite = c < -1 + 1e-9
-    if np.any(opposite):
-        across = np.cross(a[opposite], np.eye(3)[np.argmin(np.abs(a[opposite]), axis=-1)])
-        across /= np.linalg.norm(across, axis=-1, keepdims=True)
-        r[opposite] = 2 * across[..., :, None] * across[..., None, :] - np.eye(3)
-    return r
 
 
 def _up_turn(src_up: int, dst_up: int) -> np.ndarray:
@@ -606,14 +588,15 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # planted where the source foot lies flat (heel and toe down): before and after, as it
     # strikes with the heel and rolls off the toes, it turns about them as the source's does
     planted = plant is not False and any(c.any() for c in flat.values())
-    plants = [_plant_goals(flat[n], ankles[n], fig.fps) for n in range(len(legs))] \
+    plants = [plant_goals(flat[n], ankles[n], fig.fps) for n in range(len(legs))] \
         if planted else []
     # where a planted leg could not reach its foot, the hips come down as far as it needs
     # (smoothly), as a person's do at the end of a long step
-    drop = _hip_drop(plants, ankles, thighs, legs, dst_rest, up, fig.fps) if planted else \
+    drop = hip_drop(plants, ankles, thighs, [[t for _, t in leg] for leg in legs], dst_rest, up,
+                    fig.fps) if planted else \
         np.zeros(nf)
     del ankles, thighs
-    subtrees = {j: np.array(_subtree(char.parents, j)) for leg in legs for _, j in leg}
+    subtrees = {j: np.array(subtree(char.parents, j)) for leg in legs for _, j in leg}
     anim_joints = sorted(pairs)
     rotations = np.empty((nf, len(anim_joints), 4))
     translations = np.empty((nf, len(anim_joints), 3))
@@ -630,7 +613,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         _src, world = solve(a, b, lift - drop[a:b])
         for n, leg in enumerate(legs if planted else ()):
             goal, weight = plants[n]
-            _two_bone_ik(world, [t for _, t in leg], goal[a:b], weight[a:b], subtrees)
+            two_bone_ik(world, [t for _, t in leg], goal[a:b], weight[a:b], subtrees)
         skel_space = to_skel @ world
         local = np.empty((b - a, len(anim_joints), 4, 4))
         for n, j in enumerate(anim_joints):
@@ -733,123 +716,6 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
 
 #: Frames retargeted at a time: a long take's transforms are never all held at once.
 BLOCK = 4096
-
-
-#: Seconds a planted foot blends in before its contact and out after it.
-PLANT_BLEND_SECONDS = 0.1
-
-
-def _subtree(parents, j) -> list:
-    """``j`` and every joint below it."""
-    kids = _children(parents)
-    out, stack = [], [j]
-    while stack:
-        c = stack.pop()
-        out.append(c)
-        stack.extend(kids[c])
-    return out
-
-
-def _plant_goals(on: np.ndarray, ankle: np.ndarray, fps: float) -> tuple:
-    """((F, 3) goal, (F,) weight) for one leg's ankle: through each contact of ``on`` the
-    goal is the ankle's median place over the contact (the foot stays put, at the height it
-    has there), weight 1; over ``PLANT_BLEND_SECONDS`` before and after, the weight eases
-    from 0 to 1 and back (smoothstep), towards the nearer contact's goal; elsewhere 0."""
-    nf = len(on)
-    goal = ankle.copy()
-    weight = np.zeros(nf)
-    nb = max(1, int(round(PLANT_BLEND_SECONDS * fps)))
-    for s, e in contact_intervals(on):
-        place = np.median(ankle[s:e + 1], axis=0)
-        lo, hi = max(0, s - nb), min(nf, e + nb + 1)
-        t = np.arange(lo, hi)
-        u = np.where(t < s, (t - (s - nb)) / nb, np.where(t > e, (e + nb - t) / nb, 1.0))
-        w = u * u * (3 - 2 * u)
-        better = w > weight[lo:hi]
-        weight[lo:hi] = np.where(better, w, weight[lo:hi])
-        goal[lo:hi][better] = place
-    return goal, weight
-
-
-#: A planted leg is never straighter than this share of its full length.
-PLANT_REACH = 0.995
-
-
-def _hip_drop(plants, ankles, thighs, legs, dst_rest, up, fps) -> np.ndarray:
-    """(F,) how far (stage units, along the up axis) the hips must come down each frame so
-    every planted leg reaches its goal at no more than ``PLANT_REACH`` of its length: the
-    least drop per leg and frame, the largest over the legs, then spread over the plant's
-    blend time either side and smoothed the same, so it eases in and out."""
-    nf = ankles.shape[1]
-    need = np.zeros(nf)
-    e = np.eye(3)[up]
-    for n, leg in enumerate(legs):
-        goal, weight = plants[n]
-        hip, knee, ankle = (t for _, t in leg)
-        length = float(np.linalg.norm(dst_rest[knee, :3, 3] - dst_rest[hip, :3, 3]) +
-                       np.linalg.norm(dst_rest[ankle, :3, 3] - dst_rest[knee, :3, 3]))
-        reach = PLANT_REACH * length
-        target = ankles[n] + weight[:, None] * (goal - ankles[n])
-        d = target - thighs[n]
-        de = d @ e
-        far = np.linalg.norm(d, axis=-1) > reach
-        disc = de ** 2 - (np.sum(d * d, axis=-1) - reach ** 2)
-        drop = np.where(disc >= 0, -de - np.sqrt(np.maximum(disc, 0)), -de)
-        need = np.maximum(need, np.where(far & (weight > 0), np.maximum(drop, 0), 0.0))
-    nb = max(1, int(round(PLANT_BLEND_SECONDS * fps)))
-    padded = np.pad(need, nb, mode="edge")
-    held = np.lib.stride_tricks.sliding_window_view(padded, 2 * nb + 1).max(axis=-1)
-    kernel = np.ones(2 * nb + 1) / (2 * nb + 1)
-    return np.convolve(np.pad(held, nb, mode="edge"), kernel, mode="valid")
-
-
-def _rotate_about(world, joints, rot, centre) -> None:
-    """Turn the joints ``joints`` of ``world`` (B, J, 4, 4) rigidly by ``rot`` (B, 3, 3)
-    about ``centre`` (B, 3), in place."""
-    w = world[:, joints]
-    w[..., :3, :3] = rot[:, None] @ w[..., :3, :3]
-    w[..., :3, 3] = centre[:, None] + np.einsum("bij,bkj->bki", rot,
-                                               w[..., :3, 3] - centre[:, None])
-    world[:, joints] = w
-
-
-def _two_bone_ik(world, leg, goal, weight, subtrees) -> None:
-    """Move the ankle of ``leg`` (hip, knee, ankle joint indices) towards ``goal`` (B, 3)
-    by ``weight`` (B,), in place in ``world`` (B, J, 4, 4): the thigh swings about the hip
-    and the shin about the knee (rigidly, with everything below them), the knee staying in
-    the plane of the hip, the goal and its own place before, and never straighter than
-    just short of full length; the foot keeps its world orientation. Frames of weight 0
-    are left as they are."""
-    idx = np.flatnonzero(weight > 0)
-    if not len(idx):
-        return
-    hip, knee, ankle = leg
-    w = world[idx]
-    h, k0, a0 = (w[:, j, :3, 3] for j in leg)
-    l1 = np.linalg.norm(k0 - h, axis=-1)
-    l2 = np.linalg.norm(a0 - k0, axis=-1)
-    target = a0 + weight[idx, None] * (goal[idx] - a0)
-    d_vec = target - h
-    d = np.clip(np.linalg.norm(d_vec, axis=-1), np.abs(l1 - l2) + 1e-9 * (l1 + l2),
-                (l1 + l2) * PLANT_REACH)
-    u = d_vec / np.maximum(np.linalg.norm(d_vec, axis=-1), 1e-300)[:, None]
-    target = h + u * d[:, None]                      # as near the goal as the leg reaches
-    pole = k0 - h
-    v = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
-    v /= np.maximum(np.linalg.norm(v, axis=-1), 1e-300)[:, None]
-    along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
-    across = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
-    new_knee = h + along[:, None] * u + across[:, None] * v
-    orient = w[:, ankle, :3, :3].copy()
-    swing1 = least_rotation(k0 - h, new_knee - h)
-    _rotate_about(w, subtrees[hip], swing1, h)
-    a1 = w[:, ankle, :3, 3]
-    swing2 = least_rotation(a1 - new_knee, target - new_knee)
-    _rotate_about(w, subtrees[knee], swing2, new_knee)
-    # the foot as it was in the world (flat where it stood flat), at its new place
-    back = orient @ np.swapaxes(w[:, ankle, :3, :3], -1, -2)
-    _rotate_about(w, subtrees[ankle], back, w[:, ankle, :3, 3].copy())
-    world[idx] = w
 
 
 #: Stance frames averaged for a foot's calibration (spread over the take), at most.

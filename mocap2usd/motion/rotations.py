@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["axis_matrix", "euler_matrix", "axis_quat", "quat_multiply", "quat_conjugate",
+__all__ = ["least_rotation", "axis_matrix", "euler_matrix", "axis_quat", "quat_multiply", "quat_conjugate",
            "quat_rotate", "quat_to_matrix", "matrix_to_quat", "normalize", "sign_continuous",
            "sign_continuous_block", "written_dots"]
 
@@ -168,3 +168,24 @@ def sign_continuous_block(q, carry=None) -> tuple:
         step = np.where(written_dots(q[1:], q[:-1]) < 0, -1.0, 1.0)
         sign[1:] = sign[:1] * np.cumprod(step, axis=0)
     return q * sign[..., None], (q[-1].copy(), sign[-1].copy())
+
+
+def least_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) the least rotation taking unit vectors ``a`` onto ``b`` (..., 3); for
+    opposite vectors, a half turn about an axis across ``a``; a zero vector gives NaN
+    (callers check the motion is finite), without numpy's warnings."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+        b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+        v = np.cross(a, b)
+        c = np.sum(a * b, axis=-1)
+        k = np.zeros(a.shape[:-1] + (3, 3))
+        k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+        k = k - np.swapaxes(k, -1, -2)
+        r = np.eye(3) + k + (k @ k) / (1 + c)[..., None, None]
+    opposite = c < -1 + 1e-9
+    if np.any(opposite):
+        across = np.cross(a[opposite], np.eye(3)[np.argmin(np.abs(a[opposite]), axis=-1)])
+        across /= np.linalg.norm(across, axis=-1, keepdims=True)
+        r[opposite] = 2 * across[..., :, None] * across[..., None, :] - np.eye(3)
+    return r

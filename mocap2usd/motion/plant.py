@@ -1,0 +1,139 @@
+"""Foot plant: a foot held in place through a contact by a two-bone IK on its leg.
+
+Shared by ``retarget --plant`` (on the character) and ``edit --plant`` (a capture's own foot
+skate). Arrays are world or skeleton-space transforms (B, J, 4, 4), column-vector (rotation
+block and translation column), positions (F, 3) in the same space; a leg is (hip, knee,
+ankle) joint indices.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .contacts import contact_intervals
+from .rotations import least_rotation
+
+__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "plant_goals", "hip_drop", "two_bone_ik",
+           "rotate_about", "subtree"]
+
+
+#: Seconds a planted foot blends in before its contact and out after it.
+PLANT_BLEND_SECONDS = 0.1
+
+
+def subtree(parents, j) -> list:
+    """``j`` and every joint below it."""
+    kids = {i: [] for i in range(len(parents))}
+    for i, p in enumerate(parents):
+        if p >= 0:
+            kids[int(p)].append(i)
+    out, stack = [], [j]
+    while stack:
+        c = stack.pop()
+        out.append(c)
+        stack.extend(kids[c])
+    return out
+
+
+def plant_goals(on: np.ndarray, ankle: np.ndarray, fps: float) -> tuple:
+    """((F, 3) goal, (F,) weight) for one leg's ankle: through each contact of ``on`` the
+    goal is the ankle's median place over the contact (the foot stays put, at the height it
+    has there), weight 1; over ``PLANT_BLEND_SECONDS`` before and after, the weight eases
+    from 0 to 1 and back (smoothstep), towards the nearer contact's goal; elsewhere 0."""
+    nf = len(on)
+    goal = ankle.copy()
+    weight = np.zeros(nf)
+    nb = max(1, int(round(PLANT_BLEND_SECONDS * fps)))
+    for s, e in contact_intervals(on):
+        place = np.median(ankle[s:e + 1], axis=0)
+        lo, hi = max(0, s - nb), min(nf, e + nb + 1)
+        t = np.arange(lo, hi)
+        u = np.where(t < s, (t - (s - nb)) / nb, np.where(t > e, (e + nb - t) / nb, 1.0))
+        w = u * u * (3 - 2 * u)
+        better = w > weight[lo:hi]
+        weight[lo:hi] = np.where(better, w, weight[lo:hi])
+        goal[lo:hi][better] = place
+    return goal, weight
+
+
+#: A planted leg is never straighter than this share of its full length.
+PLANT_REACH = 0.995
+
+
+def hip_drop(plants, ankles, hips, legs, rest_world, up, fps) -> np.ndarray:
+    """(F,) how far (stage units, along the up axis ``up``) the hips must come down each frame so
+    every planted leg reaches its goal at no more than ``PLANT_REACH`` of its length: the
+    least drop per leg and frame, the largest over the legs, then spread over the plant's
+    blend time either side and smoothed the same, so it eases in and out. ``plants`` is
+    [(goal, weight)] per leg (:func:`plant_goals`), ``ankles`` and ``hips`` (L, F, 3) the
+    legs' joints before any plant, ``legs`` [(hip, knee, ankle)] joint indices,
+    ``rest_world`` (J, 4, 4) the rest pose (the legs' lengths)."""
+    nf = ankles.shape[1]
+    need = np.zeros(nf)
+    e = np.eye(3)[up]
+    for n, (hip, knee, ankle) in enumerate(legs):
+        goal, weight = plants[n]
+        length = float(np.linalg.norm(rest_world[knee, :3, 3] - rest_world[hip, :3, 3]) +
+                       np.linalg.norm(rest_world[ankle, :3, 3] - rest_world[knee, :3, 3]))
+        reach = PLANT_REACH * length
+        target = ankles[n] + weight[:, None] * (goal - ankles[n])
+        d = target - hips[n]
+        de = d @ e
+        far = np.linalg.norm(d, axis=-1) > reach
+        disc = de ** 2 - (np.sum(d * d, axis=-1) - reach ** 2)
+        drop = np.where(disc >= 0, -de - np.sqrt(np.maximum(disc, 0)), -de)
+        need = np.maximum(need, np.where(far & (weight > 0), np.maximum(drop, 0), 0.0))
+    nb = max(1, int(round(PLANT_BLEND_SECONDS * fps)))
+    padded = np.pad(need, nb, mode="edge")
+    held = np.lib.stride_tricks.sliding_window_view(padded, 2 * nb + 1).max(axis=-1)
+    kernel = np.ones(2 * nb + 1) / (2 * nb + 1)
+    return np.convolve(np.pad(held, nb, mode="edge"), kernel, mode="valid")
+
+
+def rotate_about(world, joints, rot, centre) -> None:
+    """Turn the joints ``joints`` of ``world`` (B, J, 4, 4) rigidly by ``rot`` (B, 3, 3)
+    about ``centre`` (B, 3), in place."""
+    w = world[:, joints]
+    w[..., :3, :3] = rot[:, None] @ w[..., :3, :3]
+    w[..., :3, 3] = centre[:, None] + np.einsum("bij,bkj->bki", rot,
+                                               w[..., :3, 3] - centre[:, None])
+    world[:, joints] = w
+
+
+def two_bone_ik(world, leg, goal, weight, subtrees) -> None:
+    """Move the ankle of ``leg`` (hip, knee, ankle joint indices) towards ``goal`` (B, 3)
+    by ``weight`` (B,), in place in ``world`` (B, J, 4, 4): the thigh swings about the hip
+    and the shin about the knee (rigidly, with everything below them), the knee staying in
+    the plane of the hip, the goal and its own place before, and never straighter than
+    just short of full length; the foot keeps its world orientation. Frames of weight 0
+    are left as they are."""
+    idx = np.flatnonzero(weight > 0)
+    if not len(idx):
+        return
+    hip, knee, ankle = leg
+    w = world[idx]
+    h, k0, a0 = (w[:, j, :3, 3] for j in leg)
+    l1 = np.linalg.norm(k0 - h, axis=-1)
+    l2 = np.linalg.norm(a0 - k0, axis=-1)
+    target = a0 + weight[idx, None] * (goal[idx] - a0)
+    d_vec = target - h
+    d = np.clip(np.linalg.norm(d_vec, axis=-1), np.abs(l1 - l2) + 1e-9 * (l1 + l2),
+                (l1 + l2) * PLANT_REACH)
+    u = d_vec / np.maximum(np.linalg.norm(d_vec, axis=-1), 1e-300)[:, None]
+    target = h + u * d[:, None]                      # as near the goal as the leg reaches
+    pole = k0 - h
+    v = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
+    v /= np.maximum(np.linalg.norm(v, axis=-1), 1e-300)[:, None]
+    along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
+    across = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
+    new_knee = h + along[:, None] * u + across[:, None] * v
+    orient = w[:, ankle, :3, :3].copy()
+    swing1 = least_rotation(k0 - h, new_knee - h)
+    rotate_about(w, subtrees[hip], swing1, h)
+    a1 = w[:, ankle, :3, 3]
+    swing2 = least_rotation(a1 - new_knee, target - new_knee)
+    rotate_about(w, subtrees[knee], swing2, new_knee)
+    # the foot as it was in the world (flat where it stood flat), at its new place
+    back = orient @ np.swapaxes(w[:, ankle, :3, :3], -1, -2)
+    rotate_about(w, subtrees[ankle], back, w[:, ankle, :3, 3].copy())
+    world[idx] = w
