@@ -354,6 +354,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "1.5%% of the figure's height of its ground (the lowest it gets within "
                         "1 s) and slower than 15%% of the height per second; inspect lists "
                         "them, preview marks them")
+    p.add_argument("--plant", action="store_true",
+                   help="clean the capture's foot skate: wherever a foot lies flat (heel and "
+                        "toe down), hold its ankle put with a two-bone IK on the leg, eased "
+                        "in and out over 0.1 s, the knee in its plane and never fully "
+                        "straight, the foot keeping its turn; the root comes down smoothly "
+                        "where a leg cannot reach")
     p.add_argument("--feet", type=_two_names, default=None, metavar="LEFT,RIGHT",
                    help="the two foot (ankle) joints; their joints below count too (default: "
                         "the joints named *foot* or *ankle* on each side)")
@@ -684,7 +690,8 @@ def cmd_edit(args) -> int:
             ("--mirror-map", args.mirror_map is not None),
             ("--mirror-axis", args.mirror_axis != "auto"), ("--loop", args.loop is not None),
             ("--blend", args.blend is not None), ("--cycles", args.cycles != 1),
-            ("--contacts", args.contacts), ("--feet", args.feet is not None)) if used]
+            ("--contacts", args.contacts), ("--feet", args.feet is not None),
+            ("--plant", args.plant)) if used]
         if given:
             raise UsageError(f"--refresh remakes a layer from its own record; it takes no "
                              f"{given[0]}")
@@ -697,6 +704,7 @@ def cmd_edit(args) -> int:
                       mirror=args.mirror, mirror_map=args.mirror_map,
                       mirror_axis=args.mirror_axis, loop=args.loop, blend=args.blend,
                       cycles=args.cycles, contacts=args.contacts, feet=args.feet,
+                      plant=args.plant,
                       allow_stale=args.allow_stale, allow_long=args.allow_long,
                       force=args.force)
     lines = [f"wrote {result.output}: {', '.join(result.operations)} over {result.source}, "
@@ -713,6 +721,11 @@ def cmd_edit(args) -> int:
                      f"once, frame {lp['end'] + 1:g} would be {lp['start']:g} again), blend "
                      f"{lp['blend']} frames ({lp['method']}), {lp['cycles']} "
                      f"cycle{'s' if lp['cycles'] != 1 else ''}")
+    if getattr(result, "plant", None):
+        pl = result.plant
+        lines.append("plant: feet held through " + ", ".join(
+            f"{v} flat contacts ({k})" for k, v in pl["contacts"].items()) +
+            f"; root down by up to {pl['hip_drop_max']:.3g}")
     if result.mirror:
         lines.append(f"mirror: across the plane normal to {result.mirror['axis']}, "
                      f"{result.mirror['pairs']} joint pairs")

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from pxr import Gf, Usd, UsdGeom
+from pxr import Gf, Sdf, Usd, UsdGeom
 
 from conftest import data_path, module_scope, SAMPLE_AMC, SAMPLE_ASF, shared
 from mocap2usd import convert
@@ -602,3 +602,66 @@ def test_auto_loop_says_when_no_seam_is_smooth(walk, tmp_path, monkeypatch, caps
     assert "turns at its seam within its own range; the smoothest, frames " in err
     assert "accelerates 2x its cycle's 99th percentile there (give the window with --loop " \
            "A:B, or a longer --blend)" in err
+
+
+# --- plant -----------------------------------------------------------------------------------
+
+def test_plant_holds_each_flat_foot_still_and_bends_only_the_legs(walk, tmp_path, capsys):
+    from mocap2usd.motion.contacts import contact_intervals, flat_frames, foot_points
+    from mocap2usd.usd.take import read_take
+    out = tmp_path / "planted.usdc"
+    assert main(["edit", str(walk), "-o", str(out), "--plant"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].startswith("plant: feet held through 3 flat contacts (lfoot), 2 flat "
+                               "contacts (rfoot); root down by up to ")
+    fig = read_take(_stage(walk), dtype=np.float32)
+    points = foot_points(fig, mirror_pairs(fig.names, None)[1])
+    flat = flat_frames(fig, points)
+    times = list(np.arange(1.0, 518.0))
+    got = np.array(joint_world(_stage(out), times))
+    was = np.array(joint_world(_stage(walk), times))
+    slid = 0.0
+    for side in ("left", "right"):
+        a = points[side][0]
+        for lo, hi in contact_intervals(flat[side]):
+            if hi - lo < 6:
+                continue
+            ground = got[lo:hi + 1, a, 3, [0, 2]]             # Y up: X and Z
+            assert np.linalg.norm(ground - ground[0], axis=1).max() < 0.05    # cm
+            before = was[lo:hi + 1, a, 3, [0, 2]]
+            slid = max(slid, float(np.linalg.norm(before - before[0], axis=1).max()))
+    assert slid > 0.5                                   # the capture's own skate: over 5 mm
+    # the arms, spine and head turn exactly as captured
+    names = joint_names(_stage(out))
+    rot_got, _ = _rotations(out)
+    rot_was, _ = _rotations(walk)
+    for joint in ("lhumerus", "rradius", "thorax", "head"):
+        j = names.index(joint)
+        assert _angles(rot_got[:, j], rot_was[:, j]).max() < 1e-4, joint
+    record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["edit"]
+    assert list(record["steps"]) == ["plant"]
+    assert dict(record["plant"]["contacts"]) == {"lfoot": 3, "rfoot": 2}
+    assert not [f for f in validate_file(out) if f.severity == "error"]
+
+
+def test_plant_of_feet_that_never_lie_flat_says_so(tmp_path, capsys):
+    from conftest import SAMPLE_AMC, SAMPLE_ASF
+    take = tmp_path / "t.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    capsys.readouterr()
+    assert main(["edit", str(take), "-o", str(tmp_path / "p.usdc"), "--plant"]) == 2
+    assert capsys.readouterr().err == (
+        f"mocap2usd edit: error: {take}: the feet never lie flat (heel and toe down at once): "
+        f"there is nothing to --plant\n")
+    assert main(["edit", str(take), "-o", str(tmp_path / "p.usdc"), "--plant",
+                 "--mirror"]) == 0
+    assert (f"{take}: warning: --plant: the feet never lie flat (heel and toe down at once), "
+            f"so nothing was planted") in capsys.readouterr().err
+
+
+def test_a_plant_layer_refreshes_to_itself(walk, tmp_path):
+    out = tmp_path / "p.usdc"
+    edit(walk, out, plant=True, feet=("lfoot", "rfoot"))
+    before = out.read_bytes()
+    refresh(out)
+    assert out.read_bytes() == before

@@ -529,7 +529,7 @@ def test_planted_legs_never_straighten_fully_stay_in_their_plane_and_do_not_pop(
         shin = got[:, a, :3, 3] - got[:, k, :3, 3]
         reach = np.linalg.norm(got[:, a, :3, 3] - got[:, h, :3, 3], axis=1)
         length = np.linalg.norm(thigh, axis=1) + np.linalg.norm(shin, axis=1)
-        assert (reach[moved] <= 0.995 * length[moved] * (1 + 1e-5)).all()   # float32 as stored
+        assert (reach[moved] <= 0.9995 * length[moved] * (1 + 1e-5)).all()   # float32 as stored
         # the knee in the plane of hip, ankle and the unplanted knee
         normal = np.cross(before_knee - got[:, h, :3, 3], got[:, a, :3, 3] - got[:, h, :3, 3])
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)

@@ -79,6 +79,8 @@ class EditResult:
     contacts: dict | None = None
     root_motion: str | None = None
     motion_written: bool = True     # False: the layer holds the contact series only
+    #: {"contacts": {ankle: flat contacts held}, "blend_seconds", "reach", "hip_drop_max"}
+    plant: dict | None = None
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
 
@@ -416,7 +418,7 @@ def remove_root_motion(fig: Figure, yaw: bool, forward: int, smooth_seconds: flo
 # --- the edit --------------------------------------------------------------------------------
 
 def _check_options(in_place_mode, root_motion, yaw_smooth, mirror_flag, mirror_map,
-                   mirror_axis, loop, blend, cycles, contacts, feet):
+                   mirror_axis, loop, blend, cycles, contacts, feet, plant=False):
     if in_place_mode is not None and in_place_mode not in IN_PLACE_MODES:
         raise UsageError(f"<<in_place>> must be one of {', '.join(IN_PLACE_MODES)}, not "
                          f"{in_place_mode!r}")
@@ -438,13 +440,75 @@ def _check_options(in_place_mode, root_motion, yaw_smooth, mirror_flag, mirror_m
     if blend is not None and not (isinstance(blend, int) and blend >= 0):
         raise UsageError(f"<<blend>> must be a whole number of frames, 0 or more, not "
                          f"{blend!r}")
-    if feet is not None and not contacts:
-        raise UsageError("<<feet>> goes with <<contacts>>")
+    if feet is not None and not (contacts or plant):
+        raise UsageError("<<feet>> goes with <<contacts>> or <<plant>>")
     if feet is not None and len(feet) != 2:
         raise UsageError("<<feet>> names two joints: the left foot and the right foot")
-    if not (in_place_mode or mirror_flag or loop is not None or contacts):
-        raise UsageError("nothing to do: ask for <<in_place>>, <<mirror>>, <<loop>> or "
-                         "<<contacts>>")
+    if not (in_place_mode or mirror_flag or loop is not None or contacts or plant):
+        raise UsageError("nothing to do: ask for <<in_place>>, <<mirror>>, <<loop>>, "
+                         "<<contacts>> or <<plant>>")
+
+
+def plant_take(fig: Figure, points: dict) -> tuple:
+    """(Figure, record): ``fig`` with each foot held where it lies flat (see
+    :mod:`mocap2usd.motion.plant`): ``points`` {side: [ankle, joints below]}, the leg the
+    ankle's two nearest ancestors that sit apart from it (knee, hip). The root comes down
+    where a leg could not reach; only the hip's, knee's and ankle's rotations change."""
+    from ..motion.contacts import flat_frames
+    from ..motion.plant import (PLANT_BLEND_SECONDS, PLANT_REACH, hip_drop, plant_goals,
+                                subtree, two_bone_ik)
+    rest = fig.rest_world()
+    parents = fig.parents
+
+    def apart(j):
+        """The nearest ancestor of ``j`` at another place in the rest pose."""
+        p = parents[j]
+        while p >= 0 and np.linalg.norm(rest[p, :3, 3] - rest[j, :3, 3]) < 1e-9 * fig.height:
+            p = parents[p]
+        return int(p)
+    sides = sorted(points)
+    legs = []
+    for side in sides:
+        ankle = points[side][0]
+        knee = apart(ankle)
+        hip = apart(knee) if knee >= 0 else -1
+        if hip < 0:
+            raise UsageError(f"<<plant>>: the {side} foot {fig.names[ankle]!r} has no knee and "
+                             f"hip above it to bend")
+        legs.append((hip, knee, ankle))
+    nf = len(fig.times)
+    ankles = np.empty((len(legs), nf, 3))
+    hips = np.empty((len(legs), nf, 3))
+    for a in range(0, nf, 8192):
+        w = fig.world(slice(a, a + 8192))
+        for n, (h, _k, an) in enumerate(legs):
+            ankles[n, a:a + 8192] = w[:, an, :3, 3]
+            hips[n, a:a + 8192] = w[:, h, :3, 3]
+    flat = flat_frames(fig, points)
+    plants = [plant_goals(flat[s], ankles[n], fig.fps) for n, s in enumerate(sides)]
+    drop = hip_drop(plants, ankles, hips, legs, rest, fig.up, fig.fps)
+    rotations = fig.rotations.copy()
+    translations = fig.translations.copy()
+    translations[:, fig.root, fig.up] -= drop.astype(translations.dtype)
+    moved = replace(fig, translations=translations)
+    subtrees = {j: np.array(subtree(parents, j)) for leg in legs for j in leg}
+    for a in range(0, nf, 8192):
+        b = min(nf, a + 8192)
+        w = moved.world(slice(a, b))
+        for n, leg in enumerate(legs):
+            goal, weight = plants[n]
+            two_bone_ik(w, list(leg), goal[a:b], weight[a:b], subtrees)
+        for j in {j for leg in legs for j in leg}:
+            p = parents[j]
+            local = w[:, j, :3, :3] if p < 0 else \
+                np.swapaxes(w[:, p, :3, :3], -1, -2) @ w[:, j, :3, :3]
+            rotations[a:b, j] = matrix_to_quat(local)
+    rotations = sign_continuous(rotations, axis=0)
+    record = {"contacts": {fig.names[legs[n][2]]: len(contact_intervals(flat[s]))
+                           for n, s in enumerate(sides) if flat[s].any()},
+              "blend_seconds": PLANT_BLEND_SECONDS, "reach": PLANT_REACH,
+              "hip_drop_max": float(drop.max())}
+    return replace(moved, rotations=rotations.astype(fig.rotations.dtype)), record
 
 
 def cycle_travel(fig: Figure, a: int, b: int) -> np.ndarray:
@@ -525,7 +589,7 @@ def _loop_window(fig: Figure, loop, source) -> tuple:
 def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
          yaw_smooth: float | None = None, mirror: bool = False, mirror_map=None,
          mirror_axis: str = "auto", loop=None, blend: int | None = None, cycles: int = 1,
-         contacts: bool = False, feet=None, allow_stale: bool = False,
+         contacts: bool = False, feet=None, plant: bool = False, allow_stale: bool = False,
          allow_long: bool = False, force: bool = False) -> EditResult:
     """Write ``out``: a layer over ``source`` holding the edited take (see the module
     docstring for the order). ``in_place`` "xz" (travel over the ground plane, whatever
@@ -541,7 +605,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     never written."""
     t0 = time.perf_counter()
     _check_options(in_place, root_motion, yaw_smooth, mirror, mirror_map, mirror_axis, loop,
-                   blend, cycles, contacts, feet)
+                   blend, cycles, contacts, feet, plant)
     source, out = Path(source), Path(out)
     src = open_stage(source)
     check_layer_target(source, out, src, "edit", force)
@@ -616,6 +680,24 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         steps.append("mirror")
         record["mirror"] = info
         result["mirror"] = dict(info)
+
+    if plant:
+        progress.stage("planting the feet")
+        fig, info = plant_take(fig, foot_points(fig, side, feet))
+        if feet is not None:
+            info["feet"], info["feet_given"] = Vt.StringArray(list(feet)), True
+        if info["contacts"]:
+            steps.append("plant")
+            record["plant"] = info
+            result["plant"] = {k: (dict(v) if isinstance(v, dict) else
+                                   list(v) if k == "feet" else v) for k, v in info.items()}
+            pos = fig.positions()
+        elif not (loop is not None or mirror or contacts or in_place):
+            raise UsageError(f"{source}: the feet never lie flat (heel and toe down at once): "
+                             f"there is nothing to <<plant>>")
+        else:
+            stale.append(MarkedText(f"{source}: warning: <<plant>>: the feet never lie flat "
+                                    f"(heel and toe down at once), so nothing was planted"))
 
     contact_values = None
     if contacts:
@@ -730,8 +812,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                       end=end, frames=len(times), loop=result.get("loop"),
                       mirror=result.get("mirror"), contacts=result.get("contacts"),
                       root_motion=str(rm_path) if rm_path is not None else None,
-                      motion_written=motion_changed, warnings=stale,
-                      seconds=time.perf_counter() - t0)
+                      motion_written=motion_changed, plant=result.get("plant"),
+                      warnings=stale, seconds=time.perf_counter() - t0)
 
 
 def _complete_take(layer, skel_prim, anim_prim, names, anim_joints=None):
@@ -810,6 +892,10 @@ def _recorded_call(record: dict, layer_dir: Path) -> dict:
         kwargs["mirror_axis"] = m.get("given_axis", "auto")
         if m.get("map"):
             kwargs["mirror_map"] = (layer_dir / m["map"]).resolve()
+    if "plant" in steps:
+        kwargs["plant"] = True
+        if record["plant"].get("feet_given"):
+            kwargs["feet"] = tuple(record["plant"]["feet"])
     if "contacts" in steps:
         kwargs["contacts"] = True
         if record["contacts"].get("feet_given"):

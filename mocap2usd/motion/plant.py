@@ -57,7 +57,7 @@ def plant_goals(on: np.ndarray, ankle: np.ndarray, fps: float) -> tuple:
 
 
 #: A planted leg is never straighter than this share of its full length.
-PLANT_REACH = 0.995
+PLANT_REACH = 0.9995
 
 
 def hip_drop(plants, ankles, hips, legs, rest_world, up, fps) -> np.ndarray:
