@@ -68,3 +68,48 @@ def test_a_z_up_takes_retime_exported_to_bvh_stands_upright_in_blender(tmp_path)
     height = float(np.ptp(want[0, :, 2]))
     assert height > 100                                     # upright along Blender's +Z
     assert np.abs(heads - want).max() <= 1e-5 * height
+
+
+def test_flat_planted_feet_and_a_seamless_loop_as_blender_plays_them(tmp_path):
+    """The CMU walk on Rigify as Blender imports it: through each stretch the source foot
+    lies flat, the foot bone's head stays put (5 mm) and the foot lies as at rest (its
+    bone's pitch within 4° of the rest pitch at the median); a loop of it is an action of
+    exactly one cycle, whose last frame is not its first pose."""
+    from conftest import data_path
+    from mocap2usd.commands.edit import mirror_pairs
+    from mocap2usd.motion.contacts import contact_intervals, flat_frames, foot_points
+    from mocap2usd.usd.take import read_take
+    asf = data_path("cmu-usc-csci520/07-walk.asf")
+    amc = data_path("cmu-usc-csci520/07_05-walk.amc")
+    take, hero = tmp_path / "walk.usdc", tmp_path / "hero.usdc"
+    loop = tmp_path / "hero.loop.usdc"
+    assert main(["convert", str(asf), str(amc), "-o", str(take)]) == 0
+    assert main(["retarget", str(take), "-o", str(hero), "--to", str(RIGIFY), "--map",
+                 "cmu-rigify"]) == 0
+    assert main(["edit", str(hero), "-o", str(loop), "--loop", "73:264"]) == 0
+    frames = [float(f) for f in range(1, 518)]
+    got, looped = run_blender([{"file": str(hero), "frames": frames},
+                               {"file": str(loop), "frames": [73.0, 264.0]}], tmp_path)
+    fig = read_take(Usd.Stage.Open(str(take)), dtype=np.float32)
+    flat = flat_frames(fig, foot_points(fig, mirror_pairs(fig.names, None)[1]))
+    heads, tails = np.array(got["heads"]), np.array(got["tails"])
+    checked = 0
+    for side, s in (("L", "left"), ("R", "right")):
+        b = got["bones"].index(f"foot_{side}")
+        rest = np.array(got["rest_tails"][b]) - np.array(got["rest_heads"][b])
+        rest_pitch = np.degrees(np.arcsin(rest[2] / np.linalg.norm(rest)))
+        for lo, hi in contact_intervals(flat[s]):
+            if hi - lo < 6:
+                continue
+            ground = heads[lo:hi + 1, b, :2]
+            assert np.linalg.norm(ground - ground[0], axis=1).max() < 5e-3, (side, lo, hi)
+            d = tails[lo:hi + 1, b] - heads[lo:hi + 1, b]
+            pitch = np.degrees(np.arcsin(d[:, 2] / np.linalg.norm(d, axis=1)))
+            assert abs(np.median(pitch) - rest_pitch) < 4.0, (side, lo, np.median(pitch))
+            checked += 1
+    assert checked >= 4
+    assert looped["action_range"] == [73.0, 264.0]
+    first, last = np.array(looped["heads"])
+    hips = looped["bones"].index("spine")
+    # the seam pose is not shown twice: the pose itself (about the hips) differs
+    assert np.abs((first - first[hips]) - (last - last[hips])).max() > 1e-3
