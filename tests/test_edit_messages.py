@@ -72,12 +72,12 @@ def _refused(error, source, tmp_path, **kw):
      "blend must be a whole number of frames, 0 or more, not -1"),
     (dict(loop=(1, 10), blend=2.0),
      "blend must be a whole number of frames, 0 or more, not 2.0"),
-    (dict(mirror=True, feet=("lfoot", "rfoot")), "feet goes with contacts"),
+    (dict(mirror=True, feet=("lfoot", "rfoot")), "feet goes with contacts or plant"),
     (dict(contacts=True, feet=("lfoot",)),
      "feet names two joints: the left foot and the right foot"),
-    (dict(), "nothing to do: ask for in_place, mirror, loop or contacts"),
+    (dict(), "nothing to do: ask for in_place, mirror, loop, contacts or plant"),
     (dict(cycles=1, blend=None, root_motion=False),
-     "nothing to do: ask for in_place, mirror, loop or contacts"),
+     "nothing to do: ask for in_place, mirror, loop, contacts or plant"),
 ])
 def test_each_unusable_option_is_refused_by_name(sample_take, tmp_path, kwargs, message):
     assert _refused(UsageError, sample_take, tmp_path, **kwargs) == message
@@ -438,7 +438,8 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
         "operations": ["loop", "mirror", "contacts", "in_place"],
         "start": 20.0, "end": 279.0, "frames": 260,
         "mirror": {"axis": "x", "pairs": _lr_pairs(names), "given_axis": "auto"},
-        "root_motion": "/walk/walk_RootMotion", "motion_written": True, "warnings": []}
+        "root_motion": "/walk/walk_RootMotion", "motion_written": True, "plant": None,
+        "warnings": []}
 
     layer = Sdf.Layer.FindOrOpen(str(out))
     provenance = dict(layer.customLayerData["mocap2usd"])

@@ -726,20 +726,7 @@ def _leg_contacts(fig, legs) -> tuple:
     """({leg: (F,) bool} the frames each leg's source foot touches the ground, {leg: (F,)
     bool} the frames it lies flat): the rule of ``edit --contacts`` on the source ankle and
     every joint below it."""
-    parents = fig.parents
-    kids = {j: [] for j in range(len(parents))}
-    for j, p in enumerate(parents):
-        if p >= 0:
-            kids[int(p)].append(j)
-
-    def below(j):
-        out, stack = [], [j]
-        while stack:
-            c = stack.pop()
-            out.append(c)
-            stack.extend(kids[c])
-        return out
-    points = {n: below(leg[-1][0]) for n, leg in enumerate(legs)}
+    points = {n: subtree(fig.parents, leg[-1][0]) for n, leg in enumerate(legs)}
     every = sorted({j for js in points.values() for j in js})
     nf = len(fig.times)
     pos = np.empty((nf, len(every), 3))
