@@ -21,7 +21,7 @@ from pathlib import Path
 from .errors import ConversionError, UsageError
 from .options import FORMATS
 
-__all__ = ["sha256", "output_format", "check_target", "atomic_output", "scratch_dir",
+__all__ = ["FBX_NOT_YET", "sha256", "output_format", "check_target", "atomic_output", "scratch_dir",
            "sweep_dead_temporaries", "TEMP_PATTERN", "return_freed_memory", "trim_heap",
            "on_termination", "check_terminated", "defer_termination", "deferred_termination",
            "WRITE_ERRNOS", "sniff"]
@@ -255,7 +255,7 @@ def return_freed_memory() -> bool:
 
 def sniff(path) -> str | None:
     """What a file holds, from its first bytes, whatever its name: "bvh", "asf", "amc",
-    "usda", "usdc", "usdz", or None (unknown, or unreadable)."""
+    "usda", "usdc", "usdz", "fbx", or None (unknown, or unreadable)."""
     try:
         with open(path, "rb") as fh:
             head = fh.read(4096)
@@ -265,9 +265,13 @@ def sniff(path) -> str | None:
         return "usdc"
     if head.startswith(b"PK\x03\x04"):
         return "usdz"
+    if head.startswith(b"Kaydara FBX Binary"):
+        return "fbx"
     text = head.decode("latin-1").lstrip("\ufeff")
     if text.startswith("#usda"):
         return "usda"
+    if text.lstrip().startswith("; FBX") or "FBXHeaderExtension:" in text:
+        return "fbx"
     words = [ln.strip() for ln in text.splitlines()
              if ln.strip() and not ln.strip().startswith("#")]
     if not words:
@@ -282,3 +286,9 @@ def sniff(path) -> str | None:
             words[0].isdigit():
         return "amc"
     return None
+
+
+#: What convert and the commands that read USD say of an FBX file.
+FBX_NOT_YET = ("mocap2usd does not read FBX yet; export the take as BVH (Blender: File > "
+               "Export > Motion Capture (.bvh); Maya, MotionBuilder: the BVH exporter) and "
+               "convert that")

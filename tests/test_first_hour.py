@@ -325,3 +325,20 @@ def test_a_documented_rate_other_than_the_default_is_noted_with_its_line(tmp_pat
     # said once the rate is given, or when the file states none
     assert not convert(asf, SAMPLE_AMC, tmp_path / "c.usdc", fps=30).warnings
     assert not convert(SAMPLE_ASF, SAMPLE_AMC, tmp_path / "d.usdc").warnings
+
+
+@pytest.mark.parametrize("command", ["convert", "inspect", "retime"])
+def test_an_fbx_file_is_named_as_one_with_what_to_do_instead(tmp_path, capsys, command):
+    fbx = tmp_path / "take.fbx"
+    fbx.write_text("; FBX 7.4.0 project file\nFBXHeaderExtension:  {\n}\n")
+    argv = {"convert": ["convert", fbx, "-o", tmp_path / "t.usdc"],
+            "inspect": ["inspect", fbx],
+            "retime": ["retime", fbx, "-o", tmp_path / "r.usdc", "--speed", "2"]}[command]
+    capsys.readouterr()
+    code = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert code in (1, 2)
+    assert f"{fbx}: is an FBX file" in err
+    assert err.rstrip().endswith("mocap2usd does not read FBX yet; export the take as BVH "
+                                 "(Blender: File > Export > Motion Capture (.bvh); Maya, "
+                                 "MotionBuilder: the BVH exporter) and convert that")

@@ -81,6 +81,9 @@ def _check_kinds(asf, amc, out) -> None:
         raise UsageError(f"{amc}: is a BVH file, not AMC motion; a BVH converts on its own: "
                          f"mocap2usd convert {amc} -o {o}")
     for path, kind in ((asf, first), (amc, second)):
+        if kind == "fbx":
+            from ..files import FBX_NOT_YET
+            raise UsageError(f"{path}: is an FBX file; {FBX_NOT_YET}")
         if kind in ("usda", "usdc", "usdz"):
             raise UsageError(f"{path}: is already USD (a take?); convert reads ASF + AMC or "
                              f"BVH. 'mocap2usd inspect {path}' shows what it holds")

@@ -66,6 +66,9 @@ def open_stage(path, complete: bool = True) -> Usd.Stage:
                f"mocap2usd convert SKELETON.asf {path} -o TAKE.usdc" if kind == "amc" else
                f"mocap2usd convert {path} MOTION.amc -o TAKE.usdc")
         raise ConversionError(f"{path}: is {what}, not USD: convert it first ({how})")
+    if kind == "fbx":
+        from ..files import FBX_NOT_YET
+        raise ConversionError(f"{path}: is an FBX file, not USD; {FBX_NOT_YET}")
     try:
         with usd_diagnostics():           # what USD says is in our message, not printed
             stage = Usd.Stage.Open(str(path))
