@@ -113,3 +113,22 @@ def test_flat_planted_feet_and_a_seamless_loop_as_blender_plays_them(tmp_path):
     hips = looped["bones"].index("spine")
     # the seam pose is not shown twice: the pose itself (about the hips) differs
     assert np.abs((first - first[hips]) - (last - last[hips])).max() > 1e-3
+
+
+def test_a_mixamo_take_on_rigify_plays_in_blender_as_usdskel_composes_it(tmp_path):
+    """The shared Mixamo BVH take through the shipped mixamo-rigify map (fingers included,
+    feet flat and planted): Blender's importer poses every bone where UsdSkel puts it."""
+    from conftest import data_path
+    take, hero = tmp_path / "mixamo.usdc", tmp_path / "mixamo.rigify.usdc"
+    assert main(["convert", str(data_path("bvh/mixamo-freebvh.bvh")), "-o", str(take)]) == 0
+    assert main(["retarget", str(take), "-o", str(hero), "--to", str(RIGIFY), "--map",
+                 "mixamo-rigify"]) == 0
+    stage = Usd.Stage.Open(str(hero))
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    frames = [float(f) for f in np.linspace(start, end, 6).round()]
+    got = run_blender([{"file": str(hero), "frames": frames}], tmp_path)[0]
+    want = joint_world(stage, frames)[:, :, 3, :3] * UsdGeom.GetStageMetersPerUnit(stage)
+    names = _names(stage)
+    idx = [names.index(b) for b in got["bones"]]
+    height = float(np.ptp(want[0, :, 2]))
+    assert np.abs(np.array(got["heads"]) - want[:, idx]).max() <= 1e-5 * height
