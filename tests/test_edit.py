@@ -665,3 +665,23 @@ def test_a_plant_layer_refreshes_to_itself(walk, tmp_path):
     before = out.read_bytes()
     refresh(out)
     assert out.read_bytes() == before
+
+
+def test_a_travelling_loops_root_motion_runs_on_across_cycles(walk, tmp_path):
+    """Three cycles in place with --root-motion: the root-motion transform never jumps back
+    at a seam (its step there is within the steps inside a cycle) and it travels three
+    cycles' travel in all."""
+    out = tmp_path / "rm.usdc"
+    result = edit(walk, out, loop="auto", cycles=3, in_place="xz", root_motion=True)
+    stage = _stage(out)
+    attr = stage.GetPrimAtPath(result.root_motion).GetAttribute("xformOp:translate")
+    times = attr.GetTimeSamples()
+    path = np.array([attr.Get(t) for t in times])
+    step = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    p = result.loop["frames"]
+    inside = step[:p - 1]
+    for k in (1, 2):
+        assert step[k * p - 1] <= inside.max() * 1.05, (k, step[k * p - 1], inside.max())
+    travel = np.array(result.loop["travel"])
+    np.testing.assert_allclose(path[-1] - path[0] + (path[1] - path[0]), 3 * travel,
+                               atol=0.02 * np.linalg.norm(travel))
