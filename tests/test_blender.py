@@ -56,6 +56,17 @@ def run_blender(jobs: list, tmp: Path) -> list:
     return json.loads(out_file.read_text())
 
 
+def run_blender_script(text: str, args, tmp: Path) -> None:
+    """Run the Python ``text`` in Blender's own environment with ``args`` after it (as
+    ``sys.argv``), failing the test with Blender's error when it fails."""
+    script = tmp / "blender_script.py"
+    script.write_text(text)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    run = subprocess.run([str(_blender_python()), str(script), *map(str, args)], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+
+
 def to_blender(points, mpu) -> np.ndarray:
     """Stage points (Y up, stage units) in Blender's world (Z up, metres)."""
     p = np.asarray(points, dtype=np.float64) * mpu

@@ -4,8 +4,6 @@ animated armature against Blender's own pose through its FBX exporter."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 
 import numpy as np
 import pytest
@@ -145,13 +143,9 @@ def test_an_animated_armature_through_blenders_fbx_exporter_poses_as_blender_did
     """Three bones keyed in rotation and location, exported by Blender: every bone's world
     position at every frame, from the file's curves and transforms, is the pose head
     Blender computed (to a micrometre)."""
-    from test_blender import _blender_python
-    script, fbx, heads = tmp_path / "x.py", tmp_path / "anim.fbx", tmp_path / "heads.json"
-    script.write_text(BLENDER)
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
-    run = subprocess.run([str(_blender_python()), str(script), str(fbx), str(heads)], env=env,
-                         capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, run.stderr[-2000:]
+    from test_blender import run_blender_script
+    fbx, heads = tmp_path / "anim.fbx", tmp_path / "heads.json"
+    run_blender_script(BLENDER, [fbx, heads], tmp_path)
     want = json.loads(heads.read_text())
     scene = read_fbx_scene(fbx)
     fps = frame_rate(scene)

@@ -207,14 +207,9 @@ bpy.ops.export_scene.fbx(filepath=sys.argv[-1], use_selection=False, add_leaf_bo
 
 @pytest.mark.blender
 def test_blenders_own_fbx_export_reads(tmp_path):
-    from test_blender import _blender_python
-    py = _blender_python()
-    script, out = tmp_path / "export.py", tmp_path / "rig.fbx"
-    script.write_text(BLENDER_EXPORT)
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
-    run = subprocess.run([str(py), str(script), str(out)], env=env, capture_output=True,
-                         text=True, timeout=600)
-    assert run.returncode == 0, run.stderr[-2000:]
+    from test_blender import run_blender_script
+    out = tmp_path / "rig.fbx"
+    run_blender_script(BLENDER_EXPORT, [out], tmp_path)
     doc = read_fbx_document(out)
     assert doc.binary and doc.version == 7400
     objects = doc.node("Objects")

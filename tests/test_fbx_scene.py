@@ -164,13 +164,9 @@ json.dump(heads, open(sys.argv[-1], "w"))
 def test_blenders_armature_through_its_fbx_exporter_has_its_bone_heads(tmp_path):
     """An armature turned and moved as an object, bones with parents and a roll: each
     LimbNode's world position at rest, in metres and Y up, is the bone's head in Blender."""
-    from test_blender import _blender_python
-    script, fbx, heads = tmp_path / "x.py", tmp_path / "rig.fbx", tmp_path / "heads.json"
-    script.write_text(BLENDER)
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
-    run = subprocess.run([str(_blender_python()), str(script), str(fbx), str(heads)], env=env,
-                         capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, run.stderr[-2000:]
+    from test_blender import run_blender_script
+    fbx, heads = tmp_path / "rig.fbx", tmp_path / "heads.json"
+    run_blender_script(BLENDER, [fbx, heads], tmp_path)
     want = json.loads(heads.read_text())
     scene = read_fbx_scene(fbx)
     world, axes = scene.world_matrices(), axis_matrix(scene.settings)
