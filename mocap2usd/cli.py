@@ -950,6 +950,12 @@ def cmd_relink(args) -> int:
 
 def cmd_inspect(args) -> int:
     from .commands.inspection import format_report, inspect_take
+    from .files import sniff
+    if sniff(args.file) == "fbx":
+        from .commands.inspection import format_fbx_report, inspect_fbx
+        info = inspect_fbx(args.file)
+        print(json.dumps(info, indent=2) if args.json else format_fbx_report(info))
+        return EXIT_OK
     info = inspect_take(args.file)
     print(json.dumps(info, indent=2) if args.json else format_report(info))
     return EXIT_INPUT if info["validation"]["errors"] else EXIT_OK

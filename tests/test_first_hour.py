@@ -327,12 +327,11 @@ def test_a_documented_rate_other_than_the_default_is_noted_with_its_line(tmp_pat
     assert not convert(SAMPLE_ASF, SAMPLE_AMC, tmp_path / "d.usdc").warnings
 
 
-@pytest.mark.parametrize("command", ["convert", "inspect", "retime"])
+@pytest.mark.parametrize("command", ["convert", "retime"])
 def test_an_fbx_file_is_named_as_one_with_what_to_do_instead(tmp_path, capsys, command):
     fbx = tmp_path / "take.fbx"
     fbx.write_text("; FBX 7.4.0 project file\nFBXHeaderExtension:  {\n}\n")
     argv = {"convert": ["convert", fbx, "-o", tmp_path / "t.usdc"],
-            "inspect": ["inspect", fbx],
             "retime": ["retime", fbx, "-o", tmp_path / "r.usdc", "--speed", "2"]}[command]
     capsys.readouterr()
     code = main([str(a) for a in argv])
@@ -342,3 +341,31 @@ def test_an_fbx_file_is_named_as_one_with_what_to_do_instead(tmp_path, capsys, c
     assert err.rstrip().endswith("mocap2usd does not read FBX yet; export the take as BVH "
                                  "(Blender: File > Export > Motion Capture (.bvh); Maya, "
                                  "MotionBuilder: the BVH exporter) and convert that")
+
+
+def test_inspect_of_an_fbx_file_says_what_it_holds(tmp_path, capsys):
+    fbx = tmp_path / "take.fbx"
+    fbx.write_text("; FBX 7.4.0 project file\n"
+                   "GlobalSettings:  {\n\tProperties70:  {\n"
+                   "\t\tP: \"UpAxis\", \"int\", \"Integer\", \"\",2\n"
+                   "\t\tP: \"FrontAxis\", \"int\", \"Integer\", \"\",1\n"
+                   "\t\tP: \"FrontAxisSign\", \"int\", \"Integer\", \"\",-1\n"
+                   "\t\tP: \"TimeMode\", \"enum\", \"\", \"\",11\n\t}\n}\n"
+                   "Objects:  {\n\tModel: 1, \"Model::Hips\", \"LimbNode\" {\n\t}\n"
+                   "\tModel: 2, \"Model::Knee\", \"LimbNode\" {\n\t}\n"
+                   "\tAnimationStack: 5, \"AnimStack::Take 001\", \"\" {\n"
+                   "\t\tProperties70:  {\n"
+                   "\t\t\tP: \"LocalStop\", \"KTime\", \"Time\", \"\",46186158000\n"
+                   "\t\t}\n\t}\n}\n"
+                   "Connections:  {\n\tC: \"OO\",1,0\n\tC: \"OO\",2,1\n}\n")
+    capsys.readouterr()
+    assert main(["inspect", str(fbx)]) == 0
+    assert capsys.readouterr().out == (
+        f"{fbx}\n\nFBX 7400 ASCII, Z up, metersPerUnit 0.01, 24 fps\n\n"
+        f"animation stacks (1):\n  Take 001: 0 s to 1 s\n\nmodels: 2 LimbNode\n\n"
+        f"skeleton (2 joints):\n  Hips\n    Knee\n\n"
+        f"mocap2usd does not convert FBX yet: export the take as BVH to convert it\n")
+    assert main(["inspect", str(fbx), "--json"]) == 0
+    import json
+    info = json.loads(capsys.readouterr().out)
+    assert info["stacks"] == [{"name": "Take 001", "start": 0.0, "end": 1.0}]

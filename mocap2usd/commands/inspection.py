@@ -251,3 +251,65 @@ def format_report(info: dict) -> str:
     lines += ["", f"validation: {v['errors']} errors, {v['warnings']} warnings"]
     lines += ["  " + f for f in v["findings"]]
     return "\n".join(lines)
+
+
+# --- FBX --------------------------------------------------------------------------------------
+
+def inspect_fbx(path) -> dict:
+    """What ``mocap2usd inspect`` reports of an FBX file, as a JSON-friendly dict: its
+    format, axes, unit and rate, its animation stacks with their time spans (seconds), the
+    models by kind and the skeleton's hierarchy (LimbNode, Null and Root models)."""
+    from ..read.fbx_anim import KTIME_PER_SECOND, frame_rate, stacks
+    from ..read.fbx_scene import axis_matrix, read_fbx_scene
+    scene = read_fbx_scene(path)
+    doc = scene.document
+    objects = doc.node("Objects")
+    spans = {}
+    for node in objects.children_named("AnimationStack"):
+        table = node.child("Properties70")
+        values = {str(p.props[0]): p.props[4:] for p in (table.children if table else [])
+                  if p.props}
+        start, stop = values.get("LocalStart"), values.get("LocalStop")
+        # an unstated start is FBX's default, 0
+        spans[node.props[0]] = (float(start[0]) / KTIME_PER_SECOND if start else 0.0,
+                                float(stop[0]) / KTIME_PER_SECOND if stop else None)
+    kinds = {}
+    for m in scene.models.values():
+        kinds[m.kind] = kinds.get(m.kind, 0) + 1
+    up = axis_matrix(scene.settings)[1]
+    up_axis = ("-" if up.min() < 0 else "") + "XYZ"[int(np.argmax(np.abs(up)))]
+    skeleton = {"LimbNode", "Null", "Root"}
+    tree = []
+    stack = [(r, 0) for r in reversed(scene.roots)]
+    while stack:
+        mid, depth = stack.pop()
+        m = scene.models[mid]
+        if m.kind in skeleton:
+            tree.append({"name": m.name, "kind": m.kind, "depth": depth})
+        stack.extend((c, depth + 1) for c in reversed(m.children))
+    return {"file": str(path), "format": f"FBX {doc.version} "
+                                         f"{'binary' if doc.binary else 'ASCII'}",
+            "up_axis": up_axis, "meters_per_unit": scene.meters_per_unit,
+            "fps": frame_rate(scene),
+            "stacks": [{"name": name, "start": spans.get(sid, (None, None))[0],
+                        "end": spans.get(sid, (None, None))[1]} for sid, name in stacks(scene)],
+            "models": kinds, "skeleton": tree}
+
+
+def format_fbx_report(info: dict) -> str:
+    """The human-readable text of ``mocap2usd inspect`` for an FBX file."""
+    def seconds(v):
+        return "?" if v is None else f"{v:g} s"
+    lines = [info["file"], "", f"{info['format']}, {info['up_axis']} up, metersPerUnit "
+             f"{info['meters_per_unit']:g}, "
+             f"{'%g fps' % info['fps'] if info['fps'] else 'no frame rate stated'}", "",
+             f"animation stacks ({len(info['stacks'])}):"]
+    lines += [f"  {s['name']}: {seconds(s['start'])} to {seconds(s['end'])}"
+              for s in info["stacks"]] or ["  none"]
+    lines += ["", "models: " + ", ".join(f"{n} {k}" for k, n in sorted(info["models"].items()))
+              if info["models"] else "models: none"]
+    if info["skeleton"]:
+        lines += ["", f"skeleton ({len(info['skeleton'])} joints):"]
+        lines += [f"  {'  ' * j['depth']}{j['name']}" for j in info["skeleton"]]
+    lines += ["", "mocap2usd does not convert FBX yet: export the take as BVH to convert it"]
+    return "\n".join(lines)
