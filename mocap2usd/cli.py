@@ -542,13 +542,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     p.set_defaults(func=cmd_relink)
 
-    p = sub.add_parser("inspect", help="what a take, layer or shot holds",
+    p = sub.add_parser("inspect", help="what a take, layer or shot (or an FBX file) holds",
                        description="Print the layer stack (and which layer supplies the "
                                    "animation samples), frame range, fps, units and figure "
                                    "height, time samples per attribute, the joint tree, "
-                                   "provenance and retime records, and a validation summary.")
+                                   "provenance and retime records, and a validation summary. "
+                                   "Of an FBX file: its format, axes, unit, frame rate, "
+                                   "animation stacks and skeleton.")
     p.add_argument("file", help="a take, or any retime, edit or retarget layer or "
-                                 "shot over one")
+                                 "shot over one; or an FBX file")
     p.add_argument("--json", action="store_true", help="print it all as JSON")
     _add_progress(p, summary=False)
     p.set_defaults(func=cmd_inspect)
