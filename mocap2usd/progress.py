@@ -15,7 +15,7 @@ import contextvars
 import sys
 import threading
 
-__all__ = ["stage", "shown", "active", "Stage"]
+__all__ = ["stage", "shown", "active", "Stage", "bar", "width"]
 
 _reporter: contextvars.ContextVar = contextvars.ContextVar("mocap2usd_progress",
                                                            default=None)
@@ -70,24 +70,30 @@ class _Reporter:
         self.t0 = self.clock()
 
     def stage(self, name: str, total, unit: str) -> Stage:
-        from tqdm import tqdm
         if self.current is not None:
             self.current.close()
         # once the command has run for ``delay``, every stage shows from its start; before,
         # only once the command has run that long (short work shows nothing)
         wait = max(0.0, self.delay - (self.clock() - self.t0))
         counted = total is not None
-        bar = tqdm(total=total, desc=f"mocap2usd {self.command}: {name}", unit=f" {unit}",
-                   file=self.stream, leave=False, ncols=width(), nrows=24, delay=wait,
-                   mininterval=0.2, unit_scale=counted and total >= 10_000,
-                   bar_format=None if counted else "{desc} ({elapsed})")
-        self.current = Stage(bar, tick=None if counted else wait)
+        shown = bar(self.stream, total=total, desc=f"mocap2usd {self.command}: {name}",
+                    unit=f" {unit}", leave=False, delay=wait,
+                    unit_scale=counted and total >= 10_000,
+                    bar_format=None if counted else "{desc} ({elapsed})")
+        self.current = Stage(shown, tick=None if counted else wait)
         return self.current
 
     def close(self) -> None:
         if self.current is not None:
             self.current.close()
             self.current = None
+
+
+def bar(stream, **options):
+    """A tqdm bar on ``stream`` sized to the terminal (see :func:`width`), redrawn at most
+    every 0.2 s; ``options`` are tqdm's (total, desc, unit, leave, delay, ...)."""
+    from tqdm import tqdm
+    return tqdm(file=stream, ncols=width(), nrows=24, mininterval=0.2, **options)
 
 
 def width() -> int:

@@ -276,10 +276,9 @@ class _Progress:
         self.bar = None
         self.t0 = time.perf_counter()
         if self.tty and not quiet:
-            from tqdm import tqdm
-            from ..progress import width
-            self.bar = tqdm(total=total, desc="mocap2usd batch", unit=" takes", file=stream,
-                            ncols=width(), nrows=24, mininterval=0.2, leave=True)
+            from ..progress import bar as make_bar
+            self.bar = make_bar(stream, total=total, desc="mocap2usd batch", unit=" takes",
+                                leave=True)
 
     def update(self, rep: TakeReport):
         self.done += 1
@@ -436,7 +435,7 @@ def _check_replacing(job_list, options, output_dir: Path, update: bool) -> list:
             f"{len(replacing)} output{'s' if len(replacing) != 1 else ''} would be replaced "
             f"although {'their' if len(replacing) != 1 else 'its'} sources did not "
             f"change:\n  " + "\n  ".join(lines) +
-            (f"\nlayers over them would go stale:\n  " + "\n  ".join(over) if over else "") +
+            ("\nlayers over them would go stale:\n  " + "\n  ".join(over) if over else "") +
             "\nuse <<update>> to replace them (or <<force>> to reconvert every take)")
     return [MarkedText(f"{line} (replaced by <<update>>)") for line in lines] + \
         [MarkedText(f"{layer} (over {Path(src).name}): now stale; remake it with "
