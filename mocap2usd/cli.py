@@ -56,7 +56,8 @@ def _add_convert_options(p):
     p.add_argument("--fps", type=_positive_float, default=None,
                    help=f"capture rate (default: {DEFAULT_FPS:g} for AMC, the CMU rate, since "
                         f"AMC files state none; a BVH's own Frame Time, snapped to the common "
-                        f"rate it rounds: 0.0333333 is 30); without --rate it is also the "
+                        f"rate it rounds: 0.0333333 is 30; an FBX's own GlobalSettings rate); "
+                        f"without --rate it is also the "
                         f"take's timeCodesPerSecond and framesPerSecond")
     p.add_argument("--rate", type=_positive_float, default=None, metavar="R",
                    help="resample to R frames per second, one sample per output frame "
@@ -67,9 +68,10 @@ def _add_convert_options(p):
                         "take runs on to the next frame, which holds the last pose (default: "
                         "the capture rate, no resampling)")
     p.add_argument("--start-frame", type=_whole, default=None, metavar="N",
-                   help="time code of the take's first frame, e.g. 1001 (default: the AMC's "
-                        "first frame number); retime keys, ranges and inspect then speak in "
-                        "these time codes")
+                   help="time code of the take's first frame, e.g. 1001 (default: the "
+                        "source's own first frame number: the AMC's, 1 for a BVH, FBX time "
+                        "× rate for an FBX, where time 0 is frame 0); retime keys, ranges "
+                        "and inspect then speak in these time codes")
     p.add_argument("--up-axis", choices=list(UP_AXES), default=_DEFAULTS.up_axis,
                    help="stage up axis; Z turns the whole take (rest, bind, animation, "
                         "extents) +90 degrees about X so the figure stands along +Z, for "
@@ -185,23 +187,28 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    p = sub.add_parser("convert", help="ASF + AMC, or BVH -> one UsdSkel take",
-                       description="Read an ASF/AMC pair (or a BVH file), run forward "
+    p = sub.add_parser("convert", help="ASF + AMC, BVH or FBX -> one UsdSkel take",
+                       description="Read an ASF/AMC pair (or a BVH or FBX file), run forward "
                                    "kinematics and write a "
                                    "UsdSkel take (SkelRoot, Skeleton, SkelAnimation, figure "
                                    "mesh). The output format follows the extension: .usda, "
                                    ".usdc, .usd (crate) or .usdz. The file appears only once "
                                    "written and validated.")
     p.add_argument("asf", metavar="SOURCE",
-                   help="skeleton (.asf), or a .bvh file (skeleton and motion in one)")
+                   help="skeleton (.asf), or a .bvh or .fbx file (skeleton and motion in "
+                        "one; binary or ASCII FBX 6.1-7.7: its LimbNode skeleton, sampled "
+                        "at the file's frame rate over the animation stack's span)")
     p.add_argument("amc", metavar="MOTION", nargs="?", default=None,
-                   help="motion (.amc) for an .asf skeleton; none for a .bvh")
+                   help="motion (.amc) for an .asf skeleton; none for a .bvh or .fbx")
     p.add_argument("-o", "--output", required=True, help="output take (.usda/.usdc/.usd/.usdz)")
     p.add_argument("--name", default=None,
                    help="name of the take's root prim (the defaultPrim; its Skeleton, "
                         "Animation and Figure prims are named after it): a valid USD prim "
                         "name (letters, digits, _; not starting with a digit) (default: the "
                         "AMC file name, made valid)")
+    p.add_argument("--take", default=None, metavar="STACK",
+                   help="the FBX animation stack to convert, by name ('mocap2usd inspect "
+                        "FILE.fbx' lists them) (default: the file's first)")
     _add_convert_options(p)
     p.add_argument("--no-validate", dest="validate", action="store_false",
                    help="skip validation of the written file before it is put in place")
@@ -428,9 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_progress(p)
     p.set_defaults(func=cmd_retarget)
 
-    p = sub.add_parser("batch", help="convert every AMC and BVH take below a folder",
+    p = sub.add_parser("batch", help="convert every AMC, BVH and FBX take below a folder",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Convert every .amc and .bvh below INPUT_DIR into "
+                       description="Convert every .amc, .bvh and .fbx below INPUT_DIR into "
                                    "OUTPUT_DIR, "
                                    "mirroring the tree, in parallel. Takes whose output "
                                    "records the same source sha256 and options are skipped; "
@@ -442,7 +449,8 @@ def build_parser() -> argparse.ArgumentParser:
                               "  3. CMU naming: 07_05-walk.amc -> 07.asf or 07-walk.asf\n"
                               "  4. the only ASF in the AMC's folder\n"
                               "  5. --asf PATH\n"
-                              "(.bvh files need no pairing; extensions in any case)\n"
+                              "(.bvh and .fbx files need no pairing; extensions in any "
+                              "case)\n"
                               "a takes.toml in INPUT_DIR gives folders and takes their own "
                               "options:\n"
                               "  [\"vicon\"]                      # every take below it\n"
@@ -453,7 +461,8 @@ def build_parser() -> argparse.ArgumentParser:
                               "  name = \"forrest_jump\"\n"
                               "a take none of these pairs is reported as unpaired.\n"
                               "exit 1 if any take failed or stayed unpaired.")
-    p.add_argument("input_dir", help="folder searched recursively for .amc and .bvh files")
+    p.add_argument("input_dir",
+                   help="folder searched recursively for .amc, .bvh and .fbx files")
     p.add_argument("-o", "--output", required=True, help="output folder (created if needed)")
     p.add_argument("--asf", default=None, metavar="PATH",
                    help="skeleton for takes that no other rule pairs")
@@ -853,7 +862,7 @@ def cmd_convert(args) -> int:
     from .commands.convert import convert
     result = convert(args.asf, args.amc, args.output, _convert_options(args),
                      force=args.force, validate=args.validate, name=args.name,
-                     allow_long=args.allow_long)
+                     allow_long=args.allow_long, take=args.take)
     return _report(args, result, f"wrote {result.output}: {result.name}, {result.frames} "
                                  f"frames ({result.start:g}-{result.end:g}), "
                                  f"{result.joints} joints, {result.rate:g} fps, {result.units} "

@@ -21,7 +21,7 @@ from pathlib import Path
 from .errors import ConversionError, UsageError
 from .options import FORMATS
 
-__all__ = ["FBX_NOT_YET", "sha256", "output_format", "check_target", "atomic_output", "scratch_dir",
+__all__ = ["sha256", "output_format", "check_target", "atomic_output", "scratch_dir",
            "sweep_dead_temporaries", "TEMP_PATTERN", "return_freed_memory", "trim_heap",
            "on_termination", "check_terminated", "defer_termination", "deferred_termination",
            "WRITE_ERRNOS", "sniff"]
@@ -286,9 +286,3 @@ def sniff(path) -> str | None:
             words[0].isdigit():
         return "amc"
     return None
-
-
-#: What convert and the commands that read USD say of an FBX file.
-FBX_NOT_YET = ("mocap2usd does not read FBX yet; export the take as BVH (Blender: File > "
-               "Export > Motion Capture (.bvh); Maya, MotionBuilder: the BVH exporter) and "
-               "convert that")

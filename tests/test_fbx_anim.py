@@ -10,7 +10,8 @@ import pytest
 
 from mocap2usd.errors import ParseError
 from mocap2usd.read.fbx_anim import (KTIME_PER_SECOND, FbxCurve, evaluate, frame_rate,
-                                     model_curves, stacks, world_at)
+                                     model_curves, stacks)
+from mocap2usd.read.fbx_take import world_transforms
 from mocap2usd.read.fbx_scene import axis_matrix, read_fbx_scene
 
 
@@ -35,6 +36,34 @@ def test_each_interpolation_is_evaluated_as_fbx_defines_it():
     want1 = (2 * u**3 - 3 * u**2 + 1) * 10 + (u**3 - 2 * u**2 + u) * m0 + \
         (-2 * u**3 + 3 * u**2) * 4 + (u**3 - u**2) * m1
     np.testing.assert_allclose(got, [want0, want1])
+
+
+def test_each_extrapolation_continues_the_curve_as_its_mode_says():
+    """Keys 0 → 10 over 1 s then 10 → 4 by 3 s (linear): before 0 and after 3 s."""
+    from dataclasses import replace
+    base = _curve(["linear"] * 3)
+    after = [3.5, 4.0, 5.0, 6.5, 9.0]
+    before = [-0.5, -1.0, -2.5, -3.0, -4.0]
+    def post(mode, count=-1):
+        return evaluate(replace(base, post=(mode, count)), after).tolist()
+    def pre(mode, count=-1):
+        return evaluate(replace(base, pre=(mode, count)), before).tolist()
+    assert post("C") == [4, 4, 4, 4, 4] and pre("C") == [0, 0, 0, 0, 0]
+    # repeat: the 3 s cycle again (3.5 s is 0.5 s into it; 9 s starts a cycle)
+    assert post("R") == [5, 10, 7, 5, 0]
+    assert pre("R") == [5.5, 7, 5, 4, 7]        # -0.5 s is 2.5 s into the cycle before
+    # repeat relative: each cycle offset by the curve's change (+4 a cycle)
+    assert post("A") == [9, 14, 11, 13, 12]
+    assert pre("A") == [1.5, 3, 1, -4, -1]
+    # mirror: the cycle backwards from the end it meets, then forwards again
+    assert post("M") == [5.5, 7, 10, 5, 4]
+    assert pre("M") == [5, 10, 5.5, 4, 7]
+    # slope: the end key's tangent (the last and first spans' here)
+    assert post("K") == [2.5, 1, -2, -6.5, -14]
+    assert pre("K") == [-5, -10, -25, -30, -40]
+    # a repetition count: past it, the end of the last repetition holds
+    assert post("R", 1) == [5, 10, 7, 4, 4]
+    assert post("R", 0) == [4, 4, 4, 4, 4]
 
 
 SCENE = """; FBX 7.4.0 project file
@@ -92,7 +121,7 @@ def test_a_scenes_stacks_curves_and_rate_are_found(tmp_path):
     curves = model_curves(scene)
     x, y, z = curves[1]["Lcl Translation"]
     assert x is None and z is None and y.mode.tolist() == ["linear", "linear"]   # 260: 0x104
-    world = world_at(scene, curves, [0.0, 0.5, 1.0])
+    world = world_transforms(scene, curves, [0.0, 0.5, 1.0])
     np.testing.assert_allclose(world[1][:, 1, 3], [1, 2, 3])
     assert model_curves(scene, "Run") == {}              # the second stack has no layer
     with pytest.raises(ParseError) as e:
@@ -151,7 +180,7 @@ def test_an_animated_armature_through_blenders_fbx_exporter_poses_as_blender_did
     fps = frame_rate(scene)
     assert fps == 30.0 and len(stacks(scene)) == 1
     frames = range(1, 21)
-    world = world_at(scene, model_curves(scene), [(f - 1) / fps for f in frames])
+    world = world_transforms(scene, model_curves(scene), [(f - 1) / fps for f in frames])
     axes = axis_matrix(scene.settings)
     limbs = [m for m in scene.models.values() if m.kind == "LimbNode"]
     assert sorted(m.name for m in limbs) == ["Bone", "foot", "shin"]

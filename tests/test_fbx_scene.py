@@ -40,8 +40,9 @@ def test_euler_order_xyz_turns_about_x_first():
 
 
 def _model(**props):
-    return FbxModel(1, "m", "LimbNode", {k.replace("_", " "): list(v) if isinstance(
-        v, tuple) else [v] for k, v in props.items()})
+    props = {k.replace("_", " "): list(v) if isinstance(v, tuple) else [v]
+             for k, v in props.items()}
+    return FbxModel(1, "m", "LimbNode", props, stated=frozenset(props))
 
 
 def test_a_rotation_pivot_turns_the_model_about_itself():
@@ -49,13 +50,15 @@ def test_a_rotation_pivot_turns_the_model_about_itself():
     np.testing.assert_allclose(local_matrix(m) @ [0, 0, 0, 1], [1, -1, 0, 1], atol=1e-12)
 
 
-def test_pre_and_post_rotation_wrap_the_rotation_and_need_rotation_active():
+def test_pre_and_post_rotation_wrap_the_rotation_unless_the_model_turns_rotation_off():
     m = _model(Lcl_Rotation=(0.0, 0.0, 30.0), PreRotation=(90.0, 0.0, 0.0),
                PostRotation=(0.0, 45.0, 0.0), RotationOrder=4, Lcl_Translation=(1.0, 2.0, 3.0))
     want = _rx(90) @ euler_matrix((0, 0, 30), "ZXY") @ _ry(45).T
     np.testing.assert_allclose(local_matrix(m)[:3, :3], want, atol=1e-12)
     np.testing.assert_allclose(local_matrix(m)[:3, 3], [1, 2, 3])
-    m.props["RotationActive"] = [0]           # off: no pre/post, and XYZ order
+    m.props["RotationActive"] = [0]           # a template's 0 does not turn it off
+    np.testing.assert_allclose(local_matrix(m)[:3, :3], want, atol=1e-12)
+    m.stated |= {"RotationActive"}            # the model's own 0: no pre/post, XYZ order
     np.testing.assert_allclose(local_matrix(m)[:3, :3], _rz(30), atol=1e-12)
 
 
@@ -118,9 +121,11 @@ def test_a_scene_reads_its_hierarchy_templates_and_unit(tmp_path):
     assert scene.roots == [1] and scene.models[1].children == [2]
     assert scene.models[2].parent == 1 and scene.models[2].name == "Knee"
     assert scene.meters_per_unit == pytest.approx(0.0254)
-    # the template turns RotationActive off for Hips: its PreRotation does not apply
+    # the template's RotationActive 0 does not turn Hips' PreRotation off (only a model's
+    # own value does: the FBX SDK's reading, as ufbx's generated cases hold it; Blender's
+    # importer takes the template's)
     world = scene.world_matrices()
-    np.testing.assert_allclose(world[2][:3, 3], [10, 100, 0])
+    np.testing.assert_allclose(world[2][:3, 3], [0, 110, 0], atol=1e-12)
 
 
 def test_parents_in_a_cycle_are_refused(tmp_path):

@@ -327,20 +327,16 @@ def test_a_documented_rate_other_than_the_default_is_noted_with_its_line(tmp_pat
     assert not convert(SAMPLE_ASF, SAMPLE_AMC, tmp_path / "d.usdc").warnings
 
 
-@pytest.mark.parametrize("command", ["convert", "retime"])
-def test_an_fbx_file_is_named_as_one_with_what_to_do_instead(tmp_path, capsys, command):
+def test_an_fbx_file_given_where_a_take_belongs_is_named_with_how_to_convert_it(tmp_path,
+                                                                                capsys):
     fbx = tmp_path / "take.fbx"
     fbx.write_text("; FBX 7.4.0 project file\nFBXHeaderExtension:  {\n}\n")
-    argv = {"convert": ["convert", fbx, "-o", tmp_path / "t.usdc"],
-            "retime": ["retime", fbx, "-o", tmp_path / "r.usdc", "--speed", "2"]}[command]
     capsys.readouterr()
-    code = main([str(a) for a in argv])
-    err = capsys.readouterr().err
-    assert code in (1, 2)
-    assert f"{fbx}: is an FBX file" in err
-    assert err.rstrip().endswith("mocap2usd does not read FBX yet; export the take as BVH "
-                                 "(Blender: File > Export > Motion Capture (.bvh); Maya, "
-                                 "MotionBuilder: the BVH exporter) and convert that")
+    code = main(["retime", str(fbx), "-o", str(tmp_path / "r.usdc"), "--speed", "2"])
+    assert code == 1
+    assert capsys.readouterr().err == (f"mocap2usd retime: error: {fbx}: is an FBX file, "
+                                       f"not USD: convert it first (mocap2usd convert {fbx} "
+                                       f"-o TAKE.usdc)\n")
 
 
 def test_inspect_of_an_fbx_file_says_what_it_holds(tmp_path, capsys):
@@ -364,7 +360,7 @@ def test_inspect_of_an_fbx_file_says_what_it_holds(tmp_path, capsys):
         f"{fbx}\n\nFBX 7400 ASCII, Z up, metersPerUnit 0.01, 24 fps\n\n"
         f"animation stacks (1):\n  Take 001: 0 s to 1 s\n\nmodels: 2 LimbNode\n\n"
         f"skeleton (2 joints):\n  Hips\n    Knee\n\n"
-        f"mocap2usd does not convert FBX yet: export the take as BVH to convert it\n")
+        f"convert it: mocap2usd convert {fbx} -o TAKE.usdc\n")
     assert main(["inspect", str(fbx), "--json"]) == 0
     import json
     info = json.loads(capsys.readouterr().out)

@@ -1,6 +1,8 @@
-"""batch: convert every AMC below a folder, in parallel, incrementally, with a report.
+"""batch: convert every AMC, BVH and FBX take below a folder, in parallel, incrementally,
+with a report.
 
-Pairing (first rule that applies; a take none pairs is reported, never guessed):
+A BVH or FBX file holds its own skeleton. An AMC is paired with its ASF (first rule that
+applies; a take none pairs is reported, never guessed):
 
 1. the ASF of the same stem in the AMC's folder (``walk.amc`` -> ``walk.asf``);
 2. the Vicon naming: ``Forrest.Jumping.AMC`` -> ``Forrest.ASF`` (the stem's part before
@@ -32,6 +34,9 @@ from ..options import FORMATS, ConvertOptions
 
 __all__ = ["batch", "BatchReport", "TakeReport", "Job", "plan", "pair_asf", "run_job"]
 
+#: The take files that hold their own skeleton, by extension (lower case).
+SINGLE_FILE = ("bvh", "fbx")
+
 _SUBJECT = re.compile(r"^(\d+)_")
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_TIMEOUT = 10
@@ -39,8 +44,9 @@ DASK_TIMEOUT = 10
 
 @dataclass
 class Job:
-    """One take to convert; paths are absolute, ``name`` is the motion file (.amc or .bvh)
-    relative to the input. A BVH take has no ASF (``rule`` is "bvh")."""
+    """One take to convert; paths are absolute, ``name`` is the motion file (.amc, .bvh or
+    .fbx) relative to the input. A BVH or FBX take has no ASF (``rule`` is "bvh" or
+    "fbx")."""
 
     name: str
     amc: str
@@ -53,8 +59,9 @@ class Job:
     take_name: str | None = None
 
     @property
-    def bvh(self) -> bool:
-        return self.rule == "bvh"
+    def single(self) -> bool:
+        """One file holds the whole take (BVH, FBX)."""
+        return self.rule in SINGLE_FILE
 
 
 @dataclass
@@ -152,7 +159,7 @@ def pair_asf(amc: Path, fallback: Path | None = None):
 
 def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc", settings=None,
          options: ConvertOptions | None = None) -> list:
-    """Jobs for every AMC and BVH below ``input_dir`` (sorted), outputs mirroring the tree;
+    """Jobs for every AMC, BVH and FBX below ``input_dir`` (sorted), outputs mirroring the tree;
     ``settings`` (a :class:`~mocap2usd.read.settings.TakeSettings`) gives takes their own
     options over ``options``."""
     input_dir, output_dir = Path(input_dir), Path(output_dir)
@@ -166,17 +173,19 @@ def plan(input_dir, output_dir, *, asf=None, fmt: str = "usdc", settings=None,
         raise UsageError(f"<<asf>> {asf}: no such file")
     jobs = []
     # symlinks count too, dangling or looping ones included: they are reported, not dropped
-    for amc in sorted(p for p in input_dir.rglob("*") if p.suffix.lower() in (".amc", ".bvh")
+    takes = (".amc",) + tuple("." + e for e in SINGLE_FILE)
+    for amc in sorted(p for p in input_dir.rglob("*") if p.suffix.lower() in takes
                       and (p.is_file() or p.is_symlink())):
         rel = amc.relative_to(input_dir)
         own, take_name = settings.for_take(rel.as_posix(), options or ConvertOptions()) \
             if settings is not None else (None, None)
         if own == (options or ConvertOptions()):
             own = None
-        if amc.suffix.lower() == ".bvh":
+        if amc.suffix.lower()[1:] in SINGLE_FILE:
             out = (output_dir / rel).with_suffix(ext)
             jobs.append(Job(name=rel.as_posix(), amc=str(amc.resolve()), asf=None,
-                            output=str(out.resolve()), rule="bvh", options=own,
+                            output=str(out.resolve()), rule=amc.suffix.lower()[1:],
+                            options=own,
                             take_name=take_name))
             continue
         skel, rule = pair_asf(amc, fallback)
@@ -216,9 +225,9 @@ def up_to_date(job: Job, options: ConvertOptions) -> dict | None:
     data, prim = found
     if job.take_name is not None and prim != job.take_name:
         return None
-    if job.bvh:
+    if job.single:
         same = (data.get("options") == options.signature()
-                and data.get("bvh_sha256") == sha256(job.amc))
+                and data.get(f"{job.rule}_sha256") == sha256(job.amc))
     else:
         same = (data.get("options") == options.signature()
                 and data.get("amc_sha256") == sha256(job.amc)
@@ -230,7 +239,7 @@ def run_job(job: Job, options: ConvertOptions, force: bool = False) -> TakeRepor
     """Convert one take; never raises for a bad take (the error goes in the report)."""
     from .convert import convert
     t0 = time.perf_counter()
-    if job.asf is None and not job.bvh:
+    if job.asf is None and not job.single:
         return TakeReport(name=job.name, status="unpaired", error=MarkedText(job.rule))
     if not Path(job.amc).is_file():
         why = "a dangling or looping symlink" if Path(job.amc).is_symlink() else "not a file"
@@ -247,7 +256,7 @@ def run_job(job: Job, options: ConvertOptions, force: bool = False) -> TakeRepor
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
         own = job.options or options
         r = convert(job.amc, None, job.output, own, force=True, name=job.take_name) \
-            if job.bvh else convert(job.asf, job.amc, job.output, own, force=True,
+            if job.single else convert(job.asf, job.amc, job.output, own, force=True,
                                     name=job.take_name)
         return TakeReport(name=job.name, status="converted", asf=job.asf, output=r.output,
                           frames=r.frames, joints=r.joints, seconds=time.perf_counter() - t0,
@@ -314,7 +323,7 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
           index: str | None = None, progress=None, quiet: bool = False, show_bar=None,
           settings=None, update: bool = False,
           options: ConvertOptions | None = None, **overrides) -> BatchReport:
-    """Convert every AMC and BVH below ``input_dir`` into ``output_dir`` (see the module
+    """Convert every AMC, BVH and FBX below ``input_dir`` into ``output_dir`` (see the module
     docstring).
 
     ``options`` (a :class:`~mocap2usd.options.ConvertOptions`) or its fields as keywords
@@ -344,7 +353,7 @@ def batch(input_dir, output_dir, *, asf=None, jobs: int | None = None, fmt: str 
         raise UsageError(f"<<jobs>> must be at least 1, not {n_jobs}")
     stream = progress if progress is not None else sys.stderr
     if dry_run:
-        paired = [bool(j.asf or j.bvh) for j in job_list]
+        paired = [bool(j.asf or j.single) for j in job_list]
         reps = [TakeReport(name=j.name, status="planned" if ok else "unpaired", asf=j.asf,
                            output=j.output, error=None if ok else MarkedText(j.rule))
                 for j, ok in zip(job_list, paired)]
@@ -406,7 +415,7 @@ def _check_replacing(job_list, options, output_dir: Path, update: bool) -> list:
     replacing = []
     for job in job_list:
         out = Path(job.output)
-        if not (job.asf or job.bvh) or not out.exists():
+        if not (job.asf or job.single) or not out.exists():
             continue
         found = _provenance(out)
         if found is None:

@@ -12,6 +12,7 @@ from pxr import Gf, Sdf, Tf
 from .._version import __version__
 from ..read.amc import read_amc
 from ..read.bvh import read_bvh
+from ..read.fbx_take import read_fbx_take
 from ..read.asf import read_asf
 from ..usd.author import Take, write_take
 from ..errors import ConversionError, UsageError, located_warning
@@ -65,6 +66,12 @@ def is_bvh(path) -> bool:
     return Path(path).suffix.lower() == ".bvh"
 
 
+def is_fbx(path) -> bool:
+    """True for an FBX file: its name ends .fbx, or its first bytes say FBX."""
+    from ..files import sniff
+    return Path(path).suffix.lower() == ".fbx" or sniff(path) == "fbx"
+
+
 def _check_kinds(asf, amc, out) -> None:
     """UsageError naming a file of another kind given where a skeleton or motion belongs,
     with the command that reads it (files are told by their content, not their name)."""
@@ -80,10 +87,11 @@ def _check_kinds(asf, amc, out) -> None:
     if amc is not None and second == "bvh":
         raise UsageError(f"{amc}: is a BVH file, not AMC motion; a BVH converts on its own: "
                          f"mocap2usd convert {amc} -o {o}")
+    if amc is not None and "fbx" in (first, second):
+        fbx = asf if first == "fbx" else amc
+        raise UsageError(f"{fbx}: is an FBX file, which holds its own skeleton: "
+                         f"mocap2usd convert {fbx} -o {o}")
     for path, kind in ((asf, first), (amc, second)):
-        if kind == "fbx":
-            from ..files import FBX_NOT_YET
-            raise UsageError(f"{path}: is an FBX file; {FBX_NOT_YET}")
         if kind in ("usda", "usdc", "usdz"):
             raise UsageError(f"{path}: is already USD (a take?); convert reads ASF + AMC or "
                              f"BVH. 'mocap2usd inspect {path}' shows what it holds")
@@ -105,9 +113,10 @@ def check_prim_name(name) -> str:
 
 def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool = False,
             validate: bool = True, name: str | None = None, allow_long: bool = False,
-            **overrides) -> ConvertResult:
-    """Convert one ASF/AMC pair, or one BVH file (``asf`` the .bvh, ``amc`` None), to a
-    UsdSkel take at ``out`` (.usda, .usdc, .usd, .usdz).
+            take: str | None = None, **overrides) -> ConvertResult:
+    """Convert one ASF/AMC pair, or one BVH or FBX file (``asf`` the file, ``amc`` None), to
+    a UsdSkel take at ``out`` (.usda, .usdc, .usd, .usdz). ``take`` names the FBX animation
+    stack to convert (default: the file's first).
 
     ``options`` (a :class:`~mocap2usd.options.ConvertOptions`) or its fields as keywords
     (``fps``, ``units``, ``meters_per_unit``, ``missing``, ``proxy``) shape the take; time
@@ -121,9 +130,13 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     opts = ConvertOptions.make(options, **overrides)
     signature = opts.signature()           # as asked: what batch compares
     _check_kinds(asf, amc, out)
-    bvh = is_bvh(asf) and amc is None
-    if amc is None and not bvh:
-        raise UsageError(f"{asf}: give the AMC motion too (or a .bvh file on its own)")
+    fbx = amc is None and is_fbx(asf)
+    bvh = is_bvh(asf) and amc is None and not fbx
+    if amc is None and not (bvh or fbx):
+        raise UsageError(f"{asf}: give the AMC motion too (or a .bvh or .fbx file on its "
+                         f"own)")
+    if take is not None and not fbx:
+        raise UsageError(f"<<take>> names an FBX animation stack; {asf} is not an FBX file")
     if name is not None:
         check_prim_name(name)
     fmt = output_format(out)
@@ -132,15 +145,15 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
 
     t = time.perf_counter()
     progress.stage(f"reading {Path(amc if amc is not None else asf).name}")
-    if bvh:
-        skel, motion = read_bvh(asf)
+    if bvh or fbx:
+        skel, motion = read_fbx_take(asf, take) if fbx else read_bvh(asf)
         amc = asf                          # the motion's file, in messages and names
     else:
         skel = read_asf(asf)
         motion = read_amc(amc, skel, missing=opts.missing, gaps=opts.gaps)
     if opts.fps is None:                   # the capture rate: the file's, or CMU's
-        opts = replace(opts, fps=float(motion.fps) if bvh else DEFAULT_FPS)
-        stated = None if bvh else skel.documented_fps
+        opts = replace(opts, fps=float(motion.fps) if bvh or fbx else DEFAULT_FPS)
+        stated = None if bvh or fbx else skel.documented_fps
         if stated is not None and stated[0] != opts.fps:
             skel.warnings.append(located_warning(
                 asf, stated[1], f"its :documentation states {stated[0]:g} fps, but AMC files "
@@ -179,7 +192,10 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
     take = Take(name=take_root, layout=layout, times=times, joints=arrays,
                 extents=extents, fps=rate, meters_per_unit=out_mpu, proxy=mesh,
                 proxy_purpose=opts.proxy_purpose, up_axis=opts.up_axis)
-    sources = ({"bvh": Path(asf).name, "bvh_sha256": motion.sha256,
+    sources = ({"fbx": Path(asf).name, "fbx_sha256": motion.sha256,
+                "fbx_stack": skel.header.get("stack") or "",
+                "frame_time": float(motion.frame_time)} if fbx else
+               {"bvh": Path(asf).name, "bvh_sha256": motion.sha256,
                 "frame_time": float(motion.frame_time),
                 # the rotation channel order most joints use, for export back to BVH
                 "bvh_rotation_order": _common_order(motion)} if bvh else
@@ -213,8 +229,11 @@ def convert(asf, amc, out, options: ConvertOptions | None = None, *, force: bool
         "force_3dof": bool(motion.force_3dof),
         "options": signature,
     }}
-    take.documentation = (f"Converted by mocap2usd {__version__} from "
-                          f"{Path(asf).name if bvh else Path(asf).name + ' + ' + Path(amc).name}"
+    stack = f" (animation stack {skel.header['stack']})" if fbx and skel.header.get("stack") \
+        else ""
+    made_from = Path(asf).name + stack if bvh or fbx else \
+        f"{Path(asf).name} + {Path(amc).name}"
+    take.documentation = (f"Converted by mocap2usd {__version__} from {made_from}"
                           f", captured at {opts.fps:g} fps"
                           + (f", resampled to {rate:g} fps" if rate != opts.fps else ""))
 

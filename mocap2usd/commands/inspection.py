@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -259,20 +260,21 @@ def inspect_fbx(path) -> dict:
     """What ``mocap2usd inspect`` reports of an FBX file, as a JSON-friendly dict: its
     format, axes, unit and rate, its animation stacks with their time spans (seconds), the
     models by kind and the skeleton's hierarchy (LimbNode, Null and Root models)."""
-    from ..read.fbx_anim import KTIME_PER_SECOND, frame_rate, stacks
+    from ..read.fbx_anim import frame_rate, stacks, ticks_per_second
     from ..read.fbx_scene import axis_matrix, read_fbx_scene
     scene = read_fbx_scene(path)
     doc = scene.document
     objects = doc.node("Objects")
     spans = {}
+    ticks = ticks_per_second(scene)
     for node in objects.children_named("AnimationStack"):
         table = node.child("Properties70")
         values = {str(p.props[0]): p.props[4:] for p in (table.children if table else [])
                   if p.props}
         start, stop = values.get("LocalStart"), values.get("LocalStop")
         # an unstated start is FBX's default, 0
-        spans[node.props[0]] = (float(start[0]) / KTIME_PER_SECOND if start else 0.0,
-                                float(stop[0]) / KTIME_PER_SECOND if stop else None)
+        spans[node.props[0]] = (float(start[0]) / ticks if start else 0.0,
+                                float(stop[0]) / ticks if stop else None)
     kinds = {}
     for m in scene.models.values():
         kinds[m.kind] = kinds.get(m.kind, 0) + 1
@@ -311,5 +313,8 @@ def format_fbx_report(info: dict) -> str:
     if info["skeleton"]:
         lines += ["", f"skeleton ({len(info['skeleton'])} joints):"]
         lines += [f"  {'  ' * j['depth']}{j['name']}" for j in info["skeleton"]]
-    lines += ["", "mocap2usd does not convert FBX yet: export the take as BVH to convert it"]
+    take = f" --take {shlex.quote(info['stacks'][0]['name'])}" if len(info["stacks"]) > 1 \
+        else ""
+    lines += ["", f"convert it: mocap2usd convert {shlex.quote(info['file'])} -o TAKE.usdc"
+                  f"{take}"]
     return "\n".join(lines)

@@ -5,8 +5,9 @@ This is the first layer of the FBX reader: it turns the file into :class:`FbxNod
 skeleton, animation curves, axis system) is built from the tree by the layers above it.
 
 Binary FBX ("Kaydara FBX Binary  \\0", version 2000-7700 and later): node records with 32-bit
-offsets before version 7500 and 64-bit from 7500; properties ``Y`` int16, ``C`` bool, ``I``
-int32, ``F`` float32, ``D`` float64, ``L`` int64, ``S`` string, ``R`` raw bytes, and the
+offsets before version 7500 and 64-bit from 7500; properties ``Y`` int16, ``C`` a byte (a
+bool, or a letter such as an extrapolation's type: read as its number), ``I`` int32, ``F``
+float32, ``D`` float64, ``L`` int64, ``S`` string, ``R`` raw bytes, and the
 arrays ``f d l i b`` (plain or zlib-compressed) as numpy arrays. ASCII FBX (6.x, 7.x): ``Name:
 value, value, ... { children }`` with ``;`` comments, quoted strings, and 7.x's arrays
 ``Name: *N { a: v, v, ... }`` read as one array property, as binary files hold them.
@@ -30,7 +31,7 @@ from ..errors import ParseError
 __all__ = ["FbxNode", "FbxDocument", "read_fbx_document", "BINARY_MAGIC"]
 
 BINARY_MAGIC = b"Kaydara FBX Binary  \x00"
-_SCALARS = {b"Y": "<h", b"C": "<?", b"B": "<B", b"Z": "<b", b"I": "<i", b"F": "<f",
+_SCALARS = {b"Y": "<h", b"C": "<B", b"B": "<B", b"Z": "<b", b"I": "<i", b"F": "<f",
             b"D": "<d", b"L": "<q"}
 _ARRAYS = {b"f": np.dtype("<f4"), b"d": np.dtype("<f8"), b"l": np.dtype("<i8"),
            b"i": np.dtype("<i4"), b"b": np.dtype("?"), b"c": np.dtype("u1")}

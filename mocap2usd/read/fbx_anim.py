@@ -6,9 +6,14 @@ The third layer of the FBX reader. ``AnimationStack`` ← ``AnimationLayer`` ←
 Rotation"``) ← ``AnimationCurve`` per channel (``"d|X"``, ``"d|Y"``, ``"d|Z"``). A curve holds
 ``KeyTime`` (KTime: 46,186,158,000 ticks per second), ``KeyValueFloat``, and per run of keys
 (``KeyAttrRefCount``) its ``KeyAttrFlags`` and four ``KeyAttrDataFloat`` (right slope, next
-key's left slope, weights, velocity). Interpolation per key: constant (held, or the next
-key's value with the "next" flag), linear, or cubic Hermite with the stored slopes (per
-second); before the first key the first value holds, after the last the last.
+key's left slope, the two tangent weights packed as 16-bit ten-thousandths, velocity; ASCII
+files write these four as the integers of their 32-bit patterns). Interpolation per key:
+constant (held, or the next key's value with the "next" flag), linear, or cubic with the
+stored slopes (per second): Hermite, or with weighted tangents (flags 0x1000000 right,
+0x2000000 next left) the Bezier whose handles reach that fraction of the span; before the
+first key the first value holds, after the last the last. Slopes are taken as stored: the
+FBX SDK's re-solving of auto and TCB tangents is not modelled (baked takes, one key per
+frame, never need it).
 
 Times are seconds from the file's time zero; the rate is the file's (``GlobalSettings``
 ``TimeMode``, or ``CustomFrameRate``). Only the stack's first layer is read.
@@ -21,30 +26,66 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParseError
-from .fbx_scene import FbxScene
+from .fbx_scene import FbxScene, _properties
 
-__all__ = ["KTIME_PER_SECOND", "FbxCurve", "frame_rate", "stacks", "model_curves",
+__all__ = ["KTIME_PER_SECOND", "KTIME_PER_SECOND_8000", "ticks_per_second", "FbxCurve",
+           "frame_rate", "stacks", "stack_layers", "model_curves",
            "evaluate", "TIME_MODES"]
 
 KTIME_PER_SECOND = 46_186_158_000
+#: The ticks a second of FBX 8000's time definition, which a file may opt into before it
+#: (``FBXHeaderExtension/OtherFlags/TCDefinition`` other than 127, with FBXHeaderVersion
+#: 1004 or later).
+KTIME_PER_SECOND_8000 = 141_120_000
+#: Two instants this close (seconds) are one: a key's tick and a frame's time in float64.
+SAME_INSTANT = 1e-9
 #: GlobalSettings TimeMode -> frames per second (14: CustomFrameRate).
 TIME_MODES = {1: 120.0, 2: 100.0, 3: 60.0, 4: 50.0, 5: 48.0, 6: 30.0, 7: 30.0,
               8: 30000 / 1001, 9: 30000 / 1001, 10: 25.0, 11: 24.0, 12: 1000.0,
               13: 24000 / 1001, 15: 96.0, 16: 72.0, 17: 60000 / 1001, 18: 120000 / 1001}
 _CONSTANT, _LINEAR, _CUBIC, _NEXT = 0x2, 0x4, 0x8, 0x100
+_WEIGHTED_RIGHT, _WEIGHTED_NEXT_LEFT = 0x1000000, 0x2000000
+#: a tangent's weight when its key says none
+DEFAULT_WEIGHT = 1.0 / 3.0
 
 
 @dataclass
 class FbxCurve:
     """One channel: ``times`` (K,) seconds, ``values`` (K,), ``mode`` (K,) interpolation
     from each key to the next ("constant", "next", "linear", "cubic"), ``right``/``left``
-    (K,) the slopes (value per second) leaving each key and arriving at the next."""
+    (K,) the slopes (value per second) leaving each key and arriving at the next, and
+    ``right_weight``/``left_weight`` (K,) their handles' length as a fraction of the span
+    (None: all 1/3, plain Hermite)."""
 
     times: np.ndarray
     values: np.ndarray
     mode: np.ndarray
     right: np.ndarray
     left: np.ndarray
+    right_weight: np.ndarray | None = None
+    left_weight: np.ndarray | None = None
+    #: (mode, repetitions) before the first key and after the last: mode "C" constant,
+    #: "R" repeat, "A" repeat relative (each cycle offset by the curve's change), "M"
+    #: mirror, "K" slope (the end key's tangent); repetitions -1 for no end
+    pre: tuple = ("C", -1)
+    post: tuple = ("C", -1)
+
+
+def ticks_per_second(scene: FbxScene) -> int:
+    """KTime ticks per second of the file (see :data:`KTIME_PER_SECOND_8000`)."""
+    doc = scene.document
+    head = doc.node("FBXHeaderExtension")
+    version, tc = 0, None
+    for child in head.children if head is not None else []:
+        if child.name == "FBXHeaderVersion" and child.props:
+            version = int(child.props[0])
+        if child.name == "OtherFlags":
+            flag = child.child("TCDefinition")
+            if flag is not None and flag.props:
+                tc = int(flag.props[0])
+    if version >= 1004 and tc is not None:
+        return KTIME_PER_SECOND if tc == 127 else KTIME_PER_SECOND_8000
+    return KTIME_PER_SECOND if doc.version < 8000 else KTIME_PER_SECOND_8000
 
 
 def frame_rate(scene: FbxScene) -> float | None:
@@ -57,13 +98,13 @@ def frame_rate(scene: FbxScene) -> float | None:
     return TIME_MODES.get(mode)
 
 
-def _curve(doc, node) -> FbxCurve:
+def _curve(doc, node, ticks: int = KTIME_PER_SECOND) -> FbxCurve:
     def array(name, dtype):
         child = node.child(name)
         if child is None or not child.props:
             return np.zeros(0, dtype=dtype)
         return np.asarray(child.props[0], dtype=dtype).ravel()
-    times = array("KeyTime", np.int64).astype(np.float64) / KTIME_PER_SECOND
+    times = array("KeyTime", np.int64).astype(np.float64) / ticks
     values = array("KeyValueFloat", np.float64)
     if len(times) != len(values):
         raise ParseError(doc.path, None if doc.binary else node.where,
@@ -73,21 +114,63 @@ def _curve(doc, node) -> FbxCurve:
         raise ParseError(doc.path, None if doc.binary else node.where,
                          "an AnimationCurve's key times go backwards")
     flags = array("KeyAttrFlags", np.int64)
-    data = array("KeyAttrDataFloat", np.float64)
+    bits = _data_bits(node.child("KeyAttrDataFloat"))
     counts = array("KeyAttrRefCount", np.int64)
     k = len(times)
     per_key = np.full(k, _LINEAR, dtype=np.int64)
     right = np.zeros(k)
     left = np.zeros(k)
+    right_w = left_w = None
     if len(flags) and len(counts) == len(flags) and counts.sum() >= k:
         which = np.repeat(np.arange(len(flags)), counts)[:k]
         per_key = flags[which]
-        if len(data) >= 4 * len(flags):
+        if len(bits) >= 4 * len(flags):
+            data = bits.view(np.float32).astype(np.float64)
             right = data[4 * which]
             left = data[4 * which + 1]
+            if np.any(per_key & (_WEIGHTED_RIGHT | _WEIGHTED_NEXT_LEFT)):
+                packed = bits[4 * which + 2].astype(np.int64)
+                right_w = np.where(per_key & _WEIGHTED_RIGHT, (packed & 0xFFFF) * 1e-4,
+                                   DEFAULT_WEIGHT)
+                left_w = np.where(per_key & _WEIGHTED_NEXT_LEFT, (packed >> 16) * 1e-4,
+                                  DEFAULT_WEIGHT)
     mode = np.where(per_key & _CUBIC, "cubic", np.where(
         per_key & _LINEAR, "linear", np.where(per_key & _NEXT, "next", "constant")))
-    return FbxCurve(times, values, mode, right, left)
+    return FbxCurve(times, values, mode, right, left, right_w, left_w,
+                    _extrapolation(node, "Pre-Extrapolation"),
+                    _extrapolation(node, "Post-Extrapolation"))
+
+
+def _extrapolation(node, name) -> tuple:
+    """(mode letter, repetitions) of a curve's ``Pre-``/``Post-Extrapolation`` child:
+    ``Type`` is the letter's character code, ``Repetition`` -1 for no end."""
+    child = node.child(name)
+    kind = child.child("Type") if child is not None else None
+    if kind is None or not kind.props:
+        return ("C", -1)
+    letter = kind.props[0]
+    letter = chr(letter) if isinstance(letter, int) else str(letter)[:1]
+    count = child.child("Repetition")
+    count = int(count.props[0]) if count is not None and count.props else -1
+    return (letter if letter in "CRAMK" else "C", count if count >= 0 else -1)
+
+
+def _constant(value) -> FbxCurve:
+    """A channel that holds ``value`` at every time (one key)."""
+    return FbxCurve(np.zeros(1), np.array([float(value)]), np.array(["constant"]),
+                    np.zeros(1), np.zeros(1))
+
+
+def _data_bits(child) -> np.ndarray:
+    """The 32-bit patterns of a KeyAttrDataFloat array (uint32): a binary file's float32
+    array as stored; an ASCII file writes each pattern as its integer (floats, where an
+    exporter wrote those, are taken as the numbers they say)."""
+    if child is None or not child.props:
+        return np.zeros(0, dtype=np.uint32)
+    raw = np.asarray(child.props[0]).ravel()
+    if raw.dtype.kind in "iu":
+        return (raw.astype(np.int64) & 0xFFFFFFFF).astype(np.uint32)
+    return raw.astype(np.float32).view(np.uint32)
 
 
 def stacks(scene: FbxScene) -> list:
@@ -98,6 +181,16 @@ def stacks(scene: FbxScene) -> list:
         name = str(node.props[1]) if len(node.props) > 1 else str(node.props[0])
         out.append((node.props[0], name.split("::", 1)[-1]))
     return out
+
+
+def stack_layers(scene: FbxScene, stack) -> list:
+    """Names of the animation layers of the stack ``stack`` (its id), in file order."""
+    doc = scene.document
+    ids = {c.props[1] for c in (doc.node("Connections").children if doc.node("Connections")
+                                else []) if len(c.props) >= 3 and c.props[2] == stack}
+    return [str(n.props[1]).split("::", 1)[-1] if len(n.props) > 1 else str(n.props[0])
+            for n in doc.node("Objects").children_named("AnimationLayer") if n.props and
+            n.props[0] in ids]
 
 
 def model_curves(scene: FbxScene, stack=None) -> dict:
@@ -128,7 +221,8 @@ def model_curves(scene: FbxScene, stack=None) -> dict:
               stack_id in parents.get(i, [])]
     if not layers:
         return {}
-    layer = layers[0]
+    layer = layers[0]              # file order: the base layer comes first
+    ticks = ticks_per_second(scene)
     out = {}
     for nid, node in by_id.items():
         if node.name != "AnimationCurveNode" or layer not in parents.get(nid, []):
@@ -137,65 +231,106 @@ def model_curves(scene: FbxScene, stack=None) -> dict:
             prop = props_of.get((nid, target))
             if prop is None or target not in scene.models:
                 continue
-            channels = [None, None, None]
+            # a channel without a curve holds the curve node's own value (d|X ...)
+            held = _properties(node)
+            channels = [_constant(held[f"d|{a}"][0]) if held.get(f"d|{a}") and
+                        isinstance(held[f"d|{a}"][0], (int, float)) else None for a in "XYZ"]
             for cid, cnode in by_id.items():
                 if cnode.name != "AnimationCurve" or nid not in parents.get(cid, []):
                     continue
                 axis = props_of.get((cid, nid), "")
                 if axis in ("d|X", "d|Y", "d|Z"):
-                    channels["XYZ".index(axis[-1])] = _curve(doc, cnode)
+                    channels["XYZ".index(axis[-1])] = _curve(doc, cnode, ticks)
             out.setdefault(target, {})[prop] = channels
     return out
 
 
 def evaluate(curve: FbxCurve, t) -> np.ndarray:
-    """(T,) the curve's values at times ``t`` (seconds)."""
+    """(T,) the curve's values at times ``t`` (seconds), extrapolated before the first key
+    and after the last as the curve says (:attr:`FbxCurve.pre`, :attr:`FbxCurve.post`)."""
     t = np.asarray(t, dtype=np.float64)
     if not len(curve.times):
         return np.zeros(t.shape)
     if len(curve.times) == 1:
         return np.full(t.shape, curve.values[0])
-    k = np.clip(np.searchsorted(curve.times, t, side="right") - 1, 0, len(curve.times) - 2)
+    first, last = curve.times[0], curve.times[-1]
+    out = _inside(curve, np.clip(t, first, last))
+    for side, outside in (("pre", t < first - SAME_INSTANT), ("post", t > last + SAME_INSTANT)):
+        if outside.any():
+            out[outside] = _extrapolate(curve, t[outside], side)
+    return out
+
+
+def _extrapolate(curve: FbxCurve, t: np.ndarray, side: str) -> np.ndarray:
+    """Values at times ``t`` all before the first key (``side`` "pre") or after the last."""
+    mode, count = curve.pre if side == "pre" else curve.post
+    first, last = curve.times[0], curve.times[-1]
+    end = curve.values[0] if side == "pre" else curve.values[-1]
+    if mode == "K":
+        k = 0 if side == "pre" else len(curve.times) - 2
+        span = curve.times[k + 1] - curve.times[k]
+        slope = {"cubic": curve.right[k] if side == "pre" else curve.left[k],
+                 "linear": (curve.values[k + 1] - curve.values[k]) / span if span > 0 else 0.0
+                 }.get(curve.mode[k], 0.0)
+        return end + slope * (t - (first if side == "pre" else last))
+    span = last - first
+    if mode == "C" or count == 0 or not span > 0:
+        return np.full(t.shape, end)
+    beyond = first - t if side == "pre" else t - last
+    n = np.floor(beyond / span)
+    r = beyond - n * span
+    if count > 0:                        # past the last repetition: its end holds
+        done = n >= count
+        n, r = np.where(done, count - 1, n), np.where(done, span, r)
+    if mode == "M":                      # even cycles run backwards from the end they meet
+        back = (n % 2) == 0
+        at = np.where(back, r, span - r) if side == "pre" else np.where(back, span - r, r)
+    else:
+        at = span - r if side == "pre" else r
+    value = _inside(curve, first + at)
+    if mode == "A":
+        change = curve.values[-1] - curve.values[0]
+        value = value + (n + 1) * (change if side == "post" else -change)
+    return value
+
+
+def _inside(curve: FbxCurve, t: np.ndarray) -> np.ndarray:
+    """The curve's values at times ``t`` within its keys."""
+    # an instant within SAME_INSTANT of a key is that key's (its value, whatever follows)
+    k = np.clip(np.searchsorted(curve.times, t + SAME_INSTANT, side="right") - 1, 0,
+                len(curve.times) - 2)
     t0, t1 = curve.times[k], curve.times[k + 1]
     v0, v1 = curve.values[k], curve.values[k + 1]
     span = np.where(t1 > t0, t1 - t0, 1.0)
-    u = np.clip((t - t0) / span, 0.0, 1.0)
+    u = np.where(t - t0 < SAME_INSTANT, 0.0, np.clip((t - t0) / span, 0.0, 1.0))
     mode = curve.mode[k]
     linear = v0 + u * (v1 - v0)
     m0, m1 = curve.right[k] * span, curve.left[k] * span
-    cubic = ((2 * u ** 3 - 3 * u ** 2 + 1) * v0 + (u ** 3 - 2 * u ** 2 + u) * m0 +
-             (-2 * u ** 3 + 3 * u ** 2) * v1 + (u ** 3 - u ** 2) * m1)
+    if curve.right_weight is not None:
+        w0, w1 = curve.right_weight[k], curve.left_weight[k]
+        b = _bezier_parameter(u, w0, w1)
+        s = 1 - b
+        cubic = (s ** 3 * v0 + 3 * s ** 2 * b * (v0 + w0 * m0) +
+                 3 * s * b ** 2 * (v1 - w1 * m1) + b ** 3 * v1)
+    else:
+        cubic = ((2 * u ** 3 - 3 * u ** 2 + 1) * v0 + (u ** 3 - 2 * u ** 2 + u) * m0 +
+                 (-2 * u ** 3 + 3 * u ** 2) * v1 + (u ** 3 - u ** 2) * m1)
     out = np.where(mode == "cubic", cubic, np.where(mode == "linear", linear, np.where(
         mode == "next", np.where(u > 0, v1, v0), v0)))
-    out = np.where(t >= curve.times[-1], curve.values[-1], out)
-    return np.where(t <= curve.times[0], curve.values[0], out)
+    return np.where(t >= curve.times[-1] - SAME_INSTANT, curve.values[-1], out)
 
 
-def world_at(scene: FbxScene, curves: dict, times) -> dict:
-    """{model id: (T, 4, 4)} world transforms at ``times`` (seconds), each animated
-    property's channels from ``curves`` (:func:`model_curves`), the others as at rest. One
-    transform at a time (a reference evaluation; the converter will batch it)."""
-    from dataclasses import replace
-    from .fbx_scene import local_matrix
-    times = np.asarray(times, dtype=np.float64)
-    values = {}
-    for mid, props in curves.items():
-        model = scene.models[mid]
-        for prop, channels in props.items():
-            base = model.vector(prop, (1.0, 1.0, 1.0) if prop == "Lcl Scaling" else
-                                (0.0, 0.0, 0.0))
-            cols = [evaluate(c, times) if c is not None else np.full(times.shape, base[i])
-                    for i, c in enumerate(channels)]
-            values[(mid, prop)] = np.stack(cols, axis=1)
-    out = {mid: np.empty((len(times), 4, 4)) for mid in scene.models}
-    for f in range(len(times)):
-        stack = [(r, np.eye(4)) for r in scene.roots]
-        while stack:
-            mid, parent = stack.pop()
-            model = scene.models[mid]
-            props = dict(model.props)
-            for prop in curves.get(mid, {}):
-                props[prop] = list(values[(mid, prop)][f])
-            out[mid][f] = parent @ local_matrix(replace(model, props=props))
-            stack.extend((c, out[mid][f]) for c in model.children)
-    return out
+def _bezier_parameter(x, w0, w1) -> np.ndarray:
+    """The Bezier parameter at which a weighted span reaches the fraction ``x`` of its time:
+    time runs ``3·w0·(1-u)²·u + 3·(1-w1)·(1-u)·u² + u³`` (monotone for weights in 0..1),
+    solved by bisection to float64 resolution."""
+    w0 = np.clip(w0, 0.0, 1.0)
+    w1 = np.clip(w1, 0.0, 1.0)
+    lo, hi = np.zeros(np.shape(x)), np.ones(np.shape(x))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        s = 1 - mid
+        at = 3 * w0 * s * s * mid + 3 * (1 - w1) * s * mid * mid + mid ** 3
+        below = at < x
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return np.where(x <= 0, 0.0, np.where(x >= 1, 1.0, 0.5 * (lo + hi)))

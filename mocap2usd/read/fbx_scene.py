@@ -28,7 +28,8 @@ import numpy as np
 from ..errors import ParseError
 from .fbx import FbxDocument, read_fbx_document
 
-__all__ = ["FbxModel", "FbxScene", "read_fbx_scene", "local_matrix", "euler_matrix",
+__all__ = ["FbxModel", "FbxScene", "read_fbx_scene", "local_matrix", "local_parts",
+           "euler_matrix",
            "axis_matrix", "ROTATION_ORDERS"]
 
 #: FBX's RotationOrder enum as the axis each rotation is applied about, first to last.
@@ -49,6 +50,8 @@ class FbxModel:
     parent: int = 0
     children: list = field(default_factory=list)
     where: int = 0
+    #: the properties the model states itself (the rest come from the file's template)
+    stated: frozenset = frozenset()
 
     def vector(self, name: str, default=(0.0, 0.0, 0.0)) -> np.ndarray:
         v = self.props.get(name)
@@ -136,8 +139,9 @@ def read_fbx_scene(path) -> FbxScene:
         else:
             raise ParseError(doc.path, node.where if not doc.binary else None,
                              "a Model record without its id and name")
-        models[mid] = FbxModel(mid, name, kind, {**defaults, **_properties(node)}, 0, [],
-                               node.where)
+        own = _properties(node)
+        models[mid] = FbxModel(mid, name, kind, {**defaults, **own}, 0, [], node.where,
+                               frozenset(own))
     connections = doc.node("Connections")
     for c in connections.children if connections is not None else []:
         if c.name not in ("C", "Connect") or len(c.props) < 3 or c.props[0] != "OO":
@@ -192,24 +196,32 @@ def _rotate(r) -> np.ndarray:
     return m
 
 
-def local_matrix(model: FbxModel) -> np.ndarray:
-    """(4, 4) the model's local transform at rest (see the module docstring)."""
-    # RotationActive off: the rotation order, pre- and post-rotation are not applied (as
-    # the FBX SDK and ufbx read it)
-    active = int(model.number("RotationActive", 1)) != 0
+def local_parts(model: FbxModel) -> tuple:
+    """The static factors around a model's animated ones, ``L = T · A · R · B · S · C``
+    (4×4 each: ``A = Roff·Rp·Rpre``, ``B = Rpost⁻¹·Rp⁻¹·Soff·Sp``, ``C = Sp⁻¹``), and the
+    order its Lcl Rotation applies in."""
+    # RotationActive off: the rotation order, pre- and post-rotation are not applied; only
+    # a model's own value counts (templates say 0 while their models' pre-rotations apply,
+    # as the FBX SDK's output in ufbx's generated cases shows)
+    active = int(model.number("RotationActive", 1)) != 0 or \
+        "RotationActive" not in model.stated
     order = ROTATION_ORDERS.get(int(model.number("RotationOrder", 0)), "XYZ") if active \
         else "XYZ"
-    t = _translate(model.vector("Lcl Translation"))
-    roff = _translate(model.vector("RotationOffset"))
-    rp = _translate(model.vector("RotationPivot"))
+    rp, sp = _translate(model.vector("RotationPivot")), _translate(model.vector("ScalingPivot"))
     rpre = _rotate(euler_matrix(model.vector("PreRotation"))) if active else np.eye(4)
     rpost = _rotate(euler_matrix(model.vector("PostRotation"))) if active else np.eye(4)
+    a = _translate(model.vector("RotationOffset")) @ rp @ rpre
+    b = (np.linalg.inv(rpost) @ np.linalg.inv(rp) @ _translate(model.vector("ScalingOffset"))
+         @ sp)
+    return a, b, np.linalg.inv(sp), order
+
+
+def local_matrix(model: FbxModel) -> np.ndarray:
+    """(4, 4) the model's local transform at rest (see the module docstring)."""
+    a, b, c, order = local_parts(model)
     r = _rotate(euler_matrix(model.vector("Lcl Rotation"), order))
-    soff = _translate(model.vector("ScalingOffset"))
-    sp = _translate(model.vector("ScalingPivot"))
     s = np.diag(np.append(model.vector("Lcl Scaling", (1.0, 1.0, 1.0)), 1.0))
-    return (t @ roff @ rp @ rpre @ r @ np.linalg.inv(rpost) @ np.linalg.inv(rp) @ soff @ sp @
-            s @ np.linalg.inv(sp))
+    return _translate(model.vector("Lcl Translation")) @ a @ r @ b @ s @ c
 
 
 def axis_matrix(settings: dict) -> np.ndarray:

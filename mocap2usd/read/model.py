@@ -72,6 +72,9 @@ class Skeleton:
     sha256: str = ""
     #: (rate, line) a frame rate the ASF's :documentation states ("fps:30"), or None
     documented_fps: tuple | None = None
+    #: metres per unit where the source states it outright (an FBX's UnitScaleFactor);
+    #: None: from ``units``
+    unit_meters: float | None = None
 
     def __post_init__(self):
         self._index = {b.name: i for i, b in enumerate(self.bones)}
@@ -114,7 +117,10 @@ class Skeleton:
         A numeric ``:units length L`` follows the CMU/Vicon meaning: one unit is ``1/L``
         inch, so ``0.0254 / L`` metres (0.45 gives 0.0564444 m). A word (``m``, ``cm``,
         ``mm``, ``in``...) is taken literally. No ``length`` entry means 1 inch per unit.
+        ``unit_meters``, where set, is the answer.
         """
+        if self.unit_meters is not None:
+            return float(self.unit_meters)
         raw = str(self.units.get("length", "1")).strip().lower()
         if raw in LENGTH_WORDS:
             return LENGTH_WORDS[raw]

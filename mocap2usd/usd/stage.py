@@ -60,15 +60,13 @@ def open_stage(path, complete: bool = True) -> Usd.Stage:
         raise FileNotFoundError(2, "No such file or directory", str(path))
     from ..files import sniff
     kind = sniff(path)
-    if kind in ("bvh", "amc", "asf"):
-        what = {"bvh": "a BVH file", "amc": "AMC motion", "asf": "an ASF skeleton"}[kind]
-        how = (f"mocap2usd convert {path} -o TAKE.usdc" if kind == "bvh" else
+    if kind in ("bvh", "fbx", "amc", "asf"):
+        what = {"bvh": "a BVH file", "fbx": "an FBX file", "amc": "AMC motion",
+                "asf": "an ASF skeleton"}[kind]
+        how = (f"mocap2usd convert {path} -o TAKE.usdc" if kind in ("bvh", "fbx") else
                f"mocap2usd convert SKELETON.asf {path} -o TAKE.usdc" if kind == "amc" else
                f"mocap2usd convert {path} MOTION.amc -o TAKE.usdc")
         raise ConversionError(f"{path}: is {what}, not USD: convert it first ({how})")
-    if kind == "fbx":
-        from ..files import FBX_NOT_YET
-        raise ConversionError(f"{path}: is an FBX file, not USD; {FBX_NOT_YET}")
     try:
         with usd_diagnostics():           # what USD says is in our message, not printed
             stage = Usd.Stage.Open(str(path))

@@ -1,0 +1,369 @@
+"""FBX takes: an FBX file's animated skeleton as the Skeleton and Motion the other readers make.
+
+The fourth layer of the FBX reader (document → scene → curves → take). The skeleton is the
+file's ``LimbNode`` hierarchy (``Root`` and ``Limb`` models count too; several limb trees
+under one ``Null``, as Blender writes an armature with several root bones, take that Null as
+their root). Each frame of the chosen animation stack (``LocalStart``..``LocalStop`` at the
+file's rate, else the span of its keys) is evaluated with the whole FBX transform model
+(:func:`~mocap2usd.read.fbx_scene.local_matrix`, batched over frames), ancestors above the
+skeleton included, then expressed as BVH expresses a figure (:mod:`mocap2usd.read.bvh`):
+
+* the rest pose is the models' own ``Lcl`` values; every joint's axis frame is the world
+  frame at rest, so a joint's rotation at a frame is its world rotation's change from rest,
+  relative to its parent's change (``G_j = R_j(t) · R_j(rest)ᵀ``, local ``G_parentᵀ · G_j``),
+  as XYZ Euler angles (matrix ``Rz · Ry · Rx``, recomposed in float64 to ~1e-15);
+* a joint's offset is its position relative to its parent in the parent's rest-aligned
+  frame (``G_parentᵀ · (p_j − p_parent)``): constant for a rigid limb, a translation
+  channel where it changes (animated translation or scale);
+* positions are the file's units in the right-handed Y-up frame its axis system maps to
+  (:func:`~mocap2usd.read.fbx_scene.axis_matrix`); ``Skeleton.meters_per_unit`` is the
+  file's unit.
+
+So a joint's world position at every frame is the FBX SDK's, to float64 rounding, and a
+joint's world rotation is its FBX one times its rest rotation's inverse. Time code of a frame
+= FBX time × rate (FBX time 0 is frame 0, as Maya and MotionBuilder number it).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import replace
+
+import numpy as np
+
+from ..errors import ParseError, located_warning
+from .bvh import _assemble
+from .fbx_anim import (evaluate, frame_rate, model_curves, stack_layers, stacks,
+                       ticks_per_second)
+from .fbx_scene import (FbxScene, _properties, axis_matrix, local_matrix, local_parts,
+                        read_fbx_scene)
+
+__all__ = ["read_fbx_take", "skeleton_models", "world_transforms", "euler_matrices", "euler_xyz",
+           "SKELETON_KINDS", "BLOCK_FRAMES", "DEFAULT_FBX_FPS"]
+
+#: Model kinds that are joints of a skeleton.
+SKELETON_KINDS = ("LimbNode", "Limb", "Root")
+#: Frames evaluated at once (bounds memory: joints × BLOCK_FRAMES × 4 × 4 float64).
+BLOCK_FRAMES = 4096
+#: The rate of a file whose GlobalSettings state none (TimeMode 0, the FBX SDK's default).
+DEFAULT_FBX_FPS = 30.0
+_AXES = "XYZ"
+
+
+def skeleton_models(scene: FbxScene) -> tuple:
+    """(root id, [joint ids parent-first], warnings) of the file's skeleton. ParseError when
+    it has no skeleton models."""
+    models = scene.models
+    limbs = {m.id for m in models.values() if m.kind in SKELETON_KINDS}
+    if not limbs:
+        kinds = {}
+        for m in models.values():
+            kinds[m.kind or "model"] = kinds.get(m.kind or "model", 0) + 1
+        held = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())) or "no models"
+        raise ParseError(scene.document.path, None,
+                         f"no skeleton in this FBX file (no LimbNode models; it holds {held})")
+    tops = [i for i in limbs if models[i].parent not in limbs]
+    warnings = []
+
+    def chain(mid):                       # the model and its ancestors, nearest first
+        out = [mid]
+        while models[out[-1]].parent:
+            out.append(models[out[-1]].parent)
+        return out
+
+    def size(top):
+        n, stack = 0, [top]
+        while stack:
+            m = stack.pop()
+            n += m in limbs
+            stack.extend(models[m].children)
+        return n
+
+    if len(tops) == 1:
+        root = tops[0]
+    else:
+        # the nearest model every top hangs from; several separate skeletons: the largest
+        common = set(chain(tops[0])[1:])
+        for t in tops[1:]:
+            common &= set(chain(t)[1:])
+        near = [a for a in chain(tops[0])[1:] if a in common]
+        if near:
+            root = near[0]
+        else:
+            by_size = sorted(tops, key=lambda t: (-size(t), models[t].name))
+            root = by_size[0]
+            warnings.append(located_warning(
+                scene.document.path, None,
+                f"holds {len(tops)} separate skeletons "
+                f"({', '.join(models[t].name for t in by_size)}); the take is "
+                f"{models[root].name!r}'s, the largest"))
+    # the root and every skeleton model below it (and the models between them), parents first
+    order, stack = [], [root]
+    below = {}
+    while stack:
+        m = stack.pop()
+        order.append(m)
+        stack.extend(reversed(models[m].children))
+    for m in reversed(order):            # a model stays if it is a limb or holds one
+        below[m] = m in limbs or any(below[c] for c in models[m].children)
+    joints = [m for m in order if below[m] or m == root]
+    return root, joints, warnings
+
+
+def euler_matrices(degrees: np.ndarray, order: str = "XYZ") -> np.ndarray:
+    """(F, 3, 3) rotations of (F, 3) Euler angles (degrees about X, Y, Z) applied about the
+    axes of ``order`` first to last (column vectors: "XYZ" is Rz·Ry·Rx)."""
+    degrees = np.asarray(degrees, dtype=np.float64)
+    out = np.broadcast_to(np.eye(3), degrees.shape[:-1] + (3, 3)).copy()
+    for axis in order:
+        a = np.radians(degrees[..., _AXES.index(axis)])
+        c, s = np.cos(a), np.sin(a)
+        i, j = [(1, 2), (2, 0), (0, 1)][_AXES.index(axis)]
+        r = np.broadcast_to(np.eye(3), out.shape).copy()
+        r[..., i, i], r[..., i, j], r[..., j, i], r[..., j, j] = c, -s, s, c
+        out = r @ out
+    return out
+
+
+def euler_xyz(m: np.ndarray) -> np.ndarray:
+    """(F, 3) degrees (about X, Y, Z; applied X first: ``m = Rz · Ry · Rx``) of (F, 3, 3)
+    rotation matrices, recomposing to them within ~2e-8 (the threshold below which Y is
+    taken as ±90°: the Z angle is then 0 and X takes the whole turn about the shared axis)."""
+    m = np.asarray(m, dtype=np.float64)
+    cy = np.hypot(m[..., 0, 0], m[..., 1, 0])
+    y = np.arctan2(-m[..., 2, 0], cy)
+    regular = cy > 1e-8
+    x = np.where(regular, np.arctan2(m[..., 2, 1], m[..., 2, 2]),
+                 np.arctan2(-m[..., 1, 2], m[..., 1, 1]))
+    z = np.where(regular, np.arctan2(m[..., 1, 0], m[..., 0, 0]), 0.0)
+    return np.degrees(np.stack([x, y, z], axis=-1))
+
+
+_ANIMATED = ("Lcl Translation", "Lcl Rotation", "Lcl Scaling")
+
+
+def _local_block(model, curves, times) -> tuple:
+    """The model's local transform at ``times``: ((T, 4, 4), (T, 3) its Lcl Scaling)."""
+    own = curves.get(model.id, {})
+    n = len(times)
+    if not any(p in own for p in _ANIMATED):
+        scale = model.vector("Lcl Scaling", (1.0, 1.0, 1.0))
+        return (np.broadcast_to(local_matrix(model), (n, 4, 4)),
+                np.broadcast_to(scale, (n, 3)))
+    a, b, c, order = local_parts(model)
+    values = {}
+    for prop in _ANIMATED:
+        base = model.vector(prop, (1.0, 1.0, 1.0) if prop == "Lcl Scaling" else (0.0,) * 3)
+        channels = own.get(prop, [None, None, None])
+        values[prop] = np.stack([evaluate(ch, times) if ch is not None else
+                                 np.full(n, base[i])
+                                 for i, ch in enumerate(channels)], axis=1)
+    t = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    t[:, :3, 3] = values["Lcl Translation"]
+    r = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    r[:, :3, :3] = euler_matrices(values["Lcl Rotation"], order)
+    s = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    s[:, [0, 1, 2], [0, 1, 2]] = values["Lcl Scaling"]
+    return t @ a @ r @ b @ s @ c, values["Lcl Scaling"]
+
+
+def _rotation_part(m: np.ndarray) -> np.ndarray:
+    """(…, 3, 3) the rotation of (…, 3, 3) linear parts with a scale along their own axes:
+    each column divided by its length (exact for any such scale; a sheared frame, from
+    non-uniform scale above a rotated child, gets its nearest rotation)."""
+    q = m / np.linalg.norm(m, axis=-2, keepdims=True)
+    skew = np.abs(np.swapaxes(q, -1, -2) @ q - np.eye(3)).max() if q.size else 0.0
+    if skew > 1e-6:
+        u, _, vt = np.linalg.svd(q)
+        d = np.sign(np.linalg.det(u @ vt))
+        u[..., :, 2] *= d[..., None]
+        q = u @ vt
+    return q
+
+
+def _stack_span(scene, stack_id, curves, fps) -> tuple:
+    """(first, last, stated) frame numbers to sample: the stack's LocalStart..LocalStop
+    (stated True), else the keys' span; (0, 0, False) without either."""
+    node = next((n for n in scene.document.node("Objects").children_named("AnimationStack")
+                 if n.props and n.props[0] == stack_id), None)
+    props = _properties(node) if node is not None else {}
+    start, stop = props.get("LocalStart"), props.get("LocalStop")
+    stated = bool(start and stop and int(stop[0]) > int(start[0]))
+    if stated:
+        ticks = ticks_per_second(scene)
+        t0, t1 = int(start[0]) / ticks, int(stop[0]) / ticks
+    else:
+        keys = [c.times for props in curves.values() for chans in props.values()
+                for c in chans if c is not None and len(c.times)]
+        if not keys:
+            return 0, 0, False
+        t0 = min(float(k[0]) for k in keys)
+        t1 = max(float(k[-1]) for k in keys)
+    # frame times are rounded by exporters to their ticks: within a thousandth of a frame
+    first = int(np.ceil(t0 * fps - 1e-3))
+    last = int(np.floor(t1 * fps + 1e-3))
+    return first, max(first, last), stated
+
+
+def read_fbx_take(path, take: str | None = None):
+    """Read the skeleton and its animation from an FBX file: (Skeleton, Motion) as
+    :func:`~mocap2usd.read.bvh.read_bvh` returns them (module docstring), with
+    ``Motion.fps`` the file's rate, ``Motion.frames`` FBX frame numbers, and
+    ``Skeleton.header`` {"stack": the stack read, "stacks": all of them}. ``take`` names
+    the animation stack (default: the first)."""
+    path = os.fspath(path)
+    scene = read_fbx_scene(path)
+    root, joints, warnings = skeleton_models(scene)
+    fps = frame_rate(scene)
+    if fps is None:
+        fps = DEFAULT_FBX_FPS
+        warnings.append(located_warning(
+            path, None, f"states no frame rate (GlobalSettings TimeMode 0); read at "
+                        f"{DEFAULT_FBX_FPS:g} fps, the FBX default (set <<fps>> if the "
+                        f"capture ran at another)"))
+    found = stacks(scene)
+    if take is not None and not found:
+        raise ParseError(path, None, f"no animation stack {take!r}: the file has none")
+    stack_id = None
+    if found:
+        match = [s for s in found if take in (None, s[1]) or take == str(s[0])]
+        if not match:
+            raise ParseError(path, None, f"no animation stack {take!r} (stacks: "
+                                         f"{', '.join(n for _, n in found)})")
+        stack_id, stack_name = match[0]
+        curves = model_curves(scene, stack_id)
+        layers = stack_layers(scene, stack_id)
+        if len(layers) > 1:
+            warnings.append(located_warning(
+                path, None, f"stack {stack_name!r} has {len(layers)} animation layers "
+                            f"({', '.join(layers)}); only the first, {layers[0]!r}, is read "
+                            f"(bake the layers into one to keep the others)"))
+    else:
+        stack_name, curves = None, {}
+    ancestors = []
+    m = scene.models[root].parent
+    while m:
+        ancestors.append(m)
+        m = scene.models[m].parent
+    chain = list(reversed(ancestors)) + joints
+    # only the transforms of the skeleton and the models it hangs from move it
+    curves = {mid: {p: c for p, c in curves.get(mid, {}).items() if p in _ANIMATED and
+                    any(ch is not None and len(ch.times) for ch in c)} for mid in chain}
+    curves = {mid: props for mid, props in curves.items() if props}
+    first, last, stated = _stack_span(scene, stack_id, curves, fps) if found else (0, 0, False)
+    if not curves:
+        if stated:
+            warnings.append(located_warning(
+                path, None, f"nothing moves the skeleton in stack {stack_name!r}: its "
+                            f"{last - first + 1} frames hold the rest pose"))
+        else:
+            warnings.append(located_warning(
+                path, None, "no animation of the skeleton " +
+                (f"in stack {stack_name!r}" if stack_name else "(no animation stack)") +
+                "; the take is one frame of the rest pose"))
+            first = last = 0
+    frames = np.arange(first, last + 1)
+    index = {mid: k for k, mid in enumerate(joints)}
+    parent = [index.get(scene.models[mid].parent, -1) for mid in joints]
+    axes = np.eye(4)
+    axes[:3, :3] = axis_matrix(scene.settings)
+    rest_world = world_transforms(scene, {}, np.zeros(1), axes, chain)
+    rest_pos = np.stack([rest_world[mid][0, :3, 3] for mid in joints])
+    rest_rot = np.stack([_rotation_part(rest_world[mid][0, :3, :3]) for mid in joints])
+    offsets = rest_pos.copy()
+    offsets[1:] -= rest_pos[parent[1:]] if len(joints) > 1 else 0.0
+    # per joint: (F, 3) offsets in the parent's rest-aligned frame and (F, 3) XYZ degrees
+    moved = [np.empty((len(frames), 3)) for _ in joints]
+    turned = [np.empty((len(frames), 3)) for _ in joints]
+    for lo in range(0, len(frames), BLOCK_FRAMES):
+        times = frames[lo:lo + BLOCK_FRAMES] / fps
+        world = world_transforms(scene, curves, times, axes, chain)
+        change = []                                     # G_j: world change from rest
+        for k, mid in enumerate(joints):
+            w = world[mid]
+            g = _rotation_part(w[:, :3, :3]) @ rest_rot[k].T
+            change.append(g)
+            if parent[k] < 0:
+                local, offset = g, w[:, :3, 3]
+            else:
+                gp = change[parent[k]]
+                local = np.swapaxes(gp, -1, -2) @ g
+                offset = np.einsum("fji,fj->fi", gp, w[:, :3, 3] - world[joints[parent[k]]]
+                                   [:, :3, 3])
+            moved[k][lo:lo + len(times)] = offset
+            turned[k][lo:lo + len(times)] = euler_xyz(local)
+    extent = float(np.ptp(rest_pos, axis=0).max()) if len(joints) > 1 else 0.0
+    # an offset that changes by less than this is rigid (float32 curves and matrices wobble
+    # by ~1e-7 of the figure): dropping the wobble moves no joint by more than 1e-6 of it
+    still = 1e-6 * extent if extent > 0 else 1e-9
+    specs, raw = [], []
+    for k, mid in enumerate(joints):
+        model = scene.models[mid]
+        varies = k == 0 or float(np.abs(moved[k] - offsets[k]).max(initial=0.0)) > still
+        channels = (["tx", "ty", "tz"] if varies else []) + ["rz", "ry", "rx"]
+        specs.append({"name": model.name, "parent": parent[k], "line": None
+                      if scene.document.binary else model.where,
+                      "offset": [float(v) for v in offsets[k]], "channels": channels,
+                      "end": None})
+        if varies:
+            raw.append(moved[k])
+        raw.append(turned[k][:, ::-1])                  # listed Z Y X: the matrix Rz·Ry·Rx
+    with open(path, "rb") as fh:
+        data = fh.read()
+    skel, motion = _assemble(path, data, specs, np.concatenate(raw, axis=1), 1.0 / fps)
+    skel = replace(skel, units={"length": f"{scene.meters_per_unit!r} m"},
+                   unit_meters=scene.meters_per_unit,
+                   header={"stack": stack_name, "stacks": [n for _, n in found]},
+                   warnings=warnings)
+    motion = replace(motion, skeleton=skel, frames=frames, fps=float(fps),
+                     frame_time=1.0 / fps, header=[f"stack {stack_name}"] if stack_name
+                     else [])
+    return skel, motion
+
+
+def world_transforms(scene, curves, times, axes=None, chain=None) -> dict:
+    """{model id: (T, 4, 4)} world transforms of ``chain`` (model ids, parents first; by
+    default every model of the scene) at ``times`` (seconds),
+    (4×4, column vectors) in the frame ``axes`` (4×4, default identity: the file's own
+    axes) maps the file's axes to, file units. ``curves`` as
+    :func:`~mocap2usd.read.fbx_anim.model_curves` gives them ({} for the rest pose).
+
+    ``InheritType`` as Maya and the FBX SDK mean it (and ufbx evaluates it): 1 (RSrs) the
+    parent's whole transform; 2 (Rrs, Maya's segment scale compensate) not the parent's own
+    scale: the child hangs from the parent's unscaled world, its translation scaled by the
+    parent's scale, its scale times the scale the parent itself inherited that way; 0 (RrSs)
+    the same with the parent's scale taken as a componentwise factor of the child's."""
+    if chain is None:
+        chain, stack = [], list(reversed(scene.roots))
+        while stack:
+            chain.append(stack.pop())
+            stack.extend(reversed(scene.models[chain[-1]].children))
+    times = np.atleast_1d(np.asarray(times, dtype=np.float64))
+    n = len(times)
+    ones = np.ones((n, 3))
+    world, unscaled, inherited, scale_from = {}, {}, {}, {}
+    top = np.broadcast_to(np.eye(4) if axes is None else axes, (n, 4, 4))
+    for mid in chain:
+        model = scene.models[mid]
+        local, scale = _local_block(model, curves, times)
+        mode = int(model.number("InheritType", 1))
+        parent = model.parent if model.parent in world else None
+        turn = np.array(local)                          # the local transform without scale
+        turn[:, :3, :3] = local[:, :3, :3] / np.where(scale == 0, 1.0, scale)[:, None, :]
+        if parent is None or mode not in (0, 2):
+            above = world[parent] if parent is not None else top
+            world[mid] = above @ local
+            unscaled[mid] = above @ turn
+            inherited[mid] = scale
+            scale_from[mid] = None
+            continue
+        scale_from[mid] = parent if mode == 0 else scale_from[parent]
+        by = inherited[scale_from[mid]] if scale_from[mid] is not None else ones
+        mine = scale * by
+        turn[:, :3, 3] *= inherited[parent]
+        scaled = turn.copy()
+        scaled[:, :3, :3] *= mine[:, None, :]
+        world[mid] = unscaled[parent] @ scaled
+        unscaled[mid] = unscaled[parent] @ turn
+        inherited[mid] = mine
+    return world
