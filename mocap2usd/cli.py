@@ -494,19 +494,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_progress(p)
     p.set_defaults(func=cmd_batch)
 
-    p = sub.add_parser("export", help="write what a composed take plays as BVH or AMC",
+    p = sub.add_parser("export", help="write what a composed take plays as BVH, AMC or FBX",
                        description="Evaluate TAKE (a take, or any retime, edit or "
-                                   "retarget layer or shot over one) at every whole frame and write it as "
-                                   "BVH, Y-up (the bind pose as the rest pose with world-aligned "
-                                   "joint frames, the root's and any moving joint's position "
-                                   "channels, rotation channels in --order, Frame Time from "
-                                   "the stage rate) or, for a take converted from Acclaim, "
-                                   "as AMC for its ASF (--asf).")
+                                   "retarget layer or shot over one) at every whole frame and "
+                                   "write it as BVH, Y-up (the bind pose as the rest pose "
+                                   "with world-aligned joint frames, the root's and any "
+                                   "moving joint's position channels, rotation channels in "
+                                   "--order, Frame Time from the stage rate); as FBX (binary "
+                                   "7400, or --fbx-ascii: LimbNode joints with the take's "
+                                   "names, one animation stack of linear keys a frame at "
+                                   "the stage rate, the stage's up axis and unit, and with "
+                                   "--mesh the skinned figure); or, for a take converted "
+                                   "from Acclaim, as AMC for its ASF (--asf).")
     p.add_argument("take", help="a take, or any retime, edit or retarget layer or "
                                  "shot over one")
     p.add_argument("-o", "--output", required=True,
-                   help="the file to write: .bvh, or .amc for a take converted from "
-                        "Acclaim (with --asf)")
+                   help="the file to write: .bvh, .fbx, or .amc for a take converted "
+                        "from Acclaim (with --asf)")
     p.add_argument("--asf", default=None, metavar="SKELETON.asf",
                    help=".amc: the ASF skeleton the take was converted from; each bone's "
                         "own dofs are written, in its dof order")
@@ -518,12 +522,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rotation channel order, BVH's listed-matrix convention (ZXY is "
                         "Rz · Rx · Ry; default: the source BVH's own order when the take "
                         "came from BVH, else ZXY, the most widely read)")
-    p.add_argument("--meters-per-unit", type=_positive_float, default=0.01, metavar="M",
-                   help="the BVH's length unit in metres (default 0.01: centimetres)")
-    p.add_argument("--up-axis", type=str.upper, choices=["Y", "Z"], default="Y",
-                   help="the BVH's up axis (default Y, what every BVH reader assumes: a Z-up "
-                        "stage is turned upright on the way out); .amc is always written in "
-                        "its ASF's own frame")
+    p.add_argument("--meters-per-unit", type=_positive_float, default=None, metavar="M",
+                   help="the file's length unit in metres (default: .bvh 0.01, centimetres; "
+                        ".fbx the stage's own, written as its UnitScaleFactor)")
+    p.add_argument("--up-axis", type=str.upper, choices=["Y", "Z"], default=None,
+                   help="the file's up axis (default: .bvh Y, what every BVH reader "
+                        "assumes, so a Z-up stage is turned upright on the way out; .fbx the "
+                        "stage's own, written in its axis system); .amc is always written "
+                        "in its ASF's own frame")
+    p.add_argument("--fbx-ascii", action="store_true",
+                   help=".fbx: write ASCII FBX 7.4 instead of binary")
+    p.add_argument("--fbx-version", type=int, choices=[7400, 7500, 7700], default=7400,
+                   help=".fbx: the binary FBX version (default 7400, which every FBX "
+                        "reader takes; 7500 and later use 64-bit records)")
+    p.add_argument("--mesh", action="store_true",
+                   help=".fbx: also write the skinned figure mesh (the take's own, or the "
+                        "character's for a retarget) in its bind pose, with one cluster per "
+                        "joint and a bind pose")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     _add_allow(p, stale=True)
@@ -928,9 +943,22 @@ def cmd_batch(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .commands.export import export_amc, export_bvh
-    if Path(args.output).suffix.lower() not in (".bvh", ".amc"):
-        raise UsageError(f"{args.output}: export writes .bvh, or .amc with --asf")
+    from .commands.export import export_amc, export_bvh, export_fbx
+    suffix = Path(args.output).suffix.lower()
+    if suffix not in (".bvh", ".amc", ".fbx"):
+        raise UsageError(f"{args.output}: export writes .bvh, .fbx, or .amc with --asf")
+    fbx_only = [f for f, on in (("--fbx-ascii", args.fbx_ascii), ("--mesh", args.mesh),
+                                ("--fbx-version", args.fbx_version != 7400)) if on]
+    if fbx_only and suffix != ".fbx":
+        raise UsageError(f"{fbx_only[0]} is for .fbx output, not {suffix}")
+    if suffix == ".fbx":
+        result = export_fbx(args.take, args.output, up_axis=args.up_axis,
+                            meters_per_unit=args.meters_per_unit, ascii=args.fbx_ascii,
+                            mesh=args.mesh, version=args.fbx_version,
+                            allow_stale=args.allow_stale, force=args.force)
+        return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
+                                     f"{result.joints} joints, {result.fps:g} fps, "
+                                     f"{result.up_axis}-up, {result.seconds:.2f} s")
     if Path(args.output).suffix.lower() == ".amc":
         if args.asf is None:
             raise UsageError("an .amc export needs --asf, the skeleton the take came from")
@@ -939,7 +967,8 @@ def cmd_export(args) -> int:
         return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
                                      f"{result.joints} bones, {result.seconds:.2f} s")
     result = export_bvh(args.take, args.output, order=args.order,
-                        meters_per_unit=args.meters_per_unit, up_axis=args.up_axis,
+                        meters_per_unit=args.meters_per_unit or 0.01,
+                        up_axis=args.up_axis or "Y",
                         allow_stale=args.allow_stale, force=args.force)
     return _report(args, result, f"wrote {result.output}: {result.frames} frames, "
                                  f"{result.joints} joints, {result.fps:g} fps, "

@@ -399,3 +399,88 @@ def test_no_usd_library_temporary_outlives_a_failed_run(tmp_path, capsys):
             _run(["convert", d / "s.asf", d / "m.amc", "-o", d / f"t{ext}"], capsys)
         left = [p.name for p in d.iterdir() if TEMP_PATTERN.match(p.name)]
         assert not left, (k, left)
+
+
+FBX_SOURCES = ["maya_human_ik_7400_binary.fbx", "max_transformed_skin_7500_ascii.fbx",
+               "maya_scale_no_inherit_7700_ascii.fbx", "motionbuilder_sausage_rrss_7700_binary.fbx"]
+
+
+def mutate_fbx(data: bytes, rng: random.Random) -> tuple:
+    """One damage to an FBX file: bytes changed, cut, dropped or repeated, a 32-bit field
+    made huge (binary), or a token of an ASCII file made odd."""
+    if not data.startswith(b"Kaydara") and rng.random() < 0.6:
+        lines = data.split(b"\n")
+        k = rng.randrange(len(lines))
+        edit = rng.choice(["odd", "drop", "dup", "brace"])
+        if edit == "odd":
+            parts = lines[k].split(b",")
+            j = rng.randrange(len(parts))
+            parts[j] = rng.choice(ODD).encode()
+            lines[k] = b",".join(parts)
+        elif edit == "drop":
+            del lines[k]
+        elif edit == "dup":
+            lines.insert(k, lines[k])
+        else:
+            lines.insert(k, rng.choice([b"{", b"}", b"a: 1,2", b"P: \"Lcl Rotation\""]))
+        return b"\n".join(lines), f"fbx-ascii:{edit}"
+    data = bytearray(data)
+    edit = rng.choice(["flip", "cut", "drop", "repeat", "huge"])
+    at = rng.randrange(27, len(data))
+    if edit == "flip":
+        for _ in range(rng.randint(1, 8)):
+            data[rng.randrange(27, len(data))] = rng.randrange(256)
+    elif edit == "cut":
+        del data[at:]
+    elif edit == "drop":
+        del data[at:at + rng.randint(1, 64)]
+    elif edit == "repeat":
+        data[at:at] = data[at:at + rng.randint(1, 64)]
+    else:
+        data[at:at + 4] = rng.choice([b"\xff\xff\xff\x7f", b"\x00\x00\x00\x80",
+                                      b"\xff\xff\xff\xff"])
+    return bytes(data), f"fbx:{edit}"
+
+
+def test_mutated_fbx_ends_in_a_message_or_a_take_that_exports(tmp_path, capsys):
+    """Damaged FBX files (binary and ASCII, real exporters' and our own): a message with
+    the file, or a finite take, which exports to FBX again and reads back."""
+    src = HERE / "data" / "fbx"
+    sources = {n: (src / n).read_bytes() for n in FBX_SOURCES}
+    own = tmp_path / "own"
+    own.mkdir()
+    assert main(["convert", str(SAMPLE_ASF), str(SAMPLE_AMC), "-o", str(own / "s.usdc"),
+                 "--quiet"]) == 0
+    for name, kw in (("own.fbx", []), ("own_ascii.fbx", ["--fbx-ascii"])):
+        assert main(["export", str(own / "s.usdc"), "-o", str(own / name), "--quiet",
+                     *kw]) == 0
+        sources[name] = (own / name).read_bytes()
+    names = sorted(sources)
+    seen = {}
+    for k in range(max(CASES // 8, 40)):
+        if ONLY is not None and str(k) != ONLY:
+            continue
+        rng = random.Random(f"fbx:{SEED}:{k}")
+        name = names[k % len(names)]
+        data, kind = mutate_fbx(sources[name], rng)
+        d = tmp_path / f"f{k}"
+        d.mkdir()
+        (d / "m.fbx").write_bytes(data)
+        out = d / "t.usdc"
+        what = (f"FBX case {k} of seed {SEED} on {name} ({kind}); replay: "
+                f"MOCAP2USD_FUZZ_SEED={SEED} MOCAP2USD_FUZZ_ONLY={k}")
+        code, err = _run(["convert", d / "m.fbx", "-o", out, "--quiet"], capsys, what)
+        _check(code, out, err, what)
+        if code == 0:
+            assert _finite_take(out), f"{what}: a non-finite take"
+            back = d / "back.fbx"
+            code2, err2 = _run(["export", out, "-o", back, "--quiet"], capsys,
+                               what + " (export)")
+            _check(code2, back, err2, what + " (export)")
+            if code2 == 0:          # what we export, we read
+                again = d / "again.usdc"
+                code3, err3 = _run(["convert", back, "-o", again, "--quiet"], capsys,
+                                   what + " (again)")
+                assert code3 == 0, f"{what}: our own FBX does not read back\n{err3}"
+        seen[code] = seen.get(code, 0) + 1
+    assert seen.get(0, 0) > 0 and seen.get(1, 0) > 0, seen

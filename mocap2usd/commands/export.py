@@ -1,5 +1,6 @@
 """export: write what a composed take plays (a take, or any retime, edit or retarget layer
-over one) as BVH or AMC.
+over one) as BVH, AMC or FBX (:func:`export_fbx`; the FBX layout is
+:mod:`mocap2usd.write.fbx_take`'s).
 
 The stage is evaluated through UsdSkel at every whole frame of its range, so a retime,
 resample or any other layer over a take exports its result. The BVH rest pose is the
@@ -33,7 +34,8 @@ from ..motion.rotations import axis_matrix, euler_matrix
 from ..usd.stage import open_stage
 from ..usd.take import check_fresh, open_take, read_take
 
-__all__ = ["export_bvh", "export_amc", "ExportResult", "ROTATION_ORDERS", "euler_from_matrices"]
+__all__ = ["export_bvh", "export_amc", "export_fbx", "ExportResult", "ROTATION_ORDERS",
+           "euler_from_matrices"]
 
 
 
@@ -234,6 +236,143 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     return ExportResult(output=str(out), source=str(take), frames=len(times), joints=nj,
                         fps=float(fps), order=order, up_axis=up_axis, warnings=warnings,
                         seconds=time.perf_counter() - t0)
+
+
+def export_fbx(take, out, *, up_axis: str | None = None,
+               meters_per_unit: float | None = None, ascii: bool = False, mesh: bool = False,
+               version: int = 7400, allow_stale: bool = False,
+               force: bool = False) -> ExportResult:
+    """Write the composed take ``take`` (a USD file) to ``out`` (.fbx): binary FBX
+    ``version`` (7400; 7500 and later with 64-bit records), or ASCII FBX with ``ascii``. The
+    joints keep their names and hierarchy, every whole frame of the stage's range is a key
+    at FBX time = time code / timeCodesPerSecond, lengths are in the stage's unit
+    (``UnitScaleFactor`` = metersPerUnit × 100; ``meters_per_unit`` another) and the axes
+    the stage's up axis (or ``up_axis``, "Y" or "Z": the take turned to stand along it).
+    Rotations are XYZ Euler degrees from the joints' quaternions. ``mesh`` adds the skinned
+    figure (the take's own, or the character's for a retarget) in its bind pose. A take
+    with a stale layer is refused unless ``allow_stale``."""
+    from .._version import __version__
+    from ..motion.rotations import quat_to_matrix
+    from ..read.fbx_take import euler_xyz
+    from ..write.fbx import encode_ascii, encode_binary
+    from ..write.fbx_take import FbxTakeData, take_document
+    t0 = time.perf_counter()
+    out = Path(out)
+    if out.suffix.lower() != ".fbx":
+        raise UsageError(f"{out}: export_fbx writes .fbx")
+    if version not in (7400, 7500, 7700):
+        raise UsageError(f"<<version>> must be 7400, 7500 or 7700, not {version!r}")
+    if meters_per_unit is not None and not (np.isfinite(meters_per_unit) and
+                                            1e-9 <= meters_per_unit <= 1e9):
+        raise UsageError(f"<<meters_per_unit>> must be a number from 1e-09 to 1e+09, not "
+                         f"{meters_per_unit!r}")
+    check_target(out, sources=[take], force=force)
+    stage, fig, warnings = open_take(take, what="export", allow_stale=allow_stale,
+                                     dtype=np.float32)
+    up_axis = _check_up_axis(up_axis or "XYZ"[fig.up])
+    unit = float(meters_per_unit or fig.meters_per_unit)
+    scale = fig.meters_per_unit / unit           # stage units to the file's
+    place = np.eye(4)
+    place[:3, :3] = _axis_turn(fig.up, "XYZ".index(up_axis))
+    place = place @ fig.to_world                 # the skeleton into the file's frame
+    _root, skel_prim, _anim = fig.prims
+    skel = UsdSkel.Skeleton(skel_prim)
+    nj, nf = len(fig.names), len(fig.times)
+    bind = np.array(skel.GetBindTransformsAttr().Get() or [], dtype=np.float64)
+    bind = bind.transpose(0, 2, 1) if bind.shape == (nj, 4, 4) else fig.rest_world()
+    figure = _skinned_figure(stage, skel_prim, fig, place, scale) if mesh else None
+    if mesh and figure is None:
+        raise UsageError(f"{take}: holds no mesh bound to its skeleton, so there is no "
+                         f"figure to export (leave out <<mesh>>)")
+    fig.prims = (None, None, None)
+    del stage, skel, skel_prim, _root, _anim
+    roots = fig.parents < 0
+    rest = np.array(fig.rest, dtype=np.float64)
+    rest[roots] = place @ rest[roots]
+    rest[:, :3, 3] *= scale
+    bind_world = place @ bind
+    bind_world[:, :3, 3] *= scale
+    translations = np.empty((nf, nj, 3), dtype=np.float32)
+    rotations = np.empty((nf, nj, 3), dtype=np.float32)
+    last = None
+    bar = progress.stage("writing", total=nf)
+    for a in range(0, nf, BLOCK):
+        b = min(nf, a + BLOCK)
+        bar.update(b - a)
+        m = np.zeros((b - a, nj, 4, 4))
+        # unit in float64 first: a float32 quaternion's norm is off by ~1e-7, which the
+        # Euler angles of a turn near Y = ±90° would magnify a hundredfold
+        q = np.asarray(fig.rotations[a:b], dtype=np.float64)
+        m[..., :3, :3] = quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        m[..., :3, 3] = fig.translations[a:b]
+        m[..., 3, 3] = 1.0
+        m[:, roots] = place @ m[:, roots]
+        m[..., :3, 3] *= scale
+        angles = euler_xyz(m[..., :3, :3])
+        # no key jumps a turn: each channel continues from the last frame before it
+        angles = np.unwrap(angles if last is None else np.concatenate([last[None], angles]),
+                           axis=0, period=360.0)[0 if last is None else 1:]
+        last = angles[-1]
+        rotations[a:b] = angles
+        translations[a:b] = m[..., :3, 3]
+    data = FbxTakeData(names=list(fig.names), parents=np.asarray(fig.parents), rest=rest,
+                       bind_world=bind_world, codes=np.asarray(fig.times, dtype=np.float64),
+                       fps=float(fig.fps), translations=translations, rotations=rotations,
+                       scales=None, up_axis=up_axis, meters_per_unit=unit,
+                       stack=Path(take).stem, creator=f"mocap2usd {__version__}",
+                       mesh=figure)
+    nodes = take_document(data, binary=not ascii, version=version)
+    blob = encode_ascii(nodes, version) if ascii else encode_binary(nodes, version)
+    with atomic_output(out, force=force) as tmp:
+        Path(tmp).write_bytes(blob)
+    return ExportResult(output=str(out), source=str(take), frames=nf, joints=nj,
+                        fps=float(fig.fps), order="XYZ", up_axis=up_axis, warnings=warnings,
+                        seconds=time.perf_counter() - t0)
+
+
+def _skinned_figure(stage, skel_prim, fig, place, scale):
+    """The mesh bound to the take's skeleton as an :class:`~mocap2usd.write.fbx_take.FbxMesh`
+    in the file's frame (``place``) and unit (``scale``) at its bind pose (points through
+    its geomBindTransform), joint influences in the skeleton's joint order; None when no
+    mesh is bound."""
+    from ..write.fbx_take import FbxMesh
+    root = UsdSkel.Root.Find(skel_prim) if skel_prim else None
+    if not root:
+        return None
+    cache = UsdSkel.Cache()
+    cache.Populate(root, Usd.TraverseInstanceProxies())
+    for binding in cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies()):
+        if binding.GetSkeleton().GetPrim() != skel_prim:
+            continue
+        for target in binding.GetSkinningTargets():
+            mesh = UsdGeom.Mesh(target.GetPrim())
+            if not mesh:
+                continue
+            points = np.array(mesh.GetPointsAttr().Get() or [], dtype=np.float64)
+            counts = np.array(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)
+            indices = np.array(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int64)
+            if not len(points) or not len(counts):
+                continue
+            geom = np.array(target.GetGeomBindTransform(), dtype=np.float64).T
+            world = (place @ geom @ np.c_[points, np.ones(len(points))].T).T[:, :3] * scale
+            joints, weights = target.GetJointIndicesPrimvar(), target.GetJointWeightsPrimvar()
+            k = target.GetNumInfluencesPerComponent()
+            ji = np.array(joints.Get(), dtype=np.int64).reshape(-1, k)
+            jw = np.array(weights.Get(), dtype=np.float64).reshape(-1, k)
+            if target.IsRigidlyDeformed():
+                ji, jw = np.repeat(ji, len(points), 0), np.repeat(jw, len(points), 0)
+            mapper = target.GetJointMapper()
+            if mapper and not mapper.IsIdentity():
+                order = list(target.GetJointOrder())
+                index = {str(n): i for i, n in enumerate(fig.paths)}
+                remap = np.array([index.get(str(n), -1) for n in order], dtype=np.int64)
+                ji = remap[ji]
+                jw = np.where(ji < 0, 0.0, jw)
+                ji = np.where(ji < 0, 0, ji)
+            faces = np.split(indices, np.cumsum(counts)[:-1])
+            return FbxMesh(name=target.GetPrim().GetName(), points=world, faces=faces,
+                           joints=ji, weights=jw)
+    return None
 
 
 #: Frames computed and written at a time: a long take's matrices and text are never all

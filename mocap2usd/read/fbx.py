@@ -306,6 +306,14 @@ def _fold_array(path, node: FbxNode) -> None:
         if len(values) != n:
             raise ParseError(path, node.where, f"array {node.name!r} states {n} values and "
                                                f"holds {len(values)}")
+        bad = next((v for v in values if isinstance(v, bool) or
+                    not isinstance(v, (int, float))), None)
+        if bad is not None:
+            raise ParseError(path, a.where, f"array {node.name!r} holds {bad!r}, not a "
+                                            f"number", str(bad))
         floats = any(isinstance(v, float) for v in values)
+        if not floats and any(not -2 ** 63 <= v < 2 ** 63 for v in values):
+            raise ParseError(path, a.where, f"array {node.name!r} holds a whole number "
+                                            f"beyond 64 bits")
         node.props = [np.array(values, dtype=np.float64 if floats else np.int64)]
         node.children = [c for c in node.children if c.name != "a"]

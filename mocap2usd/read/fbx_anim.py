@@ -99,19 +99,30 @@ def frame_rate(scene: FbxScene) -> float | None:
 
 
 def _curve(doc, node, ticks: int = KTIME_PER_SECOND) -> FbxCurve:
+    where = None if doc.binary else node.where
+
     def array(name, dtype):
         child = node.child(name)
         if child is None or not child.props:
             return np.zeros(0, dtype=dtype)
-        return np.asarray(child.props[0], dtype=dtype).ravel()
+        raw = child.props[0]
+        if not isinstance(raw, np.ndarray) or raw.dtype.kind not in "biuf":
+            raise ParseError(doc.path, None if doc.binary else child.where,
+                             f"an AnimationCurve's {name} is not an array of numbers")
+        values = raw.astype(dtype).ravel()
+        if dtype != np.int64 and not np.isfinite(values).all():
+            raise ParseError(doc.path, None if doc.binary else child.where,
+                             f"an AnimationCurve's {name} holds a value that is not a "
+                             f"finite number")
+        return values
     times = array("KeyTime", np.int64).astype(np.float64) / ticks
     values = array("KeyValueFloat", np.float64)
     if len(times) != len(values):
-        raise ParseError(doc.path, None if doc.binary else node.where,
+        raise ParseError(doc.path, where,
                          f"an AnimationCurve has {len(times)} key times and {len(values)} "
                          f"values")
     if len(times) > 1 and np.any(np.diff(times) < 0):
-        raise ParseError(doc.path, None if doc.binary else node.where,
+        raise ParseError(doc.path, where,
                          "an AnimationCurve's key times go backwards")
     flags = array("KeyAttrFlags", np.int64)
     bits = _data_bits(node.child("KeyAttrDataFloat"))

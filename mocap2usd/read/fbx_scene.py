@@ -36,6 +36,10 @@ __all__ = ["FbxModel", "FbxScene", "read_fbx_scene", "local_matrix", "local_part
 ROTATION_ORDERS = {0: "XYZ", 1: "XZY", 2: "YZX", 3: "YXZ", 4: "ZXY", 5: "ZYX", 6: "XYZ"}
 
 
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and np.isfinite(float(x))
+
+
 @dataclass
 class FbxModel:
     """One ``Objects/Model``: ``id``, ``name`` (without its ``Model::``), ``kind``
@@ -52,14 +56,34 @@ class FbxModel:
     where: int = 0
     #: the properties the model states itself (the rest come from the file's template)
     stated: frozenset = frozenset()
+    #: the file it is in, and its line there (None in a binary file)
+    path: str = ""
+    line: int | None = None
 
     def vector(self, name: str, default=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """(3,) the property's three numbers (``default`` when it has none); ParseError
+        naming the model and property when they are not numbers."""
         v = self.props.get(name)
-        return np.array(v[:3] if v is not None and len(v) >= 3 else default, dtype=np.float64)
+        if v is None or len(v) < 3:
+            return np.array(default, dtype=np.float64)
+        if not all(_is_number(x) for x in v[:3]):
+            raise self.error(f"its {name!r} needs three numbers, not "
+                             f"{', '.join(repr(x) for x in v[:3])}")
+        return np.array(v[:3], dtype=np.float64)
 
     def number(self, name: str, default=0):
+        """The property's number (``default`` when it has none); ParseError when it is not
+        a number."""
         v = self.props.get(name)
-        return v[0] if v else default
+        if not v:
+            return default
+        if not _is_number(v[0]):
+            raise self.error(f"its {name!r} needs a number, not {v[0]!r}")
+        return v[0]
+
+    def error(self, message: str) -> ParseError:
+        """A ParseError about this model, at its line (ASCII files) or in its file."""
+        return ParseError(self.path, self.line, f"model {self.name!r}: {message}")
 
 
 @dataclass
@@ -141,7 +165,8 @@ def read_fbx_scene(path) -> FbxScene:
                              "a Model record without its id and name")
         own = _properties(node)
         models[mid] = FbxModel(mid, name, kind, {**defaults, **own}, 0, [], node.where,
-                               frozenset(own))
+                               frozenset(own), str(doc.path),
+                               None if doc.binary else node.where)
     connections = doc.node("Connections")
     for c in connections.children if connections is not None else []:
         if c.name not in ("C", "Connect") or len(c.props) < 3 or c.props[0] != "OO":
