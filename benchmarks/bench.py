@@ -7,8 +7,8 @@
 Sections: read (AMC reader vs a plain line-by-line Python reader), fk, convert (end to end,
 split by stage, against a plain per-frame Python reader + FK, and validation's share),
 process (the whole ``mocap2usd convert`` command against the C converter amc2bvh, when
-given), memory (peak RSS of convert, validate and retime of a 100,000-frame take, each in
-its own child process), million (the same at 1,000,000 frames: minutes, and needs ~4 GB
+given), memory (wall time and peak RSS of every command, FBX export and FBX convert among
+them, on a 100,000-frame take, each in its own child process), million (the same at 1,000,000 frames: minutes, and needs ~4 GB
 of disk and several GB of memory), retime (bake resampling and writing, validation's
 share), batch. Timings are best-of-N on one core; nothing here is an assertion, the
 numbers are printed beside their targets.
@@ -321,6 +321,9 @@ def _memory(frames: int, target: str):
                 ("export BVH", cli + ["export", take, "-o", Path(d) / "x.bvh"], frames, None),
                 ("export AMC", cli + ["export", take, "-o", Path(d) / "x.amc", "--asf",
                                       LONG_ASF], frames, None),
+                ("export FBX", cli + ["export", take, "-o", Path(d) / "x.fbx"], frames, None),
+                ("convert FBX (the export above)",
+                 cli + ["convert", Path(d) / "x.fbx", "-o", Path(d) / "f.usdc"], frames, None),
                 ("inspect", cli + ["inspect", take], frames, None),
                 ("preview (8 frames)", cli + ["preview", take, "-o", Path(d) / "p.png"],
                  frames, None)]

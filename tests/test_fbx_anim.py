@@ -120,7 +120,7 @@ def test_a_scenes_stacks_curves_and_rate_are_found(tmp_path):
     assert stacks(scene) == [(10, "Walk"), (11, "Run")]
     curves = model_curves(scene)
     x, y, z = curves[1]["Lcl Translation"]
-    assert x is None and z is None and y.mode.tolist() == ["linear", "linear"]   # 260: 0x104
+    assert x is None and z is None and y.mode_names == ["linear", "linear"]   # 260: 0x104
     world = world_transforms(scene, curves, [0.0, 0.5, 1.0])
     np.testing.assert_allclose(world[1][:, 1, 3], [1, 2, 3])
     assert model_curves(scene, "Run") == {}              # the second stack has no layer

@@ -343,3 +343,48 @@ def test_a_blender_fbx_export_converts_to_what_blenders_fbx_importer_shows(bvh, 
         checked += 1
     assert checked == len(names)
     assert "mixamorig:Hips" in paths or "mixamo" not in bvh
+
+
+V6 = """; FBX 6.1.0 project file
+FBXHeaderExtension:  {
+\tFBXVersion: 6100
+}
+Objects:  {
+\tModel: "Model::Hips", "Limb" {
+\t}
+}
+Connections:  {
+\tConnect: "OO", "Model::Hips", "Model::Scene"
+}
+Takes:  {
+\tTake: "Take 001" {
+\t\tModel: "Model::Hips" {
+\t\t\tChannel: "Transform" {
+\t\t\t\tChannel: "T" {
+\t\t\t\t\tChannel: "X" {
+\t\t\t\t\t\tKeyCount: 2
+\t\t\t\t\t\tKey: 0,0,L,46186158000,1,L
+\t\t\t\t\t}
+\t\t\t\t}
+\t\t\t}
+\t\t}
+\t}
+}
+"""
+
+
+def test_an_fbx_6_file_with_animation_is_refused_saying_how_to_get_one_that_converts(
+        tmp_path, capsys):
+    path = tmp_path / "old.fbx"
+    path.write_text(V6)
+    out = tmp_path / "old.usdc"
+    assert main(["convert", str(path), "-o", str(out)]) == 1
+    assert capsys.readouterr().err == (
+        f"{path}: FBX 6100: its animation is in the FBX 6 Takes section, which mocap2usd "
+        f"does not read; export the file again as FBX 7.x (FBX 2011 or later) to convert "
+        f"its motion\n")
+    assert not out.exists()
+    # without keys, its skeleton converts as its rest pose
+    path.write_text(V6.replace("KeyCount: 2", "KeyCount: 0").replace(
+        "Key: 0,0,L,46186158000,1,L", ""))
+    assert convert(path, None, out).frames == 1

@@ -253,9 +253,9 @@ def export_fbx(take, out, *, up_axis: str | None = None,
     with a stale layer is refused unless ``allow_stale``."""
     from .._version import __version__
     from ..motion.rotations import quat_to_matrix
-    from ..read.fbx_take import euler_xyz
     from ..write.fbx import encode_ascii, encode_binary
-    from ..write.fbx_take import FbxTakeData, take_document
+    from ..write.fbx_take import (FbxTakeData, best_orders, continuous_euler, euler_angles,
+                                  take_document, to_axes)
     t0 = time.perf_counter()
     out = Path(out)
     if out.suffix.lower() != ".fbx":
@@ -294,37 +294,55 @@ def export_fbx(take, out, *, up_axis: str | None = None,
     bind_world[:, :3, 3] *= scale
     translations = np.empty((nf, nj, 3), dtype=np.float32)
     rotations = np.empty((nf, nj, 3), dtype=np.float32)
+
+    def local(frames):
+        """(B, J, 4, 4) the joints' local transforms of ``frames`` (a slice or indices) in
+        the file's frame."""
+        q = np.asarray(fig.rotations[frames], dtype=np.float64)
+        m = np.zeros(q.shape[:2] + (4, 4))
+        # unit in float64 first: a float32 quaternion's norm is off by ~1e-7, which the
+        # Euler angles of a turn near gimbal lock would magnify
+        m[..., :3, :3] = quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        m[..., :3, 3] = fig.translations[frames]
+        m[..., 3, 3] = 1.0
+        m[:, roots] = place @ m[:, roots]
+        m[..., :3, 3] *= scale
+        return m
+
+    # each joint's rotation order: the one whose middle angle stays furthest from gimbal
+    # lock over (up to 4,096 evenly spread frames of) the take
+    sample = np.unique(np.linspace(0, max(nf - 1, 0), min(nf, 4096)).astype(np.int64))
+    orders = best_orders(np.concatenate([local(sample), rest[None]])[..., :3, :3]) if nf \
+        else ["XYZ"] * nj
+    groups = {o: np.array([j for j in range(nj) if orders[j] == o]) for o in set(orders)}
     last = None
     bar = progress.stage("writing", total=nf)
     for a in range(0, nf, BLOCK):
         b = min(nf, a + BLOCK)
         bar.update(b - a)
-        m = np.zeros((b - a, nj, 4, 4))
-        # unit in float64 first: a float32 quaternion's norm is off by ~1e-7, which the
-        # Euler angles of a turn near Y = ±90° would magnify a hundredfold
-        q = np.asarray(fig.rotations[a:b], dtype=np.float64)
-        m[..., :3, :3] = quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
-        m[..., :3, 3] = fig.translations[a:b]
-        m[..., 3, 3] = 1.0
-        m[:, roots] = place @ m[:, roots]
-        m[..., :3, 3] *= scale
-        angles = euler_xyz(m[..., :3, :3])
-        # no key jumps a turn: each channel continues from the last frame before it
-        angles = np.unwrap(angles if last is None else np.concatenate([last[None], angles]),
-                           axis=0, period=360.0)[0 if last is None else 1:]
+        m = local(slice(a, b))
+        angles = np.empty((b - a, nj, 3))
+        for o, js in groups.items():
+            angles[:, js] = euler_angles(m[:, js, :3, :3], o)
+        # no key jumps a turn or flips through gimbal lock: each joint's path continues
+        angles = continuous_euler(angles, last)
         last = angles[-1]
-        rotations[a:b] = angles
+        for o, js in groups.items():
+            rotations[a:b, js] = to_axes(angles[:, js], o)
         translations[a:b] = m[..., :3, 3]
     data = FbxTakeData(names=list(fig.names), parents=np.asarray(fig.parents), rest=rest,
                        bind_world=bind_world, codes=np.asarray(fig.times, dtype=np.float64),
                        fps=float(fig.fps), translations=translations, rotations=rotations,
                        scales=None, up_axis=up_axis, meters_per_unit=unit,
                        stack=Path(take).stem, creator=f"mocap2usd {__version__}",
-                       mesh=figure)
+                       mesh=figure, orders=orders)
     nodes = take_document(data, binary=not ascii, version=version)
-    blob = encode_ascii(nodes, version) if ascii else encode_binary(nodes, version)
+    del data, translations, rotations
+    pieces = encode_ascii(nodes, version) if ascii else encode_binary(nodes, version)
+    del nodes
     with atomic_output(out, force=force) as tmp:
-        Path(tmp).write_bytes(blob)
+        with open(tmp, "wb") as fh:
+            fh.writelines(pieces)
     return ExportResult(output=str(out), source=str(take), frames=nf, joints=nj,
                         fps=float(fig.fps), order="XYZ", up_axis=up_axis, warnings=warnings,
                         seconds=time.perf_counter() - t0)

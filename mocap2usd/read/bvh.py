@@ -134,7 +134,7 @@ def parse_bvh(data: bytes, path="<bvh>"):
     if frames < 1:
         raise r.error(n, "the take has no frames")
     values = _frame_values(r, rows, width)
-    return _assemble(path, data, joints, values, frame_time)
+    return _assemble(path, hashlib.sha256(data).hexdigest(), joints, values, frame_time)
 
 
 def _read_hierarchy(r, joints) -> None:
@@ -254,7 +254,7 @@ def _frame_values(r, rows, width) -> np.ndarray:
     return values
 
 
-def _assemble(path, data, joints, raw, frame_time):
+def _assemble(path, digest, joints, raw, frame_time):
     bones, channels, columns, compose, cols = [], [], [], [], []
     kids = [[c for c, k in enumerate(joints) if k["parent"] == j] for j in range(len(joints))]
     # a joint with one child (which has no position channels) is the Acclaim bone from it to
@@ -285,30 +285,32 @@ def _assemble(path, data, joints, raw, frame_time):
                           limits=[], line=j["line"], aim=aim))
     skel = Skeleton(path=path, bones=bones, name=os.path.basename(path),
                     units={"length": "cm"}, root_position=np.asarray(joints[0]["offset"]),
-                    radians=False, sha256=hashlib.sha256(data).hexdigest())
+                    radians=False, sha256=digest)
     # the (F, C) values: file columns for real channels, constants for offsets
+    # filled in place, column by column: a long take's values are never held twice
+    values = np.empty((len(raw), sum(len(bone.dofs) for bone in bones)))
     file_col = 0
-    out = []
     for b, (bone, j) in enumerate(zip(bones, joints)):
         start = sum(len(c) for c in cols)
         width = len(bone.dofs)
-        block = np.zeros((len(raw), width))
-        given = {d: file_col + k for k, d in enumerate(j["channels"])}
+        # a joint's channels are the next file columns, or those its "columns" names
+        given = dict(zip(j["channels"], j.get("columns") or
+                         range(file_col, file_col + len(j["channels"]))))
         file_col += len(j["channels"])
         for k, d in enumerate(bone.dofs):
             if d in given:
-                v = raw[:, given[d]]
-                block[:, k] = np.radians(v) if d.startswith("r") else v
+                if d.startswith("r"):
+                    np.radians(raw[:, given[d]], out=values[:, start + k])
+                else:
+                    values[:, start + k] = raw[:, given[d]]
             else:                                    # the joint's OFFSET, constant
-                block[:, k] = j["offset"]["xyz".index(d[1])]
+                values[:, start + k] = j["offset"]["xyz".index(d[1])]
         cols.append(bone.dofs)
-        out.append(block)
         channels += [(b, d) for d in bone.dofs]
         columns.append(slice(start, start + width))
         # BVH lists rotations in matrix order (Rz · Rx · Ry): applied as fixed-axis
         # rotations, the last listed comes first
         compose.append(tuple(d for d in reversed(bone.dofs) if d.startswith("r")))
-    values = np.concatenate(out, axis=1) if out else np.zeros((len(raw), 0))
     # the rest pose: no rotation, every joint at its OFFSET (the root at its own)
     rest = np.zeros(values.shape[1])
     for c, (b, d) in enumerate(channels):

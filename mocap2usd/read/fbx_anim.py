@@ -29,7 +29,7 @@ from ..errors import ParseError
 from .fbx_scene import FbxScene, _properties
 
 __all__ = ["KTIME_PER_SECOND", "KTIME_PER_SECOND_8000", "ticks_per_second", "FbxCurve",
-           "frame_rate", "stacks", "stack_layers", "model_curves",
+           "frame_rate", "stacks", "stack_layers", "model_curves", "INTERPOLATIONS",
            "evaluate", "TIME_MODES"]
 
 KTIME_PER_SECOND = 46_186_158_000
@@ -45,14 +45,18 @@ TIME_MODES = {1: 120.0, 2: 100.0, 3: 60.0, 4: 50.0, 5: 48.0, 6: 30.0, 7: 30.0,
               13: 24000 / 1001, 15: 96.0, 16: 72.0, 17: 60000 / 1001, 18: 120000 / 1001}
 _CONSTANT, _LINEAR, _CUBIC, _NEXT = 0x2, 0x4, 0x8, 0x100
 _WEIGHTED_RIGHT, _WEIGHTED_NEXT_LEFT = 0x1000000, 0x2000000
+#: A key's interpolation to the next, by its code in :attr:`FbxCurve.mode`.
+INTERPOLATIONS = ("constant", "next", "linear", "cubic")
+CONSTANT, NEXT, LINEAR, CUBIC = range(4)
 #: a tangent's weight when its key says none
 DEFAULT_WEIGHT = 1.0 / 3.0
 
 
 @dataclass
 class FbxCurve:
-    """One channel: ``times`` (K,) seconds, ``values`` (K,), ``mode`` (K,) interpolation
-    from each key to the next ("constant", "next", "linear", "cubic"), ``right``/``left``
+    """One channel: ``times`` (K,) seconds, ``values`` (K,), ``mode`` (K,) int8 the
+    interpolation from each key to the next, an index into :data:`INTERPOLATIONS`
+    ("constant", "next", "linear", "cubic"; names are taken too), ``right``/``left``
     (K,) the slopes (value per second) leaving each key and arriving at the next, and
     ``right_weight``/``left_weight`` (K,) their handles' length as a fraction of the span
     (None: all 1/3, plain Hermite)."""
@@ -69,6 +73,17 @@ class FbxCurve:
     #: mirror, "K" slope (the end key's tangent); repetitions -1 for no end
     pre: tuple = ("C", -1)
     post: tuple = ("C", -1)
+
+    def __post_init__(self):
+        mode = np.asarray(self.mode)
+        if mode.dtype.kind in "US":
+            mode = np.array([INTERPOLATIONS.index(str(m)) for m in mode.ravel()],
+                            dtype=np.int8)
+        self.mode = mode.astype(np.int8, copy=False)
+
+    @property
+    def mode_names(self) -> list:
+        return [INTERPOLATIONS[m] for m in self.mode]
 
 
 def ticks_per_second(scene: FbxScene) -> int:
@@ -98,7 +113,7 @@ def frame_rate(scene: FbxScene) -> float | None:
     return TIME_MODES.get(mode)
 
 
-def _curve(doc, node, ticks: int = KTIME_PER_SECOND) -> FbxCurve:
+def _curve(doc, node, ticks: int = KTIME_PER_SECOND, shared: dict | None = None) -> FbxCurve:
     where = None if doc.binary else node.where
 
     def array(name, dtype):
@@ -109,14 +124,16 @@ def _curve(doc, node, ticks: int = KTIME_PER_SECOND) -> FbxCurve:
         if not isinstance(raw, np.ndarray) or raw.dtype.kind not in "biuf":
             raise ParseError(doc.path, None if doc.binary else child.where,
                              f"an AnimationCurve's {name} is not an array of numbers")
-        values = raw.astype(dtype).ravel()
+        values = raw.astype(dtype, copy=False).ravel()
         if dtype != np.int64 and not np.isfinite(values).all():
             raise ParseError(doc.path, None if doc.binary else child.where,
                              f"an AnimationCurve's {name} holds a value that is not a "
                              f"finite number")
         return values
-    times = array("KeyTime", np.int64).astype(np.float64) / ticks
-    values = array("KeyValueFloat", np.float64)
+    times = _seconds(array("KeyTime", np.int64), ticks, shared)
+    raw = node.child("KeyValueFloat")
+    values = array("KeyValueFloat", np.float32 if raw is not None and raw.props and
+                   getattr(raw.props[0], "dtype", None) == np.float32 else np.float64)
     if len(times) != len(values):
         raise ParseError(doc.path, where,
                          f"an AnimationCurve has {len(times)} key times and {len(values)} "
@@ -129,14 +146,24 @@ def _curve(doc, node, ticks: int = KTIME_PER_SECOND) -> FbxCurve:
     counts = array("KeyAttrRefCount", np.int64)
     k = len(times)
     per_key = np.full(k, _LINEAR, dtype=np.int64)
-    right = np.zeros(k)
-    left = np.zeros(k)
+    right = np.zeros(k, dtype=np.float32)
+    left = np.zeros(k, dtype=np.float32)
     right_w = left_w = None
     if len(flags) and len(counts) == len(flags) and counts.sum() >= k:
+        # per run of keys first: a baked curve is one run, and nothing per key is made
+        # but what evaluation needs
+        run_mode = np.where(flags & _CUBIC, CUBIC, np.where(
+            flags & _LINEAR, LINEAR, np.where(flags & _NEXT, NEXT, CONSTANT))).astype(np.int8)
+        mode = np.repeat(run_mode, counts)[:k]
+        if not (run_mode == CUBIC).any():
+            return FbxCurve(times, values, mode, np.zeros(k, dtype=np.float32),
+                            np.zeros(k, dtype=np.float32), None, None,
+                            _extrapolation(node, "Pre-Extrapolation"),
+                            _extrapolation(node, "Post-Extrapolation"))
         which = np.repeat(np.arange(len(flags)), counts)[:k]
         per_key = flags[which]
         if len(bits) >= 4 * len(flags):
-            data = bits.view(np.float32).astype(np.float64)
+            data = bits.view(np.float32)         # float32, as stored: half the memory
             right = data[4 * which]
             left = data[4 * which + 1]
             if np.any(per_key & (_WEIGHTED_RIGHT | _WEIGHTED_NEXT_LEFT)):
@@ -145,8 +172,11 @@ def _curve(doc, node, ticks: int = KTIME_PER_SECOND) -> FbxCurve:
                                    DEFAULT_WEIGHT)
                 left_w = np.where(per_key & _WEIGHTED_NEXT_LEFT, (packed >> 16) * 1e-4,
                                   DEFAULT_WEIGHT)
-    mode = np.where(per_key & _CUBIC, "cubic", np.where(
-        per_key & _LINEAR, "linear", np.where(per_key & _NEXT, "next", "constant")))
+    mode = np.where(per_key & _CUBIC, CUBIC, np.where(
+        per_key & _LINEAR, LINEAR, np.where(per_key & _NEXT, NEXT, CONSTANT))).astype(np.int8)
+    if not (mode == CUBIC).any():        # slopes and weights only matter to cubic keys
+        right = left = np.zeros(k, dtype=np.float32)
+        right_w = left_w = None
     return FbxCurve(times, values, mode, right, left, right_w, left_w,
                     _extrapolation(node, "Pre-Extrapolation"),
                     _extrapolation(node, "Post-Extrapolation"))
@@ -166,9 +196,23 @@ def _extrapolation(node, name) -> tuple:
     return (letter if letter in "CRAMK" else "C", count if count >= 0 else -1)
 
 
+def _seconds(ticks_array: np.ndarray, ticks: int, shared: dict | None) -> np.ndarray:
+    """Key times in seconds; curves keyed at the same ticks (a baked take's are) share one
+    array (``shared`` remembers them by length and ends)."""
+    if shared is None or not len(ticks_array):
+        return ticks_array.astype(np.float64) / ticks
+    key = (len(ticks_array), int(ticks_array[0]), int(ticks_array[-1]))
+    for raw, seconds in shared.get(key, []):
+        if np.array_equal(raw, ticks_array):
+            return seconds
+    seconds = ticks_array.astype(np.float64) / ticks
+    shared.setdefault(key, []).append((ticks_array, seconds))
+    return seconds
+
+
 def _constant(value) -> FbxCurve:
     """A channel that holds ``value`` at every time (one key)."""
-    return FbxCurve(np.zeros(1), np.array([float(value)]), np.array(["constant"]),
+    return FbxCurve(np.zeros(1), np.array([float(value)]), np.array([CONSTANT], np.int8),
                     np.zeros(1), np.zeros(1))
 
 
@@ -234,6 +278,7 @@ def model_curves(scene: FbxScene, stack=None) -> dict:
         return {}
     layer = layers[0]              # file order: the base layer comes first
     ticks = ticks_per_second(scene)
+    shared = {}
     out = {}
     for nid, node in by_id.items():
         if node.name != "AnimationCurveNode" or layer not in parents.get(nid, []):
@@ -251,7 +296,7 @@ def model_curves(scene: FbxScene, stack=None) -> dict:
                     continue
                 axis = props_of.get((cid, nid), "")
                 if axis in ("d|X", "d|Y", "d|Z"):
-                    channels["XYZ".index(axis[-1])] = _curve(doc, cnode, ticks)
+                    channels["XYZ".index(axis[-1])] = _curve(doc, cnode, ticks, shared)
             out.setdefault(target, {})[prop] = channels
     return out
 
@@ -265,6 +310,13 @@ def evaluate(curve: FbxCurve, t) -> np.ndarray:
     if len(curve.times) == 1:
         return np.full(t.shape, curve.values[0])
     first, last = curve.times[0], curve.times[-1]
+    # a baked curve sampled at its own keys: the values themselves (no search)
+    at = int(np.searchsorted(curve.times, t[0] - SAME_INSTANT)) if t.ndim == 1 and len(t) \
+        else -1
+    if 0 <= at and at + len(t) <= len(curve.times):
+        keys = curve.times[at:at + len(t)]
+        if np.abs(keys - t).max() < SAME_INSTANT:
+            return curve.values[at:at + len(t)].astype(np.float64)
     out = _inside(curve, np.clip(t, first, last))
     for side, outside in (("pre", t < first - SAME_INSTANT), ("post", t > last + SAME_INSTANT)):
         if outside.any():
@@ -280,9 +332,9 @@ def _extrapolate(curve: FbxCurve, t: np.ndarray, side: str) -> np.ndarray:
     if mode == "K":
         k = 0 if side == "pre" else len(curve.times) - 2
         span = curve.times[k + 1] - curve.times[k]
-        slope = {"cubic": curve.right[k] if side == "pre" else curve.left[k],
-                 "linear": (curve.values[k + 1] - curve.values[k]) / span if span > 0 else 0.0
-                 }.get(curve.mode[k], 0.0)
+        slope = {CUBIC: curve.right[k] if side == "pre" else curve.left[k],
+                 LINEAR: (curve.values[k + 1] - curve.values[k]) / span if span > 0 else 0.0
+                 }.get(int(curve.mode[k]), 0.0)
         return end + slope * (t - (first if side == "pre" else last))
     span = last - first
     if mode == "C" or count == 0 or not span > 0:
@@ -311,24 +363,30 @@ def _inside(curve: FbxCurve, t: np.ndarray) -> np.ndarray:
     k = np.clip(np.searchsorted(curve.times, t + SAME_INSTANT, side="right") - 1, 0,
                 len(curve.times) - 2)
     t0, t1 = curve.times[k], curve.times[k + 1]
-    v0, v1 = curve.values[k], curve.values[k + 1]
+    v0 = curve.values[k].astype(np.float64)
+    v1 = curve.values[k + 1].astype(np.float64)
     span = np.where(t1 > t0, t1 - t0, 1.0)
     u = np.where(t - t0 < SAME_INSTANT, 0.0, np.clip((t - t0) / span, 0.0, 1.0))
     mode = curve.mode[k]
-    linear = v0 + u * (v1 - v0)
-    m0, m1 = curve.right[k] * span, curve.left[k] * span
-    if curve.right_weight is not None:
-        w0, w1 = curve.right_weight[k], curve.left_weight[k]
-        b = _bezier_parameter(u, w0, w1)
-        s = 1 - b
-        cubic = (s ** 3 * v0 + 3 * s ** 2 * b * (v0 + w0 * m0) +
-                 3 * s * b ** 2 * (v1 - w1 * m1) + b ** 3 * v1)
-    else:
-        cubic = ((2 * u ** 3 - 3 * u ** 2 + 1) * v0 + (u ** 3 - 2 * u ** 2 + u) * m0 +
-                 (-2 * u ** 3 + 3 * u ** 2) * v1 + (u ** 3 - u ** 2) * m1)
-    out = np.where(mode == "cubic", cubic, np.where(mode == "linear", linear, np.where(
-        mode == "next", np.where(u > 0, v1, v0), v0)))
-    return np.where(t >= curve.times[-1] - SAME_INSTANT, curve.values[-1], out)
+    out = np.where(mode == NEXT, np.where(u > 0, v1, v0), v0)       # constant, next
+    line = mode == LINEAR
+    if line.any():
+        out = np.where(line, v0 + u * (v1 - v0), out)
+    bend = mode == CUBIC
+    if bend.any():                       # cubic keys only where there are some
+        m0 = curve.right[k].astype(np.float64) * span
+        m1 = curve.left[k].astype(np.float64) * span
+        if curve.right_weight is not None:
+            w0, w1 = curve.right_weight[k], curve.left_weight[k]
+            b = _bezier_parameter(u, w0, w1)
+            s = 1 - b
+            cubic = (s ** 3 * v0 + 3 * s ** 2 * b * (v0 + w0 * m0) +
+                     3 * s * b ** 2 * (v1 - w1 * m1) + b ** 3 * v1)
+        else:
+            cubic = ((2 * u ** 3 - 3 * u ** 2 + 1) * v0 + (u ** 3 - 2 * u ** 2 + u) * m0 +
+                     (-2 * u ** 3 + 3 * u ** 2) * v1 + (u ** 3 - u ** 2) * m1)
+        out = np.where(bend, cubic, out)
+    return np.where(t >= curve.times[-1] - SAME_INSTANT, float(curve.values[-1]), out)
 
 
 def _bezier_parameter(x, w0, w1) -> np.ndarray:

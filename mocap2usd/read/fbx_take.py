@@ -32,6 +32,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import ParseError, located_warning
+from ..files import sha256, trim_heap
 from .bvh import _assemble
 from .fbx_anim import (evaluate, frame_rate, model_curves, stack_layers, stacks,
                        ticks_per_second)
@@ -44,7 +45,7 @@ __all__ = ["read_fbx_take", "skeleton_models", "world_transforms", "euler_matric
 #: Model kinds that are joints of a skeleton.
 SKELETON_KINDS = ("LimbNode", "Limb", "Root")
 #: Frames evaluated at once (bounds memory: joints × BLOCK_FRAMES × 4 × 4 float64).
-BLOCK_FRAMES = 4096
+BLOCK_FRAMES = 16384
 #: The rate of a file whose GlobalSettings state none (TimeMode 0, the FBX SDK's default).
 DEFAULT_FBX_FPS = 30.0
 _AXES = "XYZ"
@@ -114,6 +115,17 @@ def euler_matrices(degrees: np.ndarray, order: str = "XYZ") -> np.ndarray:
     """(F, 3, 3) rotations of (F, 3) Euler angles (degrees about X, Y, Z) applied about the
     axes of ``order`` first to last (column vectors: "XYZ" is Rz·Ry·Rx)."""
     degrees = np.asarray(degrees, dtype=np.float64)
+    if order == "XYZ":                   # the common order, written out: no products
+        x, y, z = np.radians(np.moveaxis(degrees, -1, 0))
+        cx, sx, cy, sy, cz, sz = np.cos(x), np.sin(x), np.cos(y), np.sin(y), np.cos(z), \
+            np.sin(z)
+        out = np.empty(degrees.shape[:-1] + (3, 3))
+        out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = cy * cz, sx * sy * cz - cx * sz, \
+            cx * sy * cz + sx * sz
+        out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = cy * sz, sx * sy * sz + cx * cz, \
+            cx * sy * sz - sx * cz
+        out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = -sy, sx * cy, cx * cy
+        return out
     out = np.broadcast_to(np.eye(3), degrees.shape[:-1] + (3, 3)).copy()
     for axis in order:
         a = np.radians(degrees[..., _AXES.index(axis)])
@@ -151,6 +163,7 @@ def _local_block(model, curves, times) -> tuple:
         return (np.broadcast_to(local_matrix(model), (n, 4, 4)),
                 np.broadcast_to(scale, (n, 3)))
     a, b, c, order = local_parts(model)
+    plain = all(np.array_equal(m, np.eye(4)) for m in (a, b, c))
     values = {}
     for prop in _ANIMATED:
         base = model.vector(prop, (1.0, 1.0, 1.0) if prop == "Lcl Scaling" else (0.0,) * 3)
@@ -158,20 +171,38 @@ def _local_block(model, curves, times) -> tuple:
         values[prop] = np.stack([evaluate(ch, times) if ch is not None else
                                  np.full(n, base[i])
                                  for i, ch in enumerate(channels)], axis=1)
+    r = euler_matrices(values["Lcl Rotation"], order)
+    if plain:                            # no pivots, offsets, pre- or post-rotation: T·R·S
+        out = np.zeros((n, 4, 4))
+        out[:, :3, :3] = r * values["Lcl Scaling"][:, None, :]
+        out[:, :3, 3] = values["Lcl Translation"]
+        out[:, 3, 3] = 1.0
+        return out, values["Lcl Scaling"]
     t = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
     t[:, :3, 3] = values["Lcl Translation"]
-    r = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
-    r[:, :3, :3] = euler_matrices(values["Lcl Rotation"], order)
+    turn = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    turn[:, :3, :3] = r
     s = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
     s[:, [0, 1, 2], [0, 1, 2]] = values["Lcl Scaling"]
-    return t @ a @ r @ b @ s @ c, values["Lcl Scaling"]
+    return t @ a @ turn @ b @ s @ c, values["Lcl Scaling"]
 
 
-def _rotation_part(m: np.ndarray) -> np.ndarray:
+def _without_scale(local: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) local transforms with their Lcl Scaling (T, 3) taken out of the linear
+    part (a zero scale left as it is)."""
+    out = np.array(local)
+    out[:, :3, :3] = local[:, :3, :3] / np.where(scale == 0, 1.0, scale)[:, None, :]
+    return out
+
+
+def _rotation_part(m: np.ndarray, sheared: bool = True) -> np.ndarray:
     """(…, 3, 3) the rotation of (…, 3, 3) linear parts with a scale along their own axes:
     each column divided by its length (exact for any such scale; a sheared frame, from
-    non-uniform scale above a rotated child, gets its nearest rotation)."""
-    q = m / np.linalg.norm(m, axis=-2, keepdims=True)
+    non-uniform scale above a rotated child, gets its nearest rotation; ``sheared`` False
+    says none can be)."""
+    q = m / np.sqrt(np.einsum("...ij,...ij->...j", m, m))[..., None, :]
+    if not sheared:
+        return q
     skew = np.abs(np.swapaxes(q, -1, -2) @ q - np.eye(3)).max() if q.size else 0.0
     if skew > 1e-6:
         u, _, vt = np.linalg.svd(q)
@@ -205,6 +236,18 @@ def _stack_span(scene, stack_id, curves, fps) -> tuple:
     return first, max(first, last), stated
 
 
+def _has_v6_takes(scene) -> bool:
+    """True when an FBX 6 file's Takes section animates a model (holds keys)."""
+    takes = scene.document.node("Takes")
+    stack = [c for c in takes.children if c.name == "Take"] if takes is not None else []
+    while stack:
+        node = stack.pop()
+        if node.name == "Key" or node.name == "KeyCount" and node.props and node.props[0]:
+            return True
+        stack.extend(node.children)
+    return False
+
+
 def read_fbx_take(path, take: str | None = None):
     """Read the skeleton and its animation from an FBX file: (Skeleton, Motion) as
     :func:`~mocap2usd.read.bvh.read_bvh` returns them (module docstring), with
@@ -222,6 +265,11 @@ def read_fbx_take(path, take: str | None = None):
                         f"{DEFAULT_FBX_FPS:g} fps, the FBX default (set <<fps>> if the "
                         f"capture ran at another)"))
     found = stacks(scene)
+    if not found and scene.document.version < 7000 and _has_v6_takes(scene):
+        raise ParseError(path, None, f"FBX {scene.document.version}: its animation is in "
+                                     f"the FBX 6 Takes section, which mocap2usd does not "
+                                     f"read; export the file again as FBX 7.x (FBX 2011 or "
+                                     f"later) to convert its motion")
     if take is not None and not found:
         raise ParseError(path, None, f"no animation stack {take!r}: the file has none")
     stack_id = None
@@ -232,6 +280,9 @@ def read_fbx_take(path, take: str | None = None):
                                          f"{', '.join(n for _, n in found)})")
         stack_id, stack_name = match[0]
         curves = model_curves(scene, stack_id)
+        # the curves hold their times in seconds now: the file's tick arrays can go
+        for node in scene.document.node("Objects").children_named("AnimationCurve"):
+            node.children = [c for c in node.children if c.name != "KeyTime"]
         layers = stack_layers(scene, stack_id)
         if len(layers) > 1:
             warnings.append(located_warning(
@@ -270,49 +321,96 @@ def read_fbx_take(path, take: str | None = None):
     rest_world = world_transforms(scene, {}, np.zeros(1), axes, chain)
     rest_pos = np.stack([rest_world[mid][0, :3, 3] for mid in joints])
     rest_rot = np.stack([_rotation_part(rest_world[mid][0, :3, :3]) for mid in joints])
+    # shear needs a non-uniform scale somewhere in the chain: without one, no check; and
+    # with no scale at all the linear parts are rotations already
+    sheared = any("Lcl Scaling" in curves.get(mid, {}) or
+                  np.ptp(scene.models[mid].vector("Lcl Scaling", (1.0, 1.0, 1.0))) > 0
+                  for mid in chain)
+    # (a scale within 1e-6 of 1, a float32 file's rounding of it, is taken as 1: its
+    # rotations are then off by no more than the file's own precision)
+    unscaled = not sheared and all(
+        np.abs(scene.models[mid].vector("Lcl Scaling", (1.0, 1.0, 1.0)) - 1).max() < 1e-6
+        for mid in chain)
     offsets = rest_pos.copy()
     offsets[1:] -= rest_pos[parent[1:]] if len(joints) > 1 else 0.0
-    # per joint: (F, 3) offsets in the parent's rest-aligned frame and (F, 3) XYZ degrees
-    moved = [np.empty((len(frames), 3)) for _ in joints]
-    turned = [np.empty((len(frames), 3)) for _ in joints]
+    # which offsets may move: the root's; with no scale, only a joint with translation
+    # curves or a pivot its rotation swings (the rest are rigid by construction); with
+    # scale, any. The columns are laid out once (BVH's: tx ty tz where it may move, then
+    # rz ry rx) and filled a block at a time; those that turn out rigid are dropped after.
+    def may_move(k):
+        if k == 0 or not unscaled:
+            return True
+        model, own = scene.models[joints[k]], curves.get(joints[k], {})
+        pivots = any(np.any(model.vector(p) != 0) for p in ("RotationPivot", "ScalingPivot",
+                                                          "RotationOffset", "ScalingOffset"))
+        return "Lcl Translation" in own or (pivots and "Lcl Rotation" in own)
+    moving = [may_move(k) for k in range(len(joints))]
+    column, width = [], 0
+    for k in range(len(joints)):
+        column.append(width)
+        width += 6 if moving[k] else 3
+    raw = np.empty((len(frames), width))
+    top = chain[:len(ancestors) + 1]                    # the models above the skeleton
+    unit = scene.meters_per_unit
+    binary = scene.document.binary
     for lo in range(0, len(frames), BLOCK_FRAMES):
         times = frames[lo:lo + BLOCK_FRAMES] / fps
-        world = world_transforms(scene, curves, times, axes, chain)
-        change = []                                     # G_j: world change from rest
-        for k, mid in enumerate(joints):
-            w = world[mid]
-            g = _rotation_part(w[:, :3, :3]) @ rest_rot[k].T
-            change.append(g)
-            if parent[k] < 0:
-                local, offset = g, w[:, :3, 3]
-            else:
+        rows = slice(lo, lo + len(times))
+        if unscaled:
+            # no scale anywhere: a joint's rest-relative rotation and offset follow from its
+            # own local transform (R_p(rest) · L_j · R_j(rest)ᵀ, R_p(rest) · t_j), whatever
+            # its inherit type; only the root needs the world above it
+            w = world_transforms(scene, curves, times, axes, top)[root]
+            blocks = [(w[:, :3, :3] @ rest_rot[0].T, w[:, :3, 3])]
+            for k in range(1, len(joints)):
+                local, _ = _local_block(scene.models[joints[k]], curves, times)
+                up = rest_rot[parent[k]]
+                blocks.append((up @ local[:, :3, :3] @ rest_rot[k].T,
+                               local[:, :3, 3] @ up.T if moving[k] else None))
+        else:
+            world = world_transforms(scene, curves, times, axes, chain)
+            change, blocks = [], []                     # G_j: world change from rest
+            for k, mid in enumerate(joints):
+                w = world[mid]
+                g = _rotation_part(w[:, :3, :3], sheared) @ rest_rot[k].T
+                change.append(g)
+                if parent[k] < 0:
+                    blocks.append((g, w[:, :3, 3]))
+                    continue
                 gp = change[parent[k]]
-                local = np.swapaxes(gp, -1, -2) @ g
-                offset = np.einsum("fji,fj->fi", gp, w[:, :3, 3] - world[joints[parent[k]]]
-                                   [:, :3, 3])
-            moved[k][lo:lo + len(times)] = offset
-            turned[k][lo:lo + len(times)] = euler_xyz(local)
+                blocks.append((np.swapaxes(gp, -1, -2) @ g,
+                               np.einsum("fji,fj->fi", gp, w[:, :3, 3] -
+                                         world[joints[parent[k]]][:, :3, 3])))
+            del world, change
+        for k, (local, offset) in enumerate(blocks):
+            at = column[k]
+            if moving[k]:
+                raw[rows, at:at + 3] = offset
+                at += 3
+            raw[rows, at:at + 3] = euler_xyz(local)[:, ::-1]   # listed Z Y X: Rz·Ry·Rx
+        del blocks
     extent = float(np.ptp(rest_pos, axis=0).max()) if len(joints) > 1 else 0.0
     # an offset that changes by less than this is rigid (float32 curves and matrices wobble
     # by ~1e-7 of the figure): dropping the wobble moves no joint by more than 1e-6 of it
     still = 1e-6 * extent if extent > 0 else 1e-9
-    specs, raw = [], []
+    specs = []
     for k, mid in enumerate(joints):
         model = scene.models[mid]
-        varies = k == 0 or float(np.abs(moved[k] - offsets[k]).max(initial=0.0)) > still
+        cols = list(range(column[k], column[k] + (6 if moving[k] else 3)))
+        varies = k == 0 or (moving[k] and float(np.abs(
+            raw[:, cols[:3]] - offsets[k]).max(initial=0.0)) > still)
         channels = (["tx", "ty", "tz"] if varies else []) + ["rz", "ry", "rx"]
         specs.append({"name": model.name, "parent": parent[k], "line": None
-                      if scene.document.binary else model.where,
+                      if binary else model.where,
                       "offset": [float(v) for v in offsets[k]], "channels": channels,
-                      "end": None})
-        if varies:
-            raw.append(moved[k])
-        raw.append(turned[k][:, ::-1])                  # listed Z Y X: the matrix Rz·Ry·Rx
-    with open(path, "rb") as fh:
-        data = fh.read()
-    skel, motion = _assemble(path, data, specs, np.concatenate(raw, axis=1), 1.0 / fps)
-    skel = replace(skel, units={"length": f"{scene.meters_per_unit!r} m"},
-                   unit_meters=scene.meters_per_unit,
+                      "end": None, "columns": cols if varies or not moving[k] else cols[3:]})
+    curves.clear()                      # the file's arrays are not needed any more
+    scene.document.nodes.clear()
+    trim_heap()
+    skel, motion = _assemble(path, sha256(path), specs, raw, 1.0 / fps)
+    del raw
+    trim_heap()
+    skel = replace(skel, units={"length": f"{unit!r} m"}, unit_meters=unit,
                    header={"stack": stack_name, "stacks": [n for _, n in found]},
                    warnings=warnings)
     motion = replace(motion, skeleton=skel, frames=frames, fps=float(fps),
@@ -343,20 +441,23 @@ def world_transforms(scene, curves, times, axes=None, chain=None) -> dict:
     ones = np.ones((n, 3))
     world, unscaled, inherited, scale_from = {}, {}, {}, {}
     top = np.broadcast_to(np.eye(4) if axes is None else axes, (n, 4, 4))
+    modes = {mid: int(scene.models[mid].number("InheritType", 1)) for mid in chain}
+    # the unscaled world is needed only where a child does not inherit its parent's scale
+    wanted = {scene.models[mid].parent for mid in chain if modes[mid] in (0, 2)}
     for mid in chain:
         model = scene.models[mid]
         local, scale = _local_block(model, curves, times)
-        mode = int(model.number("InheritType", 1))
+        mode = modes[mid]
         parent = model.parent if model.parent in world else None
-        turn = np.array(local)                          # the local transform without scale
-        turn[:, :3, :3] = local[:, :3, :3] / np.where(scale == 0, 1.0, scale)[:, None, :]
         if parent is None or mode not in (0, 2):
             above = world[parent] if parent is not None else top
             world[mid] = above @ local
-            unscaled[mid] = above @ turn
+            if mid in wanted:
+                unscaled[mid] = above @ _without_scale(local, scale)
             inherited[mid] = scale
             scale_from[mid] = None
             continue
+        turn = _without_scale(local, scale)
         scale_from[mid] = parent if mode == 0 else scale_from[parent]
         by = inherited[scale_from[mid]] if scale_from[mid] is not None else ones
         mine = scale * by

@@ -52,17 +52,16 @@ def object_name(name: str, cls: str, binary: bool) -> str:
 
 # --- binary -----------------------------------------------------------------------------------
 
-def _property(value) -> bytes:
+def _property(value, memo: dict | None = None) -> bytes:
     if isinstance(value, np.ndarray):
-        data = np.ascontiguousarray(value)
+        if memo is not None and id(value) in memo:   # one array written many times (the
+            return memo[id(value)][1]                # key times of every curve): packed once
+        out = _array(value)
+        if memo is not None:
+            memo[id(value)] = (value, out)           # the array kept: its id stays its own
+        return out
         if data.dtype not in _ARRAY_CODES:
             data = data.astype(np.float64 if data.dtype.kind == "f" else np.int64)
-        raw = data.astype(data.dtype.newbyteorder("<"), copy=False).tobytes()
-        code = _ARRAY_CODES[data.dtype]
-        if len(raw) > COMPRESS_ABOVE:
-            packed = zlib.compress(raw, 1)
-            return code + struct.pack("<III", data.size, 1, len(packed)) + packed
-        return code + struct.pack("<III", data.size, 0, len(raw)) + raw
     if isinstance(value, (bool, np.bool_)):
         return b"C" + struct.pack("<B", 1 if value else 0)
     if isinstance(value, Int64) or isinstance(value, np.int64):
@@ -84,41 +83,55 @@ def _property(value) -> bytes:
     raise TypeError(f"no FBX property type for {type(value).__name__}")
 
 
-def _record(node: FbxNode, start: int, last: bool, wide: bool) -> bytes:
-    """One node record beginning at byte ``start`` of the file."""
-    props = b"".join(_property(p) for p in node.props)
+def _array(value: np.ndarray) -> bytes:
+    data = np.ascontiguousarray(value)
+    if data.dtype not in _ARRAY_CODES:
+        data = data.astype(np.float64 if data.dtype.kind == "f" else np.int64)
+    raw = data.astype(data.dtype.newbyteorder("<"), copy=False).tobytes()
+    code = _ARRAY_CODES[data.dtype]
+    if len(raw) > COMPRESS_ABOVE:
+        packed = zlib.compress(raw, 1)
+        return code + struct.pack("<III", data.size, 1, len(packed)) + packed
+    return code + struct.pack("<III", data.size, 0, len(raw)) + raw
+
+
+def _record(node: FbxNode, start: int, last: bool, wide: bool, memo: dict,
+            out: list) -> int:
+    """Append one node record beginning at byte ``start`` of the file to ``out`` (a list
+    of byte strings); return where it ends."""
+    props = b"".join(_property(p, memo) for p in node.props)
     name = node.name.encode("ascii")
     head = 24 if wide else 12
     null = b"\0" * (head + 1)
+    slot = len(out)
+    out.append(b"")                      # the record's head, once its end is known
     at = start + head + 1 + len(name) + len(props)
-    body = []
     for i, child in enumerate(node.children):
-        rec = _record(child, at, i == len(node.children) - 1, wide)
-        body.append(rec)
-        at += len(rec)
+        at = _record(child, at, i == len(node.children) - 1, wide, memo, out)
     if node.children or (not node.props and not last) or node.name in _ALWAYS_CLOSED:
-        body.append(null)
+        out.append(null)
         at += len(null)
     meta = struct.pack("<QQQ" if wide else "<III", at, len(node.props), len(props))
-    return meta + bytes([len(name)]) + name + props + b"".join(body)
+    out[slot] = meta + bytes([len(name)]) + name + props
+    return at
 
 
-def encode_binary(nodes: list, version: int = 7400) -> bytes:
-    """The top-level ``nodes`` as a binary FBX file of ``version``."""
+def encode_binary(nodes: list, version: int = 7400) -> list:
+    """The top-level ``nodes`` as a binary FBX file of ``version``: its bytes as a list of
+    pieces (write them in order; never joined, so a long take's file is not held twice)."""
     wide = version >= 7500
     out = [BINARY_MAGIC, b"\x1a\x00", struct.pack("<I", version)]
     at = sum(len(p) for p in out)
+    memo = {}
     for i, node in enumerate(nodes):
-        rec = _record(node, at, i == len(nodes) - 1, wide)
-        out.append(rec)
-        at += len(rec)
+        at = _record(node, at, i == len(nodes) - 1, wide, memo, out)
     out.append(b"\0" * (25 if wide else 13))
     at += 25 if wide else 13
     out += [_FOOTER_ID, b"\0" * 4]
     at += 20
     pad = ((at + 15) & ~15) - at
     out += [b"\0" * (pad or 16), struct.pack("<I", version), b"\0" * 120, _FOOTER_MAGIC]
-    return b"".join(out)
+    return out
 
 
 # --- ASCII ------------------------------------------------------------------------------------
@@ -148,8 +161,9 @@ def _array_text(value: np.ndarray) -> str:
     return ",".join(items)
 
 
-def encode_ascii(nodes: list, version: int = 7400) -> bytes:
-    """The top-level ``nodes`` as an ASCII FBX file of ``version`` (7.x layout)."""
+def encode_ascii(nodes: list, version: int = 7400) -> list:
+    """The top-level ``nodes`` as an ASCII FBX file of ``version`` (7.x layout): its bytes
+    as a list of pieces, as :func:`encode_binary`."""
     major, minor = divmod(version // 100, 10)
     lines = [f"; FBX {major}.{minor}.0 project file", "; written by mocap2usd", ""]
     stack = [(n, 0, False) for n in reversed(nodes)]
@@ -173,4 +187,4 @@ def encode_ascii(nodes: list, version: int = 7400) -> bytes:
             stack.extend((c, depth + 1, False) for c in reversed(node.children))
         else:
             lines.append(head)
-    return ("\n".join(lines) + "\n").encode("utf-8")
+    return [("\n".join(lines) + "\n").encode("utf-8")]

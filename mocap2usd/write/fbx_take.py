@@ -6,8 +6,10 @@ Each joint is a ``LimbNode`` model (with its ``LimbNode`` node attribute) parent
 its rest (bind) transform and its curves the animation: ``Lcl Rotation`` for every joint,
 ``Lcl Translation`` for the joints whose translation moves, ``Lcl Scaling`` for those whose
 scale is not 1 throughout; one key a frame, linear, in one ``AnimationStack`` with one
-``AnimationLayer``. Rotations are XYZ Euler angles in degrees (``RotationOrder`` 0: the
-matrix ``Rz · Ry · Rx``), unwrapped over time so no key jumps a turn. Frame ``k`` at time
+``AnimationLayer``. Rotations are Euler angles in degrees in each joint's
+``RotationOrder`` (XYZ, the matrix ``Rz · Ry · Rx``, unless another order keeps the joint's
+middle angle clearly further from gimbal lock over the take), continuous over time so no
+key jumps a turn or flips. Frame ``k`` at time
 code ``c`` is at FBX time ``c / fps`` (KTime: 46,186,158,000 ticks a second), so a reader
 that takes time × rate as the time code gets the take's own time codes back.
 
@@ -27,7 +29,82 @@ from ..read.fbx import FbxNode
 from ..read.fbx_anim import KTIME_PER_SECOND, TIME_MODES
 from .fbx import CREATION_TIME, FILE_ID, Int64, object_name
 
-__all__ = ["FbxTakeData", "FbxMesh", "take_document", "time_mode"]
+__all__ = ["FbxTakeData", "FbxMesh", "take_document", "time_mode", "continuous_euler",
+           "euler_angles", "best_orders", "to_axes", "ORDER_CODES"]
+
+#: FBX RotationOrder codes by order (the axes in the order they apply, first to last).
+ORDER_CODES = {"XYZ": 0, "XZY": 1, "YZX": 2, "YXZ": 3, "ZXY": 4, "ZYX": 5}
+
+
+def euler_angles(m: np.ndarray, order: str) -> np.ndarray:
+    """(..., 3) degrees about the axes of ``order`` as they apply, first to last, of
+    rotation matrices (..., 3, 3) (column vectors: "XYZ" is Rz·Ry·Rx); the middle angle in
+    [-90°, 90°]."""
+    from ..commands.export import euler_from_matrices       # R = Ra·Rb·Rc for "abc"
+    return np.degrees(euler_from_matrices(m, order[::-1]))[..., ::-1]
+
+
+def best_orders(m: np.ndarray) -> list:
+    """The rotation order for each joint of (S, J, 3, 3) sampled rotations whose middle
+    angle stays furthest from ±90° (gimbal lock, where float32 Euler keys lose precision
+    and the path swings): the order "abc" has sin(middle) = ±m[c, a]."""
+    worst = {o: np.abs(m[..., "XYZ".index(o[2]), "XYZ".index(o[0])]).max(axis=0)
+             for o in ORDER_CODES}
+    names = list(ORDER_CODES)
+    table = np.stack([worst[o] for o in names])          # (6, J)
+    # XYZ unless another order is clearly further from the lock
+    best = np.where(table[0] <= table.min(axis=0) + 1e-3, 0, table.argmin(axis=0))
+    return [names[i] for i in best]
+
+
+def to_axes(angles: np.ndarray, order: str) -> np.ndarray:
+    """(..., 3) angles in ``order``'s application order put in their X, Y, Z slots (as
+    FBX's Lcl Rotation holds them)."""
+    out = np.empty_like(angles)
+    for i, axis in enumerate(order):
+        out[..., "XYZ".index(axis)] = angles[..., i]
+    return out
+
+
+def continuous_euler(angles: np.ndarray, before: np.ndarray | None = None) -> np.ndarray:
+    """(F, ..., 3) XYZ Euler degrees made continuous over frames (axis 0): each frame takes
+    whichever of its two equivalent triples, (x, y, z) or (x + 180, 180 - y, z + 180),
+    continues the path (a turn through Y = ±90° flips X and Z by about 180° in the first
+    form; the path keeps the other form until it turns back), then each channel is
+    unwrapped so no step between frames exceeds 180°. ``before`` (..., 3): the last frame
+    of the block before, already continuous, for a long take done a block at a time."""
+    def wrap(v):
+        return (v + 180.0) % 360.0 - 180.0
+
+    def twin(v):
+        return np.stack([v[..., 0] + 180.0, 180.0 - v[..., 1], v[..., 2] + 180.0], axis=-1)
+
+    form = wrap(np.asarray(angles, dtype=np.float64))
+    other = twin(form)
+    step = np.abs(wrap(np.diff(form, axis=0)))
+    flip = (step[..., 0] > 90.0) & (step[..., 2] > 90.0)
+    parity = np.concatenate([np.zeros((1,) + flip.shape[1:], dtype=np.int64),
+                             np.cumsum(flip, axis=0)])
+    if before is None:
+        start = 0
+    else:                                # the form of the first frame nearer the last one
+        near = np.abs(wrap(form[0] - before)).max(axis=-1)
+        start = (np.abs(wrap(other[0] - before)).max(axis=-1) < near).astype(np.int64)
+    chosen = np.where(((parity + start) % 2 == 1)[..., None], other, form)
+    if before is not None:
+        chosen = np.concatenate([np.asarray(before, dtype=np.float64)[None], chosen])
+    out = np.unwrap(chosen, axis=0, period=360.0)
+    # where a channel jumps anyway (a step over 90°: a cut in the capture), it starts again
+    # within ±180°: unwrapping across cuts would pile up turns that float32 keys cannot
+    # hold exactly, and a jump is a jump whichever way round it is written
+    steps = np.abs(np.diff(out, axis=0)) > 90.0
+    if steps.any():
+        frames = np.arange(1, len(out)).reshape((-1,) + (1,) * (out.ndim - 1))
+        cut = np.maximum.accumulate(np.where(steps, frames, 0), axis=0)
+        at = np.take_along_axis(out[1:], cut - 1, axis=0)
+        shift = np.where(cut > 0, 360.0 * np.round(at / 360.0), 0.0)
+        out[1:] -= shift
+    return out if before is None else out[1:]
 
 
 @dataclass
@@ -69,6 +146,9 @@ class FbxTakeData:
     stack: str
     creator: str
     mesh: FbxMesh | None = None
+    #: (J,) each joint's rotation order ("XYZ" ...; ``rotations`` hold its angles in their
+    #: X, Y, Z slots); None: XYZ for all
+    orders: list | None = None
 
 
 def time_mode(fps: float) -> int:
@@ -96,11 +176,6 @@ def _vector(name, v, animatable=False) -> FbxNode:
 
 def _ktime(seconds) -> np.ndarray:
     return np.rint(np.asarray(seconds, dtype=np.float64) * KTIME_PER_SECOND).astype(np.int64)
-
-
-def _euler_xyz(m: np.ndarray) -> np.ndarray:
-    from ..read.fbx_take import euler_xyz
-    return euler_xyz(m)
 
 
 def take_document(data: FbxTakeData, *, binary: bool = True, version: int = 7400) -> list:
@@ -133,7 +208,11 @@ def take_document(data: FbxTakeData, *, binary: bool = True, version: int = 7400
     model_ids = []
     rest_t = data.rest[:, :3, 3]
     rest_s = np.linalg.norm(data.rest[:, :3, :3], axis=1)
-    rest_r = _euler_xyz(data.rest[:, :3, :3] / np.where(rest_s == 0, 1, rest_s)[:, None, :])
+    rest_s = np.where(np.abs(rest_s - 1) < 1e-6, 1.0, rest_s)     # 1, not its rounding
+    orders = data.orders or ["XYZ"] * nj
+    unit_rest = data.rest[:, :3, :3] / np.where(rest_s == 0, 1, rest_s)[:, None, :]
+    rest_r = np.stack([to_axes(euler_angles(unit_rest[j], orders[j]), orders[j])
+                       for j in range(nj)]) if nj else np.zeros((0, 3))
     lengths = np.linalg.norm(rest_t, axis=1)
     size = float(np.median(lengths[lengths > 0])) if (lengths > 0).any() else 1.0
     for j, joint in enumerate(data.names):
@@ -145,6 +224,7 @@ def take_document(data: FbxTakeData, *, binary: bool = True, version: int = 7400
         add(FbxNode("Model", [mid, name(joint, "Model"), "LimbNode"], [
             FbxNode("Version", [232]),
             _props(_p("RotationActive", "bool", "", "", 1),
+                   _p("RotationOrder", "enum", "", "", ORDER_CODES[orders[j]]),
                    _p("InheritType", "enum", "", "", 1),
                    _p("ScalingMax", "Vector3D", "Vector", "", 0.0, 0.0, 0.0),
                    _p("DefaultAttributeIndex", "int", "Integer", "", 0),
