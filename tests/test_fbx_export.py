@@ -192,24 +192,34 @@ def _blender_import(fbx, tmp_path):
 
 
 @pytest.mark.blender
-@pytest.mark.parametrize("kind", ["binary", "7500", "z-up"])
+@pytest.mark.parametrize("kind", ["binary", "7500", "z-up", "retime", "retarget"])
 def test_blenders_fbx_importer_plays_our_fbx_as_the_take_plays(kind, tmp_path):
     """Blender's own FBX importer on what we wrote: every bone's head at every frame where
     UsdSkel puts the joint (1e-5 of the figure's height), at the take's rate, right way up
     (Blender's importer starts an FBX at frame 1 + its time × rate, so time code c is
-    Blender frame c + 1)."""
+    Blender frame c + 1): a plain take, FBX 7500, a Z-up take, the ball-catch retime and a
+    retarget onto the shipped Rigify character."""
+    from mocap2usd import retarget
     from test_blender import to_blender
-    asf, amc = PAIRS[2][:2]
+    asf, amc = PAIRS[7][:2] if kind == "retime" else PAIRS[2][:2]
     take = tmp_path / "walk.usdc"
     convert(data_path(asf), data_path(amc), take, up_axis="Z" if kind == "z-up" else "Y")
+    if kind == "retime":
+        retime(take, tmp_path / "late.usdc", keys=[(150, 160)])
+        take = tmp_path / "late.usdc"
+    elif kind == "retarget":
+        retarget(take, tmp_path / "rig.usdc", to="rigify", map="cmu-rigify")
+        take = tmp_path / "rig.usdc"
     fbx = tmp_path / "walk.fbx"
     export_fbx(take, fbx, version=7500 if kind == "7500" else 7400)
     got = _blender_import(fbx, tmp_path)
     names, pos, codes, mpu = _positions(take)
-    assert got["fps"] == 120.0 and got["first"] == codes[0] + 1
+    rate = Usd.Stage.Open(str(take)).GetTimeCodesPerSecond()
+    assert got["fps"] == rate and got["first"] == codes[0] + 1
     frames = sorted(int(f) for f in got["heads"])
     assert frames == [int(c) + 1 for c in codes]
-    world = to_blender(pos, mpu) if kind != "z-up" else pos * mpu
+    z_up = kind in ("z-up", "retarget")               # the Rigify character is Z up
+    world = pos * mpu if z_up else to_blender(pos, mpu)
     height = np.ptp(world[0], axis=0).max()
     for j, n in enumerate(names):
         want = np.array([got["heads"][str(f)][n] for f in frames])

@@ -292,36 +292,46 @@ def mutate_bvh(data: bytes, rng: random.Random) -> tuple:
     return b"\n".join(lines), f"bvh:{edit}"
 
 
-def test_mutated_bvh_ends_in_a_message_or_a_take_that_exports(tmp_path, capsys):
-    sources = _bvh_sources()
-    if not sources:
-        pytest.skip(f"shared test data not found at {DATA}")
+def _mutated_takes(tmp_path, capsys, sources: dict, mutate, kind: str) -> None:
+    """Seeded damage to each of ``sources`` ({name: bytes} of one kind, "bvh" or "fbx"),
+    converted: a message, or a finite take that exports to the same kind and reads back.
+    Both outcomes must be seen."""
     names = sorted(sources)
     seen = {}
     for k in range(max(CASES // 8, 40)):
         if ONLY is not None and str(k) != ONLY:
             continue
-        rng = random.Random(f"bvh:{SEED}:{k}")
+        rng = random.Random(f"{kind}:{SEED}:{k}")
         name = names[k % len(names)]
-        data, kind = mutate_bvh(sources[name], rng)
-        d = tmp_path / f"b{k}"
+        data, edit = mutate(sources[name], rng)
+        d = tmp_path / f"{kind[0]}{k}"
         d.mkdir()
-        (d / "m.bvh").write_bytes(data)
+        (d / f"m.{kind}").write_bytes(data)
         out = d / "t.usdc"
-        what = (f"BVH case {k} of seed {SEED} on {name} ({kind}); replay: "
+        what = (f"{kind.upper()} case {k} of seed {SEED} on {name} ({edit}); replay: "
                 f"MOCAP2USD_FUZZ_SEED={SEED} MOCAP2USD_FUZZ_ONLY={k}")
-        code, err = _run(["convert", d / "m.bvh", "-o", out], capsys, what)
+        code, err = _run(["convert", d / f"m.{kind}", "-o", out, "--quiet"], capsys, what)
         _check(code, out, err, what)
         if code == 0:
-            back = d / "back.bvh"
-            code2, err2 = _run(["export", out, "-o", back], capsys, what + " (export)")
+            assert _finite_take(out), f"{what}: a non-finite take"
+            back = d / f"back.{kind}"
+            code2, err2 = _run(["export", out, "-o", back, "--quiet"], capsys,
+                               what + " (export)")
             _check(code2, back, err2, what + " (export)")
             if code2 == 0:          # what we export, we read
                 again = d / "again.usdc"
-                code3, err3 = _run(["convert", back, "-o", again], capsys, what + " (again)")
-                assert code3 == 0, f"{what}: our own BVH does not read back\n{err3}"
+                code3, err3 = _run(["convert", back, "-o", again, "--quiet"], capsys,
+                                   what + " (again)")
+                assert code3 == 0, f"{what}: our own {kind.upper()} does not read back\n{err3}"
         seen[code] = seen.get(code, 0) + 1
     assert seen.get(0, 0) > 0 and seen.get(1, 0) > 0, seen
+
+
+def test_mutated_bvh_ends_in_a_message_or_a_take_that_exports(tmp_path, capsys):
+    sources = _bvh_sources()
+    if not sources:
+        pytest.skip(f"shared test data not found at {DATA}")
+    _mutated_takes(tmp_path, capsys, sources, mutate_bvh, "bvh")
 
 
 MAP_EDITS = ["dup_section", "dup_key", "deep", "truncate", "not_object", "value", "empty",
@@ -455,32 +465,4 @@ def test_mutated_fbx_ends_in_a_message_or_a_take_that_exports(tmp_path, capsys):
         assert main(["export", str(own / "s.usdc"), "-o", str(own / name), "--quiet",
                      *kw]) == 0
         sources[name] = (own / name).read_bytes()
-    names = sorted(sources)
-    seen = {}
-    for k in range(max(CASES // 8, 40)):
-        if ONLY is not None and str(k) != ONLY:
-            continue
-        rng = random.Random(f"fbx:{SEED}:{k}")
-        name = names[k % len(names)]
-        data, kind = mutate_fbx(sources[name], rng)
-        d = tmp_path / f"f{k}"
-        d.mkdir()
-        (d / "m.fbx").write_bytes(data)
-        out = d / "t.usdc"
-        what = (f"FBX case {k} of seed {SEED} on {name} ({kind}); replay: "
-                f"MOCAP2USD_FUZZ_SEED={SEED} MOCAP2USD_FUZZ_ONLY={k}")
-        code, err = _run(["convert", d / "m.fbx", "-o", out, "--quiet"], capsys, what)
-        _check(code, out, err, what)
-        if code == 0:
-            assert _finite_take(out), f"{what}: a non-finite take"
-            back = d / "back.fbx"
-            code2, err2 = _run(["export", out, "-o", back, "--quiet"], capsys,
-                               what + " (export)")
-            _check(code2, back, err2, what + " (export)")
-            if code2 == 0:          # what we export, we read
-                again = d / "again.usdc"
-                code3, err3 = _run(["convert", back, "-o", again, "--quiet"], capsys,
-                                   what + " (again)")
-                assert code3 == 0, f"{what}: our own FBX does not read back\n{err3}"
-        seen[code] = seen.get(code, 0) + 1
-    assert seen.get(0, 0) > 0 and seen.get(1, 0) > 0, seen
+    _mutated_takes(tmp_path, capsys, sources, mutate_fbx, "fbx")
