@@ -952,6 +952,12 @@ def cmd_export(args) -> int:
     if fbx_only and suffix != ".fbx":
         raise UsageError(f"{fbx_only[0]} is for .fbx output, not {suffix}")
     if suffix == ".fbx":
+        other = [f for f, on in (("--order", args.order is not None),
+                                 ("--asf", args.asf is not None), ("--drop", args.drop)) if on]
+        if other:
+            raise UsageError(f"{other[0]} is for {'.bvh' if other[0] == '--order' else '.amc'} "
+                             f"output, not .fbx (an FBX holds each joint's rotation order "
+                             f"itself)")
         result = export_fbx(args.take, args.output, up_axis=args.up_axis,
                             meters_per_unit=args.meters_per_unit, ascii=args.fbx_ascii,
                             mesh=args.mesh, version=args.fbx_version,

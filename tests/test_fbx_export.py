@@ -136,6 +136,10 @@ def test_export_refuses_what_it_cannot_write_and_writes_nothing(tmp_path, capsys
     assert "--force" in capsys.readouterr().err and out.read_text() == "mine"
     assert main(["export", str(take), "-o", str(tmp_path / "run.bvh"), "--mesh"]) == 2
     assert capsys.readouterr().err.rstrip().endswith("--mesh is for .fbx output, not .bvh")
+    assert main(["export", str(take), "-o", str(tmp_path / "r.fbx"), "--order", "ZXY"]) == 2
+    assert capsys.readouterr().err.rstrip().endswith(
+        "--order is for .bvh output, not .fbx (an FBX holds each joint's rotation order "
+        "itself)")
     with pytest.raises(SystemExit) as e:
         main(["export", str(take), "-o", str(tmp_path / "r.fbx"), "--fbx-version", "7300"])
     assert e.value.code == 2
