@@ -251,3 +251,26 @@ def test_the_skinned_figure_deforms_in_blender_as_usdskel_skins_it(tmp_path):
     for k, f in enumerate(frames):
         np.testing.assert_allclose(np.array(got["points"][str(f)]), want[k],
                                    atol=1e-4 * height, err_msg=f"frame {f}")
+
+
+def test_a_take_from_fbx_goes_through_every_command_and_back_to_fbx(tmp_path):
+    """convert (FBX) → retime → edit loop → retarget → export FBX → convert: every step's
+    output is the next one's input, each validates, and the last FBX plays the retarget."""
+    from mocap2usd import edit, retarget
+    from mocap2usd.usd.validate import validate_file
+    take = tmp_path / "walk.usdc"
+    convert(data_path(PAIRS[2][0]), data_path(PAIRS[2][1]), take, up_axis="Z",
+            start_frame=1001, rate=30)
+    export_fbx(take, tmp_path / "walk.fbx")
+    steps = [tmp_path / n for n in ("a.usdc", "b.usdc", "c.usdc", "d.usdc")]
+    convert(tmp_path / "walk.fbx", None, steps[0], up_axis="Z")
+    retime(steps[0], steps[1], speed=0.8)
+    edit(steps[1], steps[2], loop="auto")
+    retarget(steps[2], steps[3], to="rigify", map="cmu-rigify")
+    for s in steps:
+        assert not [f for f in validate_file(s) if f.is_error], s
+    assert Usd.Stage.Open(str(steps[0])).GetStartTimeCode() == 1001
+    export_fbx(steps[3], tmp_path / "hero.fbx")
+    back = tmp_path / "hero.usdc"
+    convert(tmp_path / "hero.fbx", None, back, up_axis="Z")
+    _same_motion(steps[3], back, tol=1e-5)
