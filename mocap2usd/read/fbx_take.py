@@ -113,27 +113,34 @@ def skeleton_models(scene: FbxScene) -> tuple:
 
 def euler_matrices(degrees: np.ndarray, order: str = "XYZ") -> np.ndarray:
     """(F, 3, 3) rotations of (F, 3) Euler angles (degrees about X, Y, Z) applied about the
-    axes of ``order`` first to last (column vectors: "XYZ" is Rz·Ry·Rx)."""
-    degrees = np.asarray(degrees, dtype=np.float64)
-    if order == "XYZ":                   # the common order, written out: no products
-        x, y, z = np.radians(np.moveaxis(degrees, -1, 0))
-        cx, sx, cy, sy, cz, sz = np.cos(x), np.sin(x), np.cos(y), np.sin(y), np.cos(z), \
-            np.sin(z)
-        out = np.empty(degrees.shape[:-1] + (3, 3))
-        out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = cy * cz, sx * sy * cz - cx * sz, \
-            cx * sy * cz + sx * sz
-        out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = cy * sz, sx * sy * sz + cx * cz, \
-            cx * sy * sz - sx * cz
-        out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = -sy, sx * cy, cx * cy
-        return out
-    out = np.broadcast_to(np.eye(3), degrees.shape[:-1] + (3, 3)).copy()
-    for axis in order:
-        a = np.radians(degrees[..., _AXES.index(axis)])
-        c, s = np.cos(a), np.sin(a)
-        i, j = [(1, 2), (2, 0), (0, 1)][_AXES.index(axis)]
-        r = np.broadcast_to(np.eye(3), out.shape).copy()
-        r[..., i, i], r[..., i, j], r[..., j, i], r[..., j, j] = c, -s, s, c
-        out = r @ out
+    axes of ``order`` first to last (column vectors: "XYZ" is Rz·Ry·Rx), through the
+    product of the three turns as quaternions: elementwise over frames, no matrix products."""
+    half = np.radians(np.asarray(degrees, dtype=np.float64)) / 2
+    c, s = np.cos(half), np.sin(half)
+    w = np.ones(half.shape[:-1])
+    v = np.zeros(half.shape[:-1] + (3,))
+    for axis in order:                   # q = q_axis · q (the later turn on the left)
+        i = _AXES.index(axis)
+        ca, sa = c[..., i], s[..., i]
+        nw = ca * w - sa * v[..., i]
+        nv = ca[..., None] * v
+        nv[..., i] += sa * w
+        # the cross product e_i × v, written out for the one axis
+        j, k = (i + 1) % 3, (i + 2) % 3
+        nv[..., j] -= sa * v[..., k]
+        nv[..., k] += sa * v[..., j]
+        w, v = nw, nv
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    out = np.empty(half.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    out[..., 0, 1] = 2 * (x * y - z * w)
+    out[..., 0, 2] = 2 * (x * z + y * w)
+    out[..., 1, 0] = 2 * (x * y + z * w)
+    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    out[..., 1, 2] = 2 * (y * z - x * w)
+    out[..., 2, 0] = 2 * (x * z - y * w)
+    out[..., 2, 1] = 2 * (y * z + x * w)
+    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
     return out
 
 
@@ -349,7 +356,7 @@ def read_fbx_take(path, take: str | None = None):
     for k in range(len(joints)):
         column.append(width)
         width += 6 if moving[k] else 3
-    raw = np.empty((len(frames), width))
+    raw = np.empty((len(frames), width), order="F")    # read column by column after
     top = chain[:len(ancestors) + 1]                    # the models above the skeleton
     unit = scene.meters_per_unit
     binary = scene.document.binary
