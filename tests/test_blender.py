@@ -74,8 +74,9 @@ def to_blender(points, mpu) -> np.ndarray:
 
 
 def _skinned_points(stage, times) -> np.ndarray:
-    """(T, V, 3) the figure's points skinned by UsdSkel itself (its LBS), stage units."""
-    root = UsdSkel.Root(stage.GetDefaultPrim())
+    """(T, V, 3) the figure's points skinned by UsdSkel itself (its LBS), in the world of
+    the stage (the skeleton's own transform applied), stage units; the first SkelRoot's."""
+    root = UsdSkel.Root(next(p for p in stage.Traverse() if p.IsA(UsdSkel.Root)))
     cache = UsdSkel.Cache()
     cache.Populate(root, Usd.TraverseInstanceProxies())
     binding = cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies())[0]
@@ -87,7 +88,11 @@ def _skinned_points(stage, times) -> np.ndarray:
         pts = Vt.Vec3fArray(rest)
         assert target.ComputeSkinnedPoints(skel.ComputeSkinningTransforms(Usd.TimeCode(t)),
                                            pts, Usd.TimeCode(t))
-        out.append(np.array(pts, dtype=np.float64))
+        # skinned points are in skeleton space: the skeleton prim's transform to the world
+        world = np.array(UsdGeom.Xformable(skel.GetPrim()).ComputeLocalToWorldTransform(
+            Usd.TimeCode(t)), dtype=np.float64)
+        p = np.array(pts, dtype=np.float64)
+        out.append(p @ world[:3, :3] + world[3, :3])
     return np.stack(out)
 
 

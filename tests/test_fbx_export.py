@@ -231,22 +231,31 @@ def test_blenders_fbx_importer_plays_our_fbx_as_the_take_plays(kind, tmp_path):
 
 
 @pytest.mark.blender
-def test_the_skinned_figure_deforms_in_blender_as_usdskel_skins_it(tmp_path):
-    """--mesh: Blender imports the figure with an Armature modifier and one vertex group a
-    joint, and its deformed points at sampled frames are UsdSkel's own skinning of the
-    take's figure (1e-4 of the figure's height)."""
+@pytest.mark.parametrize("kind", ["take", "retarget"])
+def test_the_skinned_figure_deforms_in_blender_as_usdskel_skins_it(kind, tmp_path):
+    """--mesh: Blender imports the figure (the take's own, or the Rigify character's mesh
+    for a retarget) with an Armature modifier and its vertex groups, and its deformed
+    points at sampled frames are UsdSkel's own skinning of that mesh (1e-4 of the figure's
+    height)."""
+    from mocap2usd import retarget
     from test_blender import _skinned_points, to_blender
     asf, amc = PAIRS[3][:2]
     take = tmp_path / "run.usdc"
     convert(data_path(asf), data_path(amc), take)
+    if kind == "retarget":
+        retarget(take, tmp_path / "rig.usdc", to="rigify", map="cmu-rigify")
+        take = tmp_path / "rig.usdc"
     fbx = tmp_path / "run.fbx"
     export_fbx(take, fbx, mesh=True)
     got = _blender_import(fbx, tmp_path)
     assert got["modifiers"] == [["ARMATURE"]] and got["groups"][0] > 20
     stage = Usd.Stage.Open(str(take))
     frames = sorted(int(f) for f in got["points"])
-    codes = [f - 1 for f in frames]
-    want = to_blender(_skinned_points(stage, codes), 0.01)
+    codes = [f - 1 for f in frames]              # Blender frame = time code + 1
+    points = _skinned_points(stage, codes)
+    from pxr import UsdGeom
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    want = points * mpu if kind == "retarget" else to_blender(points, mpu)
     height = np.ptp(want[0], axis=0).max()
     for k, f in enumerate(frames):
         np.testing.assert_allclose(np.array(got["points"][str(f)]), want[k],
