@@ -283,3 +283,74 @@ def test_a_take_from_fbx_goes_through_every_command_and_back_to_fbx(tmp_path):
     back = tmp_path / "hero.usdc"
     convert(tmp_path / "hero.fbx", None, back, up_axis="Z")
     _same_motion(steps[3], back, tol=1e-5)
+
+
+def test_the_figure_comes_back_from_fbx_as_the_take_skins_it(tmp_path):
+    """--mesh, then convert: the FBX's skinned mesh becomes the take's figure again, and
+    UsdSkel skins it at every frame as it skinned the first take's (1e-5 of the height)."""
+    from test_blender import _skinned_points
+    take, fbx, back = tmp_path / "run.usdc", tmp_path / "run.fbx", tmp_path / "back.usdc"
+    convert(data_path(PAIRS[3][0]), data_path(PAIRS[3][1]), take)
+    export_fbx(take, fbx, mesh=True)
+    convert(fbx, None, back)
+    a, b = Usd.Stage.Open(str(take)), Usd.Stage.Open(str(back))
+    codes = np.arange(a.GetStartTimeCode(), a.GetEndTimeCode() + 1)[::10]
+    want, got = _skinned_points(a, codes), _skinned_points(b, codes)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, atol=1e-5 * np.ptp(want[0], axis=0).max())
+
+
+BLENDER_SKINNED = r"""
+import sys, json, bpy
+bvh, fbx, dump = sys.argv[-3:]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 30, 1.0
+bpy.ops.import_anim.bvh(filepath=bvh, update_scene_fps=False, update_scene_duration=True,
+                        global_scale=0.01)
+arm = bpy.context.active_object
+scene = bpy.context.scene
+scene.frame_end = 40
+scene.frame_set(1)
+bpy.ops.object.select_all(action="DESELECT")
+bpy.ops.mesh.primitive_uv_sphere_add(radius=0.25, location=(0, 0, 1.0), segments=16,
+                                     ring_count=12)
+body = bpy.context.active_object
+body.scale = (1.0, 0.6, 3.0)
+bpy.ops.object.transform_apply(scale=True)
+body.select_set(True)
+arm.select_set(True)
+bpy.context.view_layer.objects.active = arm
+bpy.ops.object.parent_set(type="ARMATURE_AUTO")
+bpy.ops.export_scene.fbx(filepath=fbx, use_selection=False, add_leaf_bones=False,
+                         bake_anim=True, bake_anim_use_nla_strips=False,
+                         bake_anim_use_all_actions=False)
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.fbx(filepath=fbx)
+mesh = next(o for o in bpy.data.objects if o.type == "MESH")
+scene = bpy.context.scene
+points = {}
+for f in range(1, 41, 13):
+    scene.frame_set(f)
+    ev = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    points[f] = [list(ev.matrix_world @ v.co) for v in ev.data.vertices]
+json.dump({"points": points}, open(dump, "w"))
+"""
+
+
+@pytest.mark.blender
+def test_a_skinned_fbx_from_blender_deforms_as_blenders_fbx_importer_deforms_it(tmp_path):
+    """A mesh Blender skinned to a BVH take (automatic weights) and exported by its FBX
+    exporter: our take's figure, skinned by UsdSkel, puts every vertex where Blender's own
+    FBX import deforms it, at sampled frames (1e-4 of its size)."""
+    from test_blender import _skinned_points, run_blender_script, to_blender
+    fbx, dump = tmp_path / "skinned.fbx", tmp_path / "points.json"
+    run_blender_script(BLENDER_SKINNED, [data_path("bvh/mocapbank.bvh"), fbx, dump], tmp_path)
+    blender = json.loads(dump.read_text())["points"]
+    out = tmp_path / "skinned.usdc"
+    r = convert(fbx, None, out)
+    stage = Usd.Stage.Open(str(out))
+    frames = sorted(int(f) for f in blender)
+    got = to_blender(_skinned_points(stage, [f - 1 for f in frames]), r.meters_per_unit)
+    want = np.array([blender[str(f)] for f in frames])
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, atol=1e-4 * np.ptp(want[0], axis=0).max())

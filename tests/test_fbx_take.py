@@ -32,18 +32,23 @@ SKELETONS = ["max_transformed_skin_7500_ascii.fbx", "maya_advanced_skinned_pivot
              "motionbuilder_sausage_rrss_7700_binary.fbx"]
 
 
-def ufbx_world(path, times, y_up=False):
-    """(names, (T, N, 4, 4) column-vector world matrices) as the ufbx bindings evaluate the
-    file's nodes at ``times`` (seconds), in a process of their own; ``y_up``: in the
-    right-handed Y-up frame ufbx converts the file's axes to."""
+def _ufbx(path, times, *flags) -> dict:
+    """What tests/fbx/ufbx_reference.py prints of ``path`` at ``times``, run in a process
+    of its own (skips when the bindings are not installed)."""
     if importlib.util.find_spec("ufbx") is None:
         pytest.skip("the ufbx bindings are not installed (pip install ufbx)")
-    run = subprocess.run([sys.executable, str(REFERENCE), *(["--y-up"] if y_up else []),
-                          str(path),
+    run = subprocess.run([sys.executable, str(REFERENCE), *flags, str(path),
                           *[repr(float(t)) for t in times]], capture_output=True, text=True,
                          timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
-    got = json.loads(run.stdout)
+    return json.loads(run.stdout)
+
+
+def ufbx_world(path, times, y_up=False):
+    """(names, (T, N, 4, 4) column-vector world matrices) as the ufbx bindings evaluate the
+    file's nodes at ``times`` (seconds); ``y_up``: in the right-handed Y-up frame ufbx
+    converts the file's axes to."""
+    got = _ufbx(path, times, *(["--y-up"] if y_up else []))
     frames = np.array(got["frames"], dtype=np.float64).reshape(len(times), -1, 4, 3)
     out = np.zeros(frames.shape[:2] + (4, 4))
     out[..., :3, :] = np.swapaxes(frames, -1, -2)
@@ -51,11 +56,15 @@ def ufbx_world(path, times, y_up=False):
     return got["names"], out
 
 
+#: Vendored files keyed with auto tangents (the slopes the FBX SDK re-solves, not read).
+AUTO_TANGENTS = {"maya_game_sausage_7500_binary_wiggle.fbx"}
+
+
 def _key_times(curves, extra=5):
     keys = [c.times for props in curves.values() for chans in props.values()
             for c in chans if c is not None]
     every = np.unique(np.concatenate(keys)) if keys else np.zeros(1)
-    between = np.linspace(every[0], every[-1], extra) if len(every) > 1 else every
+    between = np.linspace(every[0], every[-1], extra) if len(every) > 1 and extra else every
     return np.unique(np.concatenate([every, between]))
 
 
@@ -81,7 +90,8 @@ def test_every_model_is_where_ufbx_puts_it(name):
     path = DATA / name
     scene = read_fbx_scene(path)
     curves = model_curves(scene)
-    times = _key_times(curves)
+    # Maya's auto tangents, which the FBX SDK re-solves between keys: keys only there
+    times = _key_times(curves, extra=0 if name in AUTO_TANGENTS else 5)
     names, want = ufbx_world(path, times)
     ours = world_transforms(scene, curves, times)
     by_name = {}
@@ -153,6 +163,41 @@ def test_a_converted_take_poses_as_ufbx_evaluates_the_file(name, tmp_path):
                                    err_msg=f"{name}: {joint}")
         seen += 1
     assert seen == len(read_fbx_take(path)[0].bones)
+
+
+@pytest.mark.parametrize("name", ["maya_game_sausage_7500_binary_wiggle.fbx",
+                                  "blender_279_sausage_7400_binary.fbx",
+                                  "max_transformed_skin_7500_ascii.fbx"])
+def test_a_skinned_mesh_becomes_the_figure_and_deforms_as_ufbx_skins_it(name, tmp_path):
+    """The FBX's own skinned mesh is the take's figure (its polygons, its influences per
+    vertex, bound at the clusters' bind pose): UsdSkel's skinning of it at every frame puts
+    every vertex where ufbx's skinning of the file does (1e-5 of the mesh's size)."""
+    from test_blender import _skinned_points
+    from pxr import UsdGeom, UsdSkel
+    path = DATA / name
+    out = tmp_path / "skin.usdc"
+    r = convert(path, None, out)
+    stage = Usd.Stage.Open(str(out))
+    meshes = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    assert len(meshes) == 1
+    binding = UsdSkel.BindingAPI(meshes[0])
+    scene = read_fbx_scene(path)
+    codes = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 1)
+    got = _skinned_points(stage, codes)
+    want = np.array(next(iter(_ufbx(path, codes / r.fps, "--skinned")["meshes"].values())))
+    want = want @ axis_matrix(scene.settings).T * (scene.meters_per_unit /
+                                                   r.meters_per_unit)
+    assert got.shape == want.shape and binding.GetJointIndicesPrimvar().GetElementSize() >= 1
+    size = np.ptp(want[0], axis=0).max()
+    np.testing.assert_allclose(got, want, atol=1e-5 * size)
+
+
+def test_joints_that_scale_are_said_not_to_carry_their_scale(tmp_path):
+    path = DATA / "maya_game_sausage_7500_binary_deform.fbx"
+    r = convert(path, None, tmp_path / "d.usdc")
+    assert f"{path}: warning: 3 joints (joint1, joint2, joint3) scale over the take: the " \
+           f"take keeps every joint's position and turn, not its scale, so a mesh skinned " \
+           f"to them deforms without it" in r.warnings
 
 
 def test_an_fbx_take_keeps_its_names_rate_unit_and_frames(tmp_path):

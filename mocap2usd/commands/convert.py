@@ -277,12 +277,31 @@ def _take_arrays(motion, layout, skel, opts, allow_long, src_mpu, out_mpu, asf, 
         check_long(n_out, len(motion), allow_long, f"<<rate>> {rate:g}")
         arrays = resample_joint_arrays(arrays, rate_positions(len(motion), opts.fps, rate))
     _check_finite(arrays, layout, amc, src_mpu, out_mpu)
-    mesh = proxy_mesh(skel, layout, arrays.bind) if opts.proxy else None
+    mesh = None
+    if opts.proxy and skel.figure is not None:
+        mesh = _source_figure(skel, layout, arrays.bind, opts, src_mpu / out_mpu)
+    elif opts.proxy:
+        mesh = proxy_mesh(skel, layout, arrays.bind)
     if mesh is not None and not len(mesh.points):
         mesh = None
         warnings.append(located_warning(asf, None, "no bone has a length, so the take has no "
                                                    "figure mesh (only its joints)"))
     return arrays, placed, mesh, warnings
+
+
+def _source_figure(skel, layout, bind, opts, scale):
+    """The source's own skinned mesh (``skel.figure``: points at its bind pose in the
+    reader's frame and source units) in the take's frame: scaled to the output unit,
+    turned to its up axis and moved as its root joint was, influences on USD joints."""
+    from ..motion.placement import turn_to_up_axis
+    from ..motion.rotations import quat_to_matrix
+    from ..usd.proxy import figure_mesh
+    fig = skel.figure
+    turn = quat_to_matrix(turn_to_up_axis(opts.up_axis))
+    root = int(layout.of_bone[0])
+    points = (fig.points - skel.root_position) @ (turn * scale).T + bind[root, :3, 3]
+    return figure_mesh(points, fig.counts, fig.indices, layout.of_bone[fig.joints],
+                       fig.weights, bind)
 
 
 def _check_finite(arrays, layout, amc, src_mpu, out_mpu):

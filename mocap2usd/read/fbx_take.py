@@ -27,7 +27,7 @@ joint's world rotation is its FBX one times its rest rotation's inverse. Time co
 from __future__ import annotations
 
 import os
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -39,7 +39,8 @@ from .fbx_anim import (evaluate, frame_rate, model_curves, stack_layers, stacks,
 from .fbx_scene import (FbxScene, _properties, axis_matrix, local_matrix, local_parts,
                         read_fbx_scene)
 
-__all__ = ["read_fbx_take", "skeleton_models", "world_transforms", "euler_matrices", "euler_xyz",
+__all__ = ["read_fbx_take", "skeleton_models", "world_transforms", "skinned_figure",
+           "FbxFigure", "euler_matrices", "euler_xyz",
            "SKELETON_KINDS", "BLOCK_FRAMES", "DEFAULT_FBX_FPS"]
 
 #: Model kinds that are joints of a skeleton.
@@ -243,6 +244,184 @@ def _stack_span(scene, stack_id, curves, fps) -> tuple:
     return first, max(first, last), stated
 
 
+@dataclass
+class FbxFigure:
+    """The skinned meshes bound to a take's skeleton, as one mesh in the bind pose:
+    ``points`` (V, 3) world positions (the reader's Y-up frame, file units), ``counts`` (P,)
+    and ``indices`` (sum of counts,) its polygons, ``joints``/``weights`` (V, K) the bones
+    (skeleton indices) that move each point and their weights (summing to 1; 0 for none),
+    ``names`` the meshes it was made from."""
+
+    points: np.ndarray
+    counts: np.ndarray
+    indices: np.ndarray
+    joints: np.ndarray
+    weights: np.ndarray
+    names: list
+
+
+def _fbx_matrix(values) -> np.ndarray:
+    """A stored FBX matrix (16 numbers, the translation last) as a 4×4 column-vector
+    transform."""
+    return np.asarray(values, dtype=np.float64).reshape(4, 4).T
+
+
+def skinned_figure(scene: FbxScene, joints: list, axes: np.ndarray) -> tuple:
+    """({joint index: (4, 4) bind world transform} of the joints a cluster binds, the
+    :class:`FbxFigure` of the meshes skinned to them or None, warnings). A cluster's
+    ``TransformLink`` is its joint's world at bind and ``Transform`` (as files store it)
+    the mesh's world at bind in that joint's space, so a point's world at bind is
+    ``TransformLink · Transform · Geometric · point`` (the same through every cluster of a
+    mesh; ``Geometric`` the mesh model's geometric transform)."""
+    doc = scene.document
+    objects = doc.node("Objects")
+    nodes = {n.props[0]: n for n in objects.children if n.props} if objects else {}
+    up = {}                                   # child -> its parents by OO connections
+    for c in doc.node("Connections").children if doc.node("Connections") else []:
+        if len(c.props) >= 3 and c.props[0] == "OO":
+            up.setdefault(c.props[1], []).append(c.props[2])
+    index = {mid: k for k, mid in enumerate(joints)}
+    clusters = [n for n in nodes.values() if n.name == "Deformer" and len(n.props) > 2 and
+                n.props[2] == "Cluster"]
+    links, by_geometry, warnings = {}, {}, []
+    for cl in clusters:
+        limb = next((c for c, ps in up.items() if cl.props[0] in ps and c in index), None)
+        link, form = cl.child("TransformLink"), cl.child("Transform")
+        if limb is None or link is None or form is None or not link.props or \
+                np.asarray(link.props[0]).size != 16 or np.asarray(form.props[0]).size != 16:
+            continue
+        k = index[limb]
+        tl = axes @ _fbx_matrix(link.props[0])
+        links.setdefault(k, tl)                # the first mesh's bind is the skeleton's
+        skins = up.get(cl.props[0], [])
+        geometry = next((g for sk in skins for g in up.get(sk, []) if g in nodes and
+                         nodes[g].name == "Geometry"), None)
+        if geometry is not None:
+            by_geometry.setdefault(geometry, []).append((k, cl, tl,
+                                                         tl @ _fbx_matrix(form.props[0])))
+            skin = next((nodes[sk] for sk in skins if sk in nodes), None)
+            kind = skin.child("SkinningType") if skin is not None else None
+            if kind is not None and kind.props and str(kind.props[0]) in (
+                    "DualQuaternion", "Blend") and not any(
+                    "dual-quaternion" in w for w in warnings):
+                warnings.append(located_warning(
+                    doc.path, None, f"a mesh is skinned by {str(kind.props[0])!r} "
+                                    f"(dual-quaternion) blending, which USD does not have: "
+                                    f"the take's figure blends its joints linearly"))
+    parts = []
+    for geometry, bound in by_geometry.items():
+        node = nodes[geometry]
+        where = None if doc.binary else node.where
+        verts, polys = node.child("Vertices"), node.child("PolygonVertexIndex")
+        if verts is None or polys is None or not verts.props or not polys.props:
+            continue
+        points = np.asarray(verts.props[0], dtype=np.float64).reshape(-1, 3)
+        flat = np.asarray(polys.props[0], dtype=np.int64)
+        ends = np.flatnonzero(flat < 0)
+        if not len(ends) or ends[-1] != len(flat) - 1:
+            raise ParseError(doc.path, where, f"geometry {_label(node)!r}: its "
+                                              f"PolygonVertexIndex does not end a polygon")
+        indices = np.where(flat < 0, -flat - 1, flat)
+        if len(indices) and (indices.min() < 0 or indices.max() >= len(points)):
+            raise ParseError(doc.path, where, f"geometry {_label(node)!r}: a polygon names "
+                                              f"a vertex it does not have")
+        counts = np.diff(np.concatenate([[-1], ends]))
+        # the mesh model's geometric transform moves its points within it, before anything
+        model = next((m for m in up.get(geometry, []) if m in scene.models), None)
+        name = scene.models[model].name if model is not None else _label(node)
+        geometric = _geometric(scene.models[model]) if model is not None else np.eye(4)
+        to_world = bound[0][3] @ geometric
+        if any(np.abs(m @ geometric - to_world).max() > 1e-4 * max(1.0, np.abs(to_world).max())
+               for _, _, _, m in bound):
+            warnings.append(located_warning(doc.path, None, f"mesh {name!r}: its clusters "
+                                            f"disagree on where it was bound; the first "
+                                            f"one's is used"))
+        world = points @ to_world[:3, :3].T + to_world[:3, 3]
+        vtx, jnt, wgt, moves = [], [], [], []
+        for k, cl, tl, _ in bound:
+            ix, wt = cl.child("Indexes"), cl.child("Weights")
+            if ix is None or wt is None or not ix.props or not wt.props:
+                continue
+            ix = np.asarray(ix.props[0], dtype=np.int64).ravel()
+            wt = np.asarray(wt.props[0], dtype=np.float64).ravel()
+            if len(ix) != len(wt) or (len(ix) and (ix.min() < 0 or ix.max() >= len(points))):
+                raise ParseError(doc.path, None if doc.binary else cl.where,
+                                 f"cluster {_label(cl)!r}: its Indexes and Weights do not "
+                                 f"fit its geometry's {len(points)} vertices")
+            keep = wt > 0
+            vtx.append(ix[keep])
+            jnt.append(np.full(int(keep.sum()), k))
+            wgt.append(wt[keep])
+            # a mesh bound at another pose than the skeleton's is carried into its bind
+            moves.append(np.broadcast_to(links[k] @ np.linalg.inv(tl), (int(keep.sum()), 4, 4)))
+        vtx = np.concatenate(vtx) if vtx else np.zeros(0, dtype=np.int64)
+        jnt = np.concatenate(jnt) if jnt else np.zeros(0, dtype=np.int64)
+        wgt = np.concatenate(wgt) if wgt else np.zeros(0)
+        moves = np.concatenate(moves) if moves else np.zeros((0, 4, 4))
+        if len(moves) and np.abs(moves - np.eye(4)).max() > 1e-9:
+            total = np.bincount(vtx, wgt, minlength=len(points))
+            moved = np.zeros((len(points), 3))
+            np.add.at(moved, vtx, wgt[:, None] * (np.einsum("nij,nj->ni", moves[:, :3, :3],
+                                                            world[vtx]) + moves[:, :3, 3]))
+            world = np.where(total[:, None] > 0, moved / np.where(total > 0, total, 1)[:, None],
+                             world)
+        # a point no cluster moves goes with the joint the mesh hangs from (else the root)
+        loose = np.setdiff1d(np.arange(len(points)), vtx)
+        if len(loose):
+            holder = model
+            while holder and holder not in index:
+                holder = scene.models[holder].parent if holder in scene.models else 0
+            k = index.get(holder, 0)
+            warnings.append(located_warning(
+                doc.path, None, f"mesh {name!r}: {len(loose)} of its {len(points)} points "
+                                f"have no skin weights; they move with "
+                                f"{scene.models[joints[k]].name!r}"))
+            vtx = np.concatenate([vtx, loose])
+            jnt = np.concatenate([jnt, np.full(len(loose), k)])
+            wgt = np.concatenate([wgt, np.ones(len(loose))])
+        parts.append((name, world, counts, indices, vtx, jnt, wgt))
+    if not parts:
+        return links, None, warnings
+    most = max(int(np.bincount(v).max()) if len(v) else 1 for *_, v, _, _ in parts)
+    base, names, pts, cnt, idx, jnt_all, wgt_all = 0, [], [], [], [], [], []
+    for name, world, counts, indices, vtx, jnt, wgt in parts:
+        order = np.lexsort((-wgt, vtx))        # by vertex, heaviest first
+        vtx, jnt, wgt = vtx[order], jnt[order], wgt[order]
+        first = np.searchsorted(vtx, vtx)      # each entry's slot within its vertex
+        slot = np.arange(len(vtx)) - first
+        j = np.zeros((len(world), most), dtype=np.int64)
+        w = np.zeros((len(world), most))
+        j[vtx, slot], w[vtx, slot] = jnt, wgt
+        total = w.sum(axis=1, keepdims=True)
+        w = np.where(total > 0, w / np.where(total > 0, total, 1), 0.0)
+        names.append(name)
+        pts.append(world)
+        cnt.append(counts)
+        idx.append(indices + base)
+        jnt_all.append(j)
+        wgt_all.append(w)
+        base += len(world)
+    figure = FbxFigure(np.concatenate(pts), np.concatenate(cnt).astype(np.int32),
+                       np.concatenate(idx).astype(np.int32), np.concatenate(jnt_all),
+                       np.concatenate(wgt_all), names)
+    return links, figure, warnings
+
+
+def _geometric(model) -> np.ndarray:
+    """(4, 4) a model's geometric transform (GeometricTranslation · GeometricRotation (XYZ)
+    · GeometricScaling): it places the model's geometry, not its children."""
+    m = np.eye(4)
+    m[:3, :3] = euler_matrices(model.vector("GeometricRotation")[None])[0] * \
+        model.vector("GeometricScaling", (1.0, 1.0, 1.0))[None, :]
+    m[:3, 3] = model.vector("GeometricTranslation")
+    return m
+
+
+def _label(node) -> str:
+    return str(node.props[1]).split("::", 1)[-1].split("\x00", 1)[0] if len(node.props) > 1 \
+        else str(node.props[0])
+
+
 def _has_v6_takes(scene) -> bool:
     """True when an FBX 6 file's Takes section animates a model (holds keys)."""
     takes = scene.document.node("Takes")
@@ -308,6 +487,15 @@ def read_fbx_take(path, take: str | None = None):
     curves = {mid: {p: c for p, c in curves.get(mid, {}).items() if p in _ANIMATED and
                     any(ch is not None and len(ch.times) for ch in c)} for mid in chain}
     curves = {mid: props for mid, props in curves.items() if props}
+    scaled = [scene.models[mid].name for mid in chain if any(
+        c is not None and len(c.values) > 1 and np.ptp(c.values) > 1e-6
+        for c in curves.get(mid, {}).get("Lcl Scaling", []))]
+    if scaled:
+        warnings.append(located_warning(
+            path, None, f"{len(scaled)} joint{'s' if len(scaled) != 1 else ''} "
+                        f"({', '.join(scaled[:3])}{', ...' if len(scaled) > 3 else ''}) "
+                        f"scale over the take: the take keeps every joint's position and "
+                        f"turn, not its scale, so a mesh skinned to them deforms without it"))
     first, last, stated = _stack_span(scene, stack_id, curves, fps) if found else (0, 0, False)
     if not curves:
         if stated:
@@ -326,8 +514,20 @@ def read_fbx_take(path, take: str | None = None):
     axes = np.eye(4)
     axes[:3, :3] = axis_matrix(scene.settings)
     rest_world = world_transforms(scene, {}, np.zeros(1), axes, chain)
-    rest_pos = np.stack([rest_world[mid][0, :3, 3] for mid in joints])
-    rest_rot = np.stack([_rotation_part(rest_world[mid][0, :3, :3]) for mid in joints])
+    # a skinned mesh's clusters hold the bind pose: where they do, it is the rest pose
+    links, figure, more = skinned_figure(scene, joints, axes)
+    warnings += more
+    rest, rebound = {mid: rest_world[mid][0] for mid in joints}, set()
+    for k, mid in enumerate(joints):
+        if k in links:
+            rest[mid] = links[k]
+            rebound.add(k)
+        elif parent[k] in rebound:            # unbound below a bound joint: its Lcl offset
+            up = joints[parent[k]]
+            rest[mid] = rest[up] @ np.linalg.inv(rest_world[up][0]) @ rest_world[mid][0]
+            rebound.add(k)
+    rest_pos = np.stack([rest[mid][:3, 3] for mid in joints])
+    rest_rot = np.stack([_rotation_part(rest[mid][:3, :3]) for mid in joints])
     # shear needs a non-uniform scale somewhere in the chain: without one, no check; and
     # with no scale at all the linear parts are rotations already
     sheared = any("Lcl Scaling" in curves.get(mid, {}) or
@@ -419,7 +619,7 @@ def read_fbx_take(path, take: str | None = None):
     trim_heap()
     skel = replace(skel, units={"length": f"{unit!r} m"}, unit_meters=unit,
                    header={"stack": stack_name, "stacks": [n for _, n in found]},
-                   warnings=warnings)
+                   warnings=warnings, figure=figure)
     motion = replace(motion, skeleton=skel, frames=frames, fps=float(fps),
                      frame_time=1.0 / fps, header=[f"stack {stack_name}"] if stack_name
                      else [])

@@ -75,6 +75,9 @@ class Skeleton:
     #: metres per unit where the source states it outright (an FBX's UnitScaleFactor);
     #: None: from ``units``
     unit_meters: float | None = None
+    #: a skinned mesh the source binds to the skeleton (an FBX's), in the skeleton's rest
+    #: pose and frame, or None (the take then gets its proxy figure)
+    figure: object | None = None
 
     def __post_init__(self):
         self._index = {b.name: i for i, b in enumerate(self.bones)}

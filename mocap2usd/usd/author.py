@@ -186,13 +186,16 @@ def _write_proxy(root, name: str, mesh: ProxyMesh, purpose: str, skel_path):
     color = _attr(prim, "primvars:displayColor", _T.Color3fArray,
                   Vt.Vec3fArray([(0.85, 0.55, 0.25)]))
     color.SetInfo(UsdGeom.Tokens.interpolation, UsdGeom.Tokens.constant)
+    joints = np.asarray(mesh.joints, dtype=np.int32).reshape(len(pts), -1)
+    weights = np.ones(joints.shape, dtype=np.float32) if mesh.weights is None else \
+        np.asarray(mesh.weights, dtype=np.float32).reshape(joints.shape)
     idx = _attr(prim, UsdSkel.Tokens.primvarsSkelJointIndices, _T.IntArray,
-                Vt.IntArray.FromNumpy(mesh.joints))
+                Vt.IntArray.FromNumpy(np.ascontiguousarray(joints.ravel())))
     wts = _attr(prim, UsdSkel.Tokens.primvarsSkelJointWeights, _T.FloatArray,
-                Vt.FloatArray.FromNumpy(np.ones(len(mesh.joints), dtype=np.float32)))
+                Vt.FloatArray.FromNumpy(np.ascontiguousarray(weights.ravel())))
     for spec in (idx, wts):
         spec.SetInfo(UsdGeom.Tokens.interpolation, UsdGeom.Tokens.vertex)
-        spec.SetInfo(UsdGeom.Tokens.elementSize, 1)
+        spec.SetInfo(UsdGeom.Tokens.elementSize, int(joints.shape[1]))
     geom = _attr(prim, UsdSkel.Tokens.primvarsSkelGeomBindTransform, _T.Matrix4d)
     geom.default = Vt.Matrix4dArray.FromNumpy(np.eye(4)[None])[0]
     _rel(prim, UsdSkel.Tokens.skelSkeleton, skel_path)

@@ -1,4 +1,6 @@
-"""The proxy figure: a bone-shaped bipyramid per bone, rigidly bound to the bone's joint.
+"""The take's figure mesh: a bone-shaped bipyramid per bone, rigidly bound to the bone's
+joint (:func:`proxy_mesh`), or the source's own skinned mesh where it has one (an FBX's,
+:func:`figure_mesh`).
 
 Points are in skeleton space at the bind pose, in output units. The mesh is what a viewer
 shows of a take by default (the Skeleton's own bones are guides).
@@ -13,7 +15,7 @@ import numpy as np
 from ..motion.joints import JointLayout
 from ..read.model import Skeleton
 
-__all__ = ["ProxyMesh", "proxy_mesh"]
+__all__ = ["ProxyMesh", "proxy_mesh", "figure_mesh"]
 
 #: Bipyramid radius as a fraction of the bone length, and where along the bone it is widest.
 RADIUS = 0.12
@@ -22,15 +24,32 @@ WIDEST = 0.2
 
 @dataclass
 class ProxyMesh:
-    """``points`` (V, 3) float64, ``counts`` (T,) and ``indices`` (3T,) int32 triangles,
-    ``joints`` (V,) int32 joint index per vertex (weight 1), ``radius`` the largest bipyramid
-    radius (to pad extents)."""
+    """``points`` (V, 3) float64, ``counts`` (P,) and ``indices`` (sum of counts,) int32
+    polygons, ``joints`` (V,) int32 joint index per vertex (weight 1) or (V, K) with
+    ``weights`` (V, K) (K influences a vertex), ``radius`` how far a point can be from the
+    joints that move it (to pad extents)."""
 
     points: np.ndarray
     counts: np.ndarray
     indices: np.ndarray
     joints: np.ndarray
     radius: float
+    weights: np.ndarray | None = None
+
+
+def figure_mesh(points, counts, indices, joints, weights, bind: np.ndarray) -> ProxyMesh:
+    """A skinned mesh as the take's figure: ``points`` (V, 3) in skeleton space at the bind
+    pose, ``joints``/``weights`` (V, K) USD joint indices and weights, ``bind`` (J, 4, 4) the
+    joints' bind transforms. Its radius is the farthest any point lies from a joint that
+    moves it (a bound on how far it can be from the joints in any pose)."""
+    points = np.asarray(points, dtype=np.float64)
+    joints = np.asarray(joints, dtype=np.int32)
+    weights = np.asarray(weights, dtype=np.float64)
+    reach = np.linalg.norm(points[:, None, :] - bind[joints, :3, 3], axis=-1)
+    radius = float(np.where(weights > 0, reach, 0.0).max(initial=0.0))
+    return ProxyMesh(points=points, counts=np.asarray(counts, dtype=np.int32),
+                     indices=np.asarray(indices, dtype=np.int32), joints=joints,
+                     radius=radius, weights=weights)
 
 
 def proxy_mesh(skel: Skeleton, layout: JointLayout, bind: np.ndarray) -> ProxyMesh:
