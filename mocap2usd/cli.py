@@ -89,7 +89,8 @@ def _add_convert_options(p):
                         "(default: 0.0254 / length, the CMU/Vicon meaning: 0.45 gives "
                         "0.0564444; BVH, which has no unit: 0.01, centimetres)")
     p.add_argument("--no-proxy", dest="proxy", action="store_false",
-                   help="leave out the figure mesh (usdview then shows only the guide bones)")
+                   help="leave out the figure mesh (the bone-shaped proxy, or an FBX's own "
+                        "skinned mesh; usdview then shows only the guide bones)")
     p.add_argument("--proxy-purpose", choices=list(PURPOSES), default=_DEFAULTS.proxy_purpose,
                    help="purpose of the figure mesh: default (shown by every consumer, "
                         "Blender's importer included), proxy (viewers only, hidden from "

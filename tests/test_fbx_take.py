@@ -433,3 +433,74 @@ def test_an_fbx_6_file_with_animation_is_refused_saying_how_to_get_one_that_conv
     path.write_text(V6.replace("KeyCount: 2", "KeyCount: 0").replace(
         "Key: 0,0,L,46186158000,1,L", ""))
     assert convert(path, None, out).frames == 1
+
+
+SKIN = """; FBX 7.4.0 project file
+Objects:  {
+\tModel: 1, "Model::Hips", "LimbNode" {
+\t}
+\tModel: 2, "Model::Knee", "LimbNode" {
+\t\tProperties70:  {
+\t\t\tP: "Lcl Translation", "Lcl Translation", "", "A",0,-40,0
+\t\t}
+\t}
+\tModel: 3, "Model::Body", "Mesh" {
+\t}
+\tGeometry: 4, "Geometry::", "Mesh" {
+\t\tVertices: *VN {
+\t\t\ta: VERTS
+\t\t}
+\t\tPolygonVertexIndex: *3 {
+\t\t\ta: 0,1,-3
+\t\t}
+\t}
+\tDeformer: 5, "Deformer::", "Skin" {
+\t}
+\tDeformer: 6, "SubDeformer::", "Cluster" {
+\t\tIndexes: *3 {
+\t\t\ta: 0,1,2
+\t\t}
+\t\tWeights: *3 {
+\t\t\ta: 1,1,1
+\t\t}
+\t\tTransform: *16 {
+\t\t\ta: 1,0,0,0,0,1,0,0,0,0,1,0,0,0,0,1
+\t\t}
+\t\tTransformLink: *16 {
+\t\t\ta: LINK
+\t\t}
+\t}
+}
+Connections:  {
+\tC: "OO",1,0
+\tC: "OO",2,1
+\tC: "OO",3,0
+\tC: "OO",4,3
+\tC: "OO",5,4
+\tC: "OO",6,5
+\tC: "OO",1,6
+}
+"""
+
+
+def _skin(verts="0,0,0,1,0,0,0,1,0", link="1,0,0,0,0,1,0,0,0,0,1,0,0,0,0,1"):
+    n = len(verts.split(","))
+    return SKIN.replace("VN", str(n)).replace("VERTS", verts).replace("LINK", link)
+
+
+def test_a_small_skinned_file_converts_with_its_mesh_and_bad_skins_are_named(tmp_path):
+    path = tmp_path / "skin.fbx"
+    path.write_text(_skin())
+    skel, _ = read_fbx_take(path)
+    assert skel.figure.points.shape == (3, 3) and skel.figure.names == ["Body"]
+    assert skel.figure.joints[:, 0].tolist() == [0, 0, 0]
+    # a bind matrix that is no transform: the cluster is left out, with a warning
+    path.write_text(_skin(link="0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,1"))
+    skel, _ = read_fbx_take(path)
+    assert skel.figure is None
+    assert any("its bind matrices are not a transform; left out" in w for w in skel.warnings)
+    # vertices that are not whole triples: a located error
+    path.write_text(_skin(verts="0,0,0,1"))
+    with pytest.raises(ParseError) as e:
+        read_fbx_take(path)
+    assert "its Vertices are not whole x, y, z triples of numbers" in str(e.value)

@@ -292,13 +292,19 @@ def skinned_figure(scene: FbxScene, joints: list, axes: np.ndarray) -> tuple:
             continue
         k = index[limb]
         tl = axes @ _fbx_matrix(link.props[0])
+        form_m = _fbx_matrix(form.props[0])
+        if not (np.isfinite(tl).all() and np.isfinite(form_m).all()) or \
+                abs(np.linalg.det(tl[:3, :3])) < 1e-12:
+            warnings.append(located_warning(
+                doc.path, None if doc.binary else cl.where,
+                f"cluster {_label(cl)!r}: its bind matrices are not a transform; left out"))
+            continue
         links.setdefault(k, tl)                # the first mesh's bind is the skeleton's
         skins = up.get(cl.props[0], [])
         geometry = next((g for sk in skins for g in up.get(sk, []) if g in nodes and
                          nodes[g].name == "Geometry"), None)
         if geometry is not None:
-            by_geometry.setdefault(geometry, []).append((k, cl, tl,
-                                                         tl @ _fbx_matrix(form.props[0])))
+            by_geometry.setdefault(geometry, []).append((k, cl, tl, tl @ form_m))
             skin = next((nodes[sk] for sk in skins if sk in nodes), None)
             kind = skin.child("SkinningType") if skin is not None else None
             if kind is not None and kind.props and str(kind.props[0]) in (
@@ -315,8 +321,12 @@ def skinned_figure(scene: FbxScene, joints: list, axes: np.ndarray) -> tuple:
         verts, polys = node.child("Vertices"), node.child("PolygonVertexIndex")
         if verts is None or polys is None or not verts.props or not polys.props:
             continue
-        points = np.asarray(verts.props[0], dtype=np.float64).reshape(-1, 3)
-        flat = np.asarray(polys.props[0], dtype=np.int64)
+        points = np.asarray(verts.props[0], dtype=np.float64).ravel()
+        if points.size % 3 or not np.isfinite(points).all():
+            raise ParseError(doc.path, where, f"geometry {_label(node)!r}: its Vertices are "
+                                              f"not whole x, y, z triples of numbers")
+        points = points.reshape(-1, 3)
+        flat = np.asarray(polys.props[0], dtype=np.int64).ravel()
         ends = np.flatnonzero(flat < 0)
         if not len(ends) or ends[-1] != len(flat) - 1:
             raise ParseError(doc.path, where, f"geometry {_label(node)!r}: its "
