@@ -16,6 +16,7 @@ from mocap2usd.read.fbx import read_fbx_document
 from mocap2usd.read.fbx_scene import read_fbx_scene
 
 from conftest import PAIRS, data_path
+from test_fbx_take import BLENDER_BVH, BLENDER_FBX_OUT
 from usdeval import joint_names, joint_world
 
 BVH_TAKES = ["bvh/mixamo-freebvh.bvh", "bvh/mocapbank.bvh"]
@@ -300,14 +301,7 @@ def test_the_figure_comes_back_from_fbx_as_the_take_skins_it(tmp_path):
     np.testing.assert_allclose(got, want, atol=1e-5 * np.ptp(want[0], axis=0).max())
 
 
-BLENDER_SKINNED = r"""
-import sys, json, bpy
-bvh, fbx, dump = sys.argv[-3:]
-bpy.ops.wm.read_factory_settings(use_empty=True)
-bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 30, 1.0
-bpy.ops.import_anim.bvh(filepath=bvh, update_scene_fps=False, update_scene_duration=True,
-                        global_scale=0.01)
-arm = bpy.context.active_object
+BLENDER_SKINNED = BLENDER_BVH + r"""
 scene = bpy.context.scene
 scene.frame_end = 40
 scene.frame_set(1)
@@ -321,10 +315,7 @@ body.select_set(True)
 arm.select_set(True)
 bpy.context.view_layer.objects.active = arm
 bpy.ops.object.parent_set(type="ARMATURE_AUTO")
-bpy.ops.export_scene.fbx(filepath=fbx, use_selection=False, add_leaf_bones=False,
-                         bake_anim=True, bake_anim_use_nla_strips=False,
-                         bake_anim_use_all_actions=False)
-bpy.ops.wm.read_factory_settings(use_empty=True)
+""" + BLENDER_FBX_OUT + r"""
 bpy.ops.import_scene.fbx(filepath=fbx)
 mesh = next(o for o in bpy.data.objects if o.type == "MESH")
 scene = bpy.context.scene

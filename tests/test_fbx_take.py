@@ -333,18 +333,27 @@ def test_an_fbx_take_reads_as_a_parse_error_with_the_file(tmp_path):
                            f"holds no models)"
 
 
-BLENDER_ROUND = r"""
+#: The start of a Blender script (argv: BVH, FBX, JSON out) that imports a BVH take: one BVH
+#: frame a scene frame at exactly 30 fps (Blender would take 0.033333 s as 30.0003), in
+#: centimetres as the takes are; ``arm`` its armature.
+BLENDER_BVH = r"""
 import sys, json, bpy
 bvh, fbx, dump = sys.argv[-3:]
 bpy.ops.wm.read_factory_settings(use_empty=True)
-# one BVH frame a scene frame at exactly 30 fps (Blender would take 0.033333 s as 30.0003)
 bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 30, 1.0
 bpy.ops.import_anim.bvh(filepath=bvh, update_scene_fps=False, update_scene_duration=True,
-                        global_scale=0.01)              # centimetres, as the takes are
+                        global_scale=0.01)
+arm = bpy.context.active_object
+"""
+#: Its end: Blender's FBX exporter, then a fresh scene.
+BLENDER_FBX_OUT = r"""
 bpy.ops.export_scene.fbx(filepath=fbx, use_selection=False, add_leaf_bones=False,
                          bake_anim=True, bake_anim_use_nla_strips=False,
                          bake_anim_use_all_actions=False)
 bpy.ops.wm.read_factory_settings(use_empty=True)
+"""
+
+BLENDER_ROUND = BLENDER_BVH + BLENDER_FBX_OUT + r"""
 bpy.ops.import_scene.fbx(filepath=fbx)
 arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
 scene = bpy.context.scene

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..errors import ParseError, located_warning
 from ..files import sha256, trim_heap
+from ..motion.rotations import quat_to_matrix
 from .bvh import _assemble
 from .fbx_anim import (evaluate, frame_rate, model_curves, stack_layers, stacks,
                        ticks_per_second)
@@ -131,18 +132,7 @@ def euler_matrices(degrees: np.ndarray, order: str = "XYZ") -> np.ndarray:
         nv[..., j] -= sa * v[..., k]
         nv[..., k] += sa * v[..., j]
         w, v = nw, nv
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    out = np.empty(half.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - z * w)
-    out[..., 0, 2] = 2 * (x * z + y * w)
-    out[..., 1, 0] = 2 * (x * y + z * w)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - x * w)
-    out[..., 2, 0] = 2 * (x * z - y * w)
-    out[..., 2, 1] = 2 * (y * z + x * w)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
+    return quat_to_matrix(np.concatenate([v, w[..., None]], axis=-1))     # (x, y, z, w)
 
 
 def euler_xyz(m: np.ndarray) -> np.ndarray:
