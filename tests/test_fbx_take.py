@@ -18,7 +18,8 @@ from mocap2usd.cli import main
 from mocap2usd.errors import ParseError
 from mocap2usd.read.fbx_anim import model_curves
 from mocap2usd.read.fbx_scene import axis_matrix, read_fbx_scene
-from mocap2usd.read.fbx_take import euler_matrices, euler_xyz, read_fbx_take, world_transforms
+from mocap2usd.read.fbx_take import (euler_matrices, euler_xyz, read_fbx_take, stack_curves,
+                                     world_transforms)
 
 from conftest import ROOT, data_path
 from usdeval import joint_names, joint_world
@@ -61,8 +62,9 @@ AUTO_TANGENTS = {"maya_game_sausage_7500_binary_wiggle.fbx"}
 
 
 def _key_times(curves, extra=5):
+    from mocap2usd.read.fbx_take import _channels
     keys = [c.times for props in curves.values() for chans in props.values()
-            for c in chans if c is not None]
+            for c in _channels(chans) if c is not None]
     every = np.unique(np.concatenate(keys)) if keys else np.zeros(1)
     between = np.linspace(every[0], every[-1], extra) if len(every) > 1 and extra else every
     return np.unique(np.concatenate([every, between]))
@@ -89,7 +91,7 @@ def test_every_model_is_where_ufbx_puts_it(name):
     systems, tick rates and interpolation, as the ufbx library evaluates the same file."""
     path = DATA / name
     scene = read_fbx_scene(path)
-    curves = model_curves(scene)
+    curves = stack_curves(scene)                  # every layer of the first stack
     # Maya's auto tangents, which the FBX SDK re-solves between keys: keys only there
     times = _key_times(curves, extra=0 if name in AUTO_TANGENTS else 5)
     names, want = ufbx_world(path, times)
@@ -105,8 +107,10 @@ def test_every_model_is_where_ufbx_puts_it(name):
         got = ours[by_name[n][0]]
         np.testing.assert_allclose(got[:, :3, 3] / scale, want[:, k, :3, 3] / scale,
                                    atol=1e-6, err_msg=f"{name}: {n} position")
-        np.testing.assert_allclose(got[:, :3, :3], want[:, k, :3, :3], atol=1e-6,
-                                   err_msg=f"{name}: {n} rotation and scale")
+        # (scaled linear parts to 1e-6 of their size: ufbx blends layers in float32)
+        size = max(1.0, float(np.abs(want[:, k, :3, :3]).max()))
+        np.testing.assert_allclose(got[:, :3, :3] / size, want[:, k, :3, :3] / size,
+                                   atol=1e-6, err_msg=f"{name}: {n} rotation and scale")
         checked += 1
     assert checked == sum(names.count(n) == 1 for n in names) >= 1
 

@@ -16,7 +16,8 @@ FBX SDK's re-solving of auto and TCB tangents is not modelled (baked takes, one 
 frame, never need it).
 
 Times are seconds from the file's time zero; the rate is the file's (``GlobalSettings``
-``TimeMode``, or ``CustomFrameRate``). Only the stack's first layer is read.
+``TimeMode``, or ``CustomFrameRate``). :func:`model_curves` reads a stack's base layer,
+:func:`animation_layers` every layer with its blending properties.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from ..errors import ParseError
 from .fbx_scene import FbxScene, _properties
 
 __all__ = ["KTIME_PER_SECOND", "KTIME_PER_SECOND_8000", "ticks_per_second", "FbxCurve",
-           "frame_rate", "stacks", "stack_layers", "model_curves", "INTERPOLATIONS",
+           "frame_rate", "stacks", "model_curves", "animation_layers",
+           "INTERPOLATIONS",
            "evaluate", "TIME_MODES"]
 
 KTIME_PER_SECOND = 46_186_158_000
@@ -238,66 +240,104 @@ def stacks(scene: FbxScene) -> list:
     return out
 
 
-def stack_layers(scene: FbxScene, stack) -> list:
-    """Names of the animation layers of the stack ``stack`` (its id), in file order."""
+def _stack_id(scene: FbxScene, stack):
+    """The id of the stack ``stack`` (its id or name; None: the first), or None when the
+    file has no stacks; ParseError for a stack it does not have."""
+    found = stacks(scene)
+    if not found:
+        return None
+    if stack is None:
+        return found[0][0]
+    match = [s for s in found if stack in (s[0], s[1])]
+    if not match:
+        raise ParseError(scene.document.path, None, f"no animation stack {stack!r} (stacks: "
+                                                    f"{', '.join(n for _, n in found)})")
+    return match[0][0]
+
+
+def _graph(scene: FbxScene):
+    """(objects by id, {child: [parents]}, {(child, parent): property}, {parent:
+    [children]}) of the document's Connections."""
     doc = scene.document
-    ids = {c.props[1] for c in (doc.node("Connections").children if doc.node("Connections")
-                                else []) if len(c.props) >= 3 and c.props[2] == stack}
-    return [str(n.props[1]).split("::", 1)[-1] if len(n.props) > 1 else str(n.props[0])
-            for n in doc.node("Objects").children_named("AnimationLayer") if n.props and
-            n.props[0] in ids]
+    by_id = {n.props[0]: n for n in doc.node("Objects").children if n.props}
+    parents, props_of, children = {}, {}, {}
+    for c in doc.node("Connections").children if doc.node("Connections") else []:
+        if len(c.props) < 3:
+            continue
+        parents.setdefault(c.props[1], []).append(c.props[2])
+        children.setdefault(c.props[2], []).append(c.props[1])
+        if c.props[0] == "OP" and len(c.props) >= 4:
+            props_of[(c.props[1], c.props[2])] = str(c.props[3])
+    return by_id, parents, props_of, children
+
+
+def _layer_curves(scene, layer, graph, ticks, shared) -> dict:
+    """{target id: {property: [curve or None for X, Y, Z]}} of one animation layer (a
+    target is a model, or another object such as a layer for its Weight)."""
+    doc = scene.document
+    by_id, parents, props_of, children = graph
+    out = {}
+    for nid in children.get(layer, []):
+        node = by_id.get(nid)
+        if node is None or node.name != "AnimationCurveNode":
+            continue
+        for target in parents.get(nid, []):
+            prop = props_of.get((nid, target))
+            if prop is None or target not in by_id:
+                continue
+            # a channel without a curve holds the curve node's own value (d|X ...); a
+            # property of one number (a layer's d|Weight) is its first channel
+            held = _properties(node)
+            names = ["d|X", "d|Y", "d|Z"]
+            single = [k for k in held if k.startswith("d|") and k not in names]
+            if single and not any(k in held for k in names):
+                names = [single[0], None, None]
+            channels = [_constant(held[a][0]) if a and held.get(a) and
+                        isinstance(held[a][0], (int, float)) else None for a in names]
+            for cid in children.get(nid, []):
+                cnode = by_id.get(cid)
+                if cnode is None or cnode.name != "AnimationCurve":
+                    continue
+                axis = props_of.get((cid, nid), "")
+                if axis in names:
+                    channels[names.index(axis)] = _curve(doc, cnode, ticks, shared)
+            out.setdefault(target, {})[prop] = channels
+    return out
 
 
 def model_curves(scene: FbxScene, stack=None) -> dict:
     """{model id: {property ("Lcl Translation", ...): [curve or None for X, Y, Z]}} of the
     stack ``stack`` (its id or name; default the first), its first layer."""
-    doc = scene.document
-    objects = doc.node("Objects")
-    found = stacks(scene)
-    if not found:
-        return {}
-    if stack is None:
-        stack_id = found[0][0]
-    else:
-        match = [s for s in found if stack in (s[0], s[1])]
-        if not match:
-            raise ParseError(doc.path, None, f"no animation stack {stack!r} (stacks: "
-                                             f"{', '.join(n for _, n in found)})")
-        stack_id = match[0][0]
-    by_id = {n.props[0]: n for n in objects.children if n.props}
-    parents, props_of = {}, {}
-    for c in doc.node("Connections").children if doc.node("Connections") else []:
-        if len(c.props) < 3:
-            continue
-        parents.setdefault(c.props[1], []).append(c.props[2])
-        if c.props[0] == "OP" and len(c.props) >= 4:
-            props_of[(c.props[1], c.props[2])] = str(c.props[3])
-    layers = [i for i, n in by_id.items() if n.name == "AnimationLayer" and
-              stack_id in parents.get(i, [])]
-    if not layers:
-        return {}
-    layer = layers[0]              # file order: the base layer comes first
+    layers = animation_layers(scene, stack)
+    return layers[0]["curves"] if layers else {}
+
+
+def animation_layers(scene: FbxScene, stack=None) -> list:
+    """The layers of the stack ``stack`` (default the first) in file order, the base layer
+    first: dicts with ``name``, ``props`` (Properties70: Weight 0-100, Mute, BlendMode 0
+    additive / 1 override / 2 override passthrough, RotationAccumulationMode 0 by layer /
+    1 by channel, ScaleAccumulationMode 0 multiply / 1 additive), ``weight`` the layer's
+    animated Weight curve or None, ``curves`` as :func:`model_curves` gives them."""
+    stack_id = _stack_id(scene, stack)
+    if stack_id is None:
+        return []
+    graph = _graph(scene)
+    by_id, parents, _, _ = graph
     ticks = ticks_per_second(scene)
     shared = {}
-    out = {}
-    for nid, node in by_id.items():
-        if node.name != "AnimationCurveNode" or layer not in parents.get(nid, []):
+    out, raw = [], {}
+    for i, node in by_id.items():
+        if node.name != "AnimationLayer" or stack_id not in parents.get(i, []):
             continue
-        for target in parents.get(nid, []):
-            prop = props_of.get((nid, target))
-            if prop is None or target not in scene.models:
-                continue
-            # a channel without a curve holds the curve node's own value (d|X ...)
-            held = _properties(node)
-            channels = [_constant(held[f"d|{a}"][0]) if held.get(f"d|{a}") and
-                        isinstance(held[f"d|{a}"][0], (int, float)) else None for a in "XYZ"]
-            for cid, cnode in by_id.items():
-                if cnode.name != "AnimationCurve" or nid not in parents.get(cid, []):
-                    continue
-                axis = props_of.get((cid, nid), "")
-                if axis in ("d|X", "d|Y", "d|Z"):
-                    channels["XYZ".index(axis[-1])] = _curve(doc, cnode, ticks, shared)
-            out.setdefault(target, {})[prop] = channels
+        raw[i] = _layer_curves(scene, i, graph, ticks, shared)
+        name = str(node.props[1]).split("::", 1)[-1] if len(node.props) > 1 else str(i)
+        out.append({"id": i, "name": name, "props": _properties(node), "weight": None,
+                    "curves": {t: p for t, p in raw[i].items() if t in scene.models}})
+    for layer in out:                    # a layer's Weight is animated in any layer
+        for curves in raw.values():
+            chans = curves.get(layer["id"], {}).get("Weight")
+            if chans and chans[0] is not None:
+                layer["weight"] = chans[0]
     return out
 
 

@@ -35,12 +35,12 @@ from ..errors import ParseError, located_warning
 from ..files import sha256, trim_heap
 from ..motion.rotations import quat_to_matrix
 from .bvh import _assemble
-from .fbx_anim import (evaluate, frame_rate, model_curves, stack_layers, stacks,
-                       ticks_per_second)
+from .fbx_anim import animation_layers, evaluate, frame_rate, stacks, ticks_per_second
 from .fbx_scene import (FbxScene, _properties, axis_matrix, local_matrix, local_parts,
                         read_fbx_scene)
 
 __all__ = ["read_fbx_take", "skeleton_models", "world_transforms", "skinned_figure",
+           "stack_curves", "Layered",
            "FbxFigure", "euler_matrices", "euler_xyz",
            "SKELETON_KINDS", "BLOCK_FRAMES", "DEFAULT_FBX_FPS"]
 
@@ -152,6 +152,115 @@ def euler_xyz(m: np.ndarray) -> np.ndarray:
 _ANIMATED = ("Lcl Translation", "Lcl Rotation", "Lcl Scaling")
 
 
+class Layered(list):
+    """A property's base-layer channels [X, Y, Z], with ``above`` the layers over it that
+    animate it too: [(layer, channels)] (layers as :func:`~mocap2usd.read.fbx_anim.
+    animation_layers` gives them)."""
+
+    def __init__(self, base, above=()):
+        super().__init__(base)
+        self.above = list(above)
+
+
+def _channels(entry) -> list:
+    """Every channel of a property's entry, the layers above included."""
+    out = list(entry)
+    for _, chans in getattr(entry, "above", []):
+        out += list(chans)
+    return out
+
+
+def stack_curves(scene: FbxScene, stack=None) -> dict:
+    """The curves of the stack ``stack`` (default the first) with its layers: as
+    :func:`~mocap2usd.read.fbx_anim.model_curves` gives the base layer's, a property the
+    layers above animate as a :class:`Layered` entry (what :func:`world_transforms` blends)."""
+    return _layered(animation_layers(scene, stack))
+
+
+def _layered(layers: list) -> dict:
+    """The curves of a stack's layers as :func:`model_curves` gives one layer's, properties
+    that layers above the base animate as :class:`Layered` entries (muted layers left
+    out)."""
+    curves = {m: dict(p) for m, p in layers[0]["curves"].items()} if layers else {}
+    for layer in layers[1:]:
+        if int(layer["props"].get("Mute", [0])[0] or 0):
+            continue
+        for mid, props in layer["curves"].items():
+            for prop, chans in props.items():
+                own = curves.setdefault(mid, {})
+                entry = own.get(prop)
+                if not isinstance(entry, Layered):
+                    entry = own[prop] = Layered(entry or [None, None, None])
+                entry.above.append((layer, chans))
+    return curves
+
+
+def _blend(prop, values, above, times, order) -> np.ndarray:
+    """(T, 3) a property's values with the layers above the base blended in, in order: each
+    layer's weight (its Weight, 0-100, or its curve) scales it; an additive layer (BlendMode
+    0) adds its values (scales: multiplies by them with ScaleAccumulationMode 0, adds them
+    with 1), an override
+    layer (1, 2) moves the values towards its own; rotations by channel
+    (RotationAccumulationMode 1) or as turns (0)."""
+    for layer, chans in above:
+        props = layer["props"]
+        w = (evaluate(layer["weight"], times) if layer["weight"] is not None else
+             np.full(len(times), float(props.get("Weight", [100.0])[0]))) / 100.0
+        mode = int(props.get("BlendMode", [0])[0])
+        multiply = prop == "Lcl Scaling" and \
+            int(props.get("ScaleAccumulationMode", [0])[0]) == 0
+        # what a channel the layer leaves alone adds: nothing (1 where scales multiply)
+        rest = 1.0 if multiply else 0.0
+        given = np.stack([evaluate(ch, times) if ch is not None else
+                          (np.full(len(times), rest) if mode == 0 else values[:, i])
+                          for i, ch in enumerate(chans)], axis=1)
+        by_turn = prop == "Lcl Rotation" and int(props.get("RotationAccumulationMode",
+                                                            [0])[0]) == 0
+        if by_turn:
+            from ..write.fbx_take import euler_angles, to_axes
+            a, b = _quats(values, order), _quats(given, order)
+            q = _quat_mul(a, _quat_power(b, w)) if mode == 0 else _slerp(a, b, w)
+            values = to_axes(euler_angles(quat_to_matrix(q), order), order)
+        elif multiply and mode == 0:
+            values = values * np.power(given, w[:, None])
+        elif mode == 0:
+            values = values + w[:, None] * given
+        else:
+            values = values + w[:, None] * (given - values)
+    return values
+
+
+def _quats(degrees, order) -> np.ndarray:
+    from ..motion.rotations import matrix_to_quat
+    return matrix_to_quat(euler_matrices(degrees, order))
+
+
+def _quat_mul(a, b) -> np.ndarray:
+    """(T, 4) a · b, quaternions (x, y, z, w)."""
+    from ..motion.rotations import quat_multiply
+    return quat_multiply(a, b)
+
+
+def _quat_power(q, w) -> np.ndarray:
+    """(T, 4) the turn of q scaled by w (T,)."""
+    return _slerp(np.broadcast_to([0.0, 0.0, 0.0, 1.0], q.shape), q, w)
+
+
+def _slerp(a, b, w) -> np.ndarray:
+    """(T, 4) float64 spherical interpolation from a to b (the short way) by w (T,)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    dot = np.sum(a * b, axis=-1)
+    b = np.where(dot[:, None] < 0, -b, b)
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    sin = np.sin(theta)
+    near = sin < 1e-9
+    safe = np.where(near, 1.0, sin)
+    k0 = np.where(near, 1 - w, np.sin((1 - w) * theta) / safe)
+    k1 = np.where(near, w, np.sin(w * theta) / safe)
+    q = k0[:, None] * a + k1[:, None] * b
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
 def _local_block(model, curves, times) -> tuple:
     """The model's local transform at ``times``: ((T, 4, 4), (T, 3) its Lcl Scaling)."""
     own = curves.get(model.id, {})
@@ -169,6 +278,8 @@ def _local_block(model, curves, times) -> tuple:
         values[prop] = np.stack([evaluate(ch, times) if ch is not None else
                                  np.full(n, base[i])
                                  for i, ch in enumerate(channels)], axis=1)
+        if isinstance(channels, Layered):
+            values[prop] = _blend(prop, values[prop], channels.above, times, order)
     r = euler_matrices(values["Lcl Rotation"], order)
     if plain:                            # no pivots, offsets, pre- or post-rotation: T·R·S
         out = np.zeros((n, 4, 4))
@@ -223,7 +334,7 @@ def _stack_span(scene, stack_id, curves, fps) -> tuple:
         t0, t1 = int(start[0]) / ticks, int(stop[0]) / ticks
     else:
         keys = [c.times for props in curves.values() for chans in props.values()
-                for c in chans if c is not None and len(c.times)]
+                for c in _channels(chans) if c is not None and len(c.times)]
         if not keys:
             return 0, 0, False
         t0 = min(float(k[0]) for k in keys)
@@ -465,16 +576,11 @@ def read_fbx_take(path, take: str | None = None):
             raise ParseError(path, None, f"no animation stack {take!r} (stacks: "
                                          f"{', '.join(n for _, n in found)})")
         stack_id, stack_name = match[0]
-        curves = model_curves(scene, stack_id)
+        curves = _layered(animation_layers(scene, stack_id))
         # the curves hold their times in seconds now: the file's tick arrays can go
         for node in scene.document.node("Objects").children_named("AnimationCurve"):
             node.children = [c for c in node.children if c.name != "KeyTime"]
-        layers = stack_layers(scene, stack_id)
-        if len(layers) > 1:
-            warnings.append(located_warning(
-                path, None, f"stack {stack_name!r} has {len(layers)} animation layers "
-                            f"({', '.join(layers)}); only the first, {layers[0]!r}, is read "
-                            f"(bake the layers into one to keep the others)"))
+
     else:
         stack_name, curves = None, {}
     ancestors = []
@@ -485,11 +591,12 @@ def read_fbx_take(path, take: str | None = None):
     chain = list(reversed(ancestors)) + joints
     # only the transforms of the skeleton and the models it hangs from move it
     curves = {mid: {p: c for p, c in curves.get(mid, {}).items() if p in _ANIMATED and
-                    any(ch is not None and len(ch.times) for ch in c)} for mid in chain}
+                    any(ch is not None and len(ch.times) for ch in _channels(c))}
+              for mid in chain}
     curves = {mid: props for mid, props in curves.items() if props}
     scaled = [scene.models[mid].name for mid in chain if any(
         c is not None and len(c.values) > 1 and np.ptp(c.values) > 1e-6
-        for c in curves.get(mid, {}).get("Lcl Scaling", []))]
+        for c in _channels(curves.get(mid, {}).get("Lcl Scaling", [])))]
     if scaled:
         warnings.append(located_warning(
             path, None, f"{len(scaled)} joint{'s' if len(scaled) != 1 else ''} "
