@@ -30,7 +30,7 @@ from ..errors import UsageError
 from .. import progress
 from ..options import ROTATION_ORDERS
 from ..files import atomic_output, check_target, trim_heap
-from ..motion.rotations import axis_matrix, euler_matrix
+from ..motion.rotations import axis_matrix, euler_from_matrices, euler_matrix
 from ..usd.stage import open_stage
 from ..usd.take import check_fresh, open_take, read_take
 
@@ -53,25 +53,6 @@ class ExportResult:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def euler_from_matrices(m: np.ndarray, order: str) -> np.ndarray:
-    """(..., 3) angles in radians, in the letters' order, of rotation matrices (..., 3, 3)
-    written ``R = R_a(θ0) · R_b(θ1) · R_c(θ2)`` for ``order = "abc"`` (BVH's convention).
-
-    The middle angle is in [-90°, 90°]; at ±90° (gimbal lock) the first takes it all."""
-    i, j, k = ("XYZ".index(c) for c in order)
-    # R = Ra Rb Rc with (i, j, k) an even or odd permutation of (0, 1, 2)
-    sign = 1.0 if (j - i) % 3 == 1 else -1.0
-    sb = np.clip(sign * m[..., i, k], -1.0, 1.0)
-    b = np.arcsin(sb)
-    a = np.arctan2(-sign * m[..., j, k], m[..., k, k])
-    c = np.arctan2(-sign * m[..., i, j], m[..., i, i])
-    lock = np.abs(sb) > 1 - 1e-12
-    if lock.any():          # θ0 and θ2 turn about the same axis: give all of it to θ0
-        a = np.where(lock, np.arctan2(sign * m[..., k, j], m[..., j, j]), a)
-        c = np.where(lock, 0.0, c)
-    return np.stack([a, b, c], axis=-1)
 
 
 def _matrices(order: str, angles: np.ndarray) -> np.ndarray:
@@ -254,8 +235,8 @@ def export_fbx(take, out, *, up_axis: str | None = None,
     from .._version import __version__
     from ..motion.rotations import quat_to_matrix
     from ..write.fbx import encode_ascii, encode_binary
-    from ..write.fbx_take import (FbxTakeData, best_orders, continuous_euler, euler_angles,
-                                  take_document, to_axes)
+    from ..motion.rotations import euler_angles, to_axes
+    from ..write.fbx_take import FbxTakeData, best_orders, continuous_euler, take_document
     t0 = time.perf_counter()
     out = Path(out)
     if out.suffix.lower() != ".fbx":

@@ -11,7 +11,8 @@ import numpy as np
 
 __all__ = ["least_rotation", "axis_matrix", "euler_matrix", "axis_quat", "quat_multiply", "quat_conjugate",
            "quat_rotate", "quat_to_matrix", "matrix_to_quat", "normalize", "sign_continuous",
-           "sign_continuous_block", "written_dots"]
+           "sign_continuous_block", "written_dots", "euler_from_matrices", "euler_angles",
+           "to_axes"]
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 
@@ -34,13 +35,16 @@ def axis_matrix(axis: str, angle) -> np.ndarray:
 def euler_matrix(angles, order: str) -> np.ndarray:
     """Fixed-axis rotations applied in the order of ``order`` (e.g. "XYZ": X first).
 
-    ``angles`` has shape S + (len(order),); the result S + (3, 3) is ``R_last ... R_first``.
+    ``angles`` (radians) has shape S + (len(order),); the result S + (3, 3) is
+    ``R_last ... R_first``, made as the product of the turns' quaternions (elementwise over
+    S, no matrix products).
     """
     angles = np.asarray(angles, dtype=np.float64)
-    m = np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
-    for n, ax in enumerate(order):
-        m = axis_matrix(ax, angles[..., n]) @ m
-    return m
+    q = np.zeros(angles.shape[:-1] + (4,))
+    q[..., 3] = 1.0
+    for n, ax in enumerate(order):       # the later turn on the left
+        q = quat_multiply(axis_quat(ax, angles[..., n]), q)
+    return quat_to_matrix(q)
 
 
 def axis_quat(axis: str, angle) -> np.ndarray:
@@ -189,3 +193,38 @@ def least_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         across /= np.linalg.norm(across, axis=-1, keepdims=True)
         r[opposite] = 2 * across[..., :, None] * across[..., None, :] - np.eye(3)
     return r
+
+
+def euler_from_matrices(m: np.ndarray, order: str) -> np.ndarray:
+    """(..., 3) angles in radians, in the letters' order, of rotation matrices (..., 3, 3)
+    written ``R = R_a(θ0) · R_b(θ1) · R_c(θ2)`` for ``order = "abc"`` (BVH's convention).
+
+    The middle angle is in [-90°, 90°]; at ±90° (gimbal lock) the first takes it all."""
+    i, j, k = ("XYZ".index(c) for c in order)
+    # R = Ra Rb Rc with (i, j, k) an even or odd permutation of (0, 1, 2)
+    sign = 1.0 if (j - i) % 3 == 1 else -1.0
+    sb = np.clip(sign * m[..., i, k], -1.0, 1.0)
+    b = np.arcsin(sb)
+    a = np.arctan2(-sign * m[..., j, k], m[..., k, k])
+    c = np.arctan2(-sign * m[..., i, j], m[..., i, i])
+    lock = np.abs(sb) > 1 - 1e-12
+    if lock.any():          # θ0 and θ2 turn about the same axis: give all of it to θ0
+        a = np.where(lock, np.arctan2(sign * m[..., k, j], m[..., j, j]), a)
+        c = np.where(lock, 0.0, c)
+    return np.stack([a, b, c], axis=-1)
+
+
+def euler_angles(m: np.ndarray, order: str) -> np.ndarray:
+    """(..., 3) degrees about the axes of ``order`` as they apply, first to last, of
+    rotation matrices (..., 3, 3) (column vectors: "XYZ" is Rz·Ry·Rx, what
+    :func:`euler_matrix` composes); the middle angle in [-90°, 90°]."""
+    return np.degrees(euler_from_matrices(m, order[::-1]))[..., ::-1]
+
+
+def to_axes(angles: np.ndarray, order: str) -> np.ndarray:
+    """(..., 3) angles in ``order``'s application order put in their X, Y, Z slots (as
+    FBX's Lcl Rotation holds them)."""
+    out = np.empty_like(angles)
+    for i, axis in enumerate(order):
+        out[..., "XYZ".index(axis)] = angles[..., i]
+    return out

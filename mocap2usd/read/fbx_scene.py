@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParseError
+from ..motion.rotations import euler_matrix as rotation_matrix
 from .fbx import FbxDocument, read_fbx_document
 
 __all__ = ["FbxModel", "FbxScene", "read_fbx_scene", "local_matrix", "local_parts",
@@ -198,15 +199,8 @@ def read_fbx_scene(path) -> FbxScene:
 def euler_matrix(degrees, order: str = "XYZ") -> np.ndarray:
     """(3, 3) the rotation of Euler angles (degrees about X, Y, Z) applied about the axes
     of ``order`` first to last (column vectors: "XYZ" is Rz·Ry·Rx)."""
-    out = np.eye(3)
-    for axis in order:
-        a = np.radians(float(degrees["XYZ".index(axis)]))
-        c, s = np.cos(a), np.sin(a)
-        i, j = [(1, 2), (2, 0), (0, 1)]["XYZ".index(axis)]
-        r = np.eye(3)
-        r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
-        out = r @ out
-    return out
+    d = np.asarray(degrees, dtype=np.float64)
+    return rotation_matrix(np.radians([d["XYZ".index(a)] for a in order]), order)
 
 
 def _translate(v) -> np.ndarray:

@@ -5,11 +5,12 @@ file's ``LimbNode`` hierarchy (``Root`` and ``Limb`` models count too; several l
 under one ``Null``, as Blender writes an armature with several root bones, take that Null as
 their root). Each frame of the chosen animation stack (``LocalStart``..``LocalStop`` at the
 file's rate, else the span of its keys) is evaluated with the whole FBX transform model
-(:func:`~mocap2usd.read.fbx_scene.local_matrix`, batched over frames), ancestors above the
-skeleton included, then expressed as BVH expresses a figure (:mod:`mocap2usd.read.bvh`):
+(:func:`~mocap2usd.read.fbx_scene.local_matrix`, batched over frames; the stack's layers
+blended, :func:`stack_curves`), ancestors above the skeleton included, then expressed as BVH expresses a figure (:mod:`mocap2usd.read.bvh`):
 
-* the rest pose is the models' own ``Lcl`` values; every joint's axis frame is the world
-  frame at rest, so a joint's rotation at a frame is its world rotation's change from rest,
+* the rest pose is the bind pose of a skinned mesh's clusters where the file has one (their
+  ``TransformLink``), else the models' own ``Lcl`` values; every joint's axis frame is the
+  world frame at rest, so a joint's rotation at a frame is its world rotation's change from rest,
   relative to its parent's change (``G_j = R_j(t) · R_j(rest)ᵀ``, local ``G_parentᵀ · G_j``),
   as XYZ Euler angles (matrix ``Rz · Ry · Rx``, recomposed in float64 to ~1e-15);
 * a joint's offset is its position relative to its parent in the parent's rest-aligned
@@ -33,7 +34,7 @@ import numpy as np
 
 from ..errors import ParseError, located_warning
 from ..files import sha256, trim_heap
-from ..motion.rotations import quat_to_matrix
+from ..motion.rotations import euler_angles, euler_matrix, quat_to_matrix, to_axes
 from .bvh import _assemble
 from .fbx_anim import animation_layers, evaluate, frame_rate, stacks, ticks_per_second
 from .fbx_scene import (FbxScene, _properties, axis_matrix, local_matrix, local_parts,
@@ -50,7 +51,6 @@ SKELETON_KINDS = ("LimbNode", "Limb", "Root")
 BLOCK_FRAMES = 16384
 #: The rate of a file whose GlobalSettings state none (TimeMode 0, the FBX SDK's default).
 DEFAULT_FBX_FPS = 30.0
-_AXES = "XYZ"
 
 
 def skeleton_models(scene: FbxScene) -> tuple:
@@ -115,24 +115,9 @@ def skeleton_models(scene: FbxScene) -> tuple:
 
 def euler_matrices(degrees: np.ndarray, order: str = "XYZ") -> np.ndarray:
     """(F, 3, 3) rotations of (F, 3) Euler angles (degrees about X, Y, Z) applied about the
-    axes of ``order`` first to last (column vectors: "XYZ" is Rz·Ry·Rx), through the
-    product of the three turns as quaternions: elementwise over frames, no matrix products."""
-    half = np.radians(np.asarray(degrees, dtype=np.float64)) / 2
-    c, s = np.cos(half), np.sin(half)
-    w = np.ones(half.shape[:-1])
-    v = np.zeros(half.shape[:-1] + (3,))
-    for axis in order:                   # q = q_axis · q (the later turn on the left)
-        i = _AXES.index(axis)
-        ca, sa = c[..., i], s[..., i]
-        nw = ca * w - sa * v[..., i]
-        nv = ca[..., None] * v
-        nv[..., i] += sa * w
-        # the cross product e_i × v, written out for the one axis
-        j, k = (i + 1) % 3, (i + 2) % 3
-        nv[..., j] -= sa * v[..., k]
-        nv[..., k] += sa * v[..., j]
-        w, v = nw, nv
-    return quat_to_matrix(np.concatenate([v, w[..., None]], axis=-1))     # (x, y, z, w)
+    axes of ``order`` first to last (column vectors: "XYZ" is Rz·Ry·Rx)."""
+    d = np.radians(np.asarray(degrees, dtype=np.float64))
+    return euler_matrix(d[..., ["XYZ".index(a) for a in order]], order)
 
 
 def euler_xyz(m: np.ndarray) -> np.ndarray:
@@ -217,7 +202,6 @@ def _blend(prop, values, above, times, order) -> np.ndarray:
         by_turn = prop == "Lcl Rotation" and int(props.get("RotationAccumulationMode",
                                                             [0])[0]) == 0
         if by_turn:
-            from ..write.fbx_take import euler_angles, to_axes
             a, b = _quats(values, order), _quats(given, order)
             q = _quat_mul(a, _quat_power(b, w)) if mode == 0 else _slerp(a, b, w)
             values = to_axes(euler_angles(quat_to_matrix(q), order), order)

@@ -27,21 +27,14 @@ import numpy as np
 
 from ..read.fbx import FbxNode
 from ..read.fbx_anim import KTIME_PER_SECOND, TIME_MODES
+from ..motion.rotations import euler_angles, to_axes
 from .fbx import CREATION_TIME, FILE_ID, Int64, object_name
 
 __all__ = ["FbxTakeData", "FbxMesh", "take_document", "time_mode", "continuous_euler",
-           "euler_angles", "best_orders", "to_axes", "ORDER_CODES"]
+           "best_orders", "ORDER_CODES"]
 
 #: FBX RotationOrder codes by order (the axes in the order they apply, first to last).
 ORDER_CODES = {"XYZ": 0, "XZY": 1, "YZX": 2, "YXZ": 3, "ZXY": 4, "ZYX": 5}
-
-
-def euler_angles(m: np.ndarray, order: str) -> np.ndarray:
-    """(..., 3) degrees about the axes of ``order`` as they apply, first to last, of
-    rotation matrices (..., 3, 3) (column vectors: "XYZ" is Rz·Ry·Rx); the middle angle in
-    [-90°, 90°]."""
-    from ..commands.export import euler_from_matrices       # R = Ra·Rb·Rc for "abc"
-    return np.degrees(euler_from_matrices(m, order[::-1]))[..., ::-1]
 
 
 def best_orders(m: np.ndarray) -> list:
@@ -55,15 +48,6 @@ def best_orders(m: np.ndarray) -> list:
     # XYZ unless another order is clearly further from the lock
     best = np.where(table[0] <= table.min(axis=0) + 1e-3, 0, table.argmin(axis=0))
     return [names[i] for i in best]
-
-
-def to_axes(angles: np.ndarray, order: str) -> np.ndarray:
-    """(..., 3) angles in ``order``'s application order put in their X, Y, Z slots (as
-    FBX's Lcl Rotation holds them)."""
-    out = np.empty_like(angles)
-    for i, axis in enumerate(order):
-        out[..., "XYZ".index(axis)] = angles[..., i]
-    return out
 
 
 def continuous_euler(angles: np.ndarray, before: np.ndarray | None = None) -> np.ndarray:
