@@ -64,7 +64,7 @@ from ..motion.contacts import _is_below, contact_intervals, detect_contacts, fla
 from ..motion.plant import (PLANT_BLEND_SECONDS, PLANT_REACH, hip_drop, plant_goals, subtree,
                             two_bone_ik)
 from ..motion.rotations import least_rotation
-from ..motion.kinematics import compose_transforms
+from ..motion.kinematics import affine_inverse, compose_transforms
 from ..usd.layering import (add_joint_names, check_layer_target, create_layer,
                              derived_provenance, layer_record, relative_asset, source_record,
                              text_layer_warning, write_samples)
@@ -523,48 +523,107 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
             on_legs.add(f)
             f = char.parents[f]
 
-    def solve(a, b, lift, only=None):
+    # Each joint of the character hangs from its nearest mapped ancestor (its anchor; nj:
+    # the skeleton's own transform) by a constant, the rests between them with its own:
+    # an unmapped joint is placed by one product, a mapped one's position is one point
+    anchor = np.empty(nj, dtype=np.intp)
+    hang = np.empty((nj, 4, 4))
+    for j, p in enumerate(char.parents):      # parents come before their children
+        anchor[j] = nj if p < 0 else (p if p in pairs else anchor[p])
+        hang[j] = char.rest[j] if p < 0 or p in pairs else hang[p] @ char.rest[j]
+    mapped_order = sorted(pairs)
+    subtrees = {j: np.array(subtree(char.parents, j)) for leg in legs for _, j in leg}
+    anim_joints = np.array(sorted(pairs))
+    # the joints placed whole: the animated ones and their parents, what the foot plant
+    # turns (each leg's subtree), the lift's, and all above them; the others (fingers,
+    # face) only bound the extent, so only where they are is found
+    whole_joints = set(anim_joints.tolist()) | set(char.parents[anim_joints].tolist()) | \
+        {int(j) for js in subtrees.values() for j in js} | on_legs
+    for j in list(whole_joints):
+        while j >= 0:
+            whole_joints.add(j)
+            j = int(char.parents[j])
+    whole_joints.discard(-1)
+    placed_whole = np.array(sorted(whole_joints))
+    # the unmapped joints by anchor, their constants side by side: W_A @ [H_1 | H_2 | ...]
+    # places them all in one product per anchor (4 x 4D, one gemm over the block's frames)
+    hung, bounding = {}, {}
+    for j in range(nj):
+        if j not in pairs:
+            (hung if j in whole_joints else bounding).setdefault(int(anchor[j]), []).append(j)
+    hung = {a: (np.array(js), np.concatenate(hang[js], axis=1)) for a, js in hung.items()}
+    bounding = {a: hang[js][:, :, 3].T for a, js in bounding.items()}      # (4, D) points
+    buffer = []      # the block's transforms, reused: a fresh one per block is page faults
+    # each mapped joint's world rotation is the source joint's times a constant: from the
+    # source's rest (aligned, or with a foot's stance tilt taken out, so the character's
+    # foot lies as its rest does where the source's stands) onto the character's rest
+    fixed = {j: rot_rest[s].T @ (foot_turns[j] if j in foot_turns else align[j])
+             for j, s in pairs.items()}
+    dst_rot = dst_rest[:, :3, :3]
+    # joints whose turn itself is needed (a run's swing, the hips' offset); the others
+    # take the whole product as one constant
+    whole = {j: fixed[j] @ dst_rot[j] for j in pairs
+             if j != hips and (j in foot_turns or j not in runs)}
+
+    def solve(a, b, lift, only=None, bounds=None):
         """(the source's world transforms (B, J_src, 4, 4), the character's (B, J, 4, 4))
         at frames a..b, the hips lifted by ``lift``; ``only``: the character's joints to
-        place (the others are left unset)."""
+        place (a set closed under parents; the others are left unset); else the joints
+        of ``placed_whole``, and with ``bounds`` (a (4, 4) transform) also (lo, hi), each
+        (B, 3), the bounds of the other joints' positions under it."""
         src_world = src_to_world @ fig.world(slice(a, b))               # (B, J, 4, 4)
         rot_world = src_world[..., :3, :3] / scale
         n = len(src_world)
         # the hips follow the source's hip joints (their midpoint) scaled by k: the
         # character's hip joints sit where k times the source's do, whatever lies between
         hip_mid = k * src_world[:, src_hips][..., :3, 3].mean(axis=1)           # (B, 3)
-        # each mapped joint's world rotation from its rest, (B, 3, 3)
-        turns = {}
-        for j, s in pairs.items():
+        if not buffer or len(buffer[0]) < n:
+            # what no block changes is set once: the skeleton's transform (the last
+            # joint) and every matrix's last row
+            buffer[:] = [np.empty((n, nj + 1, 4, 4))]
+            buffer[0][:, nj] = char.to_world
+            buffer[0][:, :nj, 3] = (0.0, 0.0, 0.0, 1.0)
+        placed = buffer[0][:n]
+        for j in mapped_order:
             if only is not None and j not in only:
                 continue
-            if j in foot_turns:
-                # a foot or toe: the source's turn from its rest, with the stance tilt
-                # taken out, so the character's foot lies as its rest does where the
-                # source's stands
-                turns[j] = rot_world[:, s] @ rot_rest[s].T @ foot_turns[j]
-                continue
-            turn = rot_world[:, s] @ rot_rest[s].T @ align[j]
-            if j in runs:
-                # unmapped source joints inside the run (CMU's lhand between lwrist and
-                # lfingers) bend it: swing the rest of the way onto it
-                r0, r1 = runs[j]
-                now = src_world[:, r1, :3, 3] - src_world[:, r0, :3, 3]
-                turn = least_rotation(turn @ dst_dir[j], now) @ turn
-            turns[j] = turn
-        world = np.empty((n, nj, 4, 4))
-        for j, p in enumerate(char.parents):
-            if only is not None and j not in only:
-                continue
-            parent = np.broadcast_to(char.to_world, (n, 4, 4)) if p < 0 else world[:, p]
-            placed = parent @ char.rest[j]                            # rest, under parent
-            if j in turns:
-                placed[:, :3, :3] = turns[j] @ dst_rest[j, :3, :3]
-                if j == hips:
-                    placed[:, :3, 3] = hip_mid - turns[j] @ hip_offset
-                    placed[:, up, 3] += lift
-            world[:, j] = placed
-        return src_world, world
+            s = pairs[j]
+            at = placed[:, anchor[j]]
+            if j in whole:
+                placed[:, j, :3, :3] = rot_world[:, s] @ whole[j]
+            else:
+                turn = rot_world[:, s] @ fixed[j]
+                if j in runs and j not in foot_turns:
+                    # unmapped source joints inside the run (CMU's lhand between lwrist
+                    # and lfingers) bend it: swing the rest of the way onto it
+                    r0, r1 = runs[j]
+                    now = src_world[:, r1, :3, 3] - src_world[:, r0, :3, 3]
+                    turn = least_rotation(turn @ dst_dir[j], now) @ turn
+                placed[:, j, :3, :3] = turn @ dst_rot[j]
+            if j == hips:
+                placed[:, j, :3, 3] = hip_mid - turn @ hip_offset
+                placed[:, j, up, 3] += lift
+            else:
+                placed[:, j, :3, 3] = at[:, :3, :3] @ hang[j, :3, 3] + at[:, :3, 3]
+        for at, (js, side_by_side) in hung.items():
+            if only is not None:
+                keep = np.array([j in only for j in js], dtype=bool)
+                if not keep.any():
+                    continue
+            product = placed[:, at].reshape(4 * n, 4) @ side_by_side        # (4B, 4D)
+            product = product.reshape(n, 4, len(js), 4).transpose(0, 2, 1, 3)
+            if only is None:
+                placed[:, js] = product
+            else:
+                placed[:, js[keep]] = product[:, keep]
+        if bounds is None or only is not None:
+            return src_world, placed[:, :nj]
+        lo, hi = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
+        for at, points in bounding.items():
+            where = (bounds @ placed[:, at])[:, :3] @ points                # (B, 3, D)
+            np.minimum(lo, where.min(axis=2), out=lo)
+            np.maximum(hi, where.max(axis=2), out=hi)
+        return src_world, placed[:, :nj], (lo, hi)
 
     # one constant lift: the character's lowest foot joint (mapped ankle or toe) each frame
     # follows k times the source's, their median difference over the take 0, so the take's
@@ -596,11 +655,12 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                     fig.fps) if planted else \
         np.zeros(nf)
     del ankles, thighs
-    subtrees = {j: np.array(subtree(char.parents, j)) for leg in legs for _, j in leg}
-    anim_joints = sorted(pairs)
-    rotations = np.empty((nf, len(anim_joints), 4))
-    translations = np.empty((nf, len(anim_joints), 3))
-    extents = np.empty((nf, 2, 3))
+    anim_parents = np.maximum(char.parents[anim_joints], 0)
+    anim_roots = np.flatnonzero(char.parents[anim_joints] < 0)
+    # float32 as written: the samples' own precision, half the memory
+    rotations = np.empty((nf, len(anim_joints), 4), np.float32)
+    translations = np.empty((nf, len(anim_joints), 3), np.float32)
+    extents = np.empty((nf, 2, 3), np.float32)
     # the SkelRoot's extent per frame: joints' bounds, padded as the asset pads its rest
     pad = _rest_pad(char, dst_rest)
     to_root = np.linalg.inv(_prim_world(char.root))
@@ -610,22 +670,19 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     for a in range(0, nf, BLOCK):
         b = min(nf, a + BLOCK)
         bar.update(b - a)
-        _src, world = solve(a, b, lift - drop[a:b])
+        _src, world, (lo, hi) = solve(a, b, lift - drop[a:b], bounds=to_root)
         for n, leg in enumerate(legs if planted else ()):
             goal, weight = plants[n]
             two_bone_ik(world, [t for _, t in leg], goal[a:b], weight[a:b], subtrees)
-        skel_space = to_skel @ world
-        local = np.empty((b - a, len(anim_joints), 4, 4))
-        for n, j in enumerate(anim_joints):
-            p = char.parents[j]
-            local[:, n] = skel_space[:, j] if p < 0 else \
-                np.linalg.inv(skel_space[:, p]) @ skel_space[:, j]
+        # each joint under its parent (the skeleton's transform cancels), a root under it
+        local = affine_inverse(world[:, anim_parents]) @ world[:, anim_joints]
+        local[:, anim_roots] = to_skel @ world[:, anim_joints[anim_roots]]
         rotations[a:b], carry = sign_continuous_block(matrix_to_quat(local[..., :3, :3]),
                                                       carry)
         translations[a:b] = local[..., :3, 3]
-        pos_root = world[..., :3, 3] @ to_root[:3, :3].T + to_root[:3, 3]
-        extents[a:b] = np.stack([pos_root.min(axis=1) - pad, pos_root.max(axis=1) + pad],
-                                axis=1)
+        pos_root = world[:, placed_whole][..., :3, 3] @ to_root[:3, :3].T + to_root[:3, 3]
+        extents[a:b, 0] = np.minimum(pos_root.min(axis=1), lo) - pad
+        extents[a:b, 1] = np.maximum(pos_root.max(axis=1), hi) + pad
     if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
         raise ConversionError("the retargeted motion is not finite; validate the take")
 
@@ -692,11 +749,11 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         source_rel.targetPathList.explicitItems = [anim_path]
         write_samples(layer, [
             (anim_path, UsdSkel.Tokens.rotations, T.QuatfArray, Sdf.VariabilityVarying,
-             rotations.astype(np.float32)),
+             rotations),
             (anim_path, UsdSkel.Tokens.translations, T.Float3Array, Sdf.VariabilityVarying,
-             translations.astype(np.float32)),
+             translations),
             (char.root.GetPath(), UsdGeom.Tokens.extent, T.Float3Array,
-             Sdf.VariabilityVarying, extents.astype(np.float32))], times)
+             Sdf.VariabilityVarying, extents)], times)
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
         del layer
@@ -731,7 +788,7 @@ def _leg_contacts(fig, legs) -> tuple:
     nf = len(fig.times)
     pos = np.empty((nf, len(every), 3))
     for a in range(0, nf, BLOCK):
-        pos[a:a + BLOCK] = fig.world(slice(a, a + BLOCK))[:, every][..., :3, 3]
+        pos[a:a + BLOCK] = fig.world_of(slice(a, a + BLOCK), every)[..., :3, 3]
     remap = {j: i for i, j in enumerate(every)}
     local = {n: [remap[j] for j in js] for n, js in points.items()}
     on, _rule = detect_contacts(fig, local, positions=pos)
@@ -769,7 +826,7 @@ def _stance_calibration(fig, legs, pairs, feet, dst_parents, dst_names, src_to_w
         src_joints = [t_of[t] for t in joints]
         ups = np.empty((len(joints), len(frames), 3))
         for a in range(0, len(frames), BLOCK):           # one pass for the leg's joints
-            world = fig.world(frames[a:a + BLOCK])[:, src_joints, :3, :3]
+            world = fig.world_of(frames[a:a + BLOCK], src_joints)[..., :3, :3]
             for i, sj in enumerate(src_joints):
                 turn = (src_to_world[:3, :3] @ world[:, i]) / scale @ rot_rest[sj].T   # ΔR_s
                 ups[i, a:a + BLOCK] = np.einsum("bji,j->bi", turn, e_up)          # ΔR_sᵀ·up

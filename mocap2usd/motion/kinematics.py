@@ -36,7 +36,7 @@ from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate
 
 __all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
            "rest_local_quats", "local_directions", "root_translation", "joint_frames",
-           "compose_transforms", "homogeneous",
+           "compose_transforms", "homogeneous", "affine_inverse",
            "JOINT_ORIENTS"]
 
 #: Below this, a vector is taken as parallel to an axis (the frame falls back to another).
@@ -346,6 +346,20 @@ def homogeneous(rot_xyzw, trans) -> np.ndarray:
     m[..., :3, 3] = trans
     m[..., 3, 3] = 1.0
     return m
+
+
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) inverses of column-vector affine transforms (..., 4, 4) (last row
+    0, 0, 0, 1): the 3 x 3 part's by its adjugate, elementwise (no LAPACK call per matrix)."""
+    a = m[..., :3, :3]
+    c0, c1, c2 = a[..., 0], a[..., 1], a[..., 2]          # columns
+    rows = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-2)
+    det = np.sum(c0 * rows[..., 0, :], axis=-1)
+    out = np.empty(np.shape(m))
+    out[..., :3, :3] = rows / det[..., None, None]
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
+    out[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
+    return out
 
 
 def compose_transforms(local: np.ndarray, parents: np.ndarray) -> np.ndarray:

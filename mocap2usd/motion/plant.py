@@ -110,8 +110,12 @@ def two_bone_ik(world, leg, goal, weight, subtrees) -> None:
     idx = np.flatnonzero(weight > 0)
     if not len(idx):
         return
-    hip, knee, ankle = leg
-    w = world[idx]
+    # only the hip's subtree moves: work on it alone, its joints renumbered
+    moving = np.asarray(subtrees[leg[0]])
+    at = {int(j): i for i, j in enumerate(moving)}
+    below = {at[int(j)]: [at[int(k)] for k in subtrees[j]] for j in leg}
+    leg = hip, knee, ankle = [at[int(j)] for j in leg]
+    w = world[np.ix_(idx, moving)]
     h, k0, a0 = (w[:, j, :3, 3] for j in leg)
     l1 = np.linalg.norm(k0 - h, axis=-1)
     l2 = np.linalg.norm(a0 - k0, axis=-1)
@@ -129,11 +133,11 @@ def two_bone_ik(world, leg, goal, weight, subtrees) -> None:
     new_knee = h + along[:, None] * u + across[:, None] * v
     orient = w[:, ankle, :3, :3].copy()
     swing1 = least_rotation(k0 - h, new_knee - h)
-    rotate_about(w, subtrees[hip], swing1, h)
+    rotate_about(w, below[hip], swing1, h)
     a1 = w[:, ankle, :3, 3]
     swing2 = least_rotation(a1 - new_knee, target - new_knee)
-    rotate_about(w, subtrees[knee], swing2, new_knee)
+    rotate_about(w, below[knee], swing2, new_knee)
     # the foot as it was in the world (flat where it stood flat), at its new place
     back = orient @ np.swapaxes(w[:, ankle, :3, :3], -1, -2)
-    rotate_about(w, subtrees[ankle], back, w[:, ankle, :3, 3].copy())
-    world[idx] = w
+    rotate_about(w, below[ankle], back, w[:, ankle, :3, 3].copy())
+    world[np.ix_(idx, moving)] = w

@@ -71,6 +71,21 @@ class Figure:
         return compose_transforms(homogeneous(self.rotations[frames],
                                               self.translations[frames]), self.parents)
 
+    def world_of(self, frames, joints) -> np.ndarray:
+        """(F, len(joints), 4, 4) skeleton-space transforms of ``joints`` (indices, in that
+        order) at ``frames``: only they and the joints above them are composed."""
+        from ..motion.kinematics import homogeneous
+        need = set()
+        for j in joints:
+            while j >= 0 and j not in need:
+                need.add(int(j))
+                j = self.parents[j]
+        idx = np.array(sorted(need))           # parents come before their children
+        at = {j: i for i, j in enumerate(idx.tolist())}
+        parents = np.array([at.get(int(self.parents[j]), -1) for j in idx])
+        local = homogeneous(self.rotations[frames][:, idx], self.translations[frames][:, idx])
+        return compose_transforms(local, parents)[:, [at[int(j)] for j in joints]]
+
     def positions(self, block: int = 8192) -> np.ndarray:
         """(F, J, 3) skeleton-space joint positions, computed a block of frames at a time
         (a long take's (F, J, 4, 4) transforms are never all held at once)."""
