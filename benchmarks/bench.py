@@ -68,8 +68,9 @@ def best_of(fn, n=7):
 
 
 def line(label, value, unit, target=None):
-    """One result; ``target`` names an entry of TARGETS to compare against."""
-    mark = ""
+    """One result; ``target`` names an entry of TARGETS to compare against. Returns
+    whether it met it (None without a target)."""
+    mark, ok = "", None
     if target is not None:
         _what, t_unit, goal, higher = TARGETS[target]
         ok = value >= goal if higher else value <= goal
@@ -78,6 +79,12 @@ def line(label, value, unit, target=None):
                ("met" if ok else "NOT MET")
     shown = f"{value:14,.0f}" if abs(value) >= 100 else f"{value:14.2f}"
     print(f"  {label:44s} {shown} {unit}{mark}")
+    return ok
+
+
+def why_not(text):
+    """Say why the row above missed its target (the floors measured beside it)."""
+    print(f"    why not met: {text}")
 
 
 def naive_read(data: bytes, skeleton):
@@ -221,27 +228,45 @@ def section_convert():
                 runs.append(convert(LONG_ASF, LONG_AMC, out, validate=validate))
             results.append(min(runs, key=lambda r: r.seconds))
         fast, checked = results
-        line("end to end, without validation", fast.frames / fast.seconds, "frames/s",
-             "convert")
+        fast_ok = line("end to end, without validation", fast.frames / fast.seconds,
+                       "frames/s", "convert")
         line("end to end, with validation (the default)", checked.frames / checked.seconds,
              "frames/s")
         labels = {"kinematics": "kinematics (FK, joint arrays, extents, proxy)"}
         for stage, secs in checked.timings.items():
             line(f"  stage {labels.get(stage, stage)}", checked.frames / secs, "frames/s")
-        line("validation's share of convert", 100 * checked.timings["validate"] /
-             checked.seconds, "%", "share")
+        if not line("validation's share of convert", 100 * checked.timings["validate"] /
+                    checked.seconds, "%", "share"):
+            why_not(f"validation reads every sample back through USD "
+                    f"({checked.frames / checked.timings['validate']:,.0f} frames/s) to check "
+                    f"what was written; its time is per sample, as the writing's is")
         floor = best_of(lambda: _author_floor(Path(d) / "floor.usdc", fast.frames,
                                               fast.joints), n=5)
         line("authoring floor: the same arrays through Sdf alone", fast.frames / floor,
              "frames/s")
         line("  convert (no validation) over that floor", fast.seconds / floor, "x")
+        if not fast_ok:
+            stages = {k: v for k, v in checked.timings.items() if k != "validate"}
+            slowest = max(stages, key=stages.get)
+            why_not(f"writing the arrays through Sdf alone runs at {fast.frames / floor:,.0f} "
+                    f"frames/s (one SetTimeSample per sample); reading, FK and the rest come "
+                    f"on top of it, the largest stage being {slowest} "
+                    f"({fast.frames / stages[slowest]:,.0f} frames/s)")
     ours = mocap2usd.forward_kinematics(mocap2usd.read_amc(LONG_AMC, skel)).ends
     plain_ends = naive_fk(naive_read_frames(data)[:200], skel)
     agree = float(np.abs(plain_ends - ours[:200]).max())
     plain = best_of(lambda: naive_fk(naive_read_frames(data), skel), n=2)
     line("plain per-frame Python reader + FK", checked.frames / plain, "frames/s")
     print(f"  {'  (its bone ends agree with ours within':44s} {agree:14.1e} ASF units)")
-    line("convert with validation over it", plain / checked.seconds, "x", "plain")
+    if not line("convert with validation over it", plain / checked.seconds, "x", "plain"):
+        goal = TARGETS["plain"][2]
+        why_not(f"{goal}x would need {goal * checked.frames / plain:,.0f} frames/s end to "
+                f"end, validation included; writing the same arrays through Sdf alone (the "
+                f"authoring floor, nothing read, no FK) takes "
+                f"{100 * goal * floor / plain:.0f}% of that budget by itself, which leaves "
+                f"{100 * (plain / goal - floor) / checked.seconds:.0f}% of convert's "
+                f"present time for reading, FK and validation (they take "
+                f"{100 * (checked.seconds - floor) / checked.seconds:.0f}% now)")
 
 
 def _peak(args) -> tuple:
@@ -257,6 +282,55 @@ def _peak(args) -> tuple:
     if int(rc):
         raise RuntimeError(f"{' '.join(map(str, args))}: exit {rc}: {proc.stderr.strip()}")
     return float(secs), int(kb) / 1024
+
+
+def _read_floor_code(take: Path) -> list:
+    """A child's command: open ``take`` and read every joint sample of it in bulk (as
+    every command that reads a take does first), nothing else."""
+    return [sys.executable, "-c",
+            "import sys, numpy as np; from mocap2usd.usd.stage import open_stage; "
+            "from mocap2usd.usd.take import read_take; "
+            "read_take(open_stage(sys.argv[1]), dtype=np.float32)", str(take)]
+
+
+def _write_floor_code(path: Path, frames: int, joints: int) -> list:
+    """A child's command: :func:`_author_floor` of ``frames`` x ``joints`` into ``path``."""
+    return [sys.executable, "-c",
+            f"import sys; sys.path.insert(0, {str(HERE)!r}); import bench; "
+            f"from pathlib import Path; bench._author_floor(Path(sys.argv[1]), {frames}, "
+            f"{joints})", str(path)]
+
+
+#: Why a command's row is above convert's, for the rows that are: printed under the row
+#: with the floors measured beside it (reading the take, writing its output through Sdf).
+WHY = {
+    "retime --speed 0.5 (bake, twice the frames)":
+        "it writes twice convert's frames, and USD's Sdf writing is per sample: its time "
+        "per output frame is about half convert's",
+    "retime --key (bake, same length)":
+        "it holds the source stage's samples (USD's own copy, as read) beside the baked "
+        "ones it writes",
+    "edit --loop 1000:1400":
+        "the loop is found and checked on the whole take, read into memory (its seam "
+        "measure and the source's extent pad), for a window of 401 frames",
+    "edit --mirror":
+        "it reads the take, composes every joint's world transform to reflect it, "
+        "decomposes them to local again, and writes every joint anew: two passes of FK "
+        "over convert's one",
+    "retarget onto Rigify":
+        "it composes the source's joints three times (contacts, the lift's pass over the "
+        "legs, the placing) and places the character's 159 joints, flat feet and the "
+        "plant's IK included; the 27 it animates are written",
+    "export BVH":
+        "two passes over the take (the figure's size and the joints whose offset moves, "
+        "then the channels) and numbers formatted as text",
+    "export AMC":
+        "the take decomposed to the skeleton's degrees of freedom and formatted as text",
+    "convert FBX (the export above)":
+        "an FBX take carries each joint's constant offset as channels (as BVH does), so "
+        "its FK moves every joint; the reader decompresses the file's arrays (zlib)",
+    "validate": "", "inspect": "", "preview (8 frames)": "",
+}
 
 
 def section_process():
@@ -279,8 +353,14 @@ def section_process():
         theirs = min(_peak([AMC2BVH, LONG_ASF, LONG_AMC, "-o", Path(d) / "t.bvh"])[0]
                      for _ in range(7))
         line("amc2bvh (C, writes BVH)", theirs * 1000, "ms")
-        line("mocap2usd convert over amc2bvh", ours / theirs, "x", "amc2bvh")
+        ok = line("mocap2usd convert over amc2bvh", ours / theirs, "x", "amc2bvh")
         line("  python + numpy + pxr alone over amc2bvh", floor_imports / theirs, "x")
+        if not ok:
+            why_not(f"starting Python and importing numpy and pxr is "
+                    f"{floor_imports / theirs:.1f}x amc2bvh's whole run by itself; the "
+                    f"{(ours - floor_imports) * 1000:.0f} ms above that floor is reading, "
+                    f"FK, authoring and validating ({(ours - floor_imports) / theirs:.1f}x "
+                    f"amc2bvh)")
 
 
 def _memory(frames: int, target: str):
@@ -329,6 +409,19 @@ def _memory(frames: int, target: str):
                  frames, None)]
         line("python importing mocap2usd.commands.convert", idle, "MiB")
         base = None
+        floors = {}
+
+        def floor(out_frames):
+            """(seconds, MiB) of reading the take and of writing ``out_frames`` frames
+            of its joints through Sdf alone, each in its own process."""
+            if "read" not in floors:
+                floors["read"] = _peak(_read_floor_code(take))
+            if out_frames not in floors:
+                floors[out_frames] = _peak(_write_floor_code(Path(d) / "floor.usdc",
+                                                             out_frames, joints))
+            return floors["read"], floors[out_frames]
+
+        joints = None
         for label, args, out_frames, goal in runs:
             try:
                 secs, peak = _peak(args)
@@ -341,16 +434,43 @@ def _memory(frames: int, target: str):
             line("  time", secs, "s")
             if base is None:
                 base = (secs, per_frame, peak)
+                from pxr import Usd, UsdSkel
+                stage = Usd.Stage.Open(str(take))
+                joints = len(next(UsdSkel.Skeleton(p) for p in stage.Traverse()
+                                  if p.IsA(UsdSkel.Skeleton)).GetJointsAttr().Get())
+                del stage
+                (r_s, r_m), (w_s, w_m) = floor(frames)
+                line("  floor: reading the take alone (open, every sample in bulk)", r_s,
+                     "s")
+                line("    its peak", r_m, "MiB")
+                line(f"  floor: writing {frames:,} frames x {joints} joints through Sdf "
+                     f"alone", w_s, "s")
+                line("    its peak", w_m, "MiB")
                 continue
+            met = True
             if target == "million":
                 # the cap at a million frames, twice it for a result twice as long
-                line("  peak under the cap (scaled by output frames)",
-                     peak * frames / max(out_frames, frames), "MiB", "million")
-            line("  wall time over convert's", secs / base[0], "x", "wall/convert")
+                capped = peak * frames / max(out_frames, frames)
+                line("  peak under the cap (scaled by output frames)", capped, "MiB",
+                     "million")
+                met = capped <= TARGETS["million"][2]
+            wall = secs / base[0]
+            line("  wall time over convert's", wall, "x", "wall/convert")
             # a command that writes more frames may use as much per output frame
-            line("  peak over convert's (per output frame when longer)",
-                 (per_frame / base[1]) if out_frames > frames else peak / base[2], "x",
+            mem = (per_frame / base[1]) if out_frames > frames else peak / base[2]
+            line("  peak over convert's (per output frame when longer)", mem, "x",
                  "peak/convert")
+            met = met and wall <= TARGETS["wall/convert"][2] and \
+                mem <= TARGETS["peak/convert"][2]
+            if not met:
+                why = WHY.get(label) or "no reason recorded for this row"
+                (r_s, r_m), (w_s, w_m) = floor(out_frames)
+                print(f"    why not met: {why}")
+                print(f"    its floor, measured: reading the take {r_s:.1f} s / {r_m:,.0f} "
+                      f"MiB, writing {out_frames:,} frames through Sdf {w_s:.1f} s / "
+                      f"{w_m:,.0f} MiB: {(r_s + w_s) / base[0]:.2f}x convert's time, "
+                      f"{max(r_m, w_m) / base[2]:.2f}x its peak; the command spends "
+                      f"{max(0.0, secs - r_s - w_s):.1f} s above the floor")
 
 
 def section_memory():
@@ -380,8 +500,13 @@ def section_retime():
              "resample+write")
         line("end to end (open, analyse, bake, save, validate)", best.frames / best.seconds,
              "frames/s")
-        line("validation's share of retime", 100 * best.timings["validate"] / best.seconds,
-             "%", "share")
+        if not line("validation's share of retime",
+                    100 * best.timings["validate"] / best.seconds, "%", "share"):
+            why_not(f"validation reads the written layer back through USD "
+                    f"({best.frames / best.timings['validate']:,.0f} frames/s), while the "
+                    f"bake itself is numpy ({best.frames / best.timings['resample']:,.0f} "
+                    f"frames/s), so the same read is a larger share of a cheaper command "
+                    f"than of convert")
 
 
 def _library(root: Path, copies: int, only=None):
@@ -471,8 +596,14 @@ def section_library():
                            f"{Path(d) / f'a{i}.bvh'}" for i, (asf, amc) in enumerate(SHARED_PAIRS))
         theirs = min(_peak(["sh", "-c", script])[0] for _ in range(3))
         line("a shell loop of amc2bvh over the same takes", theirs, "s")
-        line("batch --jobs 1 over the amc2bvh loop", ours[1] / theirs, "x", "library")
+        ok = line("batch --jobs 1 over the amc2bvh loop", ours[1] / theirs, "x", "library")
         line("  the import floor alone over the amc2bvh loop", floor / theirs, "x")
+        if not ok:
+            why_not(f"the one process's start and imports are {floor / theirs:.2f}x the "
+                    f"whole amc2bvh loop; the {ours[1] - floor:.2f} s above it is "
+                    f"{(ours[1] - floor) / len(SHARED_PAIRS) * 1000:.0f} ms per take of "
+                    f"reading, FK, authoring and validating "
+                    f"({(ours[1] - floor) / theirs:.1f}x the loop)")
 
 
 SECTIONS = {"read": section_read, "fk": section_fk, "convert": section_convert,

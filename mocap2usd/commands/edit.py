@@ -191,25 +191,27 @@ def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, block: int = 8192
     ``axis``, each joint playing its partner's motion: world W'_j = S · W_m(j) · C_j with S
     the reflection and C_j = W⁰_m(j)ᵀ · S · W⁰_j (W⁰: rest), so the rest pose maps onto
     itself, mirroring twice is the identity and each joint's position is the reflection of
-    its partner's. Computed ``block`` frames at a time; quaternions sign-continuous in
-    time across blocks."""
+    its partner's. ``partner`` must pair parents as it pairs their children (m(p(j)) is
+    p(m(j))): then each joint's local part is its partner's between constants,
+    R'_j = C_pᵀ · L_m(j) · C_j and t'_j = C_pᵀ · t_m(j) (S · L · C_j and S · t for a root),
+    no world transform needed. Computed ``block`` frames at a time; quaternions
+    sign-continuous in time across blocks."""
     s = np.eye(3)
     s[axis, axis] = -1.0
     rest = fig.rest_world()[:, :3, :3]
     c = np.swapaxes(rest[partner], -1, -2) @ s @ rest              # (J, 3, 3), improper
+    parents = np.asarray(fig.parents)
+    left = np.where((parents < 0)[:, None, None], s,
+                    np.swapaxes(c[np.maximum(parents, 0)], -1, -2))   # C_pᵀ, or S
     rotations = np.empty(fig.rotations.shape)
     translations = np.empty(fig.translations.shape)
     carry = None
     for a in range(0, len(fig.times), block):
         b = min(len(fig.times), a + block)
-        world = fig.world(slice(a, b))[:, partner]
-        out = np.zeros_like(world)
-        out[..., :3, :3] = s @ world[..., :3, :3] @ c
-        out[..., :3, 3] = world[..., :3, 3] * np.diag(s)
-        out[..., 3, 3] = 1.0
-        del world
-        rot, translations[a:b] = _local_parts(fig.parents, out)
-        rotations[a:b], carry = sign_continuous_block(rot, carry)
+        rot = left @ quat_to_matrix(fig.rotations[a:b][:, partner]) @ c
+        translations[a:b] = (left @ fig.translations[a:b][:, partner][..., None].astype(
+            np.float64))[..., 0]
+        rotations[a:b], carry = sign_continuous_block(matrix_to_quat(rot), carry)
     return replace(fig, rotations=rotations, translations=translations)
 
 
@@ -240,9 +242,22 @@ def loop_distance(fig: Figure, a, b) -> np.ndarray:
     mean over joints of θ² + (τ·|ω_a − ω_b|)², θ the angle between the two local
     rotations, ω the angular velocity (rad/s), τ = ``LOOP_SEARCH["tau"]`` s, plus the
     squared difference of root heights as a fraction of the figure's height."""
-    rot, vel = fig.rotations, _velocities(fig.rotations, fig.fps)
-    return _distance(rot, vel, fig.translations[:, fig.root, fig.up] / fig.height,
-                     np.asarray(a), np.asarray(b))
+    a, b = np.atleast_1d(a), np.atleast_1d(b)
+    # the frames asked for alone (and each one's next, for its velocity): a long take's
+    # whole (F, J, 3) velocities are not needed for a few distances
+    both = np.concatenate([a, b])
+    lift = fig.translations[both, fig.root, fig.up] / fig.height
+    return _distance(np.asarray(fig.rotations[both], dtype=np.float64),
+                     _velocities_at(fig.rotations, fig.fps, both), lift,
+                     np.arange(len(a)), len(a) + np.arange(len(b)))
+
+
+def _velocities_at(rot: np.ndarray, fps: float, frames: np.ndarray) -> np.ndarray:
+    """(N, J, 3) :func:`_velocities` of ``rot`` at ``frames`` (indices) only."""
+    if len(rot) < 2:
+        return np.zeros((len(frames),) + rot.shape[1:-1] + (3,))
+    i = np.minimum(frames, len(rot) - 2)             # the last frame repeats the one before
+    return _rotation_vectors(quat_multiply(rot[i + 1], quat_conjugate(rot[i]))) * fps
 
 
 def _distance(rot, vel, lift, a, b):
@@ -670,7 +685,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                                       f"pair")
         progress.stage("mirroring")
         fig = mirror_figure(fig, partner, axis)
-        pos = fig.positions()
+        # each joint where its partner was, reflected (mirror_figure's construction)
+        pos = pos[:, partner] * np.where(np.arange(3) == axis, -1.0, 1.0)
         swapped = True
         info = {"axis": "xyz"[axis], "pairs": int(sum(1 for s in side if s == "left"))}
         if mirror_map is not None:

@@ -36,7 +36,7 @@ from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate
 
 __all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
            "rest_local_quats", "local_directions", "root_translation", "joint_frames",
-           "compose_transforms", "homogeneous", "affine_inverse",
+           "compose_transforms", "homogeneous", "affine_inverse", "world_positions",
            "JOINT_ORIENTS"]
 
 #: Below this, a vector is taken as parallel to an axis (the frame falls back to another).
@@ -346,6 +346,30 @@ def homogeneous(rot_xyzw, trans) -> np.ndarray:
     m[..., :3, 3] = trans
     m[..., 3, 3] = 1.0
     return m
+
+
+def _compose_cf(rot_xyzw, trans, parents):
+    """Skeleton-space rotations (J, 3, 3, F) and translations (J, 3, F) of joint-local
+    rotations (F, J, 4) (x, y, z, w) and translations (F, J, 3), parents first: the
+    matrices of :func:`homogeneous` multiplied as :func:`compose_transforms` does, but
+    component-first, each joint's products elementwise over the frames."""
+    r = np.ascontiguousarray(np.moveaxis(quat_to_matrix(rot_xyzw), 0, -1))     # (J, 3, 3, F)
+    t = np.ascontiguousarray(np.moveaxis(np.asarray(trans, dtype=np.float64), 0, -1))
+    for j, p in enumerate(parents):
+        if p >= 0:
+            rp = r[p]
+            t[j] = np.sum(rp * t[j][None], axis=1) + t[p]
+            r[j] = np.sum(rp[:, :, None] * r[j][None], axis=1)
+    return r, t
+
+
+def world_positions(rot_xyzw, trans, parents) -> np.ndarray:
+    """(F, J, 3) skeleton-space joint positions of joint-local rotations (F, J, 4)
+    (x, y, z, w) and translations (F, J, 3), parents first: the translations of
+    ``compose_transforms(homogeneous(rot_xyzw, trans), parents)`` (the same products, the
+    quaternions made matrices as they are, unnormalised, as UsdSkel does), without
+    forming the (F, J, 4, 4) transforms."""
+    return np.ascontiguousarray(np.moveaxis(_compose_cf(rot_xyzw, trans, parents)[1], -1, 0))
 
 
 def affine_inverse(m: np.ndarray) -> np.ndarray:

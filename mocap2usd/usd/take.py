@@ -89,9 +89,11 @@ class Figure:
     def positions(self, block: int = 8192) -> np.ndarray:
         """(F, J, 3) skeleton-space joint positions, computed a block of frames at a time
         (a long take's (F, J, 4, 4) transforms are never all held at once)."""
+        from ..motion.kinematics import world_positions
         out = np.empty(self.translations.shape[:2] + (3,))
         for a in range(0, len(out), block):
-            out[a:a + block] = self.world(slice(a, a + block))[..., :3, 3]
+            out[a:a + block] = world_positions(self.rotations[a:a + block],
+                                               self.translations[a:a + block], self.parents)
         return out
 
     def rest_world(self) -> np.ndarray:
