@@ -52,7 +52,8 @@ TARGETS = {
     "scaling": ("batch scaling, 2 jobs over 1", "x", 1.8, True),
     "library": ("batch of the shared takes, --jobs 1, over a shell loop of amc2bvh", "x", 2.5,
                 False),
-    "wall/convert": ("a command's wall time over convert's, same take", "x", 1.0, False),
+    "wall/convert": ("a command's wall time over convert's, same take, per output frame",
+                     "x", 1.0, False),
     "peak/convert": ("a command's peak RSS over convert's, per output frame", "x", 1.0, False),
     "overhead": ("batch per-take overhead", "ms", 50, False),
 }
@@ -454,8 +455,10 @@ def _memory(frames: int, target: str):
                 line("  peak under the cap (scaled by output frames)", capped, "MiB",
                      "million")
                 met = capped <= TARGETS["million"][2]
-            wall = secs / base[0]
-            line("  wall time over convert's", wall, "x", "wall/convert")
+            # output frames counted: a result twice as long may take twice as long
+            wall = secs / base[0] * frames / max(out_frames, frames)
+            line("  wall time over convert's (per output frame when longer)", wall, "x",
+                 "wall/convert")
             # a command that writes more frames may use as much per output frame
             mem = (per_frame / base[1]) if out_frames > frames else peak / base[2]
             line("  peak over convert's (per output frame when longer)", mem, "x",

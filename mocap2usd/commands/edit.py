@@ -203,8 +203,9 @@ def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, block: int = 8192
     parents = np.asarray(fig.parents)
     left = np.where((parents < 0)[:, None, None], s,
                     np.swapaxes(c[np.maximum(parents, 0)], -1, -2))   # C_pᵀ, or S
-    rotations = np.empty(fig.rotations.shape)
-    translations = np.empty(fig.translations.shape)
+    # at the take's own precision (float32 as read: half the memory of a long take)
+    rotations = np.empty(fig.rotations.shape, fig.rotations.dtype)
+    translations = np.empty(fig.translations.shape, fig.translations.dtype)
     carry = None
     for a in range(0, len(fig.times), block):
         b = min(len(fig.times), a + block)
@@ -685,8 +686,11 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                                       f"pair")
         progress.stage("mirroring")
         fig = mirror_figure(fig, partner, axis)
-        # each joint where its partner was, reflected (mirror_figure's construction)
-        pos = pos[:, partner] * np.where(np.arange(3) == axis, -1.0, 1.0)
+        # each joint where its partner was, reflected (mirror_figure's construction), in
+        # place a block at a time (a long take's positions are not held twice)
+        flip = np.where(np.arange(3) == axis, -1.0, 1.0)
+        for a in range(0, len(pos), 8192):
+            pos[a:a + 8192] = pos[a:a + 8192][:, partner] * flip
         swapped = True
         info = {"axis": "xyz"[axis], "pairs": int(sum(1 for s in side if s == "left"))}
         if mirror_map is not None:

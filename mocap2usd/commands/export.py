@@ -31,6 +31,7 @@ from .. import progress
 from ..options import ROTATION_ORDERS
 from ..files import atomic_output, check_target, trim_heap
 from ..motion.rotations import axis_matrix, euler_from_matrices, euler_matrix
+from ..motion.kinematics import world_positions
 from ..usd.stage import open_stage
 from ..usd.take import check_fresh, open_take, read_take
 
@@ -143,10 +144,24 @@ def export_bvh(take, out, *, order: str | None = None, meters_per_unit: float = 
     # offset moves (they get position channels), the second writes the channels
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     drift = np.zeros(nj)
+    # Where the stage-to-BVH turn is a rotation (it is one unless the skeleton's own
+    # transform shears or scales), a joint's offset in its parent's BVH frame is its local
+    # translation turned by the parent's bind orientation: no world transform is needed
+    # for this pass, the positions alone
+    rigid = np.allclose(to_bvh[:3, :3] @ to_bvh[:3, :3].T, np.eye(3), atol=1e-9)
+    bind_p = np.swapaxes(bind_r_t[parent_or_0], -1, -2)                   # (J, 3, 3)
     bar = progress.stage("measuring the figure", total=nf)
     for a in range(0, nf, BLOCK):
-        bar.update(min(nf, a + BLOCK) - a)
-        pos, offset, _ = block(a, min(nf, a + BLOCK), False)
+        b = min(nf, a + BLOCK)
+        bar.update(b - a)
+        if rigid:
+            pos = (world_positions(fig.rotations[a:b], fig.translations[a:b], parents)
+                   @ to_bvh[:3, :3].T + to_bvh[:3, 3]) * scale
+            offset = (bind_p @ fig.translations[a:b][..., None].astype(np.float64))[..., 0] \
+                * scale
+            offset[:, roots_] = pos[:, roots_]
+        else:
+            pos, offset, _ = block(a, b, False)
         lo, hi = np.minimum(lo, pos.min(axis=(0, 1))), np.maximum(hi, pos.max(axis=(0, 1)))
         drift = np.maximum(drift, np.abs(offset - rest_offset[None]).max(axis=(0, 2)))
     size = max(float(np.max(hi - lo)) if nf else 0.0, 1e-12)

@@ -36,7 +36,8 @@ from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate
 
 __all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
            "rest_local_quats", "local_directions", "root_translation", "joint_frames",
-           "compose_transforms", "homogeneous", "affine_inverse", "world_positions",
+           "compose_transforms", "homogeneous", "affine_inverse", "world_transforms",
+           "world_positions",
            "JOINT_ORIENTS"]
 
 #: Below this, a vector is taken as parallel to an axis (the frame falls back to another).
@@ -353,14 +354,40 @@ def _compose_cf(rot_xyzw, trans, parents):
     rotations (F, J, 4) (x, y, z, w) and translations (F, J, 3), parents first: the
     matrices of :func:`homogeneous` multiplied as :func:`compose_transforms` does, but
     component-first, each joint's products elementwise over the frames."""
-    r = np.ascontiguousarray(np.moveaxis(quat_to_matrix(rot_xyzw), 0, -1))     # (J, 3, 3, F)
-    t = np.ascontiguousarray(np.moveaxis(np.asarray(trans, dtype=np.float64), 0, -1))
+    q = np.ascontiguousarray(np.transpose(rot_xyzw, (1, 2, 0)), dtype=np.float64)  # (J, 4, F)
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    r = np.empty((len(q), 3, 3, q.shape[-1]))
+    # quat_to_matrix's entries, component-first
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - z * w)
+    r[:, 0, 2] = 2 * (x * z + y * w)
+    r[:, 1, 0] = 2 * (x * y + z * w)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - x * w)
+    r[:, 2, 0] = 2 * (x * z - y * w)
+    r[:, 2, 1] = 2 * (y * z + x * w)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    del q, x, y, z, w
+    t = np.ascontiguousarray(np.transpose(trans, (1, 2, 0)), dtype=np.float64)      # (J, 3, F)
     for j, p in enumerate(parents):
         if p >= 0:
             rp = r[p]
             t[j] = np.sum(rp * t[j][None], axis=1) + t[p]
             r[j] = np.sum(rp[:, :, None] * r[j][None], axis=1)
     return r, t
+
+
+def world_transforms(rot_xyzw, trans, parents) -> np.ndarray:
+    """(F, J, 4, 4) column-vector skeleton-space transforms of joint-local rotations
+    (F, J, 4) (x, y, z, w) and translations (F, J, 3), parents first: the numbers of
+    ``compose_transforms(homogeneous(rot_xyzw, trans), parents)`` (the quaternions made
+    matrices as they are, unnormalised, as UsdSkel does; to 1e-14), about twice as fast."""
+    r, t = _compose_cf(rot_xyzw, trans, parents)
+    out = np.empty(np.shape(trans)[:2] + (4, 4))
+    out[..., :3, :3] = np.transpose(r, (3, 0, 1, 2))
+    out[..., :3, 3] = np.transpose(t, (2, 0, 1))
+    out[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
+    return out
 
 
 def world_positions(rot_xyzw, trans, parents) -> np.ndarray:

@@ -67,14 +67,14 @@ class Figure:
     def world(self, frames: slice = slice(None)) -> np.ndarray:
         """(F, J, 4, 4) skeleton-space joint transforms (of ``frames`` only: a block of a
         long take at a time)."""
-        from ..motion.kinematics import homogeneous
-        return compose_transforms(homogeneous(self.rotations[frames],
-                                              self.translations[frames]), self.parents)
+        from ..motion.kinematics import world_transforms
+        return world_transforms(self.rotations[frames], self.translations[frames],
+                                self.parents)
 
     def world_of(self, frames, joints) -> np.ndarray:
         """(F, len(joints), 4, 4) skeleton-space transforms of ``joints`` (indices, in that
         order) at ``frames``: only they and the joints above them are composed."""
-        from ..motion.kinematics import homogeneous
+        from ..motion.kinematics import world_transforms
         need = set()
         for j in joints:
             while j >= 0 and j not in need:
@@ -83,8 +83,9 @@ class Figure:
         idx = np.array(sorted(need))           # parents come before their children
         at = {j: i for i, j in enumerate(idx.tolist())}
         parents = np.array([at.get(int(self.parents[j]), -1) for j in idx])
-        local = homogeneous(self.rotations[frames][:, idx], self.translations[frames][:, idx])
-        return compose_transforms(local, parents)[:, [at[int(j)] for j in joints]]
+        return world_transforms(self.rotations[frames][:, idx],
+                                self.translations[frames][:, idx],
+                                parents)[:, [at[int(j)] for j in joints]]
 
     def positions(self, block: int = 8192) -> np.ndarray:
         """(F, J, 3) skeleton-space joint positions, computed a block of frames at a time
