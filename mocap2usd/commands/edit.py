@@ -186,7 +186,8 @@ def lateral_axis(fig: Figure, partner: np.ndarray, side) -> int:
     return axis
 
 
-def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, block: int = 8192) -> Figure:
+def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, block: int = 8192,
+                  overwrite: bool = False) -> Figure:
     """The take reflected across the skeleton-space plane through the origin normal to
     ``axis``, each joint playing its partner's motion: world W'_j = S · W_m(j) · C_j with S
     the reflection and C_j = W⁰_m(j)ᵀ · S · W⁰_j (W⁰: rest), so the rest pose maps onto
@@ -195,7 +196,8 @@ def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, block: int = 8192
     p(m(j))): then each joint's local part is its partner's between constants,
     R'_j = C_pᵀ · L_m(j) · C_j and t'_j = C_pᵀ · t_m(j) (S · L · C_j and S · t for a root),
     no world transform needed. Computed ``block`` frames at a time; quaternions
-    sign-continuous in time across blocks."""
+    sign-continuous in time across blocks. ``overwrite``: into ``fig``'s own arrays (each
+    block is read before it is written; a long take is not held twice)."""
     s = np.eye(3)
     s[axis, axis] = -1.0
     rest = fig.rest_world()[:, :3, :3]
@@ -204,8 +206,8 @@ def mirror_figure(fig: Figure, partner: np.ndarray, axis: int, block: int = 8192
     left = np.where((parents < 0)[:, None, None], s,
                     np.swapaxes(c[np.maximum(parents, 0)], -1, -2))   # C_pᵀ, or S
     # at the take's own precision (float32 as read: half the memory of a long take)
-    rotations = np.empty(fig.rotations.shape, fig.rotations.dtype)
-    translations = np.empty(fig.translations.shape, fig.translations.dtype)
+    rotations = fig.rotations if overwrite else np.empty_like(fig.rotations)
+    translations = fig.translations if overwrite else np.empty_like(fig.translations)
     carry = None
     for a in range(0, len(fig.times), block):
         b = min(len(fig.times), a + block)
@@ -631,9 +633,12 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     fig = read_take(src, what="edit", dtype=np.float32)
     root, skel_prim, anim_prim = fig.prims
     source_fig = fig
-    pos = fig.positions()
-    # the source's extent beyond its joints (the figure mesh's radius), kept on the edit
-    pad = _source_pad(root, fig.times, pos)
+    # every joint's positions, and the source's extent beyond them (the figure mesh's
+    # radius, kept on the edit), only for an edit that moves the take (contacts alone
+    # look at the feet only)
+    moves = loop is not None or mirror or plant or bool(in_place)
+    pos = fig.positions() if moves else None
+    pad = _source_pad(root, fig.times, pos) if moves else 0.0
     # left/right pairs (names do not change): for the mirror, the feet and the heading
     partner, side = mirror_pairs(fig.names, mirror_map)
     steps, record = [], {}
@@ -685,7 +690,11 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                                       f"{fig.names[q] if q >= 0 else '(none)'!r} are not a "
                                       f"pair")
         progress.stage("mirroring")
-        fig = mirror_figure(fig, partner, axis)
+        # the take before the mirror is needed no more (the loop's figures are made):
+        # mirrored in its own arrays
+        source_fig = replace(source_fig, rotations=None, translations=None) \
+            if source_fig is fig else source_fig
+        fig = mirror_figure(fig, partner, axis, overwrite=True)
         # each joint where its partner was, reflected (mirror_figure's construction), in
         # place a block at a time (a long take's positions are not held twice)
         flip = np.where(np.arange(3) == axis, -1.0, 1.0)
@@ -752,6 +761,11 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     # extents: the joints' bounds, padded as the source pads its own
     extents = np.stack([pos.min(axis=1) - pad, pos.max(axis=1) + pad], axis=1) \
         if motion_changed else None
+    # what writing needs of the source is its times: a long take's positions and source
+    # arrays (the edited ones beside them) are not held while USD copies the samples
+    del pos
+    source_times = source_fig.times
+    del source_fig
 
     times = fig.times
     start, end = float(times[0]), float(times[-1])
@@ -782,9 +796,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         if motion_changed:
             series = [
                 (anim_prim.GetPath(), UsdSkel.Tokens.rotations, T.QuatfArray,
-                 Sdf.VariabilityVarying, fig.rotations[:, cols].astype(np.float32)),
+                 Sdf.VariabilityVarying, _columns(fig.rotations, cols)),
                 (anim_prim.GetPath(), UsdSkel.Tokens.translations, T.Float3Array,
-                 Sdf.VariabilityVarying, fig.translations[:, cols].astype(np.float32))]
+                 Sdf.VariabilityVarying, _columns(fig.translations, cols))]
             covered = {(anim_prim.GetPath(), UsdSkel.Tokens.rotations),
                        (anim_prim.GetPath(), UsdSkel.Tokens.translations)}
             for prim in (root, skel_prim):
@@ -805,7 +819,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                 covered.add((skel_prim.GetPath(), name))
         # everything else that moves under the take shows the source frame each output
         # frame plays (mirrored contacts swap sides)
-        src_times = source_fig.times[src_index]
+        src_times = source_times[src_index]
         for attr in animated_attributes(root) if motion_changed else []:
             key = (attr.GetPrim().GetPath(), attr.GetName())
             if key in covered:
@@ -863,6 +877,14 @@ def _lateral_or(fig: Figure, partner, side) -> int:
         return lateral_axis(fig, partner, side)
     except ConversionError:
         return next(i for i in range(3) if i != fig.up)
+
+
+def _columns(values: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``values[:, cols]`` as float32, written: the array itself when it already is that
+    (every column in order, float32), else one copy."""
+    if values.dtype == np.float32 and np.array_equal(cols, np.arange(values.shape[1])):
+        return values
+    return np.asarray(values[:, cols], dtype=np.float32)
 
 
 def _source_pad(root, times, pos) -> float:

@@ -548,6 +548,11 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
                          f"provenance names no ASF); export it as BVH instead")
     skel = read_asf(asf)
     fig = read_take(stage, what="export", dtype=np.float32)      # the samples' precision
+    stage_mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    # the stage's own copy of every sample is no longer needed
+    fig.prims = (None, None, None)
+    del stage
+    trim_heap()
     names = list(fig.names)
     missing = [b.name for b in skel.bones if b.name not in names]
     if missing:
@@ -562,7 +567,7 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
     c = axis_matrices(skel)
     r = quat_to_matrix(joint_frames(skel, prov.get("joint_orient", "asf")))
     src_mpu = float(prov.get("source_meters_per_unit", skel.meters_per_unit))
-    scale = src_mpu / UsdGeom.GetStageMetersPerUnit(stage)
+    scale = src_mpu / stage_mpu
     q = quat_to_matrix(turn_to_up_axis(prov.get("up_axis", "Y")))    # placement's turn
     shift = np.array(list(prov.get("placement_translation", (0.0, 0.0, 0.0))), dtype=float)
     degrees = not skel.radians
@@ -608,7 +613,9 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
     # one "%" per bone line ("%.6g" per value), a block of frames at a time
     moving = [b for b in skel.bones if b.dofs]
     forms = [b.name + " " + " ".join(["%.6g"] * len(b.dofs)) for b in moving]
-    table = [np.stack(values[b.name], axis=1) for b in moving]           # (F, dofs) each
+    table = [np.stack(values.pop(b.name), axis=1) for b in moving]       # (F, dofs) each
+    fps = float(fig.fps)
+    del fig, values                  # the take and its columns are in the table now
 
     def frames_text():
         bar = progress.stage("writing", total=len(times))
@@ -626,6 +633,6 @@ def export_amc(take, out, *, asf, drop: bool = False, allow_stale: bool = False,
             for text in frames_text():
                 fh.write(text)
     return ExportResult(output=str(out), source=str(take), frames=len(times),
-                        joints=len(skel), fps=float(fig.fps), order="asf",
+                        joints=len(skel), fps=fps, order="asf",
                         up_axis="Y", warnings=warnings,
                         seconds=time.perf_counter() - t0)

@@ -75,8 +75,7 @@ def flat_frames(fig: Figure, points: dict, positions=None) -> dict:
     """{foot: (F,) bool} the frames where *every* point of the foot is down (within the
     contact rule's height of its ground, and slower than its speed): the foot lies flat,
     heel and toe both on the floor, not rolling onto either."""
-    pos = fig.positions() if positions is None else positions
-    lift, speed, rule = _lift_and_speed(fig, points, pos)
+    lift, speed, rule = _lift_and_speed(fig, points, positions)
     every = sorted({j for js in points.values() for j in js})
     down = (lift < rule["height_m"]) & (speed < rule["speed_m_per_s"])
     return {foot: down[:, [every.index(j) for j in js]].all(axis=1)
@@ -90,11 +89,13 @@ def _lift_and_speed(fig, points, pos):
     mpu = fig.meters_per_unit
     height_m = fig.height * mpu
     every = sorted({j for js in points.values() for j in js})
-    h = pos[:, every, fig.up] * mpu                              # (F, P) metres
+    # the feet's points alone (a long take's every joint is not needed)
+    at = fig.positions(joints=every) if pos is None else pos[:, every]      # (F, P, 3)
+    h = at[..., fig.up] * mpu                                    # (F, P) metres
     r = max(1, int(round(CONTACT_RULE["window_seconds"] * fig.fps)))
     padded = np.pad(h, ((r, r), (0, 0)), mode="edge")
     ground = np.lib.stride_tricks.sliding_window_view(padded, 2 * r + 1, axis=0).min(axis=-1)
-    speed = _speeds(pos[:, every], max(1, int(round(CONTACT_RULE["speed_seconds"] * fig.fps)))
+    speed = _speeds(at, max(1, int(round(CONTACT_RULE["speed_seconds"] * fig.fps)))
                     ) * fig.fps * mpu
     rule = {"height_m": CONTACT_RULE["height"] * height_m,
             "speed_m_per_s": CONTACT_RULE["speed"] * height_m,
@@ -114,9 +115,8 @@ def detect_contacts(fig: Figure, points: dict, positions=None) -> tuple:
     floors slope and drift by centimetres over a take, and markers put the two feet's
     toes at different heights, so one level for the whole take would not do; a window
     longer than a stride always holds the point's own last or next step."""
-    pos = fig.positions() if positions is None else positions
     every = sorted({j for js in points.values() for j in js})
-    lift, speed, rule = _lift_and_speed(fig, points, pos)
+    lift, speed, rule = _lift_and_speed(fig, points, positions)
     down = (lift < rule["height_m"]) & (speed < rule["speed_m_per_s"])
     k = CONTACT_RULE["hold"]
     held = (lift < k * rule["height_m"]) & (speed < k * rule["speed_m_per_s"])

@@ -75,6 +75,31 @@ class Figure:
         """(F, len(joints), 4, 4) skeleton-space transforms of ``joints`` (indices, in that
         order) at ``frames``: only they and the joints above them are composed."""
         from ..motion.kinematics import world_transforms
+        idx, parents, pick = self._chain(joints)
+        return world_transforms(self.rotations[frames][:, idx],
+                                self.translations[frames][:, idx], parents)[:, pick]
+
+    def positions(self, block: int = 8192, joints=None) -> np.ndarray:
+        """(F, J, 3) skeleton-space joint positions, computed a block of frames at a time
+        (a long take's (F, J, 4, 4) transforms are never all held at once); with
+        ``joints`` (indices), (F, len(joints), 3) of those alone, in that order (only
+        they and the joints above them are composed)."""
+        from ..motion.kinematics import world_positions
+        if joints is None:
+            idx, parents, pick = slice(None), self.parents, slice(None)
+        else:
+            idx, parents, pick = self._chain(joints)
+        out = np.empty((len(self.times), len(self.parents) if joints is None else
+                        len(joints), 3))
+        for a in range(0, len(out), block):
+            out[a:a + block] = world_positions(self.rotations[a:a + block][:, idx],
+                                               self.translations[a:a + block][:, idx],
+                                               parents)[:, pick]
+        return out
+
+    def _chain(self, joints) -> tuple:
+        """(indices, their parents renumbered, where ``joints`` are among them): the
+        joints and every joint above them, parents first."""
         need = set()
         for j in joints:
             while j >= 0 and j not in need:
@@ -83,19 +108,7 @@ class Figure:
         idx = np.array(sorted(need))           # parents come before their children
         at = {j: i for i, j in enumerate(idx.tolist())}
         parents = np.array([at.get(int(self.parents[j]), -1) for j in idx])
-        return world_transforms(self.rotations[frames][:, idx],
-                                self.translations[frames][:, idx],
-                                parents)[:, [at[int(j)] for j in joints]]
-
-    def positions(self, block: int = 8192) -> np.ndarray:
-        """(F, J, 3) skeleton-space joint positions, computed a block of frames at a time
-        (a long take's (F, J, 4, 4) transforms are never all held at once)."""
-        from ..motion.kinematics import world_positions
-        out = np.empty(self.translations.shape[:2] + (3,))
-        for a in range(0, len(out), block):
-            out[a:a + block] = world_positions(self.rotations[a:a + block],
-                                               self.translations[a:a + block], self.parents)
-        return out
+        return idx, parents, [at[int(j)] for j in joints]
 
     def rest_world(self) -> np.ndarray:
         """(J, 4, 4) skeleton-space rest transforms."""
