@@ -306,32 +306,39 @@ def _write_floor_code(path: Path, frames: int, joints: int) -> list:
 #: with the floors measured beside it (reading the take, writing its output through Sdf).
 WHY = {
     "retime --speed 0.5 (bake, twice the frames)":
-        "it writes twice convert's frames, and USD's Sdf writing is per sample: its time "
-        "per output frame is about half convert's",
+        "it writes twice convert's frames and USD's Sdf writing is per sample",
     "retime --key (bake, same length)":
         "it holds the source stage's samples (USD's own copy, as read) beside the baked "
         "ones it writes",
+    "edit --contacts":
+        "it reads the whole take (USD's copy of every sample while reading) to find the "
+        "feet's contacts",
     "edit --loop 1000:1400":
-        "the loop is found and checked on the whole take, read into memory (its seam "
-        "measure and the source's extent pad), for a window of 401 frames",
+        "the whole take is read for a window of it (the source's extent pad is measured "
+        "over every frame)",
     "edit --mirror":
-        "it reads the take, composes every joint's world transform to reflect it, "
-        "decomposes them to local again, and writes every joint anew: two passes of FK "
-        "over convert's one",
+        "it reads the whole take and writes every joint anew (the reading and writing "
+        "floors together), with every joint's positions for the extents",
     "retarget onto Rigify":
-        "it composes the source's joints three times (contacts, the lift's pass over the "
-        "legs, the placing) and places the character's 159 joints, flat feet and the "
-        "plant's IK included; the 27 it animates are written",
+        "it composes the source's joints twice (the lift's pass, then the placing) and "
+        "its feet once more (contacts and stance), places the character's 159 joints a "
+        "block at a time (the 27 animated and all they hang from as transforms, the "
+        "fingers and face as points for the extent), turns the planted legs by IK and "
+        "decomposes the 27 to local transforms: about as much numpy again as convert's "
+        "whole run, above the floors",
     "export BVH":
         "two passes over the take (the figure's size and the joints whose offset moves, "
         "then the channels) and numbers formatted as text",
     "export AMC":
-        "the take decomposed to the skeleton's degrees of freedom and formatted as text",
+        "the take decomposed to the skeleton's degrees of freedom and formatted as text, "
+        "one Python format per bone line",
     "convert FBX (the export above)":
         "an FBX take carries each joint's constant offset as channels (as BVH does), so "
-        "its FK moves every joint; the reader decompresses the file's arrays (zlib)",
-    "validate": "", "inspect": "", "preview (8 frames)": "",
+        "its FK moves every joint (convert's AMC FK moves the root alone); the reader "
+        "decompresses the file's arrays (zlib), about as long as the AMC reader's parse",
 }
+#: Rows whose command reads no take (its floor is the writing alone).
+READS_NO_TAKE = {"convert FBX (the export above)"}
 
 
 def section_process():
@@ -468,12 +475,16 @@ def _memory(frames: int, target: str):
             if not met:
                 why = WHY.get(label) or "no reason recorded for this row"
                 (r_s, r_m), (w_s, w_m) = floor(out_frames)
-                print(f"    why not met: {why}")
-                print(f"    its floor, measured: reading the take {r_s:.1f} s / {r_m:,.0f} "
-                      f"MiB, writing {out_frames:,} frames through Sdf {w_s:.1f} s / "
-                      f"{w_m:,.0f} MiB: {(r_s + w_s) / base[0]:.2f}x convert's time, "
+                if label in READS_NO_TAKE:
+                    r_s, r_m = 0.0, 0.0
+                why_not(why)
+                reading = "" if label in READS_NO_TAKE else \
+                    f"reading the take {r_s:.1f} s / {r_m:,.0f} MiB, "
+                print(f"    its floor, measured: {reading}writing {out_frames:,} frames "
+                      f"through Sdf {w_s:.1f} s / {w_m:,.0f} MiB: "
+                      f"{(r_s + w_s) / base[0]:.2f}x convert's time, "
                       f"{max(r_m, w_m) / base[2]:.2f}x its peak; the command spends "
-                      f"{max(0.0, secs - r_s - w_s):.1f} s above the floor")
+                      f"{max(0.0, secs - r_s - w_s):.1f} s above it")
 
 
 def section_memory():

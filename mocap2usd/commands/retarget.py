@@ -571,7 +571,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         place (a set closed under parents; the others are left unset); else the joints
         of ``placed_whole``, and with ``bounds`` (a (4, 4) transform) also (lo, hi), each
         (B, 3), the bounds of the other joints' positions under it."""
-        src_world = src_to_world @ fig.world(slice(a, b))               # (B, J, 4, 4)
+        src_world = fig.world(slice(a, b), to=src_to_world)              # (B, J, 4, 4)
         rot_world = src_world[..., :3, :3] / scale
         n = len(src_world)
         # the hips follow the source's hip joints (their midpoint) scaled by k: the

@@ -349,11 +349,12 @@ def homogeneous(rot_xyzw, trans) -> np.ndarray:
     return m
 
 
-def _compose_cf(rot_xyzw, trans, parents):
+def _compose_cf(rot_xyzw, trans, parents, to=None):
     """Skeleton-space rotations (J, 3, 3, F) and translations (J, 3, F) of joint-local
     rotations (F, J, 4) (x, y, z, w) and translations (F, J, 3), parents first: the
     matrices of :func:`homogeneous` multiplied as :func:`compose_transforms` does, but
-    component-first, each joint's products elementwise over the frames."""
+    component-first, each joint's products elementwise over the frames. ``to``: a (4, 4)
+    affine transform applied to every result (to the roots, so their children inherit it)."""
     q = np.ascontiguousarray(np.transpose(rot_xyzw, (1, 2, 0)), dtype=np.float64)  # (J, 4, F)
     x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     r = np.empty((len(q), 3, 3, q.shape[-1]))
@@ -374,15 +375,20 @@ def _compose_cf(rot_xyzw, trans, parents):
             rp = r[p]
             t[j] = np.sum(rp * t[j][None], axis=1) + t[p]
             r[j] = np.sum(rp[:, :, None] * r[j][None], axis=1)
+        elif to is not None:
+            m = np.asarray(to, dtype=np.float64)
+            t[j] = np.sum(m[:3, :3, None] * t[j][None], axis=1) + m[:3, 3, None]
+            r[j] = np.sum(m[:3, :3, None, None] * r[j][None], axis=1)
     return r, t
 
 
-def world_transforms(rot_xyzw, trans, parents) -> np.ndarray:
+def world_transforms(rot_xyzw, trans, parents, to=None) -> np.ndarray:
     """(F, J, 4, 4) column-vector skeleton-space transforms of joint-local rotations
     (F, J, 4) (x, y, z, w) and translations (F, J, 3), parents first: the numbers of
     ``compose_transforms(homogeneous(rot_xyzw, trans), parents)`` (the quaternions made
-    matrices as they are, unnormalised, as UsdSkel does; to 1e-14), about twice as fast."""
-    r, t = _compose_cf(rot_xyzw, trans, parents)
+    matrices as they are, unnormalised, as UsdSkel does; to 1e-14), about twice as fast;
+    with ``to`` (4, 4), ``to @`` each of them."""
+    r, t = _compose_cf(rot_xyzw, trans, parents, to)
     out = np.empty(np.shape(trans)[:2] + (4, 4))
     out[..., :3, :3] = np.transpose(r, (3, 0, 1, 2))
     out[..., :3, 3] = np.transpose(t, (2, 0, 1))

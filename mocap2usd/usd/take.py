@@ -64,12 +64,12 @@ class Figure:
     end: float | None = None
     prims: tuple = (None, None, None)
 
-    def world(self, frames: slice = slice(None)) -> np.ndarray:
+    def world(self, frames: slice = slice(None), to=None) -> np.ndarray:
         """(F, J, 4, 4) skeleton-space joint transforms (of ``frames`` only: a block of a
-        long take at a time)."""
+        long take at a time); ``to`` (4, 4): ``to @`` each (into another space)."""
         from ..motion.kinematics import world_transforms
         return world_transforms(self.rotations[frames], self.translations[frames],
-                                self.parents)
+                                self.parents, to)
 
     def world_of(self, frames, joints) -> np.ndarray:
         """(F, len(joints), 4, 4) skeleton-space transforms of ``joints`` (indices, in that
