@@ -56,7 +56,7 @@ from .._version import __version__
 from ..usd.author import write_stage_metadata
 from .. import progress
 from ..errors import ConversionError, ParseError, UsageError
-from ..files import atomic_output, sha256
+from ..files import atomic_output, sha256, trim_heap
 from ..shipped import input_record, recorded_input, shipped_characters, shipped_maps
 from ..read.jointmaps import MapEntry, check_joints, read_joint_map
 from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
@@ -577,13 +577,14 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         # the hips follow the source's hip joints (their midpoint) scaled by k: the
         # character's hip joints sit where k times the source's do, whatever lies between
         hip_mid = k * src_world[:, src_hips][..., :3, 3].mean(axis=1)           # (B, 3)
-        if not buffer or len(buffer[0]) < n:
-            # what no block changes is set once: the skeleton's transform (the last
-            # joint) and every matrix's last row
-            buffer[:] = [np.empty((n, nj + 1, 4, 4))]
-            buffer[0][:, nj] = char.to_world
-            buffer[0][:, :nj, 3] = (0.0, 0.0, 0.0, 1.0)
-        placed = buffer[0][:n]
+        if not buffer or buffer[0].shape[1] < n:
+            # joint-major, so the pages of joints never placed (those that only bound the
+            # extent) are never touched; what no block changes is set once: the
+            # skeleton's transform (the last joint) and the placed matrices' last row
+            buffer[:] = [np.empty((nj + 1, n, 4, 4))]
+            buffer[0][nj] = char.to_world
+            buffer[0][placed_whole, :, 3] = (0.0, 0.0, 0.0, 1.0)
+        placed = buffer[0][:, :n].transpose(1, 0, 2, 3)
         for j in mapped_order:
             if only is not None and j not in only:
                 continue
@@ -685,6 +686,10 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         extents[a:b, 1] = np.maximum(pos_root.max(axis=1), hi) + pad
     if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
         raise ConversionError("the retargeted motion is not finite; validate the take")
+    # the last block's transforms are not held while USD copies the samples
+    buffer.clear()
+    del world, local, _src
+    trim_heap()
 
     take_name = take_root.GetName()
     anim_path = char.root.GetPath().AppendChild(f"{take_name}_Retarget")
@@ -756,7 +761,9 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
              Sdf.VariabilityVarying, extents)], times)
         if not layer.Save():
             raise ConversionError(f"{out}: could not save the layer")
-        del layer
+        # the layer is read back to be validated: what it was made from need not be held
+        del layer, rotations, translations, extents, fig, plants, drop, contacts, flat
+        trim_heap()
     stale += text_layer_warning(out, len(times)) + map_warnings
     used = {e.key: e.value for e in entries}
     if write_map is not None:
