@@ -271,6 +271,15 @@ def _local_block(model, curves, times) -> tuple:
         out[:, :3, 3] = values["Lcl Translation"]
         out[:, 3, 3] = 1.0
         return out, values["Lcl Scaling"]
+    if "Lcl Scaling" not in own:
+        # T·A·R·B·S·C with S constant: A·R·(B·S·C), T only adding to the translation
+        tail = b @ np.diag([*values["Lcl Scaling"][0], 1.0]) @ c
+        out = np.empty((n, 4, 4))
+        out[:, :3, :3] = a[:3, :3] @ (r @ tail[:3, :3])
+        out[:, :3, 3] = (a[:3, :3] @ (r @ tail[:3, 3])[..., None])[..., 0] + a[:3, 3] + \
+            values["Lcl Translation"]
+        out[:, 3] = a[3]
+        return out, values["Lcl Scaling"]
     t = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
     t[:, :3, 3] = values["Lcl Translation"]
     turn = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
