@@ -391,3 +391,55 @@ def test_a_retargeted_rigify_character_poses_in_blender_as_usdskel_says(tmp_path
         assert np.abs(heads - world[:, names.index(bone), 3, :3]).max() < 1e-3, bone
         checked += 1
     assert checked == 27
+
+
+BLENDER_CUSTOM_PROPS = r"""
+import bpy, json, sys
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.wm.usd_import(filepath=sys.argv[1])
+arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+names = [k for k in list(arm.data.keys()) if "contact" in k]
+seen = {}
+for frame in json.loads(sys.argv[3]):
+    bpy.context.scene.frame_set(frame)
+    seen[frame] = {k: float(arm.data[k]) for k in names}
+curves = []
+for thing in (arm, arm.data):
+    ad = thing.animation_data
+    act = ad.action if ad else None
+    if act is None:
+        continue
+    fcurves = getattr(act, "fcurves", None)
+    if fcurves is None:         # Blender 5's layered actions
+        fcurves = [fc for layer in act.layers for strip in layer.strips
+                   for bag in strip.channelbags for fc in bag.fcurves]
+    curves += [fc.data_path for fc in fcurves if "contact" in fc.data_path]
+json.dump({"seen": seen, "curves": curves, "names": names}, open(sys.argv[2], "w"))
+"""
+
+
+def test_blender_imports_the_contacts_as_one_static_custom_property_each(tmp_path):
+    """What the guide says of contacts in Blender: its importer (5.0 and 4.5 LTS) makes a
+    custom property of the armature for each contact attribute, holding the first frame's
+    value, and keys none of them. When a Blender keys them, this fails and the guide is to
+    be changed."""
+    from mocap2usd import edit
+    take = tmp_path / "walk.usdc"
+    convert(SAMPLE_ASF, SAMPLE_AMC, take)
+    out = tmp_path / "contacts.usda"
+    edit(take, out, contacts=True)
+    stage = Usd.Stage.Open(str(out))
+    skel = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    left = skel.GetAttribute("mocap2usd:contact:left")
+    first = int(stage.GetStartTimeCode())
+    values = {f: bool(left.Get(f)) for f in range(first, int(stage.GetEndTimeCode()) + 1)}
+    changed = next(f for f, v in values.items() if v != values[first])   # the take's feet move
+    dump = tmp_path / "props.json"
+    run_blender_script(BLENDER_CUSTOM_PROPS, [out, dump, json.dumps([first, changed])],
+                       tmp_path)
+    got = json.loads(dump.read_text())
+    name = next(n for n in got["names"] if n.endswith("contact:left"))
+    seen = {int(f): v[name] for f, v in got["seen"].items()}
+    assert seen[first] == float(values[first])
+    assert seen[changed] == float(values[first]) != float(values[changed])
+    assert got["curves"] == []
