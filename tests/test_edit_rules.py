@@ -326,6 +326,46 @@ def test_mirroring_a_block_of_frames_at_a_time_is_mirroring_all_at_once(figure):
         assert np.array_equal(blocks.translations, whole.translations), block
 
 
+def test_mirroring_over_the_takes_own_arrays_is_mirroring_into_new_ones(figure):
+    from dataclasses import replace
+    from mocap2usd.commands.edit import mirror_figure
+    fig, _ = figure
+    partner, _ = mirror_pairs(fig.names)
+    fresh = mirror_figure(fig, partner, 0, block=5)
+    own = replace(fig, rotations=fig.rotations.copy(), translations=fig.translations.copy())
+    over = mirror_figure(own, partner, 0, block=5, overwrite=True)
+    assert over.rotations is own.rotations
+    assert np.array_equal(over.rotations, fresh.rotations)
+    assert np.array_equal(over.translations, fresh.translations)
+
+
+def test_mirrored_world_transforms_are_the_partners_reflected(figure):
+    """W'_j = S · W_m(j) · C_j, C_j = W0_m(j)ᵀ · S · W0_j: what the local formula must give."""
+    from mocap2usd.commands.edit import mirror_figure
+    fig, _ = figure
+    partner, _ = mirror_pairs(fig.names)
+    s = np.diag([-1.0, 1.0, 1.0])
+    rest = fig.rest_world()[:, :3, :3]
+    c = np.swapaxes(rest[partner], -1, -2) @ s @ rest
+    world = fig.world()[:, partner]
+    got = mirror_figure(fig, partner, 0).world()
+    np.testing.assert_allclose(got[..., :3, :3], s @ world[..., :3, :3] @ c, rtol=0,
+                               atol=1e-6)
+    np.testing.assert_allclose(got[..., :3, 3], world[..., :3, 3] * np.diag(s), rtol=0,
+                               atol=1e-6 * fig.height)
+
+
+def test_velocities_at_some_frames_are_those_of_the_whole_take():
+    from mocap2usd.commands.edit import _velocities, _velocities_at
+    rng = np.random.default_rng(4)
+    rot = rng.normal(size=(12, 3, 4))
+    rot /= np.linalg.norm(rot, axis=-1, keepdims=True)
+    frames = np.array([0, 5, 10, 11, 11, 3])
+    np.testing.assert_array_equal(_velocities_at(rot, 30.0, frames),
+                                  _velocities(rot, 30.0)[frames])
+    assert _velocities_at(rot[:1], 30.0, np.array([0])).shape == (1, 3, 3)
+
+
 def _heading_reference(fig, forward, smooth_seconds):
     """The root's heading per frame, unwrapped, then a Gaussian of σ = smooth × fps frames
     over ±ceil(3σ), the ends held: one frame at a time."""

@@ -541,3 +541,49 @@ def test_a_bone_within_a_hair_of_x_still_gets_an_orthonormal_frame_along_it():
     np.testing.assert_allclose(quat_rotate(q, [0.0, 1.0, 0.0]), d, atol=1e-12)
     z = quat_rotate(q, [0.0, 0.0, 1.0])
     assert abs(z @ d) < 1e-12 and z[2] > 0.999          # Z kept as close to the ASF Z
+
+
+def _random_chain(seed, frames=40, joints=9, unit=True):
+    """Random local rotations (F, J, 4) (unit, or off unit as float32 quaternions are),
+    translations (F, J, 3) and parents (two roots, branches) for the composition tests."""
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(frames, joints, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    if not unit:
+        q *= 1 + rng.normal(scale=1e-7, size=q.shape[:-1] + (1,))
+    t = rng.normal(size=(frames, joints, 3))
+    parents = np.array([-1, 0, 1, 1, 3, -1, 5, 0, 7][:joints])
+    return q, t, parents
+
+
+@pytest.mark.parametrize("unit", [True, False])
+def test_world_transforms_are_the_composed_homogeneous_transforms(unit):
+    """The component-first composition gives compose_transforms(homogeneous(...))'s
+    numbers, quaternions off unit included (made matrices as they are, as UsdSkel does),
+    and ``to`` applies a transform to every joint."""
+    from mocap2usd.motion.kinematics import (compose_transforms, homogeneous,
+                                             world_positions, world_transforms)
+    q, t, parents = _random_chain(5, unit=unit)
+    want = compose_transforms(homogeneous(q, t), parents)
+    got = world_transforms(q.astype(np.float32), t.astype(np.float32), parents)
+    want32 = compose_transforms(homogeneous(q.astype(np.float32), t.astype(np.float32)),
+                                parents)
+    np.testing.assert_allclose(got, want32, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(world_transforms(q, t, parents), want, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(world_positions(q, t, parents), want[..., :3, 3], rtol=0,
+                               atol=1e-13)
+    to = np.eye(4)
+    to[:3, :3] = np.diag([2.0, 0.5, 1.0]) @ homogeneous(q[0, 0], t[0, 0])[:3, :3]
+    to[:3, 3] = (1.0, -2.0, 3.0)
+    np.testing.assert_allclose(world_transforms(q, t, parents, to), to @ want, rtol=0,
+                               atol=1e-12)
+
+
+def test_affine_inverse_undoes_a_rotation_scale_and_shift():
+    from mocap2usd.motion.kinematics import affine_inverse, homogeneous
+    q, t, _ = _random_chain(6)
+    m = homogeneous(q, t)
+    m[..., :3, :3] *= np.array([1.5, 0.25, 3.0])            # scaled along each axis
+    np.testing.assert_allclose(affine_inverse(m) @ m, np.broadcast_to(np.eye(4), m.shape),
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(affine_inverse(m), np.linalg.inv(m), rtol=0, atol=1e-12)

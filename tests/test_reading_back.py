@@ -226,3 +226,22 @@ def test_a_function_named_like_its_module_stays_the_function():
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         mocap2usd.nothing
     assert set(mocap2usd.__all__) <= set(dir(mocap2usd))
+
+
+def test_a_takes_chosen_joints_compose_as_in_its_whole_world(sample_take):
+    """Figure.world_of and positions(joints=...) give those joints of world() (the
+    joints above them composed, no others), in the order asked; world(to=M) is M @ it."""
+    from mocap2usd.usd.stage import open_stage
+    from mocap2usd.usd.take import read_take
+    fig = read_take(open_stage(sample_take), dtype=np.float32)
+    whole = fig.world()
+    feet = [j for j, n in enumerate(fig.names) if "foot" in n or "toes" in n][::-1]
+    assert len(feet) >= 2
+    np.testing.assert_array_equal(fig.world_of(slice(None), feet), whole[:, feet])
+    np.testing.assert_array_equal(fig.world_of(slice(3, 9), feet), whole[3:9, feet])
+    np.testing.assert_allclose(fig.positions(block=7, joints=feet), whole[:, feet][..., :3, 3],
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fig.positions(block=7), whole[..., :3, 3], rtol=0, atol=1e-12)
+    m = np.diag([2.0, 2.0, 2.0, 1.0])
+    m[:3, 3] = (0.5, 0.0, -1.0)
+    np.testing.assert_allclose(fig.world(slice(None), to=m), m @ whole, rtol=0, atol=1e-12)
