@@ -198,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("asf", metavar="SOURCE",
                    help="skeleton (.asf), or a .bvh or .fbx file (skeleton and motion in "
                         "one; binary or ASCII FBX 6.1-7.7: its LimbNode skeleton, sampled "
-                        "at the file's frame rate over the animation stack's span)")
+                        "at the file's frame rate over the animation stack's span, or an FBX 6 "
+                        "take's)")
     p.add_argument("amc", metavar="MOTION", nargs="?", default=None,
                    help="motion (.amc) for an .asf skeleton; none for a .bvh or .fbx")
     p.add_argument("-o", "--output", required=True, help="output take (.usda/.usdc/.usd/.usdz)")
@@ -208,8 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "name (letters, digits, _; not starting with a digit) (default: the "
                         "AMC file name, made valid)")
     p.add_argument("--take", default=None, metavar="STACK",
-                   help="the FBX animation stack to convert, by name ('mocap2usd inspect "
-                        "FILE.fbx' lists them) (default: the file's first)")
+                   help="the FBX animation stack (an FBX 6 file's take) to convert, by "
+                        "name ('mocap2usd inspect FILE.fbx' lists them) (default: the "
+                        "file's first)")
     _add_convert_options(p)
     p.add_argument("--no-validate", dest="validate", action="store_false",
                    help="skip validation of the written file before it is put in place")

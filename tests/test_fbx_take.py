@@ -30,7 +30,9 @@ VENDORED = sorted(p.name for p in DATA.glob("*.fbx"))
 SKELETONS = ["max_transformed_skin_7500_ascii.fbx", "maya_advanced_skinned_pivot_7700_binary.fbx",
              "maya_game_sausage_7500_binary_deform.fbx", "maya_human_ik_7400_binary.fbx",
              "maya_mixed_inherit_mode_7700_ascii.fbx", "maya_scale_no_inherit_7700_ascii.fbx",
-             "motionbuilder_sausage_rrss_7700_binary.fbx"]
+             "motionbuilder_sausage_rrss_7700_binary.fbx",
+             # FBX 6: the animation in the Takes section
+             "blender_279_sausage_6100_ascii.fbx", "maya_game_sausage_6100_binary_wiggle.fbx"]
 
 
 def _ufbx(path, times, *flags) -> dict:
@@ -431,21 +433,45 @@ Takes:  {
 """
 
 
-def test_an_fbx_6_file_with_animation_is_refused_saying_how_to_get_one_that_converts(
-        tmp_path, capsys):
+def test_an_fbx_6_take_converts_from_its_takes_section(tmp_path):
+    """The FBX 6 Takes section's keys move the skeleton as a 7.x stack's do: the root
+    goes from 0 to 1 (linear) over its second, at the FBX default of 30 fps (the file
+    states none); without keys the skeleton converts as its rest pose."""
     path = tmp_path / "old.fbx"
     path.write_text(V6)
     out = tmp_path / "old.usdc"
-    assert main(["convert", str(path), "-o", str(out)]) == 1
-    assert capsys.readouterr().err == (
-        f"{path}: FBX 6100: its animation is in the FBX 6 Takes section, which mocap2usd "
-        f"does not read; export the file again as FBX 7.x (FBX 2011 or later) to convert "
-        f"its motion\n")
-    assert not out.exists()
-    # without keys, its skeleton converts as its rest pose
+    r = convert(path, None, out)
+    assert (r.frames, r.start, r.end, r.fps) == (31, 0.0, 30.0, 30.0)
+    skel, motion = read_fbx_take(path)
+    assert skel.header["stack"] == "Take 001" and skel.header["stacks"] == ["Take 001"]
+    names, got, codes, stage = _usd_positions(out)
+    unit = 0.01 / r.meters_per_unit                 # the file's centimetres, in the take's
+    np.testing.assert_allclose(got[[0, 15, 30], names.index("Hips"), 0],
+                               np.array([0.0, 0.5, 1.0]) * unit, atol=1e-9)
     path.write_text(V6.replace("KeyCount: 2", "KeyCount: 0").replace(
         "Key: 0,0,L,46186158000,1,L", ""))
-    assert convert(path, None, out).frames == 1
+    assert convert(path, None, tmp_path / "rest.usdc").frames == 1
+
+
+@pytest.mark.parametrize("keys, says", [
+    ("0,0,X,46186158000,1,L", "Hips TX: key 1 of 2: interpolation 'X' is not L, C or U"),
+    ("0,0,U,p,1,2,n,46186158000,1,L", "Hips TX: key 1 of 2: cubic slope mode 'p' is not "
+                                      "one mocap2usd reads (it reads 's', 'b' and 'a')"),
+    ("0,0,U,s,0,0,z,46186158000,1,L", "Hips TX: key 1 of 2: weight mode 'z' is not one of "
+                                      "n, c, a, r, l"),
+    ("0,0,L", "Hips TX: key 2 of 2: the key list ends early (3 values for 2 keys)"),
+    ("0,0,L,46186158000,1,L,7", "Hips TX: 1 values after its 2 keys (KeyCount says 2)"),
+    ("46186158000,0,L,0,1,L", "Hips TX: the key times go backwards"),
+    ("0,zero,L,46186158000,1,L", "Hips TX: key 1 of 2: expected a number, found 'zero'"),
+])
+def test_a_wrong_fbx_6_key_list_is_refused_at_its_line(keys, says, tmp_path, capsys):
+    path = tmp_path / "bad.fbx"
+    path.write_text(V6.replace("Key: 0,0,L,46186158000,1,L", f"Key: {keys}"))
+    line = V6.splitlines().index("\t\t\t\t\t\tKey: 0,0,L,46186158000,1,L") + 1
+    out = tmp_path / "bad.usdc"
+    assert main(["convert", str(path), "-o", str(out)]) == 1
+    assert capsys.readouterr().err == f"{path}:{line}: Model::{says}\n"
+    assert not out.exists()
 
 
 SKIN = """; FBX 7.4.0 project file
@@ -517,3 +543,14 @@ def test_a_small_skinned_file_converts_with_its_mesh_and_bad_skins_are_named(tmp
     with pytest.raises(ParseError) as e:
         read_fbx_take(path)
     assert "its Vertices are not whole x, y, z triples of numbers" in str(e.value)
+
+
+def test_inspect_lists_an_fbx_6_files_takes_with_their_span(capsys):
+    """An FBX 6 file's takes are its stacks: inspect lists them with their LocalTime."""
+    path = DATA / "maya_game_sausage_6100_binary_wiggle.fbx"
+    assert main(["inspect", str(path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["format"] == "FBX 6100 binary" and info["fps"] == 24.0
+    assert [s["name"] for s in info["stacks"]] == ["wiggle"]
+    assert abs(info["stacks"][0]["start"] - 1 / 24) < 1e-9
+    assert abs(info["stacks"][0]["end"] - 20 / 24) < 1e-9

@@ -275,6 +275,13 @@ def inspect_fbx(path) -> dict:
         # an unstated start is FBX's default, 0
         spans[node.props[0]] = (float(start[0]) / ticks if start else 0.0,
                                 float(stop[0]) / ticks if stop else None)
+    found = stacks(scene)
+    if not found and doc.version < 7000:        # FBX 6: its takes, with their LocalTime
+        from ..read import fbx6_takes
+        found = fbx6_takes.takes(scene)
+        for sid, _name in found:
+            span = fbx6_takes.take_span(scene, sid)
+            spans[sid] = span if span is not None else (0.0, None)
     kinds = {}
     for m in scene.models.values():
         kinds[m.kind] = kinds.get(m.kind, 0) + 1
@@ -294,7 +301,7 @@ def inspect_fbx(path) -> dict:
             "up_axis": up_axis, "meters_per_unit": scene.meters_per_unit,
             "fps": frame_rate(scene),
             "stacks": [{"name": name, "start": spans.get(sid, (None, None))[0],
-                        "end": spans.get(sid, (None, None))[1]} for sid, name in stacks(scene)],
+                        "end": spans.get(sid, (None, None))[1]} for sid, name in found],
             "models": kinds, "skeleton": tree}
 
 

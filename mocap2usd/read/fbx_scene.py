@@ -191,7 +191,8 @@ def read_fbx_scene(path) -> FbxScene:
     if len(seen) != len(models):
         lost = next(m for m in models.values() if m.id not in seen)
         raise ParseError(doc.path, None, f"model {lost.name!r} is in a cycle of parents")
-    settings_node = doc.node("GlobalSettings")
+    # FBX 6 files keep their GlobalSettings among the Objects
+    settings_node = doc.node("GlobalSettings") or objects.child("GlobalSettings")
     settings = _properties(settings_node) if settings_node is not None else {}
     return FbxScene(doc, models, roots, settings)
 

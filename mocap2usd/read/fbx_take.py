@@ -35,6 +35,7 @@ import numpy as np
 from ..errors import ParseError, located_warning
 from ..files import sha256, trim_heap
 from ..motion.rotations import euler_angles, euler_matrix, quat_to_matrix, to_axes
+from . import fbx6_takes
 from .bvh import _assemble
 from .fbx_anim import animation_layers, evaluate, frame_rate, stacks, ticks_per_second
 from .fbx_scene import (FbxScene, _properties, axis_matrix, local_matrix, local_parts,
@@ -158,7 +159,12 @@ def _channels(entry) -> list:
 def stack_curves(scene: FbxScene, stack=None) -> dict:
     """The curves of the stack ``stack`` (default the first) with its layers: as
     :func:`~mocap2usd.read.fbx_anim.model_curves` gives the base layer's, a property the
-    layers above animate as a :class:`Layered` entry (what :func:`world_transforms` blends)."""
+    layers above animate as a :class:`Layered` entry (what :func:`world_transforms` blends).
+    An FBX 6 file's takes stand for its stacks."""
+    if not stacks(scene) and scene.document.version < 7000 and _has_v6_takes(scene):
+        found = fbx6_takes.takes(scene)
+        return _layered(fbx6_takes.take_layers(scene, stack if stack is not None else
+                                               found[0][0])) if found else {}
     return _layered(animation_layers(scene, stack))
 
 
@@ -314,18 +320,23 @@ def _rotation_part(m: np.ndarray, sheared: bool = True) -> np.ndarray:
     return q
 
 
-def _stack_span(scene, stack_id, curves, fps) -> tuple:
+def _stack_span(scene, stack_id, curves, fps, span=None) -> tuple:
     """(first, last, stated) frame numbers to sample: the stack's LocalStart..LocalStop
-    (stated True), else the keys' span; (0, 0, False) without either."""
-    node = next((n for n in scene.document.node("Objects").children_named("AnimationStack")
-                 if n.props and n.props[0] == stack_id), None)
-    props = _properties(node) if node is not None else {}
-    start, stop = props.get("LocalStart"), props.get("LocalStop")
-    stated = bool(start and stop and int(stop[0]) > int(start[0]))
-    if stated:
-        ticks = ticks_per_second(scene)
-        t0, t1 = int(start[0]) / ticks, int(stop[0]) / ticks
+    (an FBX 6 take's LocalTime, ``span`` in seconds; stated True), else the keys' span;
+    (0, 0, False) without either."""
+    if span is not None:
+        stated = span[1] > span[0]
+        t0, t1 = span
     else:
+        node = next((n for n in scene.document.node("Objects").children_named(
+            "AnimationStack") if n.props and n.props[0] == stack_id), None)
+        props = _properties(node) if node is not None else {}
+        start, stop = props.get("LocalStart"), props.get("LocalStop")
+        stated = bool(start and stop and int(stop[0]) > int(start[0]))
+        if stated:
+            ticks = ticks_per_second(scene)
+            t0, t1 = int(start[0]) / ticks, int(stop[0]) / ticks
+    if not stated:
         keys = [c.times for props in curves.values() for chans in props.values()
                 for c in _channels(chans) if c is not None and len(c.times)]
         if not keys:
@@ -555,11 +566,10 @@ def read_fbx_take(path, take: str | None = None):
                         f"{DEFAULT_FBX_FPS:g} fps, the FBX default (set <<fps>> if the "
                         f"capture ran at another)"))
     found = stacks(scene)
-    if not found and scene.document.version < 7000 and _has_v6_takes(scene):
-        raise ParseError(path, None, f"FBX {scene.document.version}: its animation is in "
-                                     f"the FBX 6 Takes section, which mocap2usd does not "
-                                     f"read; export the file again as FBX 7.x (FBX 2011 or "
-                                     f"later) to convert its motion")
+    # an FBX 6 file keeps its animation in its Takes section, a take for a stack
+    v6 = not found and scene.document.version < 7000 and _has_v6_takes(scene)
+    if v6:
+        found = fbx6_takes.takes(scene)
     if take is not None and not found:
         raise ParseError(path, None, f"no animation stack {take!r}: the file has none")
     stack_id = None
@@ -569,7 +579,8 @@ def read_fbx_take(path, take: str | None = None):
             raise ParseError(path, None, f"no animation stack {take!r} (stacks: "
                                          f"{', '.join(n for _, n in found)})")
         stack_id, stack_name = match[0]
-        curves = _layered(animation_layers(scene, stack_id))
+        curves = _layered(fbx6_takes.take_layers(scene, stack_id) if v6 else
+                          animation_layers(scene, stack_id))
         # the curves hold their times in seconds now: the file's tick arrays can go
         for node in scene.document.node("Objects").children_named("AnimationCurve"):
             node.children = [c for c in node.children if c.name != "KeyTime"]
@@ -596,7 +607,9 @@ def read_fbx_take(path, take: str | None = None):
                         f"({', '.join(scaled[:3])}{', ...' if len(scaled) > 3 else ''}) "
                         f"scale over the take: the take keeps every joint's position and "
                         f"turn, not its scale, so a mesh skinned to them deforms without it"))
-    first, last, stated = _stack_span(scene, stack_id, curves, fps) if found else (0, 0, False)
+    first, last, stated = _stack_span(scene, stack_id, curves, fps,
+                                      fbx6_takes.take_span(scene, stack_id) if v6 else None) \
+        if found else (0, 0, False)
     if not curves:
         if stated:
             warnings.append(located_warning(
