@@ -412,7 +412,9 @@ def test_no_usd_library_temporary_outlives_a_failed_run(tmp_path, capsys):
 
 
 FBX_SOURCES = ["maya_human_ik_7400_binary.fbx", "max_transformed_skin_7500_ascii.fbx",
-               "maya_scale_no_inherit_7700_ascii.fbx", "motionbuilder_sausage_rrss_7700_binary.fbx"]
+               "maya_scale_no_inherit_7700_ascii.fbx", "motionbuilder_sausage_rrss_7700_binary.fbx",
+               # FBX 6: animation in the Takes section, binary and ASCII
+               "maya_game_sausage_6100_binary_wiggle.fbx", "blender_279_sausage_6100_ascii.fbx"]
 
 
 def mutate_fbx(data: bytes, rng: random.Random) -> tuple:
