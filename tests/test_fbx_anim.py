@@ -189,3 +189,16 @@ def test_an_animated_armature_through_blenders_fbx_exporter_poses_as_blender_did
         exp = np.array([[want[str(f)][m.name][0], want[str(f)][m.name][2],
                          -want[str(f)][m.name][1]] for f in frames])
         np.testing.assert_allclose(got, exp, atol=1e-6, err_msg=m.name)
+
+
+def test_auto_keys_take_the_slope_between_their_neighbours_flat_at_peaks_and_ends():
+    from mocap2usd.read.fbx_anim import auto_slopes
+    t = np.array([0.0, 1.0, 2.0, 4.0, 5.0])
+    v = np.array([0.0, 1.0, 3.0, 1.0, 2.0])
+    auto = np.array([True, True, True, False, True])
+    right, left = auto_slopes(t, v, auto, np.full(5, 9.0), np.full(5, 7.0))
+    # key 1 rises between 0 and 3 over 2 s; key 2 is a peak; the ends are flat; key 3
+    # keeps its own stored slopes
+    np.testing.assert_array_equal(right, [0.0, 1.5, 0.0, 9.0, 0.0])
+    np.testing.assert_array_equal(left, [1.5, 0.0, 7.0, 0.0, 7.0])
+    assert right.dtype == left.dtype == np.float32

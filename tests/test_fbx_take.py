@@ -59,10 +59,6 @@ def ufbx_world(path, times, y_up=False):
     return got["names"], out
 
 
-#: Vendored files keyed with auto tangents (the slopes the FBX SDK re-solves, not read).
-AUTO_TANGENTS = {"maya_game_sausage_7500_binary_wiggle.fbx"}
-
-
 def _key_times(curves, extra=5):
     from mocap2usd.read.fbx_take import _channels
     keys = [c.times for props in curves.values() for chans in props.values()
@@ -94,8 +90,8 @@ def test_every_model_is_where_ufbx_puts_it(name):
     path = DATA / name
     scene = read_fbx_scene(path)
     curves = stack_curves(scene)                  # every layer of the first stack
-    # Maya's auto tangents, which the FBX SDK re-solves between keys: keys only there
-    times = _key_times(curves, extra=0 if name in AUTO_TANGENTS else 5)
+    # (Maya's auto tangents included: their slopes solved, not the stored ones)
+    times = _key_times(curves, extra=5)
     names, want = ufbx_world(path, times)
     ours = world_transforms(scene, curves, times)
     by_name = {}

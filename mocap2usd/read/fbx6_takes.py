@@ -23,10 +23,8 @@ Each key is its time (ticks), value and interpolation letter, then what that let
   leaving and the next arriving handle's, ``r`` the leaving one's, ``l`` the next
   arriving one's.
 
-An auto key's slope is not stored: it is taken here as the slope between its two
-neighbours, flat at the first and last key and where the key is a peak or a valley (so
-the curve never overshoots a key); values at keys are exact whatever the slope, so a
-baked take is exact, and between keys of a hand-keyed auto curve the FBX SDK may differ.
+An auto key's slope is not stored: it is solved as for a 7.x auto key
+(:func:`~mocap2usd.read.fbx_anim.auto_slopes`).
 The slope modes ``p``, ``q``, ``t`` and ``d`` are not documented by anyone, and a key
 using one is refused with its place. A channel with no keys holds its ``Default``;
 ``Pre-``/``Post-Extrapolation`` are read as in 7.x files.
@@ -38,7 +36,7 @@ import numpy as np
 
 from ..errors import ParseError
 from .fbx_anim import (CONSTANT, CUBIC, DEFAULT_WEIGHT, LINEAR, NEXT, FbxCurve, _constant,
-                       _extrapolation, ticks_per_second)
+                       _extrapolation, auto_slopes, ticks_per_second)
 
 __all__ = ["takes", "take_layers", "take_span"]
 
@@ -209,15 +207,7 @@ def _keys(doc, node, count, version, ticks, label) -> FbxCurve:
                                           f"{count} keys (KeyCount says {count})")
     if count > 1 and np.any(np.diff(times) < 0):
         raise ParseError(doc.path, where, f"{label}: the key times go backwards")
-    for k in np.flatnonzero(auto):
-        # the slope between the neighbours, flat at the ends, peaks and valleys
-        s = 0.0
-        if 0 < k < count - 1 and (values[k] - values[k - 1]) * (values[k + 1] - values[k]) > 0:
-            span = times[k + 1] - times[k - 1]
-            s = (values[k + 1] - values[k - 1]) / span if span > 0 else 0.0
-        right[k] = s
-        if k > 0:
-            left[k - 1] = s               # the slope arriving at key k
+    right, left = auto_slopes(times, values, auto, right, left)
     weighted = bool(np.any(right_w != DEFAULT_WEIGHT) or np.any(left_w != DEFAULT_WEIGHT))
-    return FbxCurve(times, values, mode, right.astype(np.float32), left.astype(np.float32),
+    return FbxCurve(times, values, mode, right, left,
                     right_w if weighted else None, left_w if weighted else None)

@@ -47,6 +47,8 @@ TIME_MODES = {1: 120.0, 2: 100.0, 3: 60.0, 4: 50.0, 5: 48.0, 6: 30.0, 7: 30.0,
               13: 24000 / 1001, 15: 96.0, 16: 72.0, 17: 60000 / 1001, 18: 120000 / 1001}
 _CONSTANT, _LINEAR, _CUBIC, _NEXT = 0x2, 0x4, 0x8, 0x100
 _WEIGHTED_RIGHT, _WEIGHTED_NEXT_LEFT = 0x1000000, 0x2000000
+#: a cubic key's auto tangent (the same bit as constant-next, for cubic keys)
+_TANGENT_AUTO = 0x100
 #: A key's interpolation to the next, by its code in :attr:`FbxCurve.mode`.
 INTERPOLATIONS = ("constant", "next", "linear", "cubic")
 CONSTANT, NEXT, LINEAR, CUBIC = range(4)
@@ -179,9 +181,37 @@ def _curve(doc, node, ticks: int = KTIME_PER_SECOND, shared: dict | None = None)
     if not (mode == CUBIC).any():        # slopes and weights only matter to cubic keys
         right = left = np.zeros(k, dtype=np.float32)
         right_w = left_w = None
+    else:
+        auto = (mode == CUBIC) & ((per_key & _TANGENT_AUTO) != 0)
+        if auto.any():                   # the FBX SDK solves these; the stored slopes differ
+            right, left = auto_slopes(times, values, auto, right, left)
     return FbxCurve(times, values, mode, right, left, right_w, left_w,
                     _extrapolation(node, "Pre-Extrapolation"),
                     _extrapolation(node, "Post-Extrapolation"))
+
+
+def auto_slopes(times, values, auto, right, left) -> tuple:
+    """(right, left) float32 slopes with those of the ``auto`` keys (K,) bool solved: the
+    slope between a key's two neighbours, flat at the first and last key and where the key
+    is a peak or a valley (so the curve never overshoots it); ``left[k - 1]``, the slope
+    arriving at key k, is key k's too. Maya's auto keys, time independent and clamped
+    progressively, come out as ufbx evaluates them (2e-8 of the range between keys)."""
+    right = np.array(right, dtype=np.float32)
+    left = np.array(left, dtype=np.float32)
+    k = np.flatnonzero(auto)
+    t = np.asarray(times, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    slope = np.zeros(len(k))
+    inner = (k > 0) & (k < len(t) - 1)
+    i = k[inner]
+    if len(i):
+        span = t[i + 1] - t[i - 1]
+        monotone = ((v[i] - v[i - 1]) * (v[i + 1] - v[i]) > 0) & (span > 0)
+        slope[inner] = np.where(monotone, (v[i + 1] - v[i - 1]) / np.where(span > 0, span,
+                                                                           1.0), 0.0)
+    right[k] = slope
+    left[k[k > 0] - 1] = slope[k > 0]
+    return right, left
 
 
 def _extrapolation(node, name) -> tuple:
