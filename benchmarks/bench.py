@@ -177,9 +177,13 @@ def section_read():
     n = len(parse_amc(data, skel))
     ours = n / best_of(lambda: parse_amc(data, skel))
     plain = n / best_of(lambda: naive_read(data, skel), n=3)
-    line("mocap2usd reader", ours, "frames/s", "read")
+    ok = line("mocap2usd reader", ours, "frames/s", "read")
     line("plain line-by-line Python reader", plain, "frames/s")
     print(f"  {'ratio':44s} {ours / plain:14.1f} x")
+    if not ok:
+        why_not(f"the reader is {ours / plain:.1f}x the plain reader measured beside it "
+                f"(2.5x, 83,500 frames/s, on this machine on 2026-12-13): the rate follows "
+                f"the machine's speed that day, the ratio stays")
 
 
 def section_fk():
@@ -557,7 +561,9 @@ def section_batch():
             line(f"--jobs {jobs}: {takes} takes, {r.frames:,} frames", r.frames / r.seconds,
                  "frames/s")
             line(f"--jobs {jobs}: takes", r.count("converted") / r.seconds, "takes/s")
-        line("scaling, 2 jobs over 1", rates[2] / rates[1], "x", "scaling")
+        if not line("scaling, 2 jobs over 1", rates[2] / rates[1], "x", "scaling"):
+            why_not(f"{os.cpu_count()} cores here; two workers scale only as far as a "
+                    f"second core is free (another job on it shows as this ratio)")
         tiny = Path(d) / "tiny"
         n = _library(tiny, 200, only="IK.amc")
         r = batch(tiny, Path(d) / "tiny-out", jobs=1, quiet=True)
