@@ -210,15 +210,18 @@ def _bone_offsets_cf(motion: Motion) -> list:
 def _motion_quats_cf(motion: Motion) -> np.ndarray:
     """(B, 4, F) ``M_b`` as component-first quaternions."""
     nf, nb = len(motion), len(motion.skeleton)
-    half = 0.5 * motion.values.T                  # (C, F), one pass for every channel
-    sin, cos = np.sin(half), np.cos(half)
     column = {ch: c for c, ch in enumerate(motion.channels)}
+    # the rotation channels alone (a BVH-style take's offsets are channels too), one pass
+    turning = [column[(b, d)] for b in range(nb) for d in motion.compose[b]]
+    at = {c: k for k, c in enumerate(turning)}
+    half = 0.5 * motion.values[:, turning].T                  # (R, F)
+    sin, cos = np.sin(half), np.cos(half)
     q = np.zeros((nb, 4, nf))
     q[:, 3] = 1.0
     for b in range(nb):
         dofs = motion.compose[b]
         if dofs:
-            cols = [column[(b, d)] for d in dofs]
+            cols = [at[column[(b, d)]] for d in dofs]
             q[b] = _axis_compose_cf("".join(d[1] for d in dofs), sin[cols], cos[cols])
     return q
 

@@ -50,6 +50,9 @@ __all__ = ["read_fbx_take", "skeleton_models", "world_transforms", "skinned_figu
 SKELETON_KINDS = ("LimbNode", "Limb", "Root")
 #: Frames evaluated at once (bounds memory: joints × BLOCK_FRAMES × 4 × 4 float64).
 BLOCK_FRAMES = 16384
+#: Below this turn (radians) at every frame a joint is taken not to turn (float32 curves
+#: and matrices wobble by ~1e-7).
+STILL_TURN = 5e-7
 #: The rate of a file whose GlobalSettings state none (TimeMode 0, the FBX SDK's default).
 DEFAULT_FBX_FPS = 30.0
 
@@ -719,11 +722,18 @@ def read_fbx_take(path, take: str | None = None):
         cols = list(range(column[k], column[k] + (6 if moving[k] else 3)))
         varies = k == 0 or (moving[k] and float(np.abs(
             raw[:, cols[:3]] - offsets[k]).max(initial=0.0)) > still)
-        channels = (["tx", "ty", "tz"] if varies else []) + ["rz", "ry", "rx"]
+        # a joint that never turns from its rest (an end joint, an Acclaim joint with no
+        # dofs) within the file's float32 wobble needs no rotation channels: dropping
+        # STILL_TURN moves nothing below it by more than that fraction of its distance
+        turns = k == 0 or float(np.abs(raw[:, cols[-3:]]).max(initial=0.0)) > \
+            np.degrees(STILL_TURN)
+        channels = (["tx", "ty", "tz"] if varies else []) + (["rz", "ry", "rx"] if turns
+                                                             else [])
+        picked = (cols[:3] if varies else []) + (cols[-3:] if turns else [])
         specs.append({"name": model.name, "parent": parent[k], "line": None
                       if binary else model.where,
                       "offset": [float(v) for v in offsets[k]], "channels": channels,
-                      "end": None, "columns": cols if varies or not moving[k] else cols[3:]})
+                      "end": None, "columns": picked})
     curves.clear()                      # the file's arrays are not needed any more
     scene.document.nodes.clear()
     trim_heap()
