@@ -341,6 +341,17 @@ WHY = {
         "its FK moves every joint (convert's AMC FK moves the root alone); the reader "
         "decompresses the file's arrays (zlib), about as long as the AMC reader's parse",
 }
+WHY.update({
+    "validate": "it reads every sample back through USD and checks it, a block at a time",
+    "retime --mode clips --speed 0.5":
+        "USD lists a clip's time samples in time proportional to knots x samples",
+    "retime --mode offset --speed 0.5":
+        "the source's samples are read through the layer offset, one USD read per sample",
+    "export FBX": "the take decomposed to Euler curves per joint and packed as binary FBX",
+    "inspect": "it reads the whole take to report its frames, joints and contacts",
+    "preview (8 frames)": "it reads the take and draws with matplotlib, whose import is "
+                          "part of its time",
+})
 #: Rows whose command reads no take (its floor is the writing alone).
 READS_NO_TAKE = {"convert FBX (the export above)"}
 
@@ -375,50 +386,57 @@ def section_process():
                     f"amc2bvh)")
 
 
+def _runs(cli: list, d: Path, amc: Path, take: Path, frames: int, target: str) -> list:
+    """[(label, command, output frames, target or None)]: the commands of ``memory`` and
+    ``million`` on the take ``take`` (converted from ``amc``), outputs in ``d``; the first is
+    convert, the others are measured beside it."""
+    half = frames // 2
+    rigify = Path(__file__).resolve().parents[1] / "mocap2usd" / "characters" / "rigify.usdc"
+    return [("convert", cli + ["convert", LONG_ASF, amc, "-o", take], frames, target),
+            ("validate", cli + ["validate", take], frames, None),
+            ("retime --key (bake, same length)",
+             cli + ["retime", take, "-o", Path(d) / "k.usdc", "--key",
+                    f"{half}:{half + 100}"], frames, None),
+            ("retime --speed 0.5 (bake, twice the frames)",
+             cli + ["retime", take, "-o", Path(d) / "s.usdc", "--speed", "0.5",
+                    "--allow-long"], 2 * frames - 1, None),
+            ("retime --mode clips --speed 0.5",
+             cli + ["retime", take, "-o", Path(d) / "c.usdc", "--speed", "0.5",
+                    "--mode", "clips", "--allow-long"], 2 * frames - 1, None),
+            ("retime --mode offset --speed 0.5",
+             cli + ["retime", take, "-o", Path(d) / "o.usdc", "--speed", "0.5",
+                    "--mode", "offset", "--allow-long"], 2 * frames - 1, None),
+            ("edit --contacts",
+             cli + ["edit", take, "-o", Path(d) / "e.usdc", "--contacts"], frames, None),
+            ("edit --loop 1000:1400",
+             cli + ["edit", take, "-o", Path(d) / "l.usdc", "--loop", "1000:1400"], 401,
+             None),
+            ("edit --mirror",
+             cli + ["edit", take, "-o", Path(d) / "m.usdc", "--mirror"], frames, None),
+            ("retarget onto Rigify",
+             cli + ["retarget", take, "-o", Path(d) / "r.usdc", "--to", rigify, "--map",
+                    "cmu-rigify"], frames, None),
+            ("export BVH", cli + ["export", take, "-o", Path(d) / "x.bvh"], frames, None),
+            ("export AMC", cli + ["export", take, "-o", Path(d) / "x.amc", "--asf",
+                                  LONG_ASF], frames, None),
+            ("export FBX", cli + ["export", take, "-o", Path(d) / "x.fbx"], frames, None),
+            ("convert FBX (the export above)",
+             cli + ["convert", Path(d) / "x.fbx", "-o", Path(d) / "f.usdc"], frames, None),
+            ("inspect", cli + ["inspect", take], frames, None),
+            ("preview (8 frames)", cli + ["preview", take, "-o", Path(d) / "p.png"],
+             frames, None)]
+
+
 def _memory(frames: int, target: str):
     print(f"memory: wall time and peak RSS of each command on a {frames:,}-frame take "
           f"(135_06 repeated), each in its own process, beside convert's")
     cli = [sys.executable, "-m", "mocap2usd"]
-    rigify = Path(__file__).resolve().parents[1] / "mocap2usd" / "characters" / "rigify.usdc"
     with tempfile.TemporaryDirectory() as d:
         amc = Path(d) / "long.amc"
         repeated_amc(LONG_AMC, frames, amc)
         take = Path(d) / "long.usdc"
         _s, idle = _peak([sys.executable, "-c", "import mocap2usd.commands.convert"])
-        half = frames // 2
-        runs = [("convert", cli + ["convert", LONG_ASF, amc, "-o", take], frames, target),
-                ("validate", cli + ["validate", take], frames, None),
-                ("retime --key (bake, same length)",
-                 cli + ["retime", take, "-o", Path(d) / "k.usdc", "--key",
-                        f"{half}:{half + 100}"], frames, None),
-                ("retime --speed 0.5 (bake, twice the frames)",
-                 cli + ["retime", take, "-o", Path(d) / "s.usdc", "--speed", "0.5",
-                        "--allow-long"], 2 * frames - 1, None),
-                ("retime --mode clips --speed 0.5",
-                 cli + ["retime", take, "-o", Path(d) / "c.usdc", "--speed", "0.5",
-                        "--mode", "clips", "--allow-long"], 2 * frames - 1, None),
-                ("retime --mode offset --speed 0.5",
-                 cli + ["retime", take, "-o", Path(d) / "o.usdc", "--speed", "0.5",
-                        "--mode", "offset", "--allow-long"], 2 * frames - 1, None),
-                ("edit --contacts",
-                 cli + ["edit", take, "-o", Path(d) / "e.usdc", "--contacts"], frames, None),
-                ("edit --loop 1000:1400",
-                 cli + ["edit", take, "-o", Path(d) / "l.usdc", "--loop", "1000:1400"], 401,
-                 None),
-                ("edit --mirror",
-                 cli + ["edit", take, "-o", Path(d) / "m.usdc", "--mirror"], frames, None),
-                ("retarget onto Rigify",
-                 cli + ["retarget", take, "-o", Path(d) / "r.usdc", "--to", rigify, "--map",
-                        "cmu-rigify"], frames, None),
-                ("export BVH", cli + ["export", take, "-o", Path(d) / "x.bvh"], frames, None),
-                ("export AMC", cli + ["export", take, "-o", Path(d) / "x.amc", "--asf",
-                                      LONG_ASF], frames, None),
-                ("export FBX", cli + ["export", take, "-o", Path(d) / "x.fbx"], frames, None),
-                ("convert FBX (the export above)",
-                 cli + ["convert", Path(d) / "x.fbx", "-o", Path(d) / "f.usdc"], frames, None),
-                ("inspect", cli + ["inspect", take], frames, None),
-                ("preview (8 frames)", cli + ["preview", take, "-o", Path(d) / "p.png"],
-                 frames, None)]
+        runs = _runs(cli, Path(d), amc, take, frames, target)
         line("python importing mocap2usd.commands.convert", idle, "MiB")
         base = None
         floors = {}
