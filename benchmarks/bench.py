@@ -354,6 +354,9 @@ WHY.update({
 })
 #: Rows whose command reads no take (its floor is the writing alone).
 READS_NO_TAKE = {"convert FBX (the export above)"}
+#: Rows whose command writes no take (its floor is the reading alone).
+WRITES_NO_TAKE = {"validate", "inspect", "preview (8 frames)", "export BVH", "export AMC",
+                  "export FBX"}
 
 
 def section_process():
@@ -497,13 +500,18 @@ def _memory(frames: int, target: str):
             if not met:
                 why = WHY.get(label) or "no reason recorded for this row"
                 (r_s, r_m), (w_s, w_m) = floor(out_frames)
+                parts = []
                 if label in READS_NO_TAKE:
                     r_s, r_m = 0.0, 0.0
+                else:
+                    parts.append(f"reading the take {r_s:.1f} s / {r_m:,.0f} MiB")
+                if label in WRITES_NO_TAKE:
+                    w_s, w_m = 0.0, 0.0
+                else:
+                    parts.append(f"writing {out_frames:,} frames through Sdf {w_s:.1f} s / "
+                                 f"{w_m:,.0f} MiB")
                 why_not(why)
-                reading = "" if label in READS_NO_TAKE else \
-                    f"reading the take {r_s:.1f} s / {r_m:,.0f} MiB, "
-                print(f"    its floor, measured: {reading}writing {out_frames:,} frames "
-                      f"through Sdf {w_s:.1f} s / {w_m:,.0f} MiB: "
+                print(f"    its floor, measured: {', '.join(parts)}: "
                       f"{(r_s + w_s) / base[0]:.2f}x convert's time, "
                       f"{max(r_m, w_m) / base[2]:.2f}x its peak; the command spends "
                       f"{max(0.0, secs - r_s - w_s):.1f} s above it")
