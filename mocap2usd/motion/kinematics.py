@@ -31,7 +31,7 @@ import numpy as np
 from .joints import JointLayout
 from ..read.model import Motion, Skeleton
 from ..options import JOINT_ORIENTS
-from .rotations import (AXIS_INDEX, euler_matrix, matrix_to_quat, quat_conjugate,
+from .rotations import (AXIS_INDEX, axis_compose_cf as _axis_compose_cf, euler_matrix, matrix_to_quat, quat_conjugate,
                         quat_multiply, quat_rotate, quat_to_matrix, sign_continuous_block)
 
 __all__ = ["Pose", "JointArrays", "forward_kinematics", "joint_arrays", "axis_matrices",
@@ -55,29 +55,6 @@ def _multiply_cf(a, b):
     out[1] = aw * by - ax * bz + ay * bw + az * bx
     out[2] = aw * bz + ax * by - ay * bx + az * bw
     out[3] = aw * bw - ax * bx - ay * by - az * bz
-    return out
-
-
-def _axis_compose_cf(axes: str, sin_half, cos_half) -> np.ndarray:
-    """Component-first quaternion of rotations about ``axes`` applied in order (fixed axes):
-    ``R_last ⋯ R_first``, from the sines and cosines of the half angles, shaped (n, F).
-
-    Cheaper than general products: each factor has one imaginary component.
-    """
-    out = np.zeros((4,) + np.shape(sin_half[0]))
-    i = AXIS_INDEX[axes[0]]
-    out[i] = sin_half[0]
-    out[3] = cos_half[0]
-    for k in range(1, len(axes)):
-        # (s e_a, c) * (v, w) = (c v + s w e_a + s e_a x v, c w - s v_a)
-        a = AXIS_INDEX[axes[k]]
-        s, c = sin_half[k], cos_half[k]
-        b, d = (a + 1) % 3, (a + 2) % 3           # e_a x e_b = e_d, e_a x e_d = -e_b
-        va, vb, vd, w = out[a].copy(), out[b].copy(), out[d].copy(), out[3].copy()
-        out[a] = c * va + s * w
-        out[b] = c * vb - s * vd
-        out[d] = c * vd + s * vb
-        out[3] = c * w - s * va
     return out
 
 

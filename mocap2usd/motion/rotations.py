@@ -37,14 +37,39 @@ def euler_matrix(angles, order: str) -> np.ndarray:
 
     ``angles`` (radians) has shape S + (len(order),); the result S + (3, 3) is
     ``R_last ... R_first``, made as the product of the turns' quaternions (elementwise over
-    S, no matrix products).
+    S, each factor about one axis: :func:`axis_compose_cf`; no matrix products).
     """
     angles = np.asarray(angles, dtype=np.float64)
-    q = np.zeros(angles.shape[:-1] + (4,))
-    q[..., 3] = 1.0
-    for n, ax in enumerate(order):       # the later turn on the left
-        q = quat_multiply(axis_quat(ax, angles[..., n]), q)
-    return quat_to_matrix(q)
+    if not order:
+        return np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
+    half = 0.5 * np.moveaxis(angles, -1, 0)
+    q = axis_compose_cf(order.lower(), np.sin(half), np.cos(half))          # (4,) + S
+    return quat_to_matrix(np.moveaxis(q, 0, -1))
+
+
+def axis_compose_cf(axes: str, sin_half, cos_half) -> np.ndarray:
+    """Component-first quaternion of rotations about ``axes`` applied in order (fixed axes):
+    ``R_last ⋯ R_first``, from the sines and cosines of the half angles, shaped (n, F).
+
+    Cheaper than general products: each factor has one imaginary component.
+    """
+    out = np.zeros((4,) + np.shape(sin_half[0]))
+    i = AXIS_INDEX[axes[0]]
+    out[i] = sin_half[0]
+    out[3] = cos_half[0]
+    for k in range(1, len(axes)):
+        # (s e_a, c) * (v, w) = (c v + s w e_a + s e_a x v, c w - s v_a)
+        a = AXIS_INDEX[axes[k]]
+        s, c = sin_half[k], cos_half[k]
+        b, d = (a + 1) % 3, (a + 2) % 3           # e_a x e_b = e_d, e_a x e_d = -e_b
+        va, vb, vd, w = out[a].copy(), out[b].copy(), out[d].copy(), out[3].copy()
+        out[a] = c * va + s * w
+        out[b] = c * vb - s * vd
+        out[d] = c * vd + s * vb
+        out[3] = c * w - s * va
+    return out
+
+
 
 
 def axis_quat(axis: str, angle) -> np.ndarray:
