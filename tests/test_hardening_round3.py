@@ -183,10 +183,15 @@ def test_a_sigterm_at_any_moment_of_a_convert_ends_it_with_143_and_nothing(tmp_p
         _out, err = proc.communicate(timeout=60)
         if proc.returncode == 0:          # it finished before the signal: nothing to check
             continue
-        hit += 1
-        assert proc.returncode == 143, (k, proc.returncode, err.decode()[-500:])
+        # nothing written, whenever the signal came
         assert not [p.name for p in tmp_path.iterdir() if p.name.startswith((f"t{k}.",
                                                                              f".t{k}."))]
+        if proc.returncode == -signal.SIGTERM and k == 0:
+            # it came while the interpreter itself was still starting (a loaded machine
+            # starts Python slower than the estimate above): the system's own end
+            continue
+        hit += 1
+        assert proc.returncode == 143, (k, proc.returncode, err.decode()[-500:])
         assert b"Traceback" not in err
     assert hit >= 8          # most moments fall inside the run; each of them is checked
 
