@@ -160,8 +160,7 @@ def _curve(doc, node, ticks: int = KTIME_PER_SECOND, shared: dict | None = None)
             flags & _LINEAR, LINEAR, np.where(flags & _NEXT, NEXT, CONSTANT))).astype(np.int8)
         mode = np.repeat(run_mode, counts)[:k]
         if not (run_mode == CUBIC).any():
-            return FbxCurve(times, values, mode, np.zeros(k, dtype=np.float32),
-                            np.zeros(k, dtype=np.float32), None, None,
+            return FbxCurve(times, values, mode, _no_slopes(k), _no_slopes(k), None, None,
                             _extrapolation(node, "Pre-Extrapolation"),
                             _extrapolation(node, "Post-Extrapolation"))
         which = np.repeat(np.arange(len(flags)), counts)[:k]
@@ -179,7 +178,7 @@ def _curve(doc, node, ticks: int = KTIME_PER_SECOND, shared: dict | None = None)
     mode = np.where(per_key & _CUBIC, CUBIC, np.where(
         per_key & _LINEAR, LINEAR, np.where(per_key & _NEXT, NEXT, CONSTANT))).astype(np.int8)
     if not (mode == CUBIC).any():        # slopes and weights only matter to cubic keys
-        right = left = np.zeros(k, dtype=np.float32)
+        right = left = _no_slopes(k)
         right_w = left_w = None
     else:
         auto = (mode == CUBIC) & ((per_key & _TANGENT_AUTO) != 0)
@@ -212,6 +211,12 @@ def auto_slopes(times, values, auto, right, left) -> tuple:
     right[k] = slope
     left[k[k > 0] - 1] = slope[k > 0]
     return right, left
+
+
+def _no_slopes(k: int) -> np.ndarray:
+    """(k,) float32 zeros that take no memory (a read-only view of one zero): the slopes of
+    a curve with no cubic key, which nothing reads but the cubic evaluation."""
+    return np.broadcast_to(np.float32(0.0), (k,))
 
 
 def _extrapolation(node, name) -> tuple:
