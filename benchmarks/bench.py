@@ -340,8 +340,6 @@ WHY = {
         "an FBX take carries each joint's constant offset as channels (as BVH does), so "
         "its FK moves every joint (convert's AMC FK moves the root alone); the reader "
         "decompresses the file's arrays (zlib), about as long as the AMC reader's parse",
-}
-WHY.update({
     "validate": "it reads every sample back through USD and checks it, a block at a time",
     "retime --mode clips --speed 0.5":
         "USD lists a clip's time samples in time proportional to knots x samples",
@@ -351,7 +349,7 @@ WHY.update({
     "inspect": "it reads the whole take to report its frames, joints and contacts",
     "preview (8 frames)": "it reads the take and draws with matplotlib, whose import is "
                           "part of its time",
-})
+}
 #: Rows whose command reads no take (its floor is the writing alone).
 READS_NO_TAKE = {"convert FBX (the export above)"}
 #: Rows whose command writes no take (its floor is the reading alone).

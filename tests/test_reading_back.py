@@ -245,3 +245,11 @@ def test_a_takes_chosen_joints_compose_as_in_its_whole_world(sample_take):
     m = np.diag([2.0, 2.0, 2.0, 1.0])
     m[:3, 3] = (0.5, 0.0, -1.0)
     np.testing.assert_allclose(fig.world(slice(None), to=m), m @ whole, rtol=0, atol=1e-12)
+
+
+def test_with_ancestors_gives_the_joints_and_all_above_them_in_order():
+    from mocap2usd.motion.joints import with_ancestors
+    parents = [-1, 0, 1, 0, 3, 4, -1, 6]
+    assert with_ancestors(parents, [5, 2]) == [0, 1, 2, 3, 4, 5]
+    assert with_ancestors(parents, [7, 0, -1]) == [0, 6, 7]
+    assert with_ancestors(parents, []) == []

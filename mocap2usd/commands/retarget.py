@@ -64,6 +64,7 @@ from ..motion.contacts import _is_below, contact_intervals, detect_contacts, fla
 from ..motion.plant import (PLANT_BLEND_SECONDS, PLANT_REACH, hip_drop, plant_goals, subtree,
                             two_bone_ik)
 from ..motion.rotations import least_rotation
+from ..motion.joints import with_ancestors
 from ..motion.kinematics import affine_inverse, compose_transforms
 from ..usd.layering import (add_joint_names, check_layer_target, create_layer,
                              derived_provenance, layer_record, relative_asset, source_record,
@@ -517,11 +518,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                                              up, contacts, flat) if flat_feet else ({}, {})
 
     # the joints the feet hang from: all the lift's pass needs of the character
-    on_legs = set()
-    for f in feet:
-        while f >= 0 and f not in on_legs:
-            on_legs.add(f)
-            f = char.parents[f]
+    on_legs = set(with_ancestors(char.parents, feet))
 
     # Each joint of the character hangs from its nearest mapped ancestor (its anchor; nj:
     # the skeleton's own transform) by a constant, the rests between them with its own:
@@ -537,13 +534,9 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # the joints placed whole: the animated ones and their parents, what the foot plant
     # turns (each leg's subtree), the lift's, and all above them; the others (fingers,
     # face) only bound the extent, so only where they are is found
-    whole_joints = set(anim_joints.tolist()) | set(char.parents[anim_joints].tolist()) | \
-        {int(j) for js in subtrees.values() for j in js} | on_legs
-    for j in list(whole_joints):
-        while j >= 0:
-            whole_joints.add(j)
-            j = int(char.parents[j])
-    whole_joints.discard(-1)
+    whole_joints = set(with_ancestors(char.parents, [
+        *anim_joints, *char.parents[anim_joints], *on_legs,
+        *(j for js in subtrees.values() for j in js)]))
     placed_whole = np.array(sorted(whole_joints))
     # the unmapped joints by anchor, their constants side by side: W_A @ [H_1 | H_2 | ...]
     # places them all in one product per anchor (4 x 4D, one gemm over the block's frames)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..read.model import Skeleton
 
-__all__ = ["JointLayout", "joint_layout", "make_identifier"]
+__all__ = ["JointLayout", "joint_layout", "make_identifier", "with_ancestors"]
 
 
 def make_identifier(name: str, prefix: str = "j_") -> str:
@@ -77,3 +77,15 @@ def joint_layout(skeleton: Skeleton) -> JointLayout:
     return JointLayout(paths=paths, names=names, parents=np.array(parents, dtype=np.int64),
                        bone=np.array(bone, dtype=np.int64), tip=np.array(tip, dtype=bool),
                        of_bone=of_bone)
+
+
+def with_ancestors(parents, joints) -> list:
+    """``joints`` (indices into ``parents``, -1 for none) and every joint above them,
+    sorted: parents first where the skeleton lists parents before their children."""
+    out = set()
+    for j in joints:
+        j = int(j)
+        while j >= 0 and j not in out:
+            out.add(j)
+            j = int(parents[j])
+    return sorted(out)

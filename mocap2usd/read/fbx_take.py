@@ -164,7 +164,7 @@ def stack_curves(scene: FbxScene, stack=None) -> dict:
     :func:`~mocap2usd.read.fbx_anim.model_curves` gives the base layer's, a property the
     layers above animate as a :class:`Layered` entry (what :func:`world_transforms` blends).
     An FBX 6 file's takes stand for its stacks."""
-    if not stacks(scene) and scene.document.version < 7000 and _has_v6_takes(scene):
+    if _has_v6_takes(scene):
         found = fbx6_takes.takes(scene)
         return _layered(fbx6_takes.take_layers(scene, stack if stack is not None else
                                                found[0][0])) if found else {}
@@ -541,7 +541,10 @@ def _label(node) -> str:
 
 
 def _has_v6_takes(scene) -> bool:
-    """True when an FBX 6 file's Takes section animates a model (holds keys)."""
+    """True when an FBX 6 file (no animation stacks) keeps its animation in its Takes
+    section (a take holds keys)."""
+    if scene.document.version >= 7000 or stacks(scene):
+        return False
     takes = scene.document.node("Takes")
     stack = [c for c in takes.children if c.name == "Take"] if takes is not None else []
     while stack:
@@ -570,7 +573,7 @@ def read_fbx_take(path, take: str | None = None):
                         f"capture ran at another)"))
     found = stacks(scene)
     # an FBX 6 file keeps its animation in its Takes section, a take for a stack
-    v6 = not found and scene.document.version < 7000 and _has_v6_takes(scene)
+    v6 = _has_v6_takes(scene)
     if v6:
         found = fbx6_takes.takes(scene)
     if take is not None and not found:

@@ -100,12 +100,8 @@ class Figure:
     def _chain(self, joints) -> tuple:
         """(indices, their parents renumbered, where ``joints`` are among them): the
         joints and every joint above them, parents first."""
-        need = set()
-        for j in joints:
-            while j >= 0 and j not in need:
-                need.add(int(j))
-                j = self.parents[j]
-        idx = np.array(sorted(need))           # parents come before their children
+        from ..motion.joints import with_ancestors
+        idx = np.array(with_ancestors(self.parents, joints))
         at = {j: i for i, j in enumerate(idx.tolist())}
         parents = np.array([at.get(int(self.parents[j]), -1) for j in idx])
         return idx, parents, [at[int(j)] for j in joints]
