@@ -1,9 +1,13 @@
-"""FBX animation: curves evaluated by hand-worked cases of each interpolation, and a whole
-animated armature against Blender's own pose through its FBX exporter."""
+"""FBX animation: curves evaluated by hand-worked cases of each interpolation and tangent
+kind, every transform curve of the ufbx corpus against the ufbx library's evaluation, and a
+whole animated armature against Blender's own pose through its FBX exporter."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -11,8 +15,13 @@ import pytest
 from mocap2usd.errors import ParseError
 from mocap2usd.read.fbx_anim import (KTIME_PER_SECOND, FbxCurve, evaluate, frame_rate,
                                      model_curves, stacks)
-from mocap2usd.read.fbx_take import world_transforms
+from mocap2usd.read.fbx_take import _channels, stack_curves, world_transforms
 from mocap2usd.read.fbx_scene import axis_matrix, read_fbx_scene
+from mocap2usd.read import fbx6_takes
+
+from conftest import ROOT
+
+CURVES = ROOT / "tests" / "fbx" / "ufbx_curves.py"
 
 
 def _curve(modes, right=None, left=None):
@@ -202,3 +211,126 @@ def test_auto_keys_take_the_slope_between_their_neighbours_flat_at_peaks_and_end
     np.testing.assert_array_equal(right, [0.0, 1.5, 0.0, 9.0, 0.0])
     np.testing.assert_array_equal(left, [1.5, 0.0, 7.0, 0.0, 7.0])
     assert right.dtype == left.dtype == np.float32
+
+
+
+def _slopes(flags, stored=None, times=(0.0, 1.0, 3.0), values=(0.0, 10.0, 4.0)):
+    """(right, left) key_slopes gives three keys all of ``flags`` with stored data
+    ``stored`` (K, 4)."""
+    from mocap2usd.read.fbx_anim import key_slopes
+    k = len(times)
+    data = np.zeros((k, 4), np.float32) if stored is None else np.array(stored, np.float32)
+    right, left, _, _ = key_slopes(np.array(times), np.array(values), np.full(k, flags), data)
+    return right, left
+
+
+def test_tcb_keys_take_tension_continuity_and_bias_over_their_neighbours_slopes():
+    # slopes to the neighbours: 10 in, -3 out; a middle key halves their sum (Catmull-Rom),
+    # an end key takes its one side whole; tension 0.5 halves the middle key's
+    right, left = _slopes(0x208)
+    np.testing.assert_allclose(right, [10.0, 3.5, -3.0])
+    np.testing.assert_allclose(left, [3.5, -3.0, 0.0])
+    right, left = _slopes(0x208, [[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0, 0, 0]])
+    np.testing.assert_allclose([right[1], left[0]], [1.75, 1.75])
+    # bias 1 leans wholly on the incoming side, continuity 1 breaks the two sides apart
+    right, left = _slopes(0x208, [[0, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0]])
+    np.testing.assert_allclose([right[1], left[0]], [10.0, 10.0])
+    right, left = _slopes(0x208, [[0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0]])
+    np.testing.assert_allclose([left[0], right[1]], [-3.0, 10.0])
+
+
+def test_auto_keys_blend_their_one_sided_slopes_and_lean_by_their_bias():
+    # not time independent: half the slope across (4/3), half the one-sided slopes
+    # weighted by where the key falls (10·2/3 - 3·1/3): 3.5
+    right, left = _slopes(0x108)
+    assert right[1] == left[0] == np.float32(3.5)
+    # a bias of 50 % (stored as the key's right slope) leans half way to the outgoing side
+    right, left = _slopes(0x108, [[0, 0, 0, 0], [50, 0, 0, 0], [0, 0, 0, 0]])
+    assert right[1] == np.float32(0.25)
+    # time independent: the slope across; clamped progressively: no steeper than reaches
+    # the nearer neighbour within its 1/3 handle (1 over 1/3 s)
+    right, left = _slopes(0x2108, times=(0.0, 1.0, 2.0), values=(0.0, 1.0, 10.0))
+    assert right[1] == np.float32(5.0)
+    right, left = _slopes(0x6108, times=(0.0, 1.0, 2.0), values=(0.0, 1.0, 10.0))
+    assert right[1] == left[0] == np.float32(3.0)
+    # clamped: flat beside a neighbour of the same value
+    right, left = _slopes(0x1108, values=(10.0, 10.0, 4.0))
+    assert right[1] == left[0] == 0.0
+    # ends take the slope to their one neighbour (flat when clamped progressively)
+    right, left = _slopes(0x2108)
+    np.testing.assert_allclose([right[0], left[1]], [10.0, -3.0])
+    right, left = _slopes(0x6108)
+    assert right[0] == left[1] == 0.0
+
+
+def test_user_keys_keep_their_stored_slopes_and_plain_keys_their_line():
+    stored = [[7, 8, 0, 0], [1, 2, 0, 0], [5, 6, 0, 0]]
+    right, left = _slopes(0x408, stored)
+    np.testing.assert_array_equal(right, [7, 1, 5])
+    np.testing.assert_array_equal(left, [8, 2, 6])
+    right, left = _slopes(0x4, stored)
+    np.testing.assert_allclose(right, [10.0, -3.0, 0.0])
+    right, left = _slopes(0x2, stored)
+    np.testing.assert_array_equal(right, [0, 0, 0])
+
+# --- the ufbx corpus ---------------------------------------------------------------------------
+
+def _our_transform_curves(scene) -> list:
+    """Every channel curve of every stack (or FBX 6 take) that animates a model's
+    ``Lcl Translation/Rotation/Scaling``, its layers' included."""
+    if scene.document.node("Takes") is not None and fbx6_takes.takes(scene):
+        names = [name for name, *_ in fbx6_takes.takes(scene)]
+    else:
+        names = [sid for sid, _ in stacks(scene)]
+    out = []
+    for name in names:
+        for props in stack_curves(scene, name).values():
+            for prop, entry in props.items():
+                if prop.startswith("Lcl "):
+                    out += [c for c in _channels(entry) if c is not None and len(c.times) > 1]
+    return out
+
+
+def test_every_transform_curve_of_the_ufbx_corpus_is_where_ufbx_evaluates_it(ufbx_files):
+    """Maya, 3ds Max, MotionBuilder and Blender curves, FBX 6 and 7: constant, linear and
+    cubic keys with user, broken, auto (clamped, time independent, clamped progressively,
+    biased, weighted, with velocity) and TCB tangents, between every pair of keys, to 1e-5
+    of the curve's range (and float32 resolution of its values)."""
+    if importlib.util.find_spec("ufbx") is None:
+        pytest.skip("the ufbx bindings are not installed (pip install ufbx)")
+    real = [f for f in ufbx_files if not f.name.startswith("fuzz") and "_fail" not in f.name]
+    run = subprocess.run([sys.executable, str(CURVES), *map(str, real)], capture_output=True,
+                         text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    judged = json.loads(run.stdout)
+    files = curves = 0
+    kinds = set()
+    for path in real:
+        theirs = judged[str(path)]
+        if not theirs:
+            continue
+        try:
+            scene = read_fbx_scene(path)
+        except ParseError:
+            continue                      # refused, and said where (test_fbx_read)
+        ours = _our_transform_curves(scene)
+        if not ours:
+            continue
+        files += 1
+        for want in theirs:
+            times, values = np.array(want["times"]), np.array(want["values"])
+            match = [c for c in ours if len(c.times) == len(times) and
+                     np.allclose(c.times, times, atol=1e-9) and
+                     np.allclose(c.values, values, rtol=1e-6, atol=1e-6)]
+            if not match:
+                continue                  # a curve of another property
+            expect = np.array(want["want"])
+            # curves with the same keys (a baked take's still channels): the closest
+            best = min(match, key=lambda c: np.abs(evaluate(c, want["at"]) - expect).max())
+            size = max(np.ptp(np.concatenate([values, expect])), 1e-3)
+            np.testing.assert_allclose(evaluate(best, want["at"]), expect, rtol=1e-6,
+                                       atol=1e-5 * size,
+                                       err_msg=f"{path.name}: a curve of {len(times)} keys")
+            kinds.update(int(m) for m in best.mode)
+            curves += 1
+    assert files >= 150 and curves >= 1500 and kinds == {0, 1, 2, 3}, (files, curves, kinds)

@@ -222,37 +222,6 @@ def test_blenders_own_fbx_export_reads(tmp_path):
 
 # --- the ufbx corpus ---------------------------------------------------------------------------
 
-def _ufbx_data():
-    """The ufbx repository's data/ folder: MOCAP2USD_UFBX_DATA, or the fetched mirror."""
-    given = os.environ.get("MOCAP2USD_UFBX_DATA")
-    if given:
-        return Path(given)
-    mirror = ROOT.parent / ".mirror" / "ufbx+ufbx" / "repo"
-    return mirror if mirror.is_dir() else None
-
-
-@pytest.fixture(scope="module")
-def ufbx_files(tmp_path_factory):
-    found = _ufbx_data()
-    if found is None:
-        pytest.skip("the ufbx test corpus is not here (fetch github:ufbx/ufbx, or set "
-                    "MOCAP2USD_UFBX_DATA to its data/ folder)")
-    if (found / "data").is_dir() or found.name == "data":
-        folder = found / "data" if (found / "data").is_dir() else found
-        return sorted(folder.glob("*.fbx"))
-    out = tmp_path_factory.mktemp("ufbx")          # a bare mirror: take the files out of git
-    names = subprocess.run(["git", "-C", str(found), "ls-tree", "-r", "--name-only", "HEAD",
-                            "data/"], capture_output=True, text=True, check=True).stdout.split()
-    files = []
-    for name in names:
-        if name.endswith(".fbx"):
-            blob = subprocess.run(["git", "-C", str(found), "show", f"HEAD:{name}"],
-                                  capture_output=True, check=True).stdout
-            (out / Path(name).name).write_bytes(blob)
-            files.append(out / Path(name).name)
-    return sorted(files)
-
-
 def test_every_real_file_of_the_ufbx_corpus_reads_and_its_broken_ones_say_where(ufbx_files):
     """Files from Maya, 3ds Max, MotionBuilder, Blender and others, 6100-7700, ASCII and
     binary: every one reads, but those ufbx itself expects to fail (``_fail``); those, and

@@ -184,7 +184,7 @@ def test_blenders_armature_through_its_fbx_exporter_has_its_bone_heads(tmp_path)
 
 
 def test_every_scene_of_the_ufbx_corpus_reads(tmp_path):
-    from test_fbx_read import _ufbx_data
+    from conftest import _ufbx_data
     found = _ufbx_data()
     if found is None:
         pytest.skip("the ufbx test corpus is not here (fetch github:ufbx/ufbx, or set "

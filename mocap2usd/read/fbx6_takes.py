@@ -23,8 +23,8 @@ Each key is its time (ticks), value and interpolation letter, then what that let
   leaving and the next arriving handle's, ``r`` the leaving one's, ``l`` the next
   arriving one's.
 
-An auto key's slope is not stored: it is solved as for a 7.x auto key
-(:func:`~mocap2usd.read.fbx_anim.auto_slopes`).
+An auto key's slope is not stored: it is solved as a 7.x auto key's that is time
+independent and clamped progressively (:func:`~mocap2usd.read.fbx_anim.auto_slopes`).
 The slope modes ``p``, ``q``, ``t`` and ``d`` are not documented by anyone, and a key
 using one is refused with its place. A channel with no keys holds its ``Default``;
 ``Pre-``/``Post-Extrapolation`` are read as in 7.x files.
@@ -207,7 +207,7 @@ def _keys(doc, node, count, version, ticks, label) -> FbxCurve:
                                           f"{count} keys (KeyCount says {count})")
     if count > 1 and np.any(np.diff(times) < 0):
         raise ParseError(doc.path, where, f"{label}: the key times go backwards")
-    right, left = auto_slopes(times, values, auto, right, left)
+    right, left = auto_slopes(times, values, auto, right, left, right_w, left_w)
     weighted = bool(np.any(right_w != DEFAULT_WEIGHT) or np.any(left_w != DEFAULT_WEIGHT))
     return FbxCurve(times, values, mode, right, left,
                     right_w if weighted else None, left_w if weighted else None)

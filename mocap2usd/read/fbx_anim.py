@@ -8,12 +8,11 @@ Rotation"``) ← ``AnimationCurve`` per channel (``"d|X"``, ``"d|Y"``, ``"d|Z"``
 (``KeyAttrRefCount``) its ``KeyAttrFlags`` and four ``KeyAttrDataFloat`` (right slope, next
 key's left slope, the two tangent weights packed as 16-bit ten-thousandths, velocity; ASCII
 files write these four as the integers of their 32-bit patterns). Interpolation per key:
-constant (held, or the next key's value with the "next" flag), linear, or cubic with the
-stored slopes (per second): Hermite, or with weighted tangents (flags 0x1000000 right,
-0x2000000 next left) the Bezier whose handles reach that fraction of the span; before the
-first key the first value holds, after the last the last. Slopes are taken as stored: the
-FBX SDK's re-solving of auto and TCB tangents is not modelled (baked takes, one key per
-frame, never need it).
+constant (held, or the next key's value with the "next" flag), linear, or cubic: Hermite
+with the slopes (per second) the FBX SDK uses (:func:`key_slopes`: user keys' as stored,
+TCB and auto keys' solved from their neighbours), or with weighted tangents (flags
+0x1000000 right, 0x2000000 next left) the Bezier whose handles reach that fraction of the
+span; outside the keys, as the curve's extrapolation says.
 
 Times are seconds from the file's time zero; the rate is the file's (``GlobalSettings``
 ``TimeMode``, or ``CustomFrameRate``). :func:`model_curves` reads a stack's base layer,
@@ -47,8 +46,10 @@ TIME_MODES = {1: 120.0, 2: 100.0, 3: 60.0, 4: 50.0, 5: 48.0, 6: 30.0, 7: 30.0,
               13: 24000 / 1001, 15: 96.0, 16: 72.0, 17: 60000 / 1001, 18: 120000 / 1001}
 _CONSTANT, _LINEAR, _CUBIC, _NEXT = 0x2, 0x4, 0x8, 0x100
 _WEIGHTED_RIGHT, _WEIGHTED_NEXT_LEFT = 0x1000000, 0x2000000
-#: a cubic key's auto tangent (the same bit as constant-next, for cubic keys)
-_TANGENT_AUTO = 0x100
+#: a cubic key's tangent kind: TCB, user (its stored slopes; else auto), broken; clamped,
+#: time independent, clamped progressively (auto keys)
+_TCB, _USER, _BROKEN = 0x200, 0x400, 0x800
+_CLAMP, _TIME_INDEPENDENT, _CLAMP_PROGRESSIVE = 0x1000, 0x2000, 0x4000
 #: A key's interpolation to the next, by its code in :attr:`FbxCurve.mode`.
 INTERPOLATIONS = ("constant", "next", "linear", "cubic")
 CONSTANT, NEXT, LINEAR, CUBIC = range(4)
@@ -63,7 +64,11 @@ class FbxCurve:
     ("constant", "next", "linear", "cubic"; names are taken too), ``right``/``left``
     (K,) the slopes (value per second) leaving each key and arriving at the next, and
     ``right_weight``/``left_weight`` (K,) their handles' length as a fraction of the span
-    (None: all 1/3, plain Hermite)."""
+    (None: all 1/3, plain Hermite). A file's curve may hold ``tangents`` instead, what
+    :func:`key_slopes` solves the four from (per run of keys: flags (R,), the four 32-bit
+    ``KeyAttrDataFloat`` patterns (R, 4) uint32, key counts (R,)); they are solved when a
+    time between keys is first evaluated (:meth:`solve`): a baked take sampled at its own
+    keys never needs them."""
 
     times: np.ndarray
     values: np.ndarray
@@ -77,6 +82,7 @@ class FbxCurve:
     #: mirror, "K" slope (the end key's tangent); repetitions -1 for no end
     pre: tuple = ("C", -1)
     post: tuple = ("C", -1)
+    tangents: tuple | None = None
 
     def __post_init__(self):
         mode = np.asarray(self.mode)
@@ -88,6 +94,27 @@ class FbxCurve:
     @property
     def mode_names(self) -> list:
         return [INTERPOLATIONS[m] for m in self.mode]
+
+    def solve(self) -> "FbxCurve":
+        """Solve :attr:`tangents` into the slopes and weights (once); the curve."""
+        if self.tangents is None:
+            return self
+        flags, bits, counts = self.tangents
+        k = len(self.times)
+        which = np.repeat(np.arange(len(flags)), counts)[:k]
+        per_key = flags[which]
+        weighted = bool(np.any(flags & (_WEIGHTED_RIGHT | _WEIGHTED_NEXT_LEFT)))
+        right_w = left_w = None
+        if weighted:
+            packed = bits[which, 2].astype(np.int64)
+            right_w = np.where(per_key & _WEIGHTED_RIGHT, (packed & 0xFFFF) * 1e-4,
+                               DEFAULT_WEIGHT)
+            left_w = np.where(per_key & _WEIGHTED_NEXT_LEFT, (packed >> 16) * 1e-4,
+                              DEFAULT_WEIGHT)
+        self.right, self.left, self.right_weight, self.left_weight = key_slopes(
+            self.times, self.values, per_key, bits.view(np.float32)[which], right_w, left_w)
+        self.tangents = None
+        return self
 
 
 def ticks_per_second(scene: FbxScene) -> int:
@@ -149,10 +176,6 @@ def _curve(doc, node, ticks: int = KTIME_PER_SECOND, shared: dict | None = None)
     bits = _data_bits(node.child("KeyAttrDataFloat"))
     counts = array("KeyAttrRefCount", np.int64)
     k = len(times)
-    per_key = np.full(k, _LINEAR, dtype=np.int64)
-    right = np.zeros(k, dtype=np.float32)
-    left = np.zeros(k, dtype=np.float32)
-    right_w = left_w = None
     if len(flags) and len(counts) == len(flags) and counts.sum() >= k:
         # per run of keys first: a baked curve is one run, and nothing per key is made
         # but what evaluation needs
@@ -163,54 +186,191 @@ def _curve(doc, node, ticks: int = KTIME_PER_SECOND, shared: dict | None = None)
             return FbxCurve(times, values, mode, _no_slopes(k), _no_slopes(k), None, None,
                             _extrapolation(node, "Pre-Extrapolation"),
                             _extrapolation(node, "Post-Extrapolation"))
-        which = np.repeat(np.arange(len(flags)), counts)[:k]
-        per_key = flags[which]
+        # the SDK re-solves every cubic key's slopes but a user key's (the stored ones
+        # differ): solved when first needed, from the runs' flags and data
+        runs = np.zeros((len(flags), 4), dtype=np.uint32)
         if len(bits) >= 4 * len(flags):
-            data = bits.view(np.float32)         # float32, as stored: half the memory
-            right = data[4 * which]
-            left = data[4 * which + 1]
-            if np.any(per_key & (_WEIGHTED_RIGHT | _WEIGHTED_NEXT_LEFT)):
-                packed = bits[4 * which + 2].astype(np.int64)
-                right_w = np.where(per_key & _WEIGHTED_RIGHT, (packed & 0xFFFF) * 1e-4,
-                                   DEFAULT_WEIGHT)
-                left_w = np.where(per_key & _WEIGHTED_NEXT_LEFT, (packed >> 16) * 1e-4,
-                                  DEFAULT_WEIGHT)
-    mode = np.where(per_key & _CUBIC, CUBIC, np.where(
-        per_key & _LINEAR, LINEAR, np.where(per_key & _NEXT, NEXT, CONSTANT))).astype(np.int8)
-    if not (mode == CUBIC).any():        # slopes and weights only matter to cubic keys
-        right = left = _no_slopes(k)
-        right_w = left_w = None
-    else:
-        auto = (mode == CUBIC) & ((per_key & _TANGENT_AUTO) != 0)
-        if auto.any():                   # the FBX SDK solves these; the stored slopes differ
-            right, left = auto_slopes(times, values, auto, right, left)
-    return FbxCurve(times, values, mode, right, left, right_w, left_w,
+            runs = bits[:4 * len(flags)].reshape(-1, 4).copy()
+        else:                            # no data: flat slopes, plain handles
+            flags = flags & ~(_WEIGHTED_RIGHT | _WEIGHTED_NEXT_LEFT)
+        return FbxCurve(times, values, mode, None, None, None, None,
+                        _extrapolation(node, "Pre-Extrapolation"),
+                        _extrapolation(node, "Post-Extrapolation"),
+                        (flags, runs, counts))
+    # no key attributes: linear keys
+    return FbxCurve(times, values, np.full(k, LINEAR, dtype=np.int8), _no_slopes(k),
+                    _no_slopes(k), None, None,
                     _extrapolation(node, "Pre-Extrapolation"),
                     _extrapolation(node, "Post-Extrapolation"))
 
 
-def auto_slopes(times, values, auto, right, left) -> tuple:
-    """(right, left) float32 slopes with those of the ``auto`` keys (K,) bool solved: the
-    slope between a key's two neighbours, flat at the first and last key and where the key
-    is a peak or a valley (so the curve never overshoots it); ``left[k - 1]``, the slope
-    arriving at key k, is key k's too. Maya's auto keys, time independent and clamped
-    progressively, come out as ufbx evaluates them (2e-8 of the range between keys)."""
-    right = np.array(right, dtype=np.float32)
-    left = np.array(left, dtype=np.float32)
-    k = np.flatnonzero(auto)
+def auto_slopes(times, values, auto, right, left, right_w=None, left_w=None) -> tuple:
+    """(right, left) float32 slopes with those of the ``auto`` keys (K,) bool solved as an
+    FBX 6 file's parameterless auto keys are: time independent and clamped progressively
+    (the slope between a key's two neighbours, no steeper than reaches either neighbour
+    within its handle, flat at peaks and valleys and at the first and last key);
+    ``left[k - 1]``, the slope arriving at key k, is key k's too. See :func:`key_slopes`."""
+    k = len(times)
+    flags = np.where(auto, _CUBIC | _TIME_INDEPENDENT | _CLAMP_PROGRESSIVE, _CUBIC | _USER)
+    data = np.zeros((k, 4), dtype=np.float32)
+    data[:, 0] = right
+    data[:, 1] = left
+    got = key_slopes(times, values, flags, data, right_w, left_w)
+    return got[0], got[1]
+
+
+def key_slopes(times, values, flags, data, right_w=None, left_w=None) -> tuple:
+    """(right, left, right_w, left_w) of a curve's keys as the FBX SDK evaluates them.
+
+    ``times`` (K,) seconds, ``values`` (K,), ``flags`` (K,) each key's ``KeyAttrFlags``,
+    ``data`` (K, 4) float32 its four ``KeyAttrDataFloat``, ``right_w``/``left_w`` (K,) the
+    handle weights read (None: all 1/3). Out: float32 ``right[k]`` the slope (per second)
+    leaving key k and ``left[k]`` the slope arriving at key k + 1, and the weights (None if
+    all 1/3). Only a *user* cubic key (0x400) keeps its stored slopes. Constant and linear
+    keys leave flat or along the line with 1/3 handles. A TCB key (0x200) takes its
+    tension, continuity and bias (``data[:, :3]``) over the slopes to its neighbours (full
+    at an end, half between). Every other cubic key is *auto*: the slope between its
+    neighbours; unless time independent (0x2000), blended half-and-half with the two
+    one-sided slopes weighted by where the key falls, then leaned towards one side by the
+    stored slope read as a bias in percent (past 500 % adding ``((b - 500)/100)² · 40``);
+    clamped (0x1000): flat where a neighbour has the same value; clamped progressively
+    (0x4000): no steeper than reaches either neighbour within its handle. An auto key with
+    one neighbour takes the slope to it (flat if clamped progressively). A stored pair of
+    biases that do not cancel solves the two sides apart. This is the SDK's behaviour as
+    the ufbx library models it; the tests hold the corpus's curves to ufbx's."""
     t = np.asarray(times, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
-    slope = np.zeros(len(k))
-    inner = (k > 0) & (k < len(t) - 1)
-    i = k[inner]
-    if len(i):
-        span = t[i + 1] - t[i - 1]
-        monotone = ((v[i] - v[i - 1]) * (v[i + 1] - v[i]) > 0) & (span > 0)
-        slope[inner] = np.where(monotone, (v[i + 1] - v[i - 1]) / np.where(span > 0, span,
-                                                                           1.0), 0.0)
-    right[k] = slope
-    left[k[k > 0] - 1] = slope[k > 0]
-    return right, left
+    flags = np.asarray(flags, dtype=np.int64)
+    data = np.asarray(data, dtype=np.float32)
+    k = len(t)
+    right = data[:, 0].copy()
+    left = data[:, 1].copy()
+    weighted = right_w is not None
+    rw = np.array(right_w, dtype=np.float64) if weighted else np.full(k, DEFAULT_WEIGHT)
+    lw = np.array(left_w, dtype=np.float64) if weighted else np.full(k, DEFAULT_WEIGHT)
+    cubic = (flags & _CUBIC) != 0
+    plain = ~cubic                           # constant and linear keys
+    linear = plain & ((flags & _LINEAR) != 0)
+    dt = np.diff(t)
+    seg = np.zeros(k)                        # the straight slope from each key to the next
+    seg[:-1] = np.where(dt > 0, np.diff(v) / np.where(dt > 0, dt, 1.0), 0.0)
+    right[plain] = left[plain] = 0.0
+    right[linear] = left[linear] = seg[linear]
+    rw[plain] = lw[plain] = DEFAULT_WEIGHT
+    before = np.zeros(k, dtype=bool)         # a neighbour strictly earlier / later
+    after = np.zeros(k, dtype=bool)
+    before[1:] = dt > 0
+    after[:-1] = dt > 0
+    arrive = np.zeros(k, dtype=np.float32)   # the slope (and weight) carried into each key
+    arrive[1:] = left[:-1]
+    arrive_w = np.full(k, DEFAULT_WEIGHT)
+    arrive_w[1:] = lw[:-1]
+    solved_left = np.full(k, np.nan)
+    tcb = cubic & ((flags & _TCB) != 0)
+    if tcb.any():
+        i = np.flatnonzero(tcb)
+        s_in = np.where(before[i], seg[np.maximum(i - 1, 0)], 0.0)
+        s_out = np.where(after[i], seg[i], 0.0)
+        tension, continuity, bias = (data[i, j].astype(np.float64) for j in range(3))
+        half = np.where(before[i] & after[i], 0.5, 1.0) * (1 - tension)
+        solved_left[i] = half * ((1 + bias) * (1 - continuity) * s_in +
+                                 (1 - bias) * (1 + continuity) * s_out)
+        right[i] = half * ((1 + bias) * (1 + continuity) * s_in +
+                           (1 - bias) * (1 - continuity) * s_out)
+        left[i] = 0.0
+        lw[i] = DEFAULT_WEIGHT
+    auto = cubic & ((flags & (_TCB | _USER)) == 0)
+    if auto.any():
+        i = np.flatnonzero(auto)
+        out_l = np.zeros(len(i))
+        out_r = np.zeros(len(i))
+        both = before[i] & after[i]
+        if both.any():
+            j = i[both]
+            if len(j) == k - 2:          # every inner key (a baked take's): slices, no copies
+                j = slice(1, k - 1)
+                prev, this, then = slice(0, k - 2), j, slice(2, k)
+            else:
+                prev, this, then = j - 1, j, j + 1
+            args = (t[prev], t[this], t[then], v[prev], v[this], v[then], arrive_w[this],
+                    rw[this], flags[this])
+            r = _auto_slope(*args, data[this, 0].astype(np.float64))
+            out_r[both] = r
+            one = np.abs(arrive[this] + data[this, 0]) <= np.float32(1e-4)
+            if one.all():
+                out_l[both] = r
+            else:
+                out_l[both] = np.where(one, r, _auto_slope(*args, -arrive[this].astype(
+                    np.float64)))
+        only_in = before[i] & ~after[i]
+        if only_in.any():
+            j = i[only_in]
+            s = _one_sided((v[j] - v[j - 1]) / (t[j] - t[j - 1]), v[j] - v[j - 1],
+                           -arrive[j].astype(np.float64), flags[j])
+            out_l[only_in] = out_r[only_in] = s
+        only_out = ~before[i] & after[i]
+        if only_out.any():
+            j = i[only_out]
+            s = _one_sided(seg[j], v[j + 1] - v[j], data[j, 0].astype(np.float64), flags[j])
+            out_l[only_out] = out_r[only_out] = s
+        right[i] = out_r
+        solved_left[i] = out_l
+    into = np.flatnonzero(~np.isnan(solved_left[1:])) + 1
+    left[into - 1] = solved_left[into]
+    if not weighted:
+        return right, left, None, None
+    return right, left, rw, lw
+
+
+#: |a neighbour's value - a clamped key's| at or below which the key is flat (ufbx's
+#: default)
+CLAMP_THRESHOLD = 0.0
+
+
+def _auto_slope(pt, t, nt, pv, v, nv, wl, wr, flags, bias) -> np.ndarray:
+    """The auto slope of keys with both neighbours (arrays; see :func:`key_slopes`)."""
+    slope = (nv - pv) / (nt - pt)
+    free = (flags & _TIME_INDEPENDENT) == 0
+    if free.any():                       # not time independent: blended, biased
+        one_in = (v - pv) / (t - pt)
+        one_out = (nv - v) / (nt - t)
+        at = (t - pt) / (nt - pt)
+        blend = 0.5 * slope + 0.5 * (one_in * (1 - at) + one_out * at)
+        lean = np.abs(bias) / 100.0
+        if np.any(lean > 1e-4):
+            target = np.where(bias > 0, one_out, one_in)
+            leant = blend * (1 - lean) + target * lean
+            toward = target - blend
+            sign = np.where(np.where(np.abs(toward) > 1e-5, toward, bias) > 0, 1.0, -1.0)
+            leant += np.where(lean > 5.0, (lean - 5.0) ** 2 * sign * 40.0, 0.0)
+            blend = np.where(lean > 1e-4, leant, blend)
+        slope = np.where(free, blend, slope)
+    progressive = (flags & _CLAMP_PROGRESSIVE) != 0
+    if progressive.any():                # no steeper than reaches a neighbour in its handle
+        sign = np.where(slope >= 0, 1.0, -1.0)
+        reach_in, reach_out = wl * (t - pt), wr * (nt - t)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            most_in = np.where(reach_in > 0, sign * (v - pv) / reach_in, 0.0)
+            most_out = np.where(reach_out > 0, sign * (nv - v) / reach_out, 0.0)
+        most = np.minimum(np.where(most_in > 0, most_in, 0.0),
+                          np.where(most_out > 0, most_out, 0.0))
+        slope = np.where(progressive, sign * np.minimum(sign * slope, most), slope)
+    clamp = (flags & _CLAMP) != 0
+    if clamp.any():
+        near = np.minimum(np.abs(pv - v), np.abs(nv - v)) <= CLAMP_THRESHOLD
+        slope = np.where(clamp & near, 0.0, slope)
+    return slope.astype(np.float32)
+
+
+def _one_sided(slope, change, bias, flags) -> np.ndarray:
+    """The auto slope of end keys, ``slope`` to their one neighbour, ``change`` the value
+    change to it (see :func:`key_slopes`)."""
+    lean = np.abs(bias) / 100.0 - 5.0
+    push = np.where(lean > 0, lean ** 2 * np.where(bias > 0, 1.0, -1.0) * 40.0, 0.0)
+    slope = np.where((flags & _TIME_INDEPENDENT) != 0, slope, slope + push)
+    flat = (((flags & _CLAMP) != 0) & (np.abs(change) <= CLAMP_THRESHOLD)) | \
+        ((flags & _CLAMP_PROGRESSIVE) != 0)
+    return np.where(flat, 0.0, slope).astype(np.float32)
 
 
 def _no_slopes(k: int) -> np.ndarray:
@@ -402,6 +562,7 @@ def evaluate(curve: FbxCurve, t) -> np.ndarray:
 def _extrapolate(curve: FbxCurve, t: np.ndarray, side: str) -> np.ndarray:
     """Values at times ``t`` all before the first key (``side`` "pre") or after the last."""
     mode, count = curve.pre if side == "pre" else curve.post
+    curve.solve()
     first, last = curve.times[0], curve.times[-1]
     end = curve.values[0] if side == "pre" else curve.values[-1]
     if mode == "K":
@@ -449,6 +610,7 @@ def _inside(curve: FbxCurve, t: np.ndarray) -> np.ndarray:
         out = np.where(line, v0 + u * (v1 - v0), out)
     bend = mode == CUBIC
     if bend.any():                       # cubic keys only where there are some
+        curve.solve()
         m0 = curve.right[k].astype(np.float64) * span
         m1 = curve.left[k].astype(np.float64) * span
         if curve.right_weight is not None:
