@@ -65,7 +65,15 @@ def _key_times(curves, extra=5):
             for c in _channels(chans) if c is not None]
     every = np.unique(np.concatenate(keys)) if keys else np.zeros(1)
     between = np.linspace(every[0], every[-1], extra) if len(every) > 1 and extra else every
-    return np.unique(np.concatenate([every, between]))
+    # and the middle of every span between keys (at most 400 of them)
+    spans = every[:-1] + 0.5 * np.diff(every)
+    spans = spans[np.linspace(0, len(spans) - 1, min(len(spans), 400)).astype(int)] \
+        if len(spans) else spans
+    got = np.unique(np.concatenate([every, between, spans]))
+    # an instant within an ulp-scale of a key but not on it is the key's for us, the next
+    # span's for ufbx (a stepped key shows either): only exact key instants and clear gaps
+    near = np.abs(got[:, None] - every[None, :]).min(axis=1)
+    return got[(near == 0) | (near > 1e-9)]
 
 
 def test_batched_euler_angles_turn_both_ways_exactly():
@@ -82,35 +90,70 @@ def test_batched_euler_angles_turn_both_ways_exactly():
     np.testing.assert_allclose(euler_matrices(euler_xyz(m[100:]), "XYZ"), m[100:], atol=1e-12)
 
 
-@pytest.mark.parametrize("name", VENDORED)
-def test_every_model_is_where_ufbx_puts_it(name):
-    """Every model's world transform (all kinds, not only joints), at every key time and
-    between: rotation orders, pre/post rotation, pivots and offsets, inherit types, axis
-    systems, tick rates and interpolation, as the ufbx library evaluates the same file."""
-    path = DATA / name
+def _agreement(path, times=None) -> tuple:
+    """(worst difference from ufbx of any uniquely named model's world transform at the
+    file's key times and between them, its position over the scene's size and its linear
+    part over its own; the model it is; models compared, names ufbx gives once)."""
     scene = read_fbx_scene(path)
-    curves = stack_curves(scene)                  # every layer of the first stack
-    # (Maya's auto tangents included: their slopes solved, not the stored ones)
-    times = _key_times(curves, extra=5)
+    curves = stack_curves(scene)
+    times = _key_times(curves, extra=5) if times is None else times
     names, want = ufbx_world(path, times)
     ours = world_transforms(scene, curves, times)
     by_name = {}
     for m in scene.models.values():
         by_name.setdefault(m.name, []).append(m.id)
     scale = max(1.0, float(np.abs(want[..., :3, 3]).max()))
-    checked = 0
+    worst, where, checked = 0.0, None, 0
     for k, n in enumerate(names):
         if names.count(n) != 1 or len(by_name.get(n, [])) != 1:
             continue                      # a name two nodes share: no pairing by name
         got = ours[by_name[n][0]]
-        np.testing.assert_allclose(got[:, :3, 3] / scale, want[:, k, :3, 3] / scale,
-                                   atol=1e-6, err_msg=f"{name}: {n} position")
-        # (scaled linear parts to 1e-6 of their size: ufbx blends layers in float32)
+        # (linear parts to their size: ufbx blends layers in float32)
         size = max(1.0, float(np.abs(want[:, k, :3, :3]).max()))
-        np.testing.assert_allclose(got[:, :3, :3] / size, want[:, k, :3, :3] / size,
-                                   atol=1e-6, err_msg=f"{name}: {n} rotation and scale")
+        off = max(np.abs(got[:, :3, 3] - want[:, k, :3, 3]).max() / scale,
+                  np.abs(got[:, :3, :3] - want[:, k, :3, :3]).max() / size)
+        if off >= worst:
+            worst, where = off, n
         checked += 1
-    assert checked == sum(names.count(n) == 1 for n in names) >= 1
+    return worst, where, checked, sum(names.count(n) == 1 for n in names)
+
+
+@pytest.mark.parametrize("name", VENDORED)
+def test_every_model_is_where_ufbx_puts_it(name):
+    """Every model's world transform (all kinds, not only joints), at every key time and
+    between each pair: rotation orders, pre/post rotation, pivots and offsets, inherit
+    types, axis systems, tick rates, interpolation and tangents (TCB, auto, clamped,
+    biased, weighted), layers, as the ufbx library evaluates the same file."""
+    worst, where, checked, unique = _agreement(DATA / name)
+    # (2e-6: MotionBuilder's biases past 500 % make slopes of thousands, in float32)
+    assert worst <= 2e-6, f"{name}: {where} off by {worst:.2e}"
+    assert checked == unique >= 1
+
+
+#: a hand-edited file whose rotation curves also drive RotationOrder (no exporter writes
+#: an animated rotation order; mocap2usd reads the order as a constant)
+ANIMATED_ORDER = {"synthetic_rotation_order_layers_7700_ascii.fbx"}
+
+
+def test_every_animated_file_of_the_ufbx_corpus_moves_as_ufbx_evaluates_it(ufbx_files):
+    """Every file of the corpus with animation (FBX 6 and 7; Maya, 3ds Max, MotionBuilder,
+    Blender): every model at every key and between each pair of keys where ufbx puts it,
+    to 2e-6 of the scene's size (tangents, layers, extrapolation, pivots, inheritance;
+    MotionBuilder's biases past 500 % make slopes of thousands, evaluated in float32)."""
+    files = 0
+    for path in ufbx_files:
+        if path.name.startswith("fuzz") or "_fail" in path.name or path.name in ANIMATED_ORDER:
+            continue
+        try:
+            scene = read_fbx_scene(path)
+            if not stack_curves(scene):
+                continue
+        except ParseError:
+            continue                          # refused, and said where (test_fbx_read)
+        worst, where, checked, _ = _agreement(path)
+        assert worst <= 2e-6, f"{path.name}: {where} off by {worst:.2e}"
+        files += checked > 0
+    assert files >= 150, files
 
 
 @pytest.mark.parametrize("name", [n for n in VENDORED if n.startswith(("axes_", "max_"))])
@@ -550,3 +593,22 @@ def test_inspect_lists_an_fbx_6_files_takes_with_their_span(capsys):
     assert [s["name"] for s in info["stacks"]] == ["wiggle"]
     assert abs(info["stacks"][0]["start"] - 1 / 24) < 1e-9
     assert abs(info["stacks"][0]["end"] - 20 / 24) < 1e-9
+
+
+def test_an_override_layer_replaces_and_a_passthrough_one_blends_by_its_weight():
+    from mocap2usd.read.fbx_anim import _constant
+    from mocap2usd.read.fbx_take import _blend
+    base = np.array([[2.0, 2.0, 2.0]])
+
+    def blended(prop, mode, weight, value, **more):
+        layer = {"props": {"BlendMode": [mode], "Weight": [weight], **more}, "weight": None}
+        return _blend(prop, base, [(layer, [_constant(value)] * 3)], [0.0], "XYZ")[0, 0]
+    # MotionBuilder's and Maya's override is opaque: its weight does not let the base through
+    assert blended("Lcl Translation", 1, 50.0, 8.0) == 8.0
+    assert blended("Lcl Translation", 2, 50.0, 8.0) == 5.0          # passthrough: half way
+    assert blended("Lcl Translation", 0, 50.0, 8.0) == 6.0          # additive: half of it
+    assert blended("Lcl Translation", 2, 150.0, 8.0) == 8.0         # weights clamp to 100
+    # scales blend geometrically (ScaleAccumulationMode 0) or as numbers (1)
+    assert blended("Lcl Scaling", 2, 50.0, 8.0) == pytest.approx(4.0)
+    assert blended("Lcl Scaling", 2, 50.0, 8.0, ScaleAccumulationMode=[1]) == 5.0
+    assert blended("Lcl Scaling", 0, 50.0, 4.0) == pytest.approx(4.0)   # 2 · 4^0.5

@@ -190,16 +190,18 @@ def _layered(layers: list) -> dict:
 
 
 def _blend(prop, values, above, times, order) -> np.ndarray:
-    """(T, 3) a property's values with the layers above the base blended in, in order: each
-    layer's weight (its Weight, 0-100, or its curve) scales it; an additive layer (BlendMode
-    0) adds its values (scales: multiplies by them with ScaleAccumulationMode 0, adds them
-    with 1), an override
-    layer (1, 2) moves the values towards its own; rotations by channel
-    (RotationAccumulationMode 1) or as turns (0)."""
+    """(T, 3) a property's values with the layers above the base blended in, in order, each
+    by its weight (its Weight, 0-100, or its curve; clamped to 0..1): an additive layer
+    (BlendMode 0) adds its values (scales: multiplies by them raised to the weight with
+    ScaleAccumulationMode 0, adds them with 1); an override-passthrough layer (2) moves the
+    values towards its own (scales geometrically with ScaleAccumulationMode 0); an override
+    layer (1) replaces them whatever its weight (MotionBuilder's and Maya's opaque
+    override). Rotations by channel (RotationAccumulationMode 1) or as turns (0)."""
     for layer, chans in above:
         props = layer["props"]
         w = (evaluate(layer["weight"], times) if layer["weight"] is not None else
              np.full(len(times), float(props.get("Weight", [100.0])[0]))) / 100.0
+        w = np.where(w > 0.99999, 1.0, np.maximum(w, 0.0))
         mode = int(props.get("BlendMode", [0])[0])
         multiply = prop == "Lcl Scaling" and \
             int(props.get("ScaleAccumulationMode", [0])[0]) == 0
@@ -210,17 +212,27 @@ def _blend(prop, values, above, times, order) -> np.ndarray:
                           for i, ch in enumerate(chans)], axis=1)
         by_turn = prop == "Lcl Rotation" and int(props.get("RotationAccumulationMode",
                                                             [0])[0]) == 0
-        if by_turn:
+        if mode not in (0, 2):                 # override: opaque
+            values = given
+        elif by_turn:
             a, b = _quats(values, order), _quats(given, order)
             q = _quat_mul(a, _quat_power(b, w)) if mode == 0 else _slerp(a, b, w)
             values = to_axes(euler_angles(quat_to_matrix(q), order), order)
-        elif multiply and mode == 0:
-            values = values * np.power(given, w[:, None])
+        elif multiply:
+            values = values * _power(given, w[:, None]) if mode == 0 else \
+                _power(values, 1.0 - w[:, None]) * _power(given, w[:, None])
         elif mode == 0:
             values = values + w[:, None] * given
         else:
             values = values + w[:, None] * (given - values)
     return values
+
+
+def _power(v, e) -> np.ndarray:
+    """|v|^e with v's sign (1 at e <= 0, v at e >= 1): a scale raised to a layer's weight."""
+    e = np.broadcast_to(e, np.shape(v))
+    return np.where(e <= 0, 1.0, np.where(e >= 1, v, np.sign(v) * np.abs(v) ** np.clip(e, 0,
+                                                                                        1)))
 
 
 def _quats(degrees, order) -> np.ndarray:
