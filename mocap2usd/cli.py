@@ -423,12 +423,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "Rigify, Unreal, SMPL, BVH), checked against both hierarchies, "
                         "and print the pairs; required unless --refresh")
     p.add_argument("--plant", action=argparse.BooleanOptionalAction, default=None,
-                   help="keep each character foot put through every contact of the "
-                        "source's foot (found as edit --contacts finds them), with a "
-                        "two-bone IK on the leg that blends in and out over 0.1 s, keeps the "
-                        "knee in the leg's plane and never straightens it fully; the foot "
-                        "keeps its turn (default: on where the source's feet touch the "
-                        "ground; --no-plant: the legs follow the source's directions only)")
+                   help="keep each character foot put through every stretch the "
+                        "source's foot lies flat (found as edit --contacts finds them), with "
+                        "a two-bone IK on the leg that blends in and out over 0.1 s, keeps "
+                        "the knee in the leg's plane and never straightens it fully; with "
+                        "--flat-feet the foot and toes stand flat there, at the ankle's rest "
+                        "height; and at every frame lift a foot whose ankle, toes or mesh "
+                        "would go more than 1 mm through the floor (default: on; "
+                        "--no-plant: the legs follow the source's directions only)")
     p.add_argument("--write-map", default=None, metavar="FILE",
                    help="also write the map used (auto or given) to FILE as JSON, to fix "
                         "and reuse with --map FILE")
@@ -827,6 +829,12 @@ def cmd_retarget(args) -> int:
                                      for k, v in result.plant["contacts"].items())
                                     + f", hips down by up to {result.plant['hip_drop_max']:.3g}"
                                     if result.plant else "")
+                                 + ("; lifted off the floor: " + ", ".join(
+                                     f"{k} in {v['frames_raised']} frames (by up to "
+                                     f"{v['most_raised']:.3g})"
+                                     for k, v in result.floor.items() if v["frames_raised"])
+                                    if any(v["frames_raised"] for v in result.floor.values())
+                                    else "")
                                  + (f"; wrote the shipped {result.shipped_character} "
                                     f"character as {result.character}"
                                     if result.wrote_character else ""))

@@ -70,15 +70,10 @@ def test_a_z_up_takes_retime_exported_to_bvh_stands_upright_in_blender(tmp_path)
     assert np.abs(heads - want).max() <= 1e-5 * height
 
 
-def test_flat_planted_feet_and_a_seamless_loop_as_blender_plays_them(tmp_path):
-    """The CMU walk on Rigify as Blender imports it: through each stretch the source foot
-    lies flat, the foot bone's head stays put (5 mm) and the foot lies as at rest (its
-    bone's pitch within 4° of the rest pitch at the median); a loop of it is an action of
-    exactly one cycle, whose last frame is not its first pose."""
+def test_a_retargeted_loop_is_one_cycle_as_blender_plays_it(tmp_path):
+    """The CMU walk on Rigify, looped, as Blender imports it: an action of exactly one
+    cycle, whose last frame is not its first pose (the feet: the test below)."""
     from conftest import data_path
-    from mocap2usd.commands.edit import mirror_pairs
-    from mocap2usd.motion.contacts import contact_intervals, flat_frames, foot_points
-    from mocap2usd.usd.take import read_take
     asf = data_path("cmu-usc-csci520/07-walk.asf")
     amc = data_path("cmu-usc-csci520/07_05-walk.amc")
     take, hero = tmp_path / "walk.usdc", tmp_path / "hero.usdc"
@@ -87,32 +82,67 @@ def test_flat_planted_feet_and_a_seamless_loop_as_blender_plays_them(tmp_path):
     assert main(["retarget", str(take), "-o", str(hero), "--to", str(RIGIFY), "--map",
                  "cmu-rigify"]) == 0
     assert main(["edit", str(hero), "-o", str(loop), "--loop", "73:264"]) == 0
-    frames = [float(f) for f in range(1, 518)]
-    got, looped = run_blender([{"file": str(hero), "frames": frames},
-                               {"file": str(loop), "frames": [73.0, 264.0]}], tmp_path)
-    fig = read_take(Usd.Stage.Open(str(take)), dtype=np.float32)
-    flat = flat_frames(fig, foot_points(fig, mirror_pairs(fig.names, None)[1]))
-    heads, tails = np.array(got["heads"]), np.array(got["tails"])
-    checked = 0
-    for side, s in (("L", "left"), ("R", "right")):
-        b = got["bones"].index(f"foot_{side}")
-        rest = np.array(got["rest_tails"][b]) - np.array(got["rest_heads"][b])
-        rest_pitch = np.degrees(np.arcsin(rest[2] / np.linalg.norm(rest)))
-        for lo, hi in contact_intervals(flat[s]):
-            if hi - lo < 6:
-                continue
-            ground = heads[lo:hi + 1, b, :2]
-            assert np.linalg.norm(ground - ground[0], axis=1).max() < 5e-3, (side, lo, hi)
-            d = tails[lo:hi + 1, b] - heads[lo:hi + 1, b]
-            pitch = np.degrees(np.arcsin(d[:, 2] / np.linalg.norm(d, axis=1)))
-            assert abs(np.median(pitch) - rest_pitch) < 4.0, (side, lo, np.median(pitch))
-            checked += 1
-    assert checked >= 4
+    looped = run_blender([{"file": str(loop), "frames": [73.0, 264.0]}], tmp_path)[0]
     assert looped["action_range"] == [73.0, 264.0]
     first, last = np.array(looped["heads"])
     hips = looped["bones"].index("spine")
     # the seam pose is not shown twice: the pose itself (about the hips) differs
     assert np.abs((first - first[hips]) - (last - last[hips])).max() > 1e-3
+
+
+#: (convert arguments, map) of the takes an animator's feet are checked on
+FOOT_TAKES = {
+    "cmu-walk": (["cmu-usc-csci520/07-walk.asf", "cmu-usc-csci520/07_05-walk.amc"],
+                 "cmu-rigify"),
+    "cmu-dance": (["cmu-usc-csci520/131-dance.asf", "cmu-usc-csci520/131_04-dance.amc"],
+                  "cmu-rigify"),
+    "bvh-walk": (["bvh/mocapbank.bvh"], "auto"),
+    "mixamo": (["bvh/mixamo-freebvh.bvh"], "mixamo-rigify"),
+}
+
+
+@pytest.mark.parametrize("name", list(FOOT_TAKES))
+def test_feet_stand_flat_stay_put_and_never_sink_as_blender_plays_them(tmp_path, name):
+    """A CMU walk, a dance, a BVH walk from another tool and a Mixamo take on Rigify, as
+    Blender's importer poses them: through each stretch the source foot lies flat, the
+    foot bone stands within 3° of its rest pitch (flat on the ground, as rigs are built)
+    and its head moves under 5 mm; at no frame does the heel (its bone's head and tail),
+    the ball or the toe tip go more than 5 mm below the floor."""
+    from conftest import data_path
+    from mocap2usd.commands.edit import mirror_pairs
+    from mocap2usd.motion.contacts import contact_intervals, flat_frames, foot_points
+    from mocap2usd.usd.take import read_take
+    sources, joint_map = FOOT_TAKES[name]
+    take, hero = tmp_path / "take.usdc", tmp_path / "hero.usdc"
+    assert main(["convert", *[str(data_path(f)) for f in sources], "-o", str(take)]) == 0
+    assert main(["retarget", str(take), "-o", str(hero), "--to", str(RIGIFY), "--map",
+                 joint_map]) == 0
+    stage = Usd.Stage.Open(str(hero))
+    frames = [float(f) for f in np.arange(stage.GetStartTimeCode(),
+                                          stage.GetEndTimeCode() + 0.5)]
+    got = run_blender([{"file": str(hero), "frames": frames}], tmp_path)[0]
+    fig = read_take(Usd.Stage.Open(str(take)), dtype=np.float32)
+    flat = flat_frames(fig, foot_points(fig, mirror_pairs(fig.names, None)[1]))
+    heads, tails = np.array(got["heads"]), np.array(got["tails"])        # Z up, metres
+    bones = got["bones"]
+    stretches = 0
+    for side, s in (("L", "left"), ("R", "right")):
+        foot, toe, heel = (bones.index(f"{b}_{side}") for b in ("foot", "toe", "heel_02"))
+        rest = np.array(got["rest_tails"][foot]) - np.array(got["rest_heads"][foot])
+        rest_pitch = np.degrees(np.arcsin(rest[2] / np.linalg.norm(rest)))
+        for lo, hi in contact_intervals(flat[s]):
+            if hi - lo < 6:
+                continue
+            ground = heads[lo:hi + 1, foot, :2]
+            assert np.linalg.norm(ground - ground[0], axis=1).max() < 5e-3, (side, lo, hi)
+            d = tails[lo:hi + 1, foot] - heads[lo:hi + 1, foot]
+            pitch = np.degrees(np.arcsin(d[:, 2] / np.linalg.norm(d, axis=1)))
+            assert np.abs(pitch - rest_pitch).max() < 3.0, (side, lo, hi)
+            stretches += 1
+        sole = np.stack([heads[:, heel, 2], tails[:, heel, 2], heads[:, toe, 2],
+                         tails[:, toe, 2]], axis=1)
+        assert sole.min() > -5e-3, (side, float(sole.min()))
+    assert stretches >= 2
 
 
 def test_a_mixamo_take_on_rigify_plays_in_blender_as_usdskel_composes_it(tmp_path):

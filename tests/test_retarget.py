@@ -272,7 +272,10 @@ def _root_path_and_feet(take, out, src_root, dst_root, src_feet, dst_feet, src_l
     err = np.linalg.norm((t_path - t_path[0]) - k * (s_path - s_path[0]), axis=1).max()
     s_low = np.min([src[:, sn.index(j), 2, 3] for j in src_feet], axis=0) * k
     t_low = np.min([dst[:, dn.index(j), 2, 3] for j in dst_feet], axis=0)
-    return k, err, travelled, np.abs(t_low - s_low).max()
+    # (up to a constant: the lift puts the character's soles on the floor where the
+    # source's feet touch it, whatever height the capture's floor was at)
+    off = t_low - s_low
+    return k, err, travelled, np.abs(off - np.median(off)).max()
 
 
 def test_the_hips_travel_the_source_path_times_the_leg_ratio_and_feet_stay_down(takes,
@@ -483,26 +486,37 @@ def test_a_planted_foot_stays_put_while_the_source_foot_lies_flat(takes, on_rigi
                                                                   name):
     """Through each stretch the source foot lies flat (heel and toe down), the character's
     ankle does not move over the ground (under 0.5 mm; unplanted it slides up to 13 mm on
-    the walk); the foot keeps its turn; nothing above the hips' drop changes."""
+    the walk) and stands at its rest height, the foot its rest turned about the up axis
+    only (flat as at rest); away from the contacts and their blends the foot turns as
+    unplanted; nothing above the hips' drop changes."""
     from mocap2usd.motion.contacts import contact_intervals
+    from mocap2usd.motion.plant import PLANT_BLEND_SECONDS
     outs, _ = on_rigify
     stage = Usd.Stage.Open(str(planted[name]))
     times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
     got, names = _target_world(planted[name], times)
     loose, _ = _target_world(outs[name], times)
+    rest, _ = _target_world(RIGIFY, [0.0])
     flat = _flat_frames(takes[name])
+    blend = int(round(PLANT_BLEND_SECONDS * stage.GetTimeCodesPerSecond())) + 1
     slid = 0.0
     for side, s in (("L", "l"), ("R", "r")):
         a = names.index(f"foot_{side}")
+        free = np.ones(len(times), dtype=bool)
         for lo, hi in contact_intervals(flat[s]):
+            free[max(0, lo - blend):hi + blend + 1] = False
             if hi - lo < 6:
                 continue
             ground = got[lo:hi + 1, a, :2, 3]
             assert np.linalg.norm(ground - ground[0], axis=1).max() < 5e-4, (side, lo, hi)
+            np.testing.assert_allclose(got[lo:hi + 1, a, 2, 3], rest[0, a, 2, 3], atol=1e-5)
+            turn = got[lo:hi + 1, a, :3, :3] @ rest[0, a, :3, :3].T
+            np.testing.assert_allclose(turn[:, 2], np.broadcast_to([0, 0, 1], turn[:, 2].shape),
+                                       atol=1e-5)                   # about the up axis only
             was = loose[lo:hi + 1, a, :2, 3]
             slid = max(slid, float(np.linalg.norm(was - was[0], axis=1).max()))
-        # the foot's turn is the unplanted foot's at every frame
-        np.testing.assert_allclose(got[:, a, :3, :3], loose[:, a, :3, :3], atol=1e-5)
+        # away from the contacts the foot's turn is the unplanted foot's
+        np.testing.assert_allclose(got[free, a, :3, :3], loose[free, a, :3, :3], atol=1e-5)
     assert slid > 2e-3 or name != "07_05-walk"        # unplanted, the walk's feet do slide
     # the arms and head turn exactly as unplanted
     for joint in ("upper_arm_L", "forearm_R", "spine_006"):
@@ -529,7 +543,10 @@ def test_planted_legs_never_straighten_fully_stay_in_their_plane_and_do_not_pop(
         shin = got[:, a, :3, 3] - got[:, k, :3, 3]
         reach = np.linalg.norm(got[:, a, :3, 3] - got[:, h, :3, 3], axis=1)
         length = np.linalg.norm(thigh, axis=1) + np.linalg.norm(shin, axis=1)
-        assert (reach[moved] <= 0.9995 * length[moved] * (1 + 1e-5)).all()   # float32 as stored
+        # (where only the floor lifts a foot, a leg may stay as straight as it was)
+        was = np.linalg.norm(loose[:, a, :3, 3] - loose[:, h, :3, 3], axis=1)
+        most = np.maximum(0.9995 * length, np.minimum(was, length))
+        assert (reach[moved] <= most[moved] * (1 + 1e-5)).all()   # float32 as stored
         # the knee in the plane of hip, ankle and the unplanted knee
         normal = np.cross(before_knee - got[:, h, :3, 3], got[:, a, :3, 3] - got[:, h, :3, 3])
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)

@@ -100,13 +100,14 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
     assert Path(result.pop("map")).resolve() == SHIPPED.resolve()
     leg_ratio = result.pop("leg_ratio")
     assert leg_ratio == pytest.approx(dst_leg / src_leg, rel=1e-6)
+    floor = result["floor"]                       # the record's (below)
     assert result == {
         "output": str(out), "take": str(sample_take), "character": str(RIGIFY),
         "skeleton": SKELETON, "animation": "/root/metarig/walk_Retarget",
         "mapped": mapped, "joints": len(names), "start": 1.0, "end": 240.0, "frames": 240,
         "warnings": [], "shipped_character": None, "wrote_character": False,
         "map_joints": json.loads(SHIPPED.read_text())["joints"], "map_conventions": None,
-        "plant": {}}
+        "plant": {}, "floor": floor}
 
     layer = Sdf.Layer.FindOrOpen(str(out))
     record = dict(layer.customLayerData["mocap2usd"]["retarget"])
@@ -118,6 +119,13 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
     assert record.pop("flat_feet") is True
     # the sample's feet never lie flat (heel and toe down at once): nothing to plant
     assert dict(record.pop("plant")) == {}
+    # each foot's sole (its joints and the mesh they move) kept above the floor: how many
+    # frames rose, and by how much at most (stage units)
+    assert {k: dict(v) for k, v in dict(record.pop("floor")).items()} == floor
+    assert sorted(floor) == ["foot_L", "foot_R"]
+    for v in floor.values():
+        assert sorted(v) == ["frames_raised", "most_raised"]
+        assert 0 <= v["frames_raised"] <= 240 and 0 <= v["most_raised"] < 0.1
     # the shipped character, given by its path, is known by its bytes
     assert dict(record.pop("character")) == {"shipped": "rigify", "package": "mocap2usd",
                                              "version": __version__}
@@ -486,7 +494,8 @@ def test_ankle_named_joints_and_deeper_toes_count_as_feet(sample_take, tmp_path)
     hero, mapping = _scaled_copy(sample_take, tmp_path, renamed=renamed,
                                  longer={"ltoes_end": 3.0, "rtoes_end": 3.0})
     out = tmp_path / "feet.usda"
-    retarget(sample_take, out, to=hero, map=mapping, flat_feet=False)
+    # (without contacts: the rule the lift falls back on)
+    retarget(sample_take, out, to=hero, map=mapping, flat_feet=False, plant=False)
     record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
     assert record["leg_ratio"] == pytest.approx(1.2, rel=1e-12)
     times = list(range(1, 241))
@@ -502,22 +511,39 @@ def test_ankle_named_joints_and_deeper_toes_count_as_feet(sample_take, tmp_path)
 
 
 @pytest.mark.parametrize("flat_feet", [True, False])
-def test_on_rigify_the_lowest_foot_joint_follows_the_takes_with_median_difference_0(
+def test_on_rigify_the_soles_stand_on_the_floor_where_the_source_touches_it(
         sample_take, tmp_path, flat_feet):
+    """The lift puts the character's soles (its foot joints and the mesh boxes they move)
+    on the floor where the source's feet touch the ground, their median height there 0,
+    and the floor keeps them from going below it anywhere (5 mm)."""
+    from mocap2usd.commands.edit import mirror_pairs
+    from mocap2usd.commands.retarget import read_character, sole_points
+    from mocap2usd.motion.contacts import detect_contacts, foot_points
+    from mocap2usd.usd.take import read_take
     out = tmp_path / "walk.rigify.usda"
     retarget(sample_take, out, to=RIGIFY, map="cmu-rigify", flat_feet=flat_feet)
     record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
-    k = record["leg_ratio"]
     times = list(range(1, 241))
-    take = Usd.Stage.Open(str(sample_take))
-    src = joint_world(take, times)[..., 3, 1] * 0.01                # Y up, cm
-    got = joint_world(Usd.Stage.Open(str(out)), times)[..., 3, 2]   # Z up, m
-    s_names = _leaf_names(take, "/walk/walk_Skeleton")
-    d_names = _leaf_names(Usd.Stage.Open(str(RIGIFY)), SKELETON)
-    s_feet = [s_names.index(n) for n in ("lfoot", "ltoes", "rfoot", "rtoes")]
-    d_feet = [d_names.index(n) for n in ("foot_L", "toe_L", "foot_R", "toe_R")]
-    diff = k * src[:, s_feet].min(axis=1) - got[:, d_feet].min(axis=1)
-    assert abs(np.median(diff)) < 1e-5
+    got = joint_world(Usd.Stage.Open(str(out)), times)                  # Z up, m
+    asset = Usd.Stage.Open(str(RIGIFY))
+    char = read_character(asset)
+    fig = read_take(Usd.Stage.Open(str(sample_take)))
+    on, _ = detect_contacts(fig, foot_points(fig, mirror_pairs(fig.names, None)[1]))
+    rest = joint_world(Usd.Stage.Open(str(RIGIFY)), [0.0])[0]
+    stood, lowest = [], []
+    for side, s in (("L", "left"), ("R", "right")):
+        joints = [char.names.index(n) for n in (f"foot_{side}", f"toe_{side}",
+                                                 f"heel_02_{side}")]
+        heights = [got[:, j, 3, 2] for j in joints]
+        for j, local in sole_points(char, joints):
+            floor = min(0.0, float((local @ rest[j, :3, 2] + rest[j, 3, 2]).min()))
+            heights.append((got[:, j, :3, 2] @ local.T + got[:, j, 3:4, 2]).min(axis=1)
+                           - floor)
+        sole = np.min(heights, axis=0)
+        stood.append(sole[on[s]])
+        lowest.append(sole.min())
+    assert abs(np.median(np.concatenate(stood))) < 5e-3
+    assert min(lowest) > -5e-3
     assert abs(record["lift"]) > 1e-3          # the lift is doing something here
 
 
@@ -623,9 +649,10 @@ RIGIFY_RUNS = {("spine", "spine_001"): ("lowerback", "upperback"),     # root: n
 
 
 def test_every_rigify_bone_points_exactly_along_its_source_run(sample_take, tmp_path):
-    """The direction transfer itself, feet included (flat feet turn them otherwise)."""
+    """The direction transfer itself, feet included (flat feet turn them otherwise; the
+    plant and the floor bend the legs where they must)."""
     out = tmp_path / "walk.rigify.usda"
-    retarget(sample_take, out, to=RIGIFY, map="cmu-rigify", flat_feet=False)
+    retarget(sample_take, out, to=RIGIFY, map="cmu-rigify", flat_feet=False, plant=False)
     times = list(range(1, 241, 7))
     take = Usd.Stage.Open(str(sample_take))
     src = joint_world(take, times)[..., 3, :3]

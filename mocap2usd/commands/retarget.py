@@ -20,9 +20,11 @@ units first), for each mapped character joint τ playing source joint s:
   source's root (the hips) is placed so the character's hip joints' midpoint follows the
   source's scaled by k = the character's leg length over the source's (thigh plus shin, mean
   of both legs), about the stage origin: strides keep their length relative to the legs, so
-  feet do not slide. One constant lift then makes the character's lowest foot joint (mapped
-  ankle or toe) follow k times the source's, their median difference over the take 0: the
-  take's floor (height 0) becomes the character's, and feet neither float nor sink.
+  feet do not slide. One constant lift then puts the character's soles (ankle, the joints
+  below it, the mesh they move) on the floor where the source's feet lie flat (else touch
+  the ground), their median height there 0: the floor the source stands on, at whatever
+  height, becomes the character's. (With neither contacts nor flat feet asked for, the
+  character's lowest mapped foot joint follows k times the source's, median difference 0.)
 * a source bone of no length (CMU's root, where lowerback starts) takes the direction of the
   next bone down the mapped chain; where unmapped source joints bend a run (CMU's lhand
   between lwrist and lfingers), τ swings the rest of the way onto it each frame.
@@ -35,12 +37,15 @@ units first), for each mapped character joint τ playing source joint s:
   stance: CMU's feet stand 20° and more from theirs); elsewhere it turns as the source's.
 
 * the feet are planted (``plant``): through each stretch the source foot lies flat, a
-  two-bone IK on the character's leg holds its ankle at its median place there, eased in
-  and out over ``PLANT_BLEND_SECONDS``, the hips lowered (smoothly) where a leg cannot reach.
+  two-bone IK on the character's leg holds its ankle at its median place there (at its rest
+  height, the foot and toes levelled to their rest turned about the up axis, with
+  ``flat_feet``), eased in and out over ``PLANT_BLEND_SECONDS``, the hips lowered
+  (smoothly) where a leg cannot reach; and at every frame the same IK lifts a foot whose
+  sole would go more than ``FLOOR_SLACK_M`` below the floor (:func:`~mocap2usd.motion.
+  plant.above_ground`).
 
-Limits: a character whose thigh-to-shin or foot proportions differ from the
-source's plants its feet a little off the captured floor; hands are not constrained to what
-they held; joints the map leaves out keep their rest transforms.
+Limits: the plant holds a foot only while the source's lies flat; hands are not constrained
+to what they held; joints the map leaves out keep their rest transforms.
 """
 
 from __future__ import annotations
@@ -61,7 +66,8 @@ from ..shipped import input_record, recorded_input, shipped_characters, shipped_
 from ..read.jointmaps import MapEntry, check_joints, read_joint_map
 from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
 from ..motion.contacts import _is_below, contact_intervals, detect_contacts, flat_frames
-from ..motion.plant import (PLANT_BLEND_SECONDS, PLANT_REACH, hip_drop, plant_goals, subtree,
+from ..motion.plant import (FLOOR_SLACK_M, PLANT_BLEND_SECONDS, PLANT_REACH, above_ground,
+                            clearance, hip_drop, level_foot, plant_goals, subtree,
                             two_bone_ik)
 from ..motion.rotations import least_rotation
 from ..motion.joints import with_ancestors
@@ -102,6 +108,9 @@ class RetargetResult:
     #: {"contacts": {character ankle: contacts planted}, "blend_seconds", "reach",
     #: "hip_drop_max" (stage units)}, {} when the feet were not planted
     plant: dict = field(default_factory=dict)
+    #: {character ankle: {"frames_raised", "most_raised" (stage units)}}: how often and how
+    #: far the floor lifted each foot; {} with ``plant=False``
+    floor: dict = field(default_factory=dict)
     #: the shipped character's name when ``to`` named one, and whether this run wrote its
     #: copy beside the output
     shipped_character: str | None = None
@@ -282,6 +291,67 @@ def read_character(stage: Usd.Stage, skeleton: str | None = None) -> Character:
                      meters_per_unit=UsdGeom.GetStageMetersPerUnit(stage))
 
 
+def sole_points(char: Character, joints, most: int = 64) -> list:
+    """[(joint, (P, 3) points in the joint's frame)]: of the character's skinned meshes'
+    points, those each of ``joints`` moves most (weight 0.5 or more), in its frame at bind
+    time (B_j⁻¹ · geomBindTransform · p), thinned to the extreme ones along ``most``
+    directions (the lowest point of a rigid set in any turn is among them): what keeps a
+    foot's mesh, not only its joints, out of the floor. [] for a character with no mesh."""
+    root = UsdSkel.Root(char.root)
+    cache = UsdSkel.Cache()
+    cache.Populate(root, Usd.PrimDefaultPredicate)
+    skel = UsdSkel.Skeleton(char.skeleton)
+    bind = skel.GetBindTransformsAttr().Get()
+    if bind is None or len(bind) != len(char.paths):
+        return []
+    bind_inv = np.linalg.inv(np.array(bind).transpose(0, 2, 1))
+    index = {p: i for i, p in enumerate(char.paths)}
+    wanted = {int(j) for j in joints}
+    found = {j: [] for j in wanted}
+    for binding in cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate):
+        if binding.GetSkeleton().GetPrim() != char.skeleton:
+            continue
+        for query in binding.GetSkinningTargets():
+            prim = query.GetPrim()
+            pts = UsdGeom.PointBased(prim).GetPointsAttr().Get() if \
+                prim.IsA(UsdGeom.PointBased) else None
+            got = query.ComputeJointInfluences()
+            if not pts or not got:
+                continue
+            indices, weights = (np.asarray(a) for a in got)
+            n = max(1, query.GetNumInfluencesPerComponent())
+            pts = np.asarray(pts, dtype=np.float64)
+            if query.IsRigidlyDeformed():
+                indices = np.tile(indices[:n], len(pts))
+                weights = np.tile(weights[:n], len(pts))
+            if len(indices) != n * len(pts):
+                continue
+            indices, weights = indices.reshape(-1, n), weights.reshape(-1, n)
+            order = query.GetJointOrder()
+            to_skel = np.array([index.get(str(p), -1) for p in order]) if order else \
+                np.arange(len(char.paths))
+            top = np.argmax(weights, axis=1)
+            joint = to_skel[np.clip(indices[np.arange(len(pts)), top], 0, len(to_skel) - 1)]
+            strong = weights[np.arange(len(pts)), top] >= 0.5
+            geom = np.array(query.GetGeomBindTransform()).T
+            at_bind = pts @ geom[:3, :3].T + geom[:3, 3]
+            for j in wanted:
+                mine = at_bind[strong & (joint == j)]
+                if len(mine):
+                    found[j].append(mine @ bind_inv[j, :3, :3].T + bind_inv[j, :3, 3])
+    # directions spread over the sphere: each set's extreme point along each
+    k = np.arange(most) + 0.5
+    polar, turn = np.arccos(1 - 2 * k / most), np.pi * (1 + 5 ** 0.5) * k
+    dirs = np.stack([np.cos(turn) * np.sin(polar), np.sin(turn) * np.sin(polar),
+                     np.cos(polar)], axis=1)
+    out = []
+    for j in sorted(found):
+        if found[j]:
+            pts = np.concatenate(found[j])
+            out.append((j, pts[np.unique(np.argmax(pts @ dirs.T, axis=0))]))
+    return out
+
+
 def _up_turn(src_up: int, dst_up: int) -> np.ndarray:
     """Rotation taking a ``src_up``-up world to a ``dst_up``-up one (Y→Z: +90° about X,
     as convert --up-axis Z turns a take)."""
@@ -380,7 +450,8 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
     built); False transfers their bones' directions like every other joint's. ``plant``
     (None: wherever the source's feet touch the ground, if they ever do) keeps each
     character foot put through each of the source foot's contacts with a two-bone IK on
-    its leg, blending in and out over ``PLANT_BLEND_SECONDS``; False never. A take or
+    its leg, blending in and out over ``PLANT_BLEND_SECONDS`` (flat there with
+    ``flat_feet``), and keeps every foot above the floor; False neither. A take or
     character with a stale layer is refused unless ``allow_stale``."""
     t0 = time.perf_counter()
     take, out = Path(take), Path(out)
@@ -530,6 +601,8 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         hang[j] = char.rest[j] if p < 0 or p in pairs else hang[p] @ char.rest[j]
     mapped_order = sorted(pairs)
     subtrees = {j: np.array(subtree(char.parents, j)) for leg in legs for _, j in leg}
+    # and the first pass's: the joints the feet hang from and all below the ankles
+    on_soles = on_legs | {int(j) for leg in legs for j in subtrees[leg[-1][1]]}
     anim_joints = np.array(sorted(pairs))
     # the joints placed whole: the animated ones and their parents, what the foot plant
     # turns (each leg's subtree), the lift's, and all above them; the others (fingers,
@@ -619,9 +692,20 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
             np.maximum(hi, where.max(axis=2), out=hi)
         return src_world, placed[:, :nj], (lo, hi)
 
-    # one constant lift: the character's lowest foot joint (mapped ankle or toe) each frame
-    # follows k times the source's, their median difference over the take 0, so the take's
-    # floor (height 0) is the character's and its feet touch where the source's did. Two
+    # each foot's sole: its ankle and the joints below it, and the character's mesh they
+    # move (the rest stands on the floor: a mesh reaching below it at rest, as a box round
+    # a heel bone does, may reach as low in the take)
+    sole_joints = [subtrees[leg[-1][1]] for leg in legs]
+    mesh = [(j, p, min(0.0, float((p @ dst_rest[j, up, :3] + dst_rest[j, up, 3]).min())))
+            for j, p in sole_points(char, [j for js in sole_joints for j in js])]
+    soles = [[m for m in mesh if m[0] in set(js)] for js in sole_joints]
+    clear = np.empty((len(legs), nf))            # each foot's height over the floor
+    # one constant lift. Where the source's feet lie flat somewhere (else, where they touch
+    # the ground): the character's soles on the floor there (their median height over it
+    # 0), so the floor the source stands on, at whatever height it was captured, is the
+    # character's. Without contacts (--no-plant --no-flat-feet) the character's
+    # lowest foot joint (mapped ankle or toe) each frame follows k times the source's,
+    # their median difference over the take 0: the take's height 0 is the floor. Two
     # passes a block of frames at a time: a long take's transforms are never all held
     gap = np.empty(nf)
     ankles = np.empty((len(legs), nf, 3))          # each leg's ankle, before any plant
@@ -629,13 +713,18 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     bar = progress.stage("placing the feet", total=nf)
     for a in range(0, nf, BLOCK):
         bar.update(min(nf, a + BLOCK) - a)
-        src_world, world = solve(a, min(nf, a + BLOCK), 0.0, only=on_legs)
+        src_world, world = solve(a, min(nf, a + BLOCK), 0.0, only=on_soles)
         gap[a:a + BLOCK] = k * src_world[:, src_feet, up, 3].min(axis=1) - \
             world[:, feet, up, 3].min(axis=1)
         for n, leg in enumerate(legs):
             ankles[n, a:a + BLOCK] = world[:, leg[-1][1], :3, 3]
             thighs[n, a:a + BLOCK] = world[:, leg[0][1], :3, 3]
-    lift = float(np.median(gap))
+            clear[n, a:a + BLOCK] = clearance(world, sole_joints[n], soles[n], up)
+    stood = np.concatenate([clear[n][(flat if any(f.any() for f in flat.values()) else
+                                      contacts)[n]] for n in range(len(legs))]) \
+        if flat else []
+    lift = -float(np.median(stood)) if len(stood) else float(np.median(gap))
+    del clear
     ankles[..., up] += lift
     thighs[..., up] += lift
     # planted where the source foot lies flat (heel and toe down): before and after, as it
@@ -643,12 +732,24 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     planted = plant is not False and any(c.any() for c in flat.values())
     plants = [plant_goals(flat[n], ankles[n], fig.fps) for n in range(len(legs))] \
         if planted else []
+    if flat_feet:
+        # a levelled foot (below) stands as at rest: its ankle at its rest height puts its
+        # sole on the floor, however high the source's ankle was over its own
+        for n, leg in enumerate(legs if planted else ()):
+            plants[n][0][:, up] = dst_rest[leg[-1][1], up, 3]
     # where a planted leg could not reach its foot, the hips come down as far as it needs
     # (smoothly), as a person's do at the end of a long step
     drop = hip_drop(plants, ankles, thighs, [[t for _, t in leg] for leg in legs], dst_rest, up,
                     fig.fps) if planted else \
         np.zeros(nf)
     del ankles, thighs
+    # with the plant (not --no-plant) no foot goes through the floor either
+    grounded = plant is not False
+    raised, highest = [0] * len(legs), [0.0] * len(legs)      # frames each foot rose, most
+    slack = FLOOR_SLACK_M / char.meters_per_unit
+    # the mapped joints from each ankle down (parents first), levelled through contacts
+    level = [[f for f in feet if f in set(js)] for js in sole_joints]
+    foot_trees = {f: np.array(subtree(char.parents, f)) for js in level for f in js}
     anim_parents = np.maximum(char.parents[anim_joints], 0)
     anim_roots = np.flatnonzero(char.parents[anim_joints] < 0)
     # float32 as written: the samples' own precision, half the memory
@@ -665,9 +766,23 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
         b = min(nf, a + BLOCK)
         bar.update(b - a)
         _src, world, (lo, hi) = solve(a, b, lift - drop[a:b], bounds=to_root)
-        for n, leg in enumerate(legs if planted else ()):
-            goal, weight = plants[n]
-            two_bone_ik(world, [t for _, t in leg], goal[a:b], weight[a:b], subtrees)
+        for n, leg in enumerate(legs if grounded else ()):
+            chain = [t for _, t in leg]
+            goal, weight = (plants[n][0][a:b], plants[n][1][a:b]) if planted else (None,
+                                                                                    None)
+            if planted and flat_feet:
+                # through each contact the foot and its toes stand flat (their rest, turned
+                # only about the up axis), eased in and out with the plant
+                for f in level[n]:
+                    level_foot(world, f, foot_trees[f], dst_rest[f, :3, :3], plants[n][1][a:b],
+                               up)
+            # the character's sole (its ankle and every joint below) never below the floor
+            goal, weight, rise, loose = above_ground(world, chain, sole_joints[n], goal,
+                                                     weight, up, points=soles[n],
+                                                     slack=slack)
+            raised[n] += int(np.count_nonzero(rise))
+            highest[n] = max(highest[n], float(rise.max(initial=0.0)))
+            two_bone_ik(world, chain, goal, weight, subtrees, loose)
         # each joint under its parent (the skeleton's transform cancels), a root under it
         local = affine_inverse(world[:, anim_parents]) @ world[:, anim_joints]
         local[:, anim_roots] = to_skel @ world[:, anim_joints[anim_roots]]
@@ -699,6 +814,9 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                                      for n, leg in enumerate(legs)},
                         "blend_seconds": PLANT_BLEND_SECONDS, "reach": PLANT_REACH,
                         "hip_drop_max": float(drop.max())} if planted else {},
+              "floor": {char.names[leg[-1][1]]: {"frames_raised": raised[n],
+                                                 "most_raised": highest[n]}
+                        for n, leg in enumerate(legs)} if grounded else {},
               "source_leg": float(src_leg), "character_leg": float(dst_leg),
               "lift": float(lift),
               "start": float(fig.times[0]), "end": float(fig.times[-1]),
@@ -764,7 +882,8 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     return RetargetResult(output=str(out), take=str(take), character=str(character_path),
                           skeleton=str(char.skeleton.GetPath()), animation=str(anim_path),
                           map=str(map_path), mapped=len(pairs), joints=nj,
-                          map_joints=used, plant=record["plant"], map_conventions=(
+                          map_joints=used, plant=record["plant"], floor=record["floor"],
+                          map_conventions=(
                               [found.source, found.target] if found is not None else None),
                           start=float(times[0]), end=float(times[-1]), frames=len(times),
                           leg_ratio=float(k), warnings=stale,
@@ -878,5 +997,6 @@ def refresh(layer_path) -> RetargetResult:
             raise ConversionError(f"{path}: its {what} {p} cannot be found")
     return retarget(take, path, to=character, map=joint_map, skeleton=record.get("skeleton"),
                     flat_feet=bool(record.get("flat_feet", False)),
-                    plant=None if record.get("plant") else False, force=True)
+                    plant=None if record.get("plant") or record.get("floor") else False,
+                    force=True)
 

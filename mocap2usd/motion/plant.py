@@ -13,8 +13,8 @@ import numpy as np
 from .contacts import contact_intervals
 from .rotations import least_rotation
 
-__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "plant_goals", "hip_drop", "two_bone_ik",
-           "rotate_about", "subtree"]
+__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "plant_goals", "hip_drop", "two_bone_ik",
+           "above_ground", "clearance", "level_foot", "rotate_about", "subtree"]
 
 
 #: Seconds a planted foot blends in before its contact and out after it.
@@ -56,6 +56,50 @@ def plant_goals(on: np.ndarray, ankle: np.ndarray, fps: float) -> tuple:
     return goal, weight
 
 
+def clearance(world, sole, points, up, floor=0.0) -> np.ndarray:
+    """(B,) how far a foot is above the floor in each frame of ``world`` (B, J, 4, 4): the
+    lowest of its ``sole`` joints over ``floor`` on the ``up`` axis, and of its mesh
+    ``points`` [(joint, (P, 3) points in its frame, their own floor)] over theirs."""
+    clear = world[:, sole, up, 3].min(axis=1) - floor
+    for j, local, own in points:
+        height = world[:, j, up, :3] @ local.T + world[:, j, up, 3:4]         # (B, P)
+        clear = np.minimum(clear, height.min(axis=1) - own)
+    return clear
+
+
+#: How far (metres) a sole may dip below the floor before a leg bends to lift it: a
+#: capture's own millimetre of noise at a nearly straight knee would bend it visibly.
+FLOOR_SLACK_M = 0.001
+
+
+def above_ground(world, leg, sole, goal, weight, up, floor=0.0, points=(),
+                 slack=0.0) -> tuple:
+    """((B, 3) goal, (B,) weight, (B,) rise, (B,) loose) for :func:`two_bone_ik` on ``leg``
+    (hip, knee, ankle) that also keep the foot out of the ground: where the lowest of the
+    ``sole`` joints (the ankle and those below it) would be below ``floor`` on the ``up``
+    axis (by more than ``slack``, stage units) once the ankle reaches its (plant) target,
+    the target rises by as much, weight 1.
+    ``points`` [(joint, (P, 3) points in its frame, their floor)]: the foot's mesh, kept
+    above its own floor (where it reaches at rest, if lower). The foot keeps its world turn
+    through the IK, so its heights above the ankle are known before it runs; the rise is
+    continuous (0 wherever the foot is clear), and frames only the ground moves are
+    ``loose`` (the leg may stay as straight as it is), so there is no pop.
+    ``goal``/``weight`` None: no plant, only the ground."""
+    ankle = world[:, leg[2], :3, 3]
+    if goal is None:
+        goal, weight = ankle, np.zeros(len(ankle))
+    target = ankle + weight[:, None] * (goal - ankle)
+    clear = clearance(world, sole, points, up, floor)
+    rise = np.maximum(0.0, -(clear + target[:, up] - ankle[:, up]) - slack)
+    under = rise > 0
+    loose = under & (weight <= 0)
+    if not under.any():
+        return goal, weight, rise, loose
+    raised = target.copy()
+    raised[:, up] += rise
+    return np.where(under[:, None], raised, goal), np.where(under, 1.0, weight), rise, loose
+
+
 #: A planted leg is never straighter than this share of its full length.
 PLANT_REACH = 0.9995
 
@@ -90,6 +134,36 @@ def hip_drop(plants, ankles, hips, legs, rest_world, up, fps) -> np.ndarray:
     return np.convolve(np.pad(held, nb, mode="edge"), kernel, mode="valid")
 
 
+def level_foot(world, ankle, joints, rest, weight, up) -> None:
+    """Turn the foot at ``ankle`` (with ``joints``, the ankle and all below it) in
+    ``world`` (B, J, 4, 4), in place, by ``weight`` (B,) of the way onto its ``rest`` world
+    turn (3, 3) turned about the ``up`` axis only, as the foot now heads: a foot that
+    stands flat at rest stands flat. The heading is the turn's twist about the up axis
+    (its swing-twist split); the way is a slerp, so a smoothstep weight eases it in and
+    out. Frames of weight 0 are left as they are."""
+    from .rotations import matrix_to_quat, quat_to_matrix
+    idx = np.flatnonzero(weight > 0)
+    if not len(idx):
+        return
+    turn = world[idx, ankle, :3, :3] @ rest.T                  # the world turn from rest
+    q = matrix_to_quat(turn)                                   # (x, y, z, w)
+    twist = np.zeros_like(q)
+    twist[:, up], twist[:, 3] = q[:, up], q[:, 3]
+    norm = np.linalg.norm(twist, axis=1, keepdims=True)
+    twist = np.where(norm > 1e-12, twist / np.maximum(norm, 1e-300), [0.0, 0.0, 0.0, 1.0])
+    # the way from the turn to its twist (twist · turn⁻¹), by the weight: slerp from 1
+    fix = quat_to_matrix(twist) @ np.swapaxes(turn, -1, -2)
+    fq = matrix_to_quat(fix)
+    fq = np.where(fq[:, 3:] < 0, -fq, fq)                      # the short way
+    angle = 2 * np.arccos(np.clip(fq[:, 3], -1.0, 1.0))
+    axis = fq[:, :3] / np.maximum(np.linalg.norm(fq[:, :3], axis=1, keepdims=True), 1e-300)
+    half = 0.5 * angle * weight[idx]
+    part = np.concatenate([axis * np.sin(half)[:, None], np.cos(half)[:, None]], axis=1)
+    sub = world[idx]
+    rotate_about(sub, joints, quat_to_matrix(part), sub[:, ankle, :3, 3].copy())
+    world[idx] = sub
+
+
 def rotate_about(world, joints, rot, centre) -> None:
     """Turn the joints ``joints`` of ``world`` (B, J, 4, 4) rigidly by ``rot`` (B, 3, 3)
     about ``centre`` (B, 3), in place."""
@@ -100,13 +174,15 @@ def rotate_about(world, joints, rot, centre) -> None:
     world[:, joints] = w
 
 
-def two_bone_ik(world, leg, goal, weight, subtrees) -> None:
+def two_bone_ik(world, leg, goal, weight, subtrees, loose=None) -> None:
     """Move the ankle of ``leg`` (hip, knee, ankle joint indices) towards ``goal`` (B, 3)
     by ``weight`` (B,), in place in ``world`` (B, J, 4, 4): the thigh swings about the hip
     and the shin about the knee (rigidly, with everything below them), the knee staying in
     the plane of the hip, the goal and its own place before, and never straighter than
-    just short of full length; the foot keeps its world orientation. Frames of weight 0
-    are left as they are."""
+    just short of full length (in frames ``loose`` (B,) bool, no straighter than it was:
+    a goal at the ankle's own place then moves nothing, so the IK can start anywhere
+    without a pop); the foot keeps its world orientation. Frames of weight 0 are left as
+    they are."""
     idx = np.flatnonzero(weight > 0)
     if not len(idx):
         return
@@ -121,8 +197,11 @@ def two_bone_ik(world, leg, goal, weight, subtrees) -> None:
     l2 = np.linalg.norm(a0 - k0, axis=-1)
     target = a0 + weight[idx, None] * (goal[idx] - a0)
     d_vec = target - h
-    d = np.clip(np.linalg.norm(d_vec, axis=-1), np.abs(l1 - l2) + 1e-9 * (l1 + l2),
-                (l1 + l2) * PLANT_REACH)
+    longest = (l1 + l2) * PLANT_REACH
+    if loose is not None:
+        longest = np.where(loose[idx], np.maximum(longest, np.minimum(
+            np.linalg.norm(a0 - h, axis=-1), l1 + l2)), longest)
+    d = np.clip(np.linalg.norm(d_vec, axis=-1), np.abs(l1 - l2) + 1e-9 * (l1 + l2), longest)
     u = d_vec / np.maximum(np.linalg.norm(d_vec, axis=-1), 1e-300)[:, None]
     target = h + u * d[:, None]                      # as near the goal as the leg reaches
     pole = k0 - h

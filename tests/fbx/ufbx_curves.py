@@ -10,7 +10,6 @@ Run in a process of its own: the bindings (0.0.5) crash when a scene is freed, s
 is freed here (the process ends instead).
 """
 
-import gc
 import json
 import os
 import sys
@@ -18,8 +17,7 @@ import sys
 import numpy as np
 import ufbx
 
-gc.disable()                   # freeing scenes crashes the 0.0.5 bindings
-KEEP = []
+from ufbx_reference import KEEP, items     # (its import disables the garbage collector)
 
 
 def curves_of(path):
@@ -28,17 +26,11 @@ def curves_of(path):
     except Exception:                          # a file ufbx itself refuses
         return None
     KEEP.append(scene)
-    curves = scene.anim_curves
-    KEEP.append(curves)
     out = []
-    for i in range(len(curves)):
-        curve = curves[i]
-        keys = curve.keyframes
-        KEEP.extend([curve, keys])
-        if len(keys) < 2:
+    for curve in items(scene.anim_curves):
+        key = items(curve.keyframes)
+        if len(key) < 2:
             continue
-        key = [keys[k] for k in range(len(keys))]
-        KEEP.extend(key)
         times = np.array([k.time for k in key])
         if len(key) > 50:
             at = np.linspace(times[0], times[-1], 200)

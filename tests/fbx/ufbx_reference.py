@@ -25,20 +25,21 @@ gc.disable()                   # freeing evaluated scenes crashes the 0.0.5 bind
 KEEP = []
 
 
+def items(seq) -> list:
+    """The elements of a bindings list, it and each of them kept (freeing one may crash)."""
+    out = [seq[i] for i in range(len(seq))]
+    KEEP.append(seq)
+    KEEP.extend(out)
+    return out
+
+
 def main(path, times, y_up=False, skinned=False):
     scene = ufbx.load_file(path, target_axes=ufbx.axes_right_handed_y_up) if y_up else \
         ufbx.load_file(path)
     KEEP.append(scene)
     anim = scene.anim_stacks[0].anim if len(scene.anim_stacks) else scene.anim
     KEEP.append(anim)
-    nodes = scene.nodes
-    KEEP.append(nodes)
-    names = []
-    for i in range(len(nodes)):
-        node = nodes[i]
-        KEEP.append(node)           # every wrapper object too: freeing one may crash
-        if not node.is_root:
-            names.append(node.name)
+    names = [node.name for node in items(scene.nodes) if not node.is_root]
     frames, meshes = [], {}
     for t in times:
         evaluated = scene.evaluate(anim, t, evaluate_skinning=True) if skinned else \
