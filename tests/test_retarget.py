@@ -577,3 +577,47 @@ def test_no_plant_and_refresh_keep_their_choice(takes, tmp_path, capsys):
     assert "planted" not in capsys.readouterr().out
     assert dict(Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
                 )["plant"] == {}
+
+
+def test_onto_a_mixamo_named_skeleton_standing_below_its_origin_feet_stand_on_the_floor(
+        takes, tmp_path):
+    """The CMU walk onto the shared Mixamo take's skeleton as a character (cmu-mixamo): its
+    rest stands a metre below its origin (the hips there). Through each flat stretch the
+    foot is its rest turned about the up axis only and its ankle as high over the floor
+    (height 0) as its rest ankle is over its rest's lowest sole joint; no sole joint ever
+    goes more than the 1 mm slack below the floor (the walk's right toes dip 6 cm through
+    the source's)."""
+    from conftest import data_path
+    from mocap2usd.motion.contacts import contact_intervals
+    from mocap2usd.motion.kinematics import compose_transforms
+    from mocap2usd.commands.retarget import read_character
+    hero = tmp_path / "mixamo.usdc"
+    convert(data_path("bvh/mixamo-freebvh.bvh"), None, hero)
+    out = tmp_path / "walk.mixamo.usdc"
+    result = retarget(takes["07_05-walk"], out, to=hero, map="cmu-mixamo")
+    assert result.floor["mixamorig_RightFoot"]["most_raised"] > 3.0         # cm
+    asset = Usd.Stage.Open(str(hero))
+    char = read_character(asset)
+    rest = char.to_world @ compose_transforms(char.rest, char.parents)   # Y up, cm
+    stage = Usd.Stage.Open(str(out))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    got = np.swapaxes(joint_world(stage, times), -1, -2)                 # column-vector
+    flat = _flat_frames(takes["07_05-walk"])
+    checked = 0
+    for side, s in (("Left", "l"), ("Right", "r")):
+        sole = [char.names.index(f"mixamorig_{side}{j}") for j in ("Foot", "ToeBase",
+                                                                   "ToeBase_end")]
+        standing = rest[sole, 1, 3].min()
+        assert standing < -90.0
+        assert got[:, sole, 1, 3].min() > -0.1 - 1e-4                        # 1 mm slack
+        foot = sole[0]
+        for lo, hi in contact_intervals(flat[s]):
+            if hi - lo < 6:
+                continue
+            turn = got[lo:hi + 1, foot, :3, :3] @ rest[foot, :3, :3].T
+            np.testing.assert_allclose(turn[:, 1], np.broadcast_to([0, 1, 0], turn[:, 1].shape),
+                                       atol=1e-5)
+            np.testing.assert_allclose(got[lo:hi + 1, foot, 1, 3], rest[foot, 1, 3] - standing,
+                                       atol=1e-3)
+            checked += 1
+    assert checked >= 4

@@ -696,7 +696,11 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # move (the rest stands on the floor: a mesh reaching below it at rest, as a box round
     # a heel bone does, may reach as low in the take)
     sole_joints = [subtrees[leg[-1][1]] for leg in legs]
-    mesh = [(j, p, min(0.0, float((p @ dst_rest[j, up, :3] + dst_rest[j, up, 3]).min())))
+    # the level the character's rest stands at: its lowest sole joint (0 for a rig built
+    # on the floor; a skeleton whose root sits at the origin stands below it)
+    standing = float(min(dst_rest[js, up, 3].min() for js in sole_joints))
+    mesh = [(j, p, min(0.0, float((p @ dst_rest[j, up, :3] + dst_rest[j, up, 3]).min())
+                       - standing))
             for j, p in sole_points(char, [j for js in sole_joints for j in js])]
     soles = [[m for m in mesh if m[0] in set(js)] for js in sole_joints]
     clear = np.empty((len(legs), nf))            # each foot's height over the floor
@@ -733,10 +737,11 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     plants = [plant_goals(flat[n], ankles[n], fig.fps) for n in range(len(legs))] \
         if planted else []
     if flat_feet:
-        # a levelled foot (below) stands as at rest: its ankle at its rest height puts its
-        # sole on the floor, however high the source's ankle was over its own
+        # a levelled foot (below) stands as at rest: its ankle at its rest height over the
+        # rest's standing level puts its sole on the floor, however high the source's ankle
+        # was over its own
         for n, leg in enumerate(legs if planted else ()):
-            plants[n][0][:, up] = dst_rest[leg[-1][1], up, 3]
+            plants[n][0][:, up] = dst_rest[leg[-1][1], up, 3] - standing
     # where a planted leg could not reach its foot, the hips come down as far as it needs
     # (smoothly), as a person's do at the end of a long step
     drop = hip_drop(plants, ankles, thighs, [[t for _, t in leg] for leg in legs], dst_rest, up,
