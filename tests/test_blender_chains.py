@@ -90,6 +90,24 @@ def test_a_retargeted_loop_is_one_cycle_as_blender_plays_it(tmp_path):
     assert np.abs((first - first[hips]) - (last - last[hips])).max() > 1e-3
 
 
+def _bend(hip, knee, ankle) -> np.ndarray:
+    """(F,) degrees each knee bends from straight."""
+    a, b = knee - hip, ankle - knee
+    cos = np.sum(a * b, axis=-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
+#: each take's legs (hip, knee, ankle) by side
+sources_legs = {
+    "cmu-walk": {"L": ("lfemur", "ltibia", "lfoot"), "R": ("rfemur", "rtibia", "rfoot")},
+    "cmu-dance": {"L": ("lfemur", "ltibia", "lfoot"), "R": ("rfemur", "rtibia", "rfoot")},
+    "bvh-walk": {"L": ("LeftHip", "LeftKnee", "LeftAnkle"),
+                 "R": ("RightHip", "RightKnee", "RightAnkle")},
+    "mixamo": {s: tuple(f"mixamorig:{side}{j}" for j in ("UpLeg", "Leg", "Foot"))
+               for s, side in (("L", "Left"), ("R", "Right"))},
+}
+
+
 #: (convert arguments, map) of the takes an animator's feet are checked on
 FOOT_TAKES = {
     "cmu-walk": (["cmu-usc-csci520/07-walk.asf", "cmu-usc-csci520/07_05-walk.amc"],
@@ -107,7 +125,8 @@ def test_feet_stand_flat_stay_put_and_never_sink_as_blender_plays_them(tmp_path,
     Blender's importer poses them: through each stretch the source foot lies flat, the
     foot bone stands within 3° of its rest pitch (flat on the ground, as rigs are built)
     and its head moves under 5 mm; at no frame does the heel (its bone's head and tail),
-    the ball or the toe tip go more than 5 mm below the floor."""
+    the ball or the toe tip go more than 5 mm below the floor; the knees bend within the
+    source's own range (0.5°)."""
     from conftest import data_path
     from mocap2usd.commands.edit import mirror_pairs
     from mocap2usd.motion.contacts import contact_intervals, flat_frames, foot_points
@@ -142,6 +161,12 @@ def test_feet_stand_flat_stay_put_and_never_sink_as_blender_plays_them(tmp_path,
         sole = np.stack([heads[:, heel, 2], tails[:, heel, 2], heads[:, toe, 2],
                          tails[:, toe, 2]], axis=1)
         assert sole.min() > -5e-3, (side, float(sole.min()))
+        thigh, shin = (bones.index(f"{b}_{side}") for b in ("thigh", "shin"))
+        bend = _bend(heads[:, thigh], heads[:, shin], heads[:, foot])
+        source = _bend(*np.moveaxis(fig.positions(joints=[
+            fig.names.index(sources_legs[name][side][j]) for j in range(3)]), 1, 0))
+        assert source.min() - 0.5 <= bend.min() and bend.max() <= source.max() + 0.5, \
+            (side, bend.min(), bend.max(), source.min(), source.max())
     assert stretches >= 2
 
 
@@ -162,3 +187,4 @@ def test_a_mixamo_take_on_rigify_plays_in_blender_as_usdskel_composes_it(tmp_pat
     idx = [names.index(b) for b in got["bones"]]
     height = float(np.ptp(want[0, :, 2]))
     assert np.abs(np.array(got["heads"]) - want[:, idx]).max() <= 1e-5 * height
+

@@ -4,8 +4,10 @@ levelling of a foot, and an IK that may start anywhere without a pop."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from mocap2usd.motion.plant import above_ground, level_foot, subtree, two_bone_ik
+from mocap2usd.motion.plant import (PLANT_REACH, above_ground, knee_reach, level_foot, subtree,
+                                    two_bone_ik)
 from mocap2usd.motion.rotations import quat_to_matrix
 
 #: hip 0 at height 1, knee 1, ankle 2, toe 3 (ahead of the ankle, at its height)
@@ -69,3 +71,19 @@ def test_a_levelled_foot_is_its_rest_turned_about_the_up_axis_by_the_weight():
     half = quat_to_matrix(np.array([0.0, np.sin(-0.075), 0.0, np.cos(-0.075)]))  # -0.15 rad
     np.testing.assert_allclose(world[1, 2, :3, :3] @ np.linalg.inv(yaw @ pitch),
                                yaw @ half @ yaw.T, atol=1e-9)             # half way
+
+
+def test_a_legs_reach_keeps_the_sources_least_knee_bend():
+    # a knee bent 90°: thigh 3 and shin 4 reach 5; straight, PLANT_REACH of 7
+    assert knee_reach(3.0, 4.0, np.pi / 2) == 5.0
+    assert knee_reach(3.0, 4.0, 0.0) == PLANT_REACH * 7.0
+    world = _leg(bend=0.05, ankle_height=0.0)
+    subtrees = {j: subtree(PARENTS, j) for j in range(4)}
+    hip, knee = world[0, 0, :3, 3], world[0, 1, :3, 3]
+    l1 = l2 = float(np.linalg.norm(knee - hip))
+    reach = knee_reach(l1, l2, np.radians(30.0))
+    two_bone_ik(world, [0, 1, 2], np.tile([0.0, 0.0, -1.0], (3, 1)), np.ones(3), subtrees,
+                reach=reach)                           # a goal out of reach: bent 30°
+    a, b = world[0, 1, :3, 3] - world[0, 0, :3, 3], world[0, 2, :3, 3] - world[0, 1, :3, 3]
+    bend = np.degrees(np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b)))
+    assert bend == pytest.approx(30.0, abs=1e-6)

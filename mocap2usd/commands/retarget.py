@@ -67,8 +67,8 @@ from ..read.jointmaps import MapEntry, check_joints, read_joint_map
 from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
 from ..motion.contacts import _is_below, contact_intervals, detect_contacts, flat_frames
 from ..motion.plant import (FLOOR_SLACK_M, PLANT_BLEND_SECONDS, PLANT_REACH, above_ground,
-                            clearance, hip_drop, level_foot, plant_goals, subtree,
-                            two_bone_ik)
+                            clearance, hip_drop, knee_reach, level_foot, plant_goals,
+                            subtree, two_bone_ik)
 from ..motion.rotations import least_rotation
 from ..motion.joints import with_ancestors
 from ..motion.kinematics import affine_inverse, compose_transforms
@@ -734,6 +734,12 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # planted where the source foot lies flat (heel and toe down): before and after, as it
     # strikes with the heel and rolls off the toes, it turns about them as the source's does
     planted = plant is not False and any(c.any() for c in flat.values())
+    # a planted leg is never straighter than the source's leg ever is (its least knee
+    # bend over the take), nor than PLANT_REACH of its length
+    reaches = [knee_reach(*(np.linalg.norm(dst_rest[b, :3, 3] - dst_rest[a, :3, 3])
+                            for a, b in ((leg[0][1], leg[1][1]), (leg[1][1], leg[2][1]))),
+                          _least_bend(fig, [s for s, _ in leg])) for leg in legs] \
+        if planted else None
     plants = [plant_goals(flat[n], ankles[n], fig.fps) for n in range(len(legs))] \
         if planted else []
     if flat_feet:
@@ -745,7 +751,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # where a planted leg could not reach its foot, the hips come down as far as it needs
     # (smoothly), as a person's do at the end of a long step
     drop = hip_drop(plants, ankles, thighs, [[t for _, t in leg] for leg in legs], dst_rest, up,
-                    fig.fps) if planted else \
+                    fig.fps, reaches) if planted else \
         np.zeros(nf)
     del ankles, thighs
     # with the plant (not --no-plant) no foot goes through the floor either
@@ -787,7 +793,8 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                                                      slack=slack)
             raised[n] += int(np.count_nonzero(rise))
             highest[n] = max(highest[n], float(rise.max(initial=0.0)))
-            two_bone_ik(world, chain, goal, weight, subtrees, loose)
+            two_bone_ik(world, chain, goal, weight, subtrees, loose,
+                        reaches[n] if planted else None)
         # each joint under its parent (the skeleton's transform cancels), a root under it
         local = affine_inverse(world[:, anim_parents]) @ world[:, anim_joints]
         local[:, anim_roots] = to_skel @ world[:, anim_joints[anim_roots]]
@@ -901,6 +908,16 @@ BLOCK = 4096
 
 #: Stance frames averaged for a foot's calibration (spread over the take), at most.
 STANCE_SAMPLES = 20_000
+
+
+def _least_bend(fig, leg) -> float:
+    """The source leg's (hip, knee, ankle) least knee bend over the take (radians from
+    straight)."""
+    pos = fig.positions(joints=list(leg))
+    thigh, shin = pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 1]
+    cos = np.sum(thigh * shin, axis=1) / np.maximum(
+        np.linalg.norm(thigh, axis=1) * np.linalg.norm(shin, axis=1), 1e-300)
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)).min()) if len(cos) else 0.0
 
 
 def _leg_contacts(fig, legs) -> tuple:

@@ -13,7 +13,7 @@ import numpy as np
 from .contacts import contact_intervals
 from .rotations import least_rotation
 
-__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "plant_goals", "hip_drop", "two_bone_ik",
+__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "knee_reach", "plant_goals", "hip_drop", "two_bone_ik",
            "above_ground", "clearance", "level_foot", "rotate_about", "subtree"]
 
 
@@ -104,14 +104,23 @@ def above_ground(world, leg, sole, goal, weight, up, floor=0.0, points=(),
 PLANT_REACH = 0.9995
 
 
-def hip_drop(plants, ankles, hips, legs, rest_world, up, fps) -> np.ndarray:
+def knee_reach(l1, l2, least_bend) -> float:
+    """The farthest a leg of thigh ``l1`` and shin ``l2`` reaches with its knee bent by
+    ``least_bend`` (radians from straight), and never past ``PLANT_REACH`` of its length:
+    an IK held to it bends the knee at least as much as the source's ever is."""
+    at_bend = np.sqrt(l1 * l1 + l2 * l2 + 2 * l1 * l2 * np.cos(least_bend))
+    return float(min(PLANT_REACH * (l1 + l2), at_bend))
+
+
+def hip_drop(plants, ankles, hips, legs, rest_world, up, fps, reaches=None) -> np.ndarray:
     """(F,) how far (stage units, along the up axis ``up``) the hips must come down each frame so
     every planted leg reaches its goal at no more than ``PLANT_REACH`` of its length: the
     least drop per leg and frame, the largest over the legs, then spread over the plant's
     blend time either side and smoothed the same, so it eases in and out. ``plants`` is
     [(goal, weight)] per leg (:func:`plant_goals`), ``ankles`` and ``hips`` (L, F, 3) the
     legs' joints before any plant, ``legs`` [(hip, knee, ankle)] joint indices,
-    ``rest_world`` (J, 4, 4) the rest pose (the legs' lengths)."""
+    ``rest_world`` (J, 4, 4) the rest pose (the legs' lengths); ``reaches`` each leg's
+    farthest reach (default ``PLANT_REACH`` of its length, see :func:`knee_reach`)."""
     nf = ankles.shape[1]
     need = np.zeros(nf)
     e = np.eye(3)[up]
@@ -119,7 +128,7 @@ def hip_drop(plants, ankles, hips, legs, rest_world, up, fps) -> np.ndarray:
         goal, weight = plants[n]
         length = float(np.linalg.norm(rest_world[knee, :3, 3] - rest_world[hip, :3, 3]) +
                        np.linalg.norm(rest_world[ankle, :3, 3] - rest_world[knee, :3, 3]))
-        reach = PLANT_REACH * length
+        reach = PLANT_REACH * length if reaches is None else reaches[n]
         target = ankles[n] + weight[:, None] * (goal - ankles[n])
         d = target - hips[n]
         de = d @ e
@@ -174,12 +183,13 @@ def rotate_about(world, joints, rot, centre) -> None:
     world[:, joints] = w
 
 
-def two_bone_ik(world, leg, goal, weight, subtrees, loose=None) -> None:
+def two_bone_ik(world, leg, goal, weight, subtrees, loose=None, reach=None) -> None:
     """Move the ankle of ``leg`` (hip, knee, ankle joint indices) towards ``goal`` (B, 3)
     by ``weight`` (B,), in place in ``world`` (B, J, 4, 4): the thigh swings about the hip
     and the shin about the knee (rigidly, with everything below them), the knee staying in
     the plane of the hip, the goal and its own place before, and never straighter than
-    just short of full length (in frames ``loose`` (B,) bool, no straighter than it was:
+    just short of full length (``reach``: no farther than that length, see
+    :func:`knee_reach`; in frames ``loose`` (B,) bool, no straighter than it was:
     a goal at the ankle's own place then moves nothing, so the IK can start anywhere
     without a pop); the foot keeps its world orientation. Frames of weight 0 are left as
     they are."""
@@ -197,7 +207,8 @@ def two_bone_ik(world, leg, goal, weight, subtrees, loose=None) -> None:
     l2 = np.linalg.norm(a0 - k0, axis=-1)
     target = a0 + weight[idx, None] * (goal[idx] - a0)
     d_vec = target - h
-    longest = (l1 + l2) * PLANT_REACH
+    longest = (l1 + l2) * PLANT_REACH if reach is None else np.minimum(
+        (l1 + l2) * PLANT_REACH, reach)
     if loose is not None:
         longest = np.where(loose[idx], np.maximum(longest, np.minimum(
             np.linalg.norm(a0 - h, axis=-1), l1 + l2)), longest)
