@@ -188,3 +188,34 @@ def test_a_mixamo_take_on_rigify_plays_in_blender_as_usdskel_composes_it(tmp_pat
     height = float(np.ptp(want[0, :, 2]))
     assert np.abs(np.array(got["heads"]) - want[:, idx]).max() <= 1e-5 * height
 
+
+
+@pytest.mark.parametrize("name", ["cmu-walk", "cmu-dance"])
+def test_an_auto_loop_plays_cyclically_in_blender_without_a_hitch(tmp_path, name):
+    """``edit --loop auto`` on the CMU walk and dance, as Blender imports the cycle and
+    plays it round (the frame after the last is the first): no pose shows twice at the seam,
+    and the pose's velocity and acceleration across the seam (every bone about the hips)
+    are within the cycle's own 99th percentile."""
+    from conftest import data_path
+    sources, _ = FOOT_TAKES[name]
+    take, loop = tmp_path / "take.usdc", tmp_path / "loop.usdc"
+    assert main(["convert", *[str(data_path(f)) for f in sources], "-o", str(take)]) == 0
+    assert main(["edit", str(take), "-o", str(loop), "--loop", "auto"]) == 0
+    stage = Usd.Stage.Open(str(loop))
+    frames = [float(f) for f in np.arange(stage.GetStartTimeCode(),
+                                          stage.GetEndTimeCode() + 0.5)]
+    got = run_blender([{"file": str(loop), "frames": frames}], tmp_path)[0]
+    assert got["action_range"] == [frames[0], frames[-1]]
+    heads = np.array(got["heads"])
+    pose = heads - heads[:, got["bones"].index("root")][:, None]
+    ring = np.concatenate([pose[-2:], pose, pose[:2]])       # played round: ..., n-1, 0, ...
+    speed = np.linalg.norm(np.diff(ring, axis=0), axis=2).max(axis=1)    # step into f+1
+    accel = np.linalg.norm(ring[2:] - 2 * ring[1:-1] + ring[:-2], axis=2).max(axis=1)
+    n = len(pose)
+    # the seam: the step from the last frame to the first, the accelerations either side
+    seam_speed = speed[n + 1]
+    seam_accel = accel[[n, n + 1]]
+    inside_speed, inside_accel = speed[2:n + 1], accel[2:n]
+    assert np.abs(pose[-1] - pose[0]).max() > 1e-4                  # no pose twice
+    assert seam_speed <= np.percentile(inside_speed, 99), (seam_speed, inside_speed.max())
+    assert seam_accel.max() <= np.percentile(inside_accel, 99), (seam_accel, inside_accel.max())
