@@ -137,11 +137,14 @@ def test_feet_stand_flat_stay_put_and_never_sink_as_blender_plays_them(tmp_path,
     assert main(["retarget", str(take), "-o", str(hero), "--to", str(RIGIFY), "--map",
                  joint_map]) == 0
     stage = Usd.Stage.Open(str(hero))
-    frames = [float(f) for f in np.arange(stage.GetStartTimeCode(),
-                                          stage.GetEndTimeCode() + 0.5)]
+    every = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    # every frame up to 250, else every k-th (Blender 4.5 poses a frame in ~60 ms)
+    step = int(np.ceil(len(every) / 250))
+    frames = [float(f) for f in every[::step]]
     got = run_blender([{"file": str(hero), "frames": frames}], tmp_path)[0]
     fig = read_take(Usd.Stage.Open(str(take)), dtype=np.float32)
     flat = flat_frames(fig, foot_points(fig, mirror_pairs(fig.names, None)[1]))
+    flat = {side: on[::step] for side, on in flat.items()}
     heads, tails = np.array(got["heads"]), np.array(got["tails"])        # Z up, metres
     bones = got["bones"]
     stretches = 0
@@ -150,7 +153,7 @@ def test_feet_stand_flat_stay_put_and_never_sink_as_blender_plays_them(tmp_path,
         rest = np.array(got["rest_tails"][foot]) - np.array(got["rest_heads"][foot])
         rest_pitch = np.degrees(np.arcsin(rest[2] / np.linalg.norm(rest)))
         for lo, hi in contact_intervals(flat[s]):
-            if hi - lo < 6:
+            if (hi - lo) * step < 6:
                 continue
             ground = heads[lo:hi + 1, foot, :2]
             assert np.linalg.norm(ground - ground[0], axis=1).max() < 5e-3, (side, lo, hi)
@@ -164,7 +167,7 @@ def test_feet_stand_flat_stay_put_and_never_sink_as_blender_plays_them(tmp_path,
         thigh, shin = (bones.index(f"{b}_{side}") for b in ("thigh", "shin"))
         bend = _bend(heads[:, thigh], heads[:, shin], heads[:, foot])
         source = _bend(*np.moveaxis(fig.positions(joints=[
-            fig.names.index(sources_legs[name][side][j]) for j in range(3)]), 1, 0))
+            fig.names.index(sources_legs[name][side][j]) for j in range(3)])[::step], 1, 0))
         assert source.min() - 0.5 <= bend.min() and bend.max() <= source.max() + 0.5, \
             (side, bend.min(), bend.max(), source.min(), source.max())
     assert stretches >= 2
