@@ -1,9 +1,9 @@
 """Foot plant: a foot held in place through a contact by a two-bone IK on its leg.
 
-Shared by ``retarget --plant`` (on the character) and ``edit --plant`` (a capture's own foot
-skate). Arrays are world or skeleton-space transforms (B, J, 4, 4), column-vector (rotation
-block and translation column), positions (F, 3) in the same space; a leg is (hip, knee,
-ankle) joint indices.
+Shared by ``retarget --plant`` (on the character: with the floor and levelled feet too) and
+``edit --plant`` (a capture's own foot skate). Arrays are world or skeleton-space transforms
+(B, J, 4, 4), column-vector (rotation block and translation column), positions (F, 3) in the
+same space; a leg is (hip, knee, ankle) joint indices.
 """
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ import numpy as np
 from .contacts import contact_intervals
 from .rotations import least_rotation
 
-__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "knee_reach", "plant_goals", "hip_drop", "two_bone_ik",
-           "above_ground", "clearance", "level_foot", "rotate_about", "subtree"]
+__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "knee_reach", "plant_goals",
+           "hip_drop", "two_bone_ik", "above_ground", "clearance", "level_foot",
+           "rotate_about", "subtree"]
 
 
 #: Seconds a planted foot blends in before its contact and out after it.
