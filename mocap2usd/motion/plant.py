@@ -169,9 +169,11 @@ def level_foot(world, ankle, joints, rest, weight, up) -> None:
     axis = fq[:, :3] / np.maximum(np.linalg.norm(fq[:, :3], axis=1, keepdims=True), 1e-300)
     half = 0.5 * angle * weight[idx]
     part = np.concatenate([axis * np.sin(half)[:, None], np.cos(half)[:, None]], axis=1)
-    sub = world[idx]
-    rotate_about(sub, joints, quat_to_matrix(part), sub[:, ankle, :3, 3].copy())
-    world[idx] = sub
+    # only the foot's own joints, at those frames: a block's whole skeleton is 40× more
+    cols = np.asarray(joints)
+    sub = world[np.ix_(idx, cols)]
+    rotate_about(sub, slice(None), quat_to_matrix(part), world[idx, ankle, :3, 3])
+    world[np.ix_(idx, cols)] = sub
 
 
 def rotate_about(world, joints, rot, centre) -> None:
