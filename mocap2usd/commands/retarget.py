@@ -704,6 +704,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
             for j, p in sole_points(char, [j for js in sole_joints for j in js])]
     soles = [[m for m in mesh if m[0] in set(js)] for js in sole_joints]
     clear = np.empty((len(legs), nf))            # each foot's height over the floor
+    bend = [np.pi] * len(legs)                   # each source leg's least knee bend
     # one constant lift. Where the source's feet lie flat somewhere (else, where they touch
     # the ground): the character's soles on the floor there (their median height over it
     # 0), so the floor the source stands on, at whatever height it was captured, is the
@@ -724,9 +725,9 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
             ankles[n, a:a + BLOCK] = world[:, leg[-1][1], :3, 3]
             thighs[n, a:a + BLOCK] = world[:, leg[0][1], :3, 3]
             clear[n, a:a + BLOCK] = clearance(world, sole_joints[n], soles[n], up)
-    stood = np.concatenate([clear[n][(flat if any(f.any() for f in flat.values()) else
-                                      contacts)[n]] for n in range(len(legs))]) \
-        if flat else []
+            bend[n] = min(bend[n], _least_bend(src_world[:, [j for j, _ in leg]][..., :3, 3]))
+    down = flat if any(f.any() for f in flat.values()) else contacts
+    stood = np.concatenate([clear[n][down[n]] for n in range(len(legs))]) if down else []
     lift = -float(np.median(stood)) if len(stood) else float(np.median(gap))
     del clear
     ankles[..., up] += lift
@@ -738,8 +739,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # bend over the take), nor than PLANT_REACH of its length
     reaches = [knee_reach(*(np.linalg.norm(dst_rest[b, :3, 3] - dst_rest[a, :3, 3])
                             for a, b in ((leg[0][1], leg[1][1]), (leg[1][1], leg[2][1]))),
-                          _least_bend(fig, [s for s, _ in leg])) for leg in legs] \
-        if planted else None
+                          bend[n]) for n, leg in enumerate(legs)] if planted else None
     plants = [plant_goals(flat[n], ankles[n], fig.fps) for n in range(len(legs))] \
         if planted else []
     if flat_feet:
@@ -910,14 +910,13 @@ BLOCK = 4096
 STANCE_SAMPLES = 20_000
 
 
-def _least_bend(fig, leg) -> float:
-    """The source leg's (hip, knee, ankle) least knee bend over the take (radians from
-    straight)."""
-    pos = fig.positions(joints=list(leg))
-    thigh, shin = pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 1]
+def _least_bend(points) -> float:
+    """The least knee bend (radians from straight) of a leg's (B, 3, 3) hip, knee and ankle
+    places over its frames."""
+    thigh, shin = points[:, 1] - points[:, 0], points[:, 2] - points[:, 1]
     cos = np.sum(thigh * shin, axis=1) / np.maximum(
         np.linalg.norm(thigh, axis=1) * np.linalg.norm(shin, axis=1), 1e-300)
-    return float(np.arccos(np.clip(cos, -1.0, 1.0)).min()) if len(cos) else 0.0
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)).min()) if len(cos) else np.pi
 
 
 def _leg_contacts(fig, legs) -> tuple:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .contacts import contact_intervals
-from .rotations import least_rotation
+from .rotations import least_rotation, matrix_to_quat, quat_power, quat_to_matrix
 
 __all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "knee_reach", "plant_goals",
            "hip_drop", "two_bone_ik", "above_ground", "clearance", "level_foot",
@@ -151,7 +151,6 @@ def level_foot(world, ankle, joints, rest, weight, up) -> None:
     stands flat at rest stands flat. The heading is the turn's twist about the up axis
     (its swing-twist split); the way is a slerp, so a smoothstep weight eases it in and
     out. Frames of weight 0 are left as they are."""
-    from .rotations import matrix_to_quat, quat_to_matrix
     idx = np.flatnonzero(weight > 0)
     if not len(idx):
         return
@@ -161,14 +160,9 @@ def level_foot(world, ankle, joints, rest, weight, up) -> None:
     twist[:, up], twist[:, 3] = q[:, up], q[:, 3]
     norm = np.linalg.norm(twist, axis=1, keepdims=True)
     twist = np.where(norm > 1e-12, twist / np.maximum(norm, 1e-300), [0.0, 0.0, 0.0, 1.0])
-    # the way from the turn to its twist (twist · turn⁻¹), by the weight: slerp from 1
-    fix = quat_to_matrix(twist) @ np.swapaxes(turn, -1, -2)
-    fq = matrix_to_quat(fix)
-    fq = np.where(fq[:, 3:] < 0, -fq, fq)                      # the short way
-    angle = 2 * np.arccos(np.clip(fq[:, 3], -1.0, 1.0))
-    axis = fq[:, :3] / np.maximum(np.linalg.norm(fq[:, :3], axis=1, keepdims=True), 1e-300)
-    half = 0.5 * angle * weight[idx]
-    part = np.concatenate([axis * np.sin(half)[:, None], np.cos(half)[:, None]], axis=1)
+    # the way from the turn to its twist (twist · turn⁻¹), by the weight
+    part = quat_power(matrix_to_quat(quat_to_matrix(twist) @ np.swapaxes(turn, -1, -2)),
+                      weight[idx])
     # only the foot's own joints, at those frames: a block's whole skeleton is 40× more
     cols = np.asarray(joints)
     sub = world[np.ix_(idx, cols)]

@@ -12,7 +12,7 @@ import numpy as np
 __all__ = ["least_rotation", "axis_matrix", "euler_matrix", "axis_quat", "quat_multiply", "quat_conjugate",
            "quat_rotate", "quat_to_matrix", "matrix_to_quat", "normalize", "sign_continuous",
            "sign_continuous_block", "written_dots", "euler_from_matrices", "euler_angles",
-           "to_axes"]
+           "to_axes", "quat_slerp", "quat_power"]
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 
@@ -155,6 +155,28 @@ def matrix_to_quat(m) -> np.ndarray:
 def normalize(q) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_slerp(a, b, w) -> np.ndarray:
+    """(T, 4) float64 spherical interpolation of (T, 4) quaternions (x, y, z, w) from ``a``
+    to ``b`` the short way, by ``w`` (T,), renormalised (a linear blend below 1e-9 of sine).
+    :func:`mocap2usd.motion.sampling.slerp` is USD's own float32 one, for baking samples."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    dot = np.sum(a * b, axis=-1)
+    b = np.where(dot[:, None] < 0, -b, b)
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    sin = np.sin(theta)
+    near = sin < 1e-9
+    safe = np.where(near, 1.0, sin)
+    k0 = np.where(near, 1 - w, np.sin((1 - w) * theta) / safe)
+    k1 = np.where(near, w, np.sin(w * theta) / safe)
+    q = k0[:, None] * a + k1[:, None] * b
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_power(q, w) -> np.ndarray:
+    """(T, 4) the turn of ``q`` (T, 4) scaled by ``w`` (T,): the slerp from no turn."""
+    return quat_slerp(np.broadcast_to([0.0, 0.0, 0.0, 1.0], np.shape(q)), q, w)
 
 
 def sign_continuous(q, axis: int = 0) -> np.ndarray:

@@ -34,7 +34,8 @@ import numpy as np
 
 from ..errors import ParseError, located_warning
 from ..files import sha256, trim_heap
-from ..motion.rotations import euler_angles, euler_matrix, quat_to_matrix, to_axes
+from ..motion.rotations import (euler_angles, euler_matrix, quat_power, quat_slerp,
+                                quat_to_matrix, to_axes)
 from . import fbx6_takes
 from .bvh import _assemble
 from .fbx_anim import animation_layers, evaluate, frame_rate, stacks, ticks_per_second
@@ -216,7 +217,7 @@ def _blend(prop, values, above, times, order) -> np.ndarray:
             values = given
         elif by_turn:
             a, b = _quats(values, order), _quats(given, order)
-            q = _quat_mul(a, _quat_power(b, w)) if mode == 0 else _slerp(a, b, w)
+            q = _quat_mul(a, quat_power(b, w)) if mode == 0 else quat_slerp(a, b, w)
             values = to_axes(euler_angles(quat_to_matrix(q), order), order)
         elif multiply:
             values = values * _power(given, w[:, None]) if mode == 0 else \
@@ -244,26 +245,6 @@ def _quat_mul(a, b) -> np.ndarray:
     """(T, 4) a · b, quaternions (x, y, z, w)."""
     from ..motion.rotations import quat_multiply
     return quat_multiply(a, b)
-
-
-def _quat_power(q, w) -> np.ndarray:
-    """(T, 4) the turn of q scaled by w (T,)."""
-    return _slerp(np.broadcast_to([0.0, 0.0, 0.0, 1.0], q.shape), q, w)
-
-
-def _slerp(a, b, w) -> np.ndarray:
-    """(T, 4) float64 spherical interpolation from a to b (the short way) by w (T,)."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    dot = np.sum(a * b, axis=-1)
-    b = np.where(dot[:, None] < 0, -b, b)
-    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
-    sin = np.sin(theta)
-    near = sin < 1e-9
-    safe = np.where(near, 1.0, sin)
-    k0 = np.where(near, 1 - w, np.sin((1 - w) * theta) / safe)
-    k1 = np.where(near, w, np.sin(w * theta) / safe)
-    q = k0[:, None] * a + k1[:, None] * b
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def _local_block(model, curves, times) -> tuple:
