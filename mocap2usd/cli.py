@@ -571,6 +571,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     p.set_defaults(func=cmd_relink)
 
+    p = sub.add_parser("blender-addon", help="write the Blender add-on that keys contacts "
+                                             "and root motion on USD import",
+                       description="Write mocap2usd's Blender add-on (one .py file, for "
+                                   "Blender 4.2 and later).\n\n"
+                                   "Installed and enabled, it hooks every USD import (File > "
+                                   "Import > Universal\nScene Description) and, on what "
+                                   "mocap2usd wrote:\n"
+                                   "  - keys the contacts (edit --contacts) as 0/1 float "
+                                   "properties of the\n    armature data;\n"
+                                   "  - replaces the root motion's Transform Cache constraint "
+                                   "(edit --in-place\n    --root-motion) by location, "
+                                   "rotation and scale keys;\n"
+                                   "  - sets the scene's frame rate to the take's "
+                                   "timeCodesPerSecond.\n"
+                                   "Blender's own importer keys neither contacts nor root "
+                                   "motion, and ignores the rate.",
+                       epilog="install it in Blender: Edit > Preferences > Add-ons > "
+                              "(the menu at the top right)\nInstall from Disk, pick the file, "
+                              "tick it; or from a script:\n"
+                              "  bpy.ops.preferences.addon_install(filepath=FILE)\n"
+                              "  bpy.ops.preferences.addon_enable(module="
+                              "'mocap2usd_usd_import')\n\n"
+                              "example: mocap2usd blender-addon -o ~/Downloads",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-o", "--output", default=".", metavar="PATH",
+                   help="a folder (the file keeps its name, mocap2usd_usd_import.py) or a "
+                        ".py file named as a Python module (default: the current folder)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=cmd_blender_addon)
+
     p = sub.add_parser("inspect", help="what a take, layer or shot (or an FBX file) holds",
                        description="Print the layer stack (and which layer supplies the "
                                    "animation samples), frame range, fps, units and figure "
@@ -1002,6 +1032,14 @@ def cmd_relink(args) -> int:
     else:
         print(f"relinked {args.layer}: " + ", ".join(f"{what} {old} -> {new}"
                                                       for what, (old, new) in changes.items()))
+    return EXIT_OK
+
+
+def cmd_blender_addon(args) -> int:
+    from .shipped import write_blender_addon
+    out = write_blender_addon(args.output, force=args.force)
+    print(f"wrote {out}: in Blender, Edit > Preferences > Add-ons > Install from Disk, "
+          f"then tick it")
     return EXIT_OK
 
 

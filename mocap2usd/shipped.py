@@ -1,5 +1,6 @@
-"""What ships inside the package: joint maps (``maps/*.json``, ``--map NAME``) and characters
-(``characters/*.usdc``, ``--to NAME``), and how a layer records one.
+"""What ships inside the package: joint maps (``maps/*.json``, ``--map NAME``), characters
+(``characters/*.usdc``, ``--to NAME``) and the Blender add-on (``blender/``), and how a layer
+records a map or a character.
 
 A layer records a shipped file by package, version and name (``{"shipped": NAME, "package":
 "mocap2usd", "version": V, "sha256": …}``), never by a path into site-packages, so it stays
@@ -15,7 +16,7 @@ from pathlib import Path
 from ._version import __version__
 
 __all__ = ["shipped_maps", "shipped_characters", "shipped_name", "input_record",
-           "recorded_input", "PACKAGE"]
+           "recorded_input", "blender_addon", "write_blender_addon", "PACKAGE"]
 
 PACKAGE = "mocap2usd"
 
@@ -65,3 +66,31 @@ def recorded_input(dep: dict, anchor_dir: Path) -> Path:
     if dep.get("shipped"):
         return {**shipped_maps(), **shipped_characters()}[dep["shipped"]]
     return (Path(anchor_dir) / dep["path"]).resolve()
+
+
+#: The Blender add-on's file name (Blender names the add-on's module after it).
+BLENDER_ADDON = "mocap2usd_usd_import.py"
+
+
+def blender_addon() -> Path:
+    """The Blender add-on that ships with mocap2usd (a single file to install in Blender:
+    it keys contacts and root motion on USD import and sets the scene's frame rate)."""
+    return Path(str(resources.files(PACKAGE) / "blender" / BLENDER_ADDON))
+
+
+def write_blender_addon(out=".", force: bool = False) -> Path:
+    """Write a copy of :func:`blender_addon` to ``out`` (a folder, where it keeps its name,
+    or a ``.py`` file whose name is a Python module name), atomically; the path written.
+    An existing file is replaced only with ``force``."""
+    from .errors import UsageError
+    from .files import atomic_output, check_target
+    out = Path(out)
+    if out.is_dir():
+        out = out / BLENDER_ADDON
+    elif out.suffix != ".py" or not out.stem.isidentifier():
+        raise UsageError(f"{out}: the add-on is a .py file named as a Python module "
+                         f"(e.g. {BLENDER_ADDON}), or give a folder")
+    check_target(out, force=force)
+    with atomic_output(out, force=force) as tmp:
+        tmp.write_bytes(blender_addon().read_bytes())
+    return out

@@ -201,6 +201,8 @@ def test_every_public_module_declares_all_and_the_package_exports_what_it_names(
     for path in sorted((ROOT / "mocap2usd").rglob("*.py")):
         if path.stem.startswith("_"):
             continue
+        if path.parent.name == "blender":     # the Blender add-on: it runs inside Blender
+            continue
         dotted = ".".join(path.relative_to(ROOT).with_suffix("").parts)
         mod = importlib.import_module(dotted)
         assert hasattr(mod, "__all__"), dotted
@@ -210,3 +212,28 @@ def test_every_public_module_declares_all_and_the_package_exports_what_it_names(
         assert hasattr(mocap2usd, name), name
     assert isinstance(mocap2usd.forward_kinematics(
         mocap2usd.read_amc(SAMPLE_AMC, mocap2usd.read_asf(SAMPLE_ASF))), mocap2usd.Pose)
+
+
+def test_blender_addon_writes_the_shipped_add_on_into_a_folder_and_refuses_to_overwrite(
+        tmp_path, capsys):
+    from mocap2usd.shipped import BLENDER_ADDON, blender_addon
+    assert main(["blender-addon", "-o", str(tmp_path)]) == 0
+    written = tmp_path / BLENDER_ADDON
+    assert written.read_bytes() == blender_addon().read_bytes()
+    assert "bl_info" in written.read_text() and "USDHook" in written.read_text()
+    assert f"wrote {written}" in capsys.readouterr().out
+    assert main(["blender-addon", "-o", str(tmp_path)]) == 2
+    assert "already exists (use --force to overwrite)" in capsys.readouterr().err
+    written.write_text("old")
+    assert main(["blender-addon", "-o", str(written), "--force"]) == 0
+    assert written.read_bytes() == blender_addon().read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [BLENDER_ADDON]   # no temporaries
+
+
+@pytest.mark.parametrize("name", ["addon.txt", "my-addon.py", "1st.py"])
+def test_blender_addon_refuses_a_file_name_blender_cannot_load_as_a_module(tmp_path, capsys,
+                                                                             name):
+    assert main(["blender-addon", "-o", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / name}: the add-on is a .py file named as a Python module" in err
+    assert list(tmp_path.iterdir()) == []
