@@ -391,7 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "rigify --map cmu-rigify\n\n"
                               "the method: each mapped joint turns so its bone points where "
                               "the source's bone\npoints (whatever the rest poses) and twists "
-                              "as the source's twists; positions\nfollow the character's "
+                              "as the source's twists; hands and head\nturn from the "
+                              "character's rest as the source's from theirs (--rest-hands); "
+                              "positions\nfollow the character's "
                               "proportions; the hips follow the source root's path\nscaled by "
                               "the ratio of leg lengths; units and up axis become the "
                               "character's.\nfeet stand flat where the source's stand "
@@ -416,6 +418,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "rest, which rigs build standing on flat feet); --no-flat-feet "
                         "makes them point along the source's foot bones like every other "
                         "joint (default: flat feet)")
+    p.add_argument("--rest-hands", action=argparse.BooleanOptionalAction, default=True,
+                   help="hands and head turn from the character's own rest as the "
+                        "source's wrists and head turn from theirs, relative to the bones "
+                        "they hang from, so a relaxed source hand gives the character's "
+                        "relaxed hand; --no-rest-hands makes them point along the source's "
+                        "bones like every other joint (default: rest hands)")
     p.add_argument("--map", default=None, metavar="MAP",
                    help="the joint map: a JSON file, the name of a shipped map (cmu-rigify, "
                         "mixamo-rigify, cmu-mixamo), or auto: pair the joints by their "
@@ -826,6 +834,7 @@ def cmd_retarget(args) -> int:
             ("--to", args.to is not None), ("--map", args.map is not None),
             ("--skeleton", args.skeleton is not None),
             ("--no-flat-feet", not args.flat_feet),
+            ("--no-rest-hands", not args.rest_hands),
             ("--write-map", args.write_map is not None),
             ("--plant/--no-plant", args.plant is not None)) if used]
         if given:
@@ -840,6 +849,7 @@ def cmd_retarget(args) -> int:
             raise UsageError(f"give {', '.join(missing)} (or --refresh LAYER)")
         result = retarget(args.take, args.output, to=args.to, map=args.map,
                           skeleton=args.skeleton, flat_feet=args.flat_feet,
+                          rest_hands=args.rest_hands,
                           plant=args.plant, write_map=args.write_map,
                           allow_stale=args.allow_stale,
                           force=args.force)

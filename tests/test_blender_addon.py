@@ -55,9 +55,9 @@ def read(path):
     arm = next(ob for ob in new if ob.type == "ARMATURE")
     motion = [ob for ob in new if ob.name.split(".")[0].endswith("_RootMotion")]
     for ob in motion + [arm]:
-        got["objects"][ob.name] = {"type": ob.type, "constraints": [c.type for c in ob.constraints],
-                                   "fcurves": fcurves(ob), "data_fcurves":
-                                   fcurves(ob.data) if ob.data else []}
+        got["objects"][ob.name] = {
+            "type": ob.type, "constraints": [c.type for c in ob.constraints],
+            "fcurves": fcurves(ob), "data_fcurves": fcurves(ob.data) if ob.data else []}
     got["armature"], got["root_motion"] = arm.name, [ob.name for ob in motion]
     names = sorted(k for k in arm.data.keys() if k.startswith("mocap2usd:contact:"))
     got["contacts"] = {n: [] for n in names}

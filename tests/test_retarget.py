@@ -16,7 +16,7 @@ from mocap2usd.cli import main
 from mocap2usd.options import ConvertOptions
 from mocap2usd.commands.retarget import retarget
 from mocap2usd.usd.validate import validate_file
-from usdeval import joint_world, write_character
+from usdeval import joint_world, skeleton_query, write_character
 
 RIGIFY = ROOT / "mocap2usd" / "characters" / "rigify.usdc"
 SHIPPED = ROOT / "mocap2usd" / "maps" / "cmu-rigify.json"
@@ -27,12 +27,17 @@ CHAIN = [("spine", "spine_001"), ("spine_001", "spine_002"), ("spine_002", "spin
          ("spine_003", "spine_004"), ("spine_004", "spine_005"), ("spine_005", "spine_006")]
 for _s in "LR":
     CHAIN += [(f"shoulder_{_s}", f"upper_arm_{_s}"), (f"upper_arm_{_s}", f"forearm_{_s}"),
-              (f"forearm_{_s}", f"hand_{_s}"), (f"hand_{_s}", f"f_middle_01_{_s}"),
+              (f"forearm_{_s}", f"hand_{_s}"),
               (f"thigh_{_s}", f"shin_{_s}"), (f"shin_{_s}", f"foot_{_s}")]
-TIPS = {"spine_006": ("head", "head_end")}
+TIPS = {}
 for _s, _c in (("L", "l"), ("R", "r")):
     TIPS.update({f"f_middle_01_{_s}": (f"{_c}fingers", f"{_c}fingers_end"),
                  f"thumb_01_{_s}": (f"{_c}thumb", f"{_c}thumb_end")})
+#: The hands and head (character joint, the mapped joint it hangs from; their sources): they
+#: turn from the character's rest as the source's turn from theirs, relative to the parent.
+HANDS_AND_HEAD = [("spine_006", "spine_005", "head", "upperneck")] + [
+    (f"hand_{_s}", f"forearm_{_s}", f"{_c}wrist", f"{_c}radius")
+    for _s, _c in (("L", "l"), ("R", "r"))]
 #: The feet and toes (character joint -> source joint): they take the source's turn from
 #: its stance, not its bones' directions (the two rests' feet differ by 20° and more).
 FEET = {f"{j}_{_s}": f"{_c}{src}" for _s, _c in (("L", "l"), ("R", "r"))
@@ -126,11 +131,66 @@ def test_every_mapped_bone_points_where_the_source_bone_points(takes, on_rigify,
     outs, _ = on_rigify
     inverse = {v: k for k, v in _map().items()}
     pairs, *_ = _bone_directions(takes[name], outs[name], inverse)
-    assert len(pairs) == 5 + 12 + 5         # every chain bone but the root's and the
-    #                                          feet's, and the tips but the toes
+    assert len(pairs) == 5 + 10 + 4         # every chain bone but the root's, the feet's
+    #                                          and the hands', the finger and thumb tips
     for joint, d_t, d_s in pairs:
         worst = _degrees(d_t, d_s).max()
         assert worst < 1.0, (joint, worst)
+
+
+def _rotations(world):
+    """The rotation blocks of (T, J, 4, 4) column-vector transforms, scale divided out."""
+    r = world[..., :3, :3]
+    return r / np.linalg.norm(r, axis=-2, keepdims=True)
+
+
+def _turn_in_parent(world, rest, j, p):
+    """(T, 3, 3) joint j's rotation relative to joint p's, times its rest's inverse."""
+    rel = np.swapaxes(world[:, p], -1, -2) @ world[:, j]
+    rel0 = rest[p].T @ rest[j]
+    return rel @ rel0.T
+
+
+def _rest_rotations(path):
+    """(J, 3, 3) the rest's world rotations (column-vector, Z up as ``_source_world``)."""
+    stage = Usd.Stage.Open(str(path))
+    query = skeleton_query(stage)
+    skel = np.array(query.ComputeJointSkelTransforms(Usd.TimeCode.Default(), True))
+    to_world = np.array(UsdGeom.Xformable(query.GetPrim()).ComputeLocalToWorldTransform(
+        Usd.TimeCode.Default()))
+    r = _rotations((skel @ to_world).transpose(0, 2, 1))
+    if UsdGeom.GetStageUpAxis(stage) == "Y":
+        r = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]) @ r
+    return r
+
+
+def _angle(r):
+    return np.degrees(np.arccos(np.clip((np.trace(r, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+
+
+@pytest.mark.parametrize("name", ["07_05-walk", "punch_kick"])
+def test_hands_and_head_turn_from_the_characters_rest_as_the_sources_turn_from_theirs(
+        takes, on_rigify, name):
+    """Relative to the bone each hangs from, the character's hand (head) turns from its own
+    rest by the source wrist's (head's) turn from its rest: the same angle at every frame
+    and between any two frames, so a source standing as at its rest leaves the character's
+    hands and head as they are in the character's rest."""
+    outs, _ = on_rigify
+    stage = Usd.Stage.Open(str(outs[name]))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    src, src_names = _source_world(takes[name], times)
+    dst, dst_names = _target_world(outs[name], times)
+    src_rest = _rest_rotations(takes[name])
+    dst_rest = _rest_rotations(outs[name])
+    src, dst = _rotations(src), _rotations(dst)
+    for j, p, s, s_p in HANDS_AND_HEAD:
+        d_dst = _turn_in_parent(dst, dst_rest, dst_names.index(j), dst_names.index(p))
+        d_src = _turn_in_parent(src, src_rest, src_names.index(s), src_names.index(s_p))
+        assert _angle(d_src).max() > 5.0, j                 # the source's wrist does turn
+        np.testing.assert_allclose(_angle(d_dst), _angle(d_src), atol=0.05, err_msg=j)
+        between = np.swapaxes(d_dst[:-1], -1, -2) @ d_dst[1:]
+        np.testing.assert_allclose(_angle(between), _angle(
+            np.swapaxes(d_src[:-1], -1, -2) @ d_src[1:]), atol=0.05, err_msg=j)
 
 
 def _signed_twist(primary, a, b):

@@ -107,7 +107,7 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
         "mapped": mapped, "joints": len(names), "start": 1.0, "end": 240.0, "frames": 240,
         "warnings": [], "shipped_character": None, "wrote_character": False,
         "map_joints": json.loads(SHIPPED.read_text())["joints"], "map_conventions": None,
-        "plant": {}, "floor": floor}
+        "plant": {}, "floor": floor, "rest_hands": ["hand_L", "hand_R", "spine_006"]}
 
     layer = Sdf.Layer.FindOrOpen(str(out))
     record = dict(layer.customLayerData["mocap2usd"]["retarget"])
@@ -117,6 +117,7 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
     assert isinstance(record.pop("lift"), float)
     assert record.pop("source_state")                    # take_state's own tests pin it
     assert record.pop("flat_feet") is True
+    assert list(record.pop("rest_hands")) == ["hand_L", "hand_R", "spine_006"]
     # the sample's feet never lie flat (heel and toe down at once): nothing to plant
     assert dict(record.pop("plant")) == {}
     # each foot's sole (its joints and the mesh they move) kept above the floor: how many
@@ -649,10 +650,11 @@ RIGIFY_RUNS = {("spine", "spine_001"): ("lowerback", "upperback"),     # root: n
 
 
 def test_every_rigify_bone_points_exactly_along_its_source_run(sample_take, tmp_path):
-    """The direction transfer itself, feet included (flat feet turn them otherwise; the
-    plant and the floor bend the legs where they must)."""
+    """The direction transfer itself, feet and hands included (flat feet and rest hands turn
+    them otherwise; the plant and the floor bend the legs where they must)."""
     out = tmp_path / "walk.rigify.usda"
-    retarget(sample_take, out, to=RIGIFY, map="cmu-rigify", flat_feet=False, plant=False)
+    retarget(sample_take, out, to=RIGIFY, map="cmu-rigify", flat_feet=False, plant=False,
+             rest_hands=False)
     times = list(range(1, 241, 7))
     take = Usd.Stage.Open(str(sample_take))
     src = joint_world(take, times)[..., 3, :3]
@@ -845,3 +847,33 @@ def test_no_flat_feet_is_recorded_and_kept_by_refresh(sample_take, tmp_path, cap
     assert main(["retarget", "--refresh", str(out), "--no-flat-feet"]) == 2
     assert capsys.readouterr().err == ("mocap2usd retarget: error: --refresh remakes a layer "
                                        "from its own record; it takes no --no-flat-feet\n")
+
+
+@pytest.mark.parametrize("rest_hands", [True, False])
+def test_refresh_keeps_whether_the_hands_and_head_turned_from_the_rest(sample_take, tmp_path,
+                                                                       rest_hands):
+    from mocap2usd.commands.retarget import refresh
+    out = tmp_path / "walk.rigify.usda"
+    made = retarget(sample_take, out, to=RIGIFY, map="cmu-rigify", rest_hands=rest_hands)
+    assert made.rest_hands == (["hand_L", "hand_R", "spine_006"] if rest_hands else [])
+    before = joint_world(Usd.Stage.Open(str(out)), [1.0, 120.0])
+    again = refresh(out)
+    assert again.rest_hands == made.rest_hands
+    np.testing.assert_allclose(joint_world(Usd.Stage.Open(str(out)), [1.0, 120.0]), before,
+                               atol=1e-6)
+
+
+def test_no_rest_hands_on_the_command_line_points_the_hands_along_the_source(sample_take,
+                                                                             tmp_path):
+    a, b = tmp_path / "rest.usda", tmp_path / "direction.usda"
+    assert main(["retarget", str(sample_take), "-o", str(a), "--to", str(RIGIFY), "--map",
+                 "cmu-rigify", "--quiet"]) == 0
+    assert main(["retarget", str(sample_take), "-o", str(b), "--to", str(RIGIFY), "--map",
+                 "cmu-rigify", "--no-rest-hands", "--quiet"]) == 0
+    names = _leaf_names(Usd.Stage.Open(str(RIGIFY)), SKELETON)
+    wa = joint_world(Usd.Stage.Open(str(a)), [60.0])[0]
+    wb = joint_world(Usd.Stage.Open(str(b)), [60.0])[0]
+    hand, arm = names.index("hand_L"), names.index("forearm_L")
+    assert np.abs(wa[arm] - wb[arm]).max() < 1e-9                  # the arm is the same
+    assert np.abs(wa[hand, :3, :3] - wb[hand, :3, :3]).max() > 1e-2   # the hand is not
+    assert main(["retarget", "--refresh", str(b), "--no-rest-hands"]) == 2

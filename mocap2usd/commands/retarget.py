@@ -29,6 +29,14 @@ units first), for each mapped character joint τ playing source joint s:
   next bone down the mapped chain; where unmapped source joints bend a run (CMU's lhand
   between lwrist and lfingers), τ swings the rest of the way onto it each frame.
 
+* the hands and head (``rest_hands``, the default; found by either skeleton's naming
+  convention) turn from the character's rest as the source's turn from theirs, relative to
+  the mapped bone each hangs from (p, from source joint s_p): R_τ(t) = R_p(t) · W_p⁻¹ ·
+  R_sp(t)ᵀ R_s(t) · R⁰_sᵀ · A_p · R⁰_τ, W_p = R⁰_spᵀ A_p R⁰_p the constant that put p on
+  its source. Where the source's wrist (head) is as at its rest relative to its forearm
+  (neck), the character's hand (head) is as at its own: a rest that holds the hand bent
+  or the head tilted keeps it so, instead of pointing along the source's bone.
+
 * the feet and toes (``flat_feet``, the default) take the source's world turn from its rest
   with its stance taken out: C takes the up axis onto g, the median of the world's up in
   the source foot's rest frame over the frames it lies flat, and τ turns by ΔR_s(t) · C.
@@ -111,6 +119,8 @@ class RetargetResult:
     #: {character ankle: {"frames_raised", "most_raised" (stage units)}}: how often and how
     #: far the floor lifted each foot; {} with ``plant=False``
     floor: dict = field(default_factory=dict)
+    #: the character's joints that turned from its rest (hands and head, ``rest_hands``)
+    rest_hands: list = field(default_factory=list)
     #: the shipped character's name when ``to`` named one, and whether this run wrote its
     #: copy beside the output
     shipped_character: str | None = None
@@ -236,6 +246,27 @@ def _unmapped_limbs(entries, src_names, dst_names, map_path) -> list:
                        f"({', '.join(left)}) unmapped: "
                        f"{'they keep' if len(left) > 1 else 'it keeps'} its rest pose")
     return out
+
+
+#: The parts that turn from the character's rest relative to the bone they hang from.
+REST_RELATIVE_PARTS = ("head", "l_hand", "r_hand")
+
+
+def _hands_and_head(src_names, dst_names, pairs) -> list:
+    """The character's mapped hands and head: its joints of :data:`REST_RELATIVE_PARTS`
+    by its own naming convention, and the character joints mapped from the source's by
+    the source's (a skeleton of no known convention names none)."""
+    found = set()
+    to_char = {s: t for t, s in pairs.items()}
+    for names, index in ((dst_names, None), (src_names, to_char)):
+        conv, _ = convention_of(names)
+        if conv is None:
+            continue
+        for part, i in parts_of(names, conv).items():
+            j = i if index is None else index.get(i)
+            if part in REST_RELATIVE_PARTS and j is not None and j in pairs:
+                found.add(j)
+    return sorted(found)
 
 
 def _write_map(path: Path, joints: dict, found, map_path, force: bool) -> None:
@@ -435,8 +466,8 @@ def _mapped_below(parents, mapped: set, j: int, rest_world: np.ndarray):
 
 
 def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool = True,
-             plant: bool | None = None, write_map=None, allow_stale: bool = False,
-             force: bool = False) -> RetargetResult:
+             plant: bool | None = None, rest_hands: bool = True, write_map=None,
+             allow_stale: bool = False, force: bool = False) -> RetargetResult:
     """Write ``out``: a layer over the character asset ``to`` (a file, or a shipped
     character's name, see :func:`resolve_character`) whose Skeleton (``skeleton``,
     or the only one) plays the composed motion of ``take`` (a take, retime or edit layer),
@@ -451,7 +482,10 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
     (None: wherever the source's feet touch the ground, if they ever do) keeps each
     character foot put through each of the source foot's contacts with a two-bone IK on
     its leg, blending in and out over ``PLANT_BLEND_SECONDS`` (flat there with
-    ``flat_feet``), and keeps every foot above the floor; False neither. A take or
+    ``flat_feet``), and keeps every foot above the floor; False neither. ``rest_hands``
+    (the default) turns the hands and head from the character's rest as the source's turn
+    from theirs, relative to the bones they hang from; False transfers their directions
+    like every other joint's. A take or
     character with a stale layer is refused unless ``allow_stale``."""
     t0 = time.perf_counter()
     take, out = Path(take), Path(out)
@@ -459,7 +493,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
     character_path, shipped, wrote = resolve_character(to, out)
     try:
         result = _retarget(take, out, character_path, shipped, map_path, skeleton,
-                           allow_stale, force, t0, flat_feet, write_map, plant)
+                           allow_stale, force, t0, flat_feet, write_map, plant, rest_hands)
         result.shipped_character, result.wrote_character = shipped, wrote
         return result
     except BaseException:
@@ -469,7 +503,7 @@ def retarget(take, out, *, to, map, skeleton: str | None = None, flat_feet: bool
 
 
 def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stale, force,
-              t0, flat_feet, write_map, plant) -> RetargetResult:
+              t0, flat_feet, write_map, plant, rest_hands) -> RetargetResult:
     if shipped is None:
         # a copy of a shipped character (a refresh, or the user's own copy) is recorded so
         digest = sha256(character_path)
@@ -630,6 +664,20 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # take the whole product as one constant
     whole = {j: fixed[j] @ dst_rot[j] for j in pairs
              if j != hips and (j in foot_turns or j not in runs)}
+    # the hands and head turn from the character's rest as the source's turn from theirs,
+    # relative to the bone each hangs from (its anchor p): R_j = R_p · W_p⁻¹ · ΔR(t) · K,
+    # ΔR = R_sp(t)ᵀ R_s(t) the source joint's turn in its parent's, W_p the constant that
+    # put p on its source, K = R⁰_sᵀ · A_p · R⁰_j: the source standing as at its rest,
+    # the character's hand hangs from its forearm as at its own rest
+    rest_relative = {}
+    for j in _hands_and_head(fig.names, char.names, pairs) if rest_hands else []:
+        p = int(anchor[j])
+        if p == nj or j in foot_turns:
+            continue
+        s_j, s_p = pairs[j], pairs[p]
+        rest_relative[j] = (p, s_p, np.linalg.inv(fixed[p] @ dst_rot[p]),
+                            rot_rest[s_j].T @ rot_rest[s_p] @ fixed[p] @ dst_rot[j])
+        whole.pop(j, None)
 
     def solve(a, b, lift, only=None, bounds=None):
         """(the source's world transforms (B, J_src, 4, 4), the character's (B, J, 4, 4))
@@ -656,7 +704,11 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                 continue
             s = pairs[j]
             at = placed[:, anchor[j]]
-            if j in whole:
+            if j in rest_relative:
+                p, s_p, unfix, K = rest_relative[j]
+                turn = rot_world[:, s_p].transpose(0, 2, 1) @ rot_world[:, s]
+                placed[:, j, :3, :3] = placed[:, p, :3, :3] @ unfix @ turn @ K
+            elif j in whole:
                 placed[:, j, :3, :3] = rot_world[:, s] @ whole[j]
             else:
                 turn = rot_world[:, s] @ fixed[j]
@@ -822,6 +874,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
               "map_name": AUTO if found is not None else map_path.stem, "mapped": len(pairs),
               "leg_ratio": float(k),
               "flat_feet": bool(flat_feet), "feet": stance,
+              "rest_hands": Vt.StringArray(sorted(char.names[j] for j in rest_relative)),
               "plant": {"contacts": {char.names[leg[-1][1]]: len(contact_intervals(flat[n]))
                                      for n, leg in enumerate(legs)},
                         "blend_seconds": PLANT_BLEND_SECONDS, "reach": PLANT_REACH,
@@ -895,6 +948,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
                           skeleton=str(char.skeleton.GetPath()), animation=str(anim_path),
                           map=str(map_path), mapped=len(pairs), joints=nj,
                           map_joints=used, plant=record["plant"], floor=record["floor"],
+                          rest_hands=list(record["rest_hands"]),
                           map_conventions=(
                               [found.source, found.target] if found is not None else None),
                           start=float(times[0]), end=float(times[-1]), frames=len(times),
@@ -1018,6 +1072,9 @@ def refresh(layer_path) -> RetargetResult:
             raise ConversionError(f"{path}: its {what} {p} cannot be found")
     return retarget(take, path, to=character, map=joint_map, skeleton=record.get("skeleton"),
                     flat_feet=bool(record.get("flat_feet", False)),
+                    # a layer made before the hands and head turned rest-relative, or
+                    # with --no-rest-hands, records none
+                    rest_hands=bool(record.get("rest_hands")),
                     plant=None if record.get("plant") or record.get("floor") else False,
                     force=True)
 
