@@ -14,7 +14,7 @@ import pytest
 from pxr import Usd, UsdGeom, UsdSkel
 
 from conftest import SAMPLE_AMC, SAMPLE_ASF
-from test_blender import run_blender_script
+from test_blender import DUMP, run_blender_script
 from mocap2usd.cli import main
 from mocap2usd.shipped import BLENDER_ADDON, blender_addon
 
@@ -27,18 +27,19 @@ ADDON_SCRIPT = r"""
 import json, os, sys
 import bpy
 
-addon, out_path, files = sys.argv[1], sys.argv[2], sys.argv[3:]
+addon, dump, out_path, files = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
+sys.path.insert(0, os.path.dirname(dump))
+from blender_dump import _fcurves      # layered (Blender 4.4+) or legacy actions
 
 
 def fcurves(idb):
+    # (data path, index, keys, the keys' interpolations) of each F-curve of idb
     ad = idb.animation_data
-    act = ad.action if ad else None
-    if act is None:
+    if ad is None or ad.action is None:
         return []
-    if not hasattr(act, "layers"):
-        return [(fc.data_path, fc.array_index, len(fc.keyframe_points)) for fc in act.fcurves]
-    return [(fc.data_path, fc.array_index, len(fc.keyframe_points)) for layer in act.layers
-            for strip in layer.strips for bag in strip.channelbags for fc in bag.fcurves]
+    return [(fc.data_path, fc.array_index, len(fc.keyframe_points),
+             sorted({k.interpolation for k in fc.keyframe_points}))
+            for fc in _fcurves(ad.action, getattr(ad, "action_slot", None))]
 
 
 def matrix(m):
@@ -110,7 +111,7 @@ def imported(tmp_path_factory):
     mp.setenv("BLENDER_USER_SCRIPTS", str(tmp / "blender-user-scripts"))
     mp.setenv("BLENDER_USER_CONFIG", str(tmp / "blender-user-config"))
     try:
-        run_blender_script(ADDON_SCRIPT, [addon, dump, loop, shot_ip], tmp)
+        run_blender_script(ADDON_SCRIPT, [addon, DUMP, dump, loop, shot_ip], tmp)
     finally:
         mp.undo()
     return [loop, shot_ip], json.loads(dump.read_text())
@@ -136,10 +137,10 @@ def test_the_addon_keys_the_contacts_as_the_usd_samples_at_every_frame(imported)
         _, frames, contacts, _ = _usd(path)
         assert sorted(contacts) == ["mocap2usd:contact:left", "mocap2usd:contact:right"]
         arm = with_["objects"][with_["armature"]]
-        keyed = {c[0] for c in arm["data_fcurves"]}
+        keyed = {c[0]: c[3] for c in arm["data_fcurves"]}
         for name, want in contacts.items():
             assert 0 < want.sum() < len(want), name             # the feet touch and lift
-            assert f'["{name}"]' in keyed
+            assert keyed[f'["{name}"]'] == ["CONSTANT"]         # held between changes
             np.testing.assert_array_equal(with_["contacts"][name], want)
             # Blender's importer alone holds the first frame's value throughout
             assert set(without["contacts"][name]) == {want[0]}
@@ -153,10 +154,10 @@ def test_the_addon_keys_the_root_motion_where_the_transform_cache_played_it(impo
         ob = with_["objects"][name]
         assert without["objects"][name]["constraints"] == ["TRANSFORM_CACHE"]
         assert ob["constraints"] == []
-        curves = {(p, i): n for p, i, n in ob["fcurves"]}
+        curves = {(p, i): (n, modes) for p, i, n, modes in ob["fcurves"]}
         for p in ("location", "rotation_euler", "scale"):
             for i in range(3):
-                assert curves[(p, i)] == len(frames), (p, i)
+                assert curves[(p, i)] == (len(frames), ["LINEAR"]), (p, i)
         basis = np.array(with_["basis"])[:, 0]
         scale = np.abs(local[:, :3, 3]).max()
         assert scale > 0.0

@@ -49,6 +49,10 @@ def _names(stage):
     return [str(j).rsplit("/", 1)[-1] for j in skel.GetJointsAttr().Get()]
 
 
+#: +90° about X: a Y-up stage's vectors in a Z-up world (column vectors).
+Y_UP_TO_Z_UP = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+
+
 def _source_world(take, times):
     """(T, J, 4, 4) the take's joint transforms in a Z-up, metres world (as a column-vector
     rotation block and position), from UsdSkel, turned +90° about X by hand."""
@@ -56,7 +60,7 @@ def _source_world(take, times):
     w = joint_world(stage, times).transpose(0, 1, 3, 2)        # column-vector
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
     if UsdGeom.GetStageUpAxis(stage) == "Y":
-        turn = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+        turn = Y_UP_TO_Z_UP
         w = w.copy()
         w[..., :3, :3] = turn @ w[..., :3, :3]
         w[..., :3, 3] = w[..., :3, 3] @ turn.T
@@ -160,7 +164,7 @@ def _rest_rotations(path):
         Usd.TimeCode.Default()))
     r = _rotations((skel @ to_world).transpose(0, 2, 1))
     if UsdGeom.GetStageUpAxis(stage) == "Y":
-        r = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]) @ r
+        r = Y_UP_TO_Z_UP @ r
     return r
 
 

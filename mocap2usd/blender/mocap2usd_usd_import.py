@@ -66,15 +66,22 @@ def _ensure_pxr():
                           f"looked on sys.path and in {lib}") from exc
 
 
-def _fcurves(action):
-    """F-curves of an action, layered (Blender 4.4+ slotted actions) or legacy."""
-    if not hasattr(action, "layers"):
+def _fcurves(action, slot=None):
+    """F-curves of an action: a layered one's (Blender 4.4+ slotted actions), of ``slot``
+    only when given (an action can animate several IDs, each through its slot), or a legacy
+    one's."""
+    layers = list(getattr(action, "layers", None) or [])
+    if not layers:
         return list(action.fcurves)
     curves = []
-    for layer in action.layers:
+    for layer in layers:
         for strip in layer.strips:
-            for bag in getattr(strip, "channelbags", []):
-                curves.extend(bag.fcurves)
+            if slot is not None:
+                bag = strip.channelbag(slot)
+                curves.extend(bag.fcurves if bag is not None else [])
+            else:
+                for bag in strip.channelbags:
+                    curves.extend(bag.fcurves)
     return curves
 
 
@@ -83,7 +90,8 @@ def _key_curve(owner, data_path: str, index: int, frames, values, constant: bool
     ``values``, one F-curve, its keys set in bulk; ``constant``: constant interpolation,
     else linear."""
     owner.keyframe_insert(data_path=data_path, index=index, frame=float(frames[0]))
-    curve = next(fc for fc in _fcurves(owner.animation_data.action)
+    ad = owner.animation_data
+    curve = next(fc for fc in _fcurves(ad.action, getattr(ad, "action_slot", None))
                  if fc.data_path == data_path and fc.array_index == max(index, 0))
     points = curve.keyframe_points
     points.add(len(frames) - 1)
@@ -91,10 +99,10 @@ def _key_curve(owner, data_path: str, index: int, frames, values, constant: bool
     for f, v in zip(frames, values):
         co += [float(f), float(v)]
     points.foreach_set("co", co)
-    interpolation = "CONSTANT" if constant else "LINEAR"
-    for p in points:
-        p.interpolation = interpolation
-        p.handle_left_type = p.handle_right_type = "VECTOR"
+    # in bulk too: an enum is set by its value (handles play no part in either mode)
+    mode = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items[
+        "CONSTANT" if constant else "LINEAR"].value
+    points.foreach_set("interpolation", [mode] * len(points))
     curve.update()
 
 
@@ -174,11 +182,11 @@ def apply(stage, prim_map, scene) -> dict:
                 n = _key_transform(prim, ob)
                 if n:
                     done["root_motion"].append((ob.name, n))
-    if "mocap2usd" in stage.GetRootLayer().customLayerData:
-        tcps = stage.GetTimeCodesPerSecond()
-        fps = round(tcps)
-        base = fps / tcps if tcps > 0 else 1.0
-        scene.render.fps, scene.render.fps_base = max(1, fps), base
+    tcps = stage.GetTimeCodesPerSecond()
+    if "mocap2usd" in stage.GetRootLayer().customLayerData and tcps > 0:
+        # Blender plays fps / fps_base frames a second: 29.97 is 30 / 1.001
+        fps = max(1, round(tcps))
+        scene.render.fps, scene.render.fps_base = fps, fps / tcps
         done["fps"] = (scene.render.fps, scene.render.fps_base)
     return done
 

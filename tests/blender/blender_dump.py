@@ -58,7 +58,7 @@ def dump(job):
             act = ad.action
             out["action_range"] = list(act.frame_range)
             keys = set()
-            for fc in _fcurves(act):
+            for fc in _fcurves(act, getattr(ad, "action_slot", None)):
                 keys.update(round(k.co[0], 6) for k in fc.keyframe_points)
             out["key_times"] = sorted(keys)
     if frames == "keys":
@@ -81,15 +81,22 @@ def dump(job):
     return out
 
 
-def _fcurves(action):
-    """F-curves of an action, layered (Blender 4.4+ slotted actions) or legacy."""
-    if getattr(action, "fcurves", None):
+def _fcurves(action, slot=None):
+    """F-curves of an action: a layered one's (Blender 4.4+ slotted actions), of ``slot``
+    only when given (an action can animate several IDs, each through its slot), or a legacy
+    one's."""
+    layers = list(getattr(action, "layers", None) or [])
+    if not layers:
         return list(action.fcurves)
     curves = []
-    for layer in getattr(action, "layers", []):
+    for layer in layers:
         for strip in layer.strips:
-            for bag in getattr(strip, "channelbags", []):
-                curves.extend(bag.fcurves)
+            if slot is not None:
+                bag = strip.channelbag(slot)
+                curves.extend(bag.fcurves if bag is not None else [])
+            else:
+                for bag in strip.channelbags:
+                    curves.extend(bag.fcurves)
     return curves
 
 
