@@ -89,9 +89,10 @@ os._exit(0)      # Blender's USD Python module can hang its exit
 
 @pytest.fixture(scope="module")
 def imported(tmp_path_factory):
-    """Two edit layers (a travelling three-cycle auto loop of the sample, Y up, cm, 120 fps;
-    the sample at 24 fps from frame 1001, Z up, in place) and what Blender made of them
-    without the add-on and with it."""
+    """Three edit layers (a travelling three-cycle auto loop of the sample, Y up, cm, 120 fps;
+    the sample at 24 fps from frame 1001, Z up, in place; the sample retargeted onto Rigify,
+    looped in place, Z up, m) and what Blender made of them without the add-on and with
+    it."""
     tmp = tmp_path_factory.mktemp("addon")
     take, loop = tmp / "walk.usdc", tmp / "walk.loop.usda"
     shot, shot_ip = tmp / "shot.usdc", tmp / "shot.inplace.usda"
@@ -102,6 +103,12 @@ def imported(tmp_path_factory):
                  "shot", "--up-axis", "Z", "--rate", "24", "--start-frame", "1001"]) == 0
     assert main(["edit", str(shot), "-o", str(shot_ip), "--in-place", "xz", "--root-motion",
                  "--contacts"]) == 0
+    # and the chain an animator runs: the take on the Rigify character, looped in place
+    hero, hero_loop = tmp / "hero.usdc", tmp / "hero.loop.usdc"
+    assert main(["retarget", str(take), "-o", str(hero), "--to", "rigify", "--map",
+                 "cmu-rigify"]) == 0
+    assert main(["edit", str(hero), "-o", str(hero_loop), "--loop", "auto", "--cycles", "2",
+                 "--in-place", "xz+yaw", "--root-motion", "--contacts"]) == 0
     addon = tmp / BLENDER_ADDON
     assert main(["blender-addon", "-o", str(tmp)]) == 0
     assert addon.read_bytes() == blender_addon().read_bytes()
@@ -111,10 +118,10 @@ def imported(tmp_path_factory):
     mp.setenv("BLENDER_USER_SCRIPTS", str(tmp / "blender-user-scripts"))
     mp.setenv("BLENDER_USER_CONFIG", str(tmp / "blender-user-config"))
     try:
-        run_blender_script(ADDON_SCRIPT, [addon, DUMP, dump, loop, shot_ip], tmp)
+        run_blender_script(ADDON_SCRIPT, [addon, DUMP, dump, loop, shot_ip, hero_loop], tmp)
     finally:
         mp.undo()
-    return [loop, shot_ip], json.loads(dump.read_text())
+    return [loop, shot_ip, hero_loop], json.loads(dump.read_text())
 
 
 def _usd(path):
@@ -174,7 +181,7 @@ def test_the_addon_plays_the_scene_at_the_takes_rate_from_its_first_frame(import
         tcps = stage.GetTimeCodesPerSecond()
         assert with_["fps"][0] / with_["fps"][1] == pytest.approx(tcps)
         assert with_["range"] == [stage.GetStartTimeCode(), stage.GetEndTimeCode()]
-    assert [g["fps"][0] for g in got["with"]] == [120, 24]
+    assert [g["fps"][0] for g in got["with"]] == [120, 24, 120]
     assert got["with"][1]["range"][0] == 1001
     assert got["without"][0]["fps"][0] != 120       # Blender alone keeps its own rate
 
