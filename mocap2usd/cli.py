@@ -300,8 +300,10 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog="the operations apply in this order, whichever are given:\n"
                               "  1. --loop (and --cycles) picks and repeats the cycle\n"
                               "  2. --mirror reflects it and swaps left and right\n"
-                              "  3. --contacts finds foot contacts on the world motion\n"
-                              "  4. --in-place removes the root's travel (--root-motion "
+                              "  3. --plant holds the feet where they lie flat, on the "
+                              "floor (--floor)\n"
+                              "  4. --contacts finds foot contacts on the world motion\n"
+                              "  5. --in-place removes the root's travel (--root-motion "
                               "keeps it)\n\n"
                               "examples:\n"
                               "  mocap2usd edit walk.usdc -o walk.cycle.usda --loop auto "
@@ -369,7 +371,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "toe down), hold its ankle put with a two-bone IK on the leg, eased "
                         "in and out over 0.1 s, the knee in its plane and never fully "
                         "straight, the foot keeping its turn; the root comes down smoothly "
-                        "where a leg cannot reach")
+                        "where a leg cannot reach; each held foot's sole stands on the "
+                        "floor (--floor) and no foot goes through it")
+    p.add_argument("--floor", default=None, metavar="auto|none|HEIGHT",
+                   help="with --plant: the floor's height on the up axis, in the take's "
+                        "units; auto (the default) finds it as the median height of the "
+                        "feet's lowest joints where they lie flat. The figure follows the "
+                        "contacts' own ground (a captured floor drifts) onto it, each held "
+                        "foot's lowest joint stands on it (its median over the contact), "
+                        "and at every "
+                        "frame a foot more than 1 mm below it is lifted by its leg; none "
+                        "holds the ankles at the height they have, with no floor")
     p.add_argument("--feet", type=_two_names, default=None, metavar="LEFT,RIGHT",
                    help="the two foot (ankle) joints; their joints below count too (default: "
                         "the joints named *foot* or *ankle* on each side)")
@@ -762,7 +774,7 @@ def cmd_edit(args) -> int:
             ("--mirror-axis", args.mirror_axis != "auto"), ("--loop", args.loop is not None),
             ("--blend", args.blend is not None), ("--cycles", args.cycles != 1),
             ("--contacts", args.contacts), ("--feet", args.feet is not None),
-            ("--plant", args.plant)) if used]
+            ("--plant", args.plant), ("--floor", args.floor is not None)) if used]
         if given:
             raise UsageError(f"--refresh remakes a layer from its own record; it takes no "
                              f"{given[0]}")
@@ -770,12 +782,16 @@ def cmd_edit(args) -> int:
     else:
         if args.take is None or args.output is None:
             raise UsageError("give TAKE and -o OUTPUT (or --refresh LAYER)")
+        if args.floor is not None and not args.plant:
+            raise UsageError("--floor goes with --plant")
+        floor = {"auto": "auto", "none": None}.get((args.floor or "auto").lower(),
+                                                    args.floor)
         result = edit(args.take, args.output, in_place=args.in_place,
                       root_motion=args.root_motion, yaw_smooth=args.yaw_smooth,
                       mirror=args.mirror, mirror_map=args.mirror_map,
                       mirror_axis=args.mirror_axis, loop=args.loop, blend=args.blend,
                       cycles=args.cycles, contacts=args.contacts, feet=args.feet,
-                      plant=args.plant,
+                      plant=args.plant, floor=floor,
                       allow_stale=args.allow_stale, allow_long=args.allow_long,
                       force=args.force)
     lines = [f"wrote {result.output}: {', '.join(result.operations)} over {result.source}, "
@@ -797,6 +813,13 @@ def cmd_edit(args) -> int:
         lines.append("plant: feet held through " + ", ".join(
             f"{v} flat contacts ({k})" for k, v in pl["contacts"].items()) +
             f"; root down by up to {pl['hip_drop_max']:.3g}")
+        if pl.get("floor"):
+            fl = pl["floor"]
+            lifted = [f"{k} {v['frames']} frames, up to {v['most']:.3g}"
+                      for k, v in fl["raised"].items() if v["frames"]]
+            lines.append(f"floor: soles held at height {fl['height']:.4g}"
+                         f"{' (found from the flat frames)' if fl['request'] == 'auto' else ''}"
+                         f"; lifted off it: {', '.join(lifted) if lifted else 'never'}")
     if result.mirror:
         lines.append(f"mirror: across the plane normal to {result.mirror['axis']}, "
                      f"{result.mirror['pairs']} joint pairs")

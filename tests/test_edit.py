@@ -667,6 +667,86 @@ def test_a_plant_layer_refreshes_to_itself(walk, tmp_path):
     assert out.read_bytes() == before
 
 
+def _soles(take, source_take):
+    """({side: (F,) the foot's lowest joint's height through UsdSkel}, {side: [(lo, hi)]}
+    the source's flat contacts of 6 frames and more), for the CMU walk (Y up, cm)."""
+    from mocap2usd.motion.contacts import contact_intervals, flat_frames, foot_points
+    from mocap2usd.usd.take import read_take
+    fig = read_take(_stage(source_take), dtype=np.float32)
+    points = foot_points(fig, mirror_pairs(fig.names, None)[1])
+    flat = flat_frames(fig, points)
+    stage = _stage(take)
+    times = list(np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5))
+    world = np.array(joint_world(stage, times))
+    lowest = {s: world[:, js, 3, 1].min(axis=1) for s, js in points.items()}
+    spans = {s: [(lo, hi) for lo, hi in contact_intervals(flat[s]) if hi - lo >= 5]
+             for s in points}
+    return lowest, spans, flat
+
+
+def _contact_heights(lowest, spans):
+    return np.array([np.median(lowest[s][lo:hi + 1]) for s in spans for lo, hi in spans[s]])
+
+
+def test_plant_stands_each_held_foot_on_one_floor_and_never_below_it(walk, tmp_path,
+                                                                     capsys):
+    """The CMU walk's captured floor drifts: its flat contacts stand 5 cm apart in height.
+    Planted, every contact's sole (the foot's lowest joint, median over it) stands on one
+    floor, the median height of the soles over the source's flat frames, and no frame's
+    sole is more than the 1 mm slack below it."""
+    out = tmp_path / "planted.usdc"
+    assert main(["edit", str(walk), "-o", str(out), "--plant"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["edit"]
+    floor = record["plant"]["floor"]
+    assert floor["request"] == "auto"
+    assert lines[2].startswith(f"floor: soles held at height {floor['height']:.4g} (found "
+                               f"from the flat frames); lifted off it: lfoot ")
+    before, spans, flat = _soles(walk, walk)
+    level = np.median(np.concatenate([before[s][flat[s]] for s in flat]))
+    assert floor["height"] == pytest.approx(level, abs=1e-4)
+    assert np.ptp(_contact_heights(before, spans)) > 5.0           # cm: the drift
+    after, _, _ = _soles(out, walk)
+    np.testing.assert_allclose(_contact_heights(after, spans), level, atol=0.15)
+    assert min(v.min() for v in after.values()) >= level - 0.1 - 1e-3
+    assert min(v.min() for v in before.values()) < level - 5.0     # it went 9 cm below
+    assert floor["drift_max"] > 3.0           # the figure followed the floor down and up
+    raised = {k: dict(v) for k, v in dict(floor["raised"]).items()}
+    assert sorted(raised) == ["lfoot", "rfoot"] and all(v["frames"] > 0 for v in raised.values())
+
+
+def test_plant_on_a_floor_of_a_given_height_or_on_none(walk, tmp_path):
+    at5, none = tmp_path / "at5.usdc", tmp_path / "none.usdc"
+    edit(walk, at5, plant=True, floor=5)
+    before, spans, _ = _soles(walk, walk)
+    after, _, _ = _soles(at5, walk)
+    np.testing.assert_allclose(_contact_heights(after, spans), 5.0, atol=0.15)
+    assert min(v.min() for v in after.values()) >= 5.0 - 0.1 - 1e-3
+    record = Sdf.Layer.FindOrOpen(str(at5)).customLayerData["mocap2usd"]["edit"]["plant"]
+    assert record["floor"]["request"] == 5.0 and record["floor"]["height"] == 5.0
+    # none: the ankles are held where they stand, the contacts at the capture's heights
+    result = edit(walk, none, plant=True, floor=None)
+    assert "floor" not in result.plant
+    held, _, _ = _soles(none, walk)
+    np.testing.assert_allclose(_contact_heights(held, spans), _contact_heights(before, spans),
+                               atol=0.5)
+    made = none.read_bytes()
+    refresh(none)                                 # and it refreshes as it was made
+    assert none.read_bytes() == made
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--floor", "3"], "--floor goes with --plant"),
+    (["--plant", "--floor", "low"], "--floor is a height, auto or none, not 'low'"),
+    (["--plant", "--floor", "nan"], "--floor is a finite height, not nan"),
+])
+def test_floor_errors_name_the_flag(walk, tmp_path, capsys, argv, message):
+    out = tmp_path / "x.usdc"
+    assert main(["edit", str(walk), "-o", str(out), *argv]) == 2
+    assert capsys.readouterr().err == f"mocap2usd edit: error: {message}\n"
+    assert not out.exists()
+
+
 def test_a_travelling_loops_root_motion_runs_on_across_cycles(walk, tmp_path):
     """Three cycles in place with --root-motion: the root-motion transform never jumps back
     at a seam (its step there is within the steps inside a cycle) and it travels three

@@ -7,7 +7,9 @@ under the take. The operations asked for apply in this order:
 1. **loop** frames A..B (``auto``: the window found by :func:`find_loop`) into a seamless
    cycle and repeat it ``cycles`` times;
 2. **mirror** across the skeleton's sagittal plane, left and right joints swapped;
-3. **contacts**: foot contacts found on the world motion (before it is made in place);
+3. **plant**: each foot held where it lies flat, its sole on the floor, no foot through
+   it (:func:`plant_take`); **contacts**: foot contacts found on the world motion (before
+   it is made in place);
 4. **in place**: the root's travel over the ground plane (and with ``+yaw`` its heading)
    removed; **root motion** writes what was removed on a prim of its own.
 
@@ -405,13 +407,18 @@ def heading(fig: Figure, forward: int, smooth_seconds: float) -> np.ndarray:
     e2 = np.cross(np.eye(3)[fig.up], e1)
     f = rot @ (rest.T @ e1)
     h = np.unwrap(np.arctan2(f @ e2, f @ e1))
-    sigma = smooth_seconds * fig.fps
-    if sigma > 0 and len(h) > 1:
-        r = int(math.ceil(3 * sigma))
-        k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-        padded = np.concatenate([np.full(r, h[0]), h, np.full(r, h[-1])])
-        h = np.convolve(padded, k / k.sum(), mode="valid")
-    return h
+    return gaussian_smooth(h, smooth_seconds * fig.fps)
+
+
+def gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """(F,) ``x`` smoothed with a Gaussian of σ = ``sigma`` frames, its ends held (σ 0:
+    ``x`` as it is)."""
+    if not sigma > 0 or len(x) < 2:
+        return x
+    r = int(math.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    padded = np.concatenate([np.full(r, x[0]), x, np.full(r, x[-1])])
+    return np.convolve(padded, k / k.sum(), mode="valid")
 
 
 def remove_root_motion(fig: Figure, yaw: bool, forward: int, smooth_seconds: float) -> tuple:
@@ -467,14 +474,25 @@ def _check_options(in_place_mode, root_motion, yaw_smooth, mirror_flag, mirror_m
                          "<<contacts>> or <<plant>>")
 
 
-def plant_take(fig: Figure, points: dict) -> tuple:
+#: σ (seconds) of the Gaussian over which the figure follows a capture's drifting floor.
+FLOOR_DRIFT_SECONDS = 1.0
+
+
+def plant_take(fig: Figure, points: dict, floor="auto") -> tuple:
     """(Figure, record): ``fig`` with each foot held where it lies flat (see
     :mod:`mocap2usd.motion.plant`): ``points`` {side: [ankle, joints below]}, the leg the
     ankle's two nearest ancestors that sit apart from it (knee, hip). The root comes down
-    where a leg could not reach; only the hip's, knee's and ankle's rotations change."""
+    where a leg could not reach; only the hip's, knee's and ankle's rotations change.
+    ``floor``: the floor's height on the up axis (stage units), or "auto": the median
+    height of the feet's lowest joints over the frames they lie flat. The whole figure
+    follows the ground the contacts give (their heights, interpolated and smoothed over
+    ``FLOOR_DRIFT_SECONDS``) down or up onto it; each contact's sole (its lowest joint,
+    median over the contact) is held on it, and at every frame a foot more than
+    ``FLOOR_SLACK_M`` below it is lifted by its leg. None: the ankles are held where they
+    are, at no floor."""
     from ..motion.contacts import flat_frames
-    from ..motion.plant import (PLANT_BLEND_SECONDS, PLANT_REACH, hip_drop, plant_goals,
-                                subtree, two_bone_ik)
+    from ..motion.plant import (FLOOR_SLACK_M, PLANT_BLEND_SECONDS, PLANT_REACH,
+                                above_ground, hip_drop, plant_goals, subtree, two_bone_ik)
     rest = fig.rest_world()
     parents = fig.parents
 
@@ -495,27 +513,68 @@ def plant_take(fig: Figure, points: dict) -> tuple:
                              f"hip above it to bend")
         legs.append((hip, knee, ankle))
     nf = len(fig.times)
+    up = fig.up
+    soles = [np.asarray(points[side]) for side in sides]
     ankles = np.empty((len(legs), nf, 3))
     hips = np.empty((len(legs), nf, 3))
+    lowest = np.empty((len(legs), nf))           # each foot's lowest joint's height
     for a in range(0, nf, 8192):
         w = fig.world(slice(a, a + 8192))
         for n, (h, _k, an) in enumerate(legs):
             ankles[n, a:a + 8192] = w[:, an, :3, 3]
             hips[n, a:a + 8192] = w[:, h, :3, 3]
+            lowest[n, a:a + 8192] = w[:, soles[n], up, 3].min(axis=1)
     flat = flat_frames(fig, points)
-    plants = [plant_goals(flat[s], ankles[n], fig.fps) for n, s in enumerate(sides)]
+    level = None
+    held = ankles
+    drift = np.zeros(nf)
+    if floor is not None and any(flat[s].any() for s in sides):
+        on = np.concatenate([lowest[n][flat[s]] for n, s in enumerate(sides)])
+        level = float(np.median(on)) if floor == "auto" else float(floor)
+        # a captured floor drifts and slopes by centimetres over a take (CMU 07_05's
+        # contacts lie 13 cm apart): the whole figure follows the contacts' own ground,
+        # smoothed over FLOOR_DRIFT_SECONDS, onto the level, so the legs need not make up
+        # for it; what is left of each contact's height the leg's IK takes up
+        centres, heights = [], []
+        for n, s in enumerate(sides):
+            for lo, hi in contact_intervals(flat[s]):
+                centres.append((lo + hi) / 2)
+                heights.append(float(np.median(lowest[n, lo:hi + 1])))
+        order = np.argsort(centres)
+        ground = np.interp(np.arange(nf), np.asarray(centres)[order],
+                           np.asarray(heights)[order])
+        drift = gaussian_smooth(ground, FLOOR_DRIFT_SECONDS * fig.fps) - level
+        ankles[..., up] -= drift
+        hips[..., up] -= drift
+        lowest -= drift
+        # each contact held with its sole on the floor: its ankle's goal moved up or down
+        # by as much as the contact's lowest joint lies off it (their median)
+        held = ankles.copy()
+        for n, s in enumerate(sides):
+            for lo, hi in contact_intervals(flat[s]):
+                held[n, lo:hi + 1, up] += level - np.median(lowest[n, lo:hi + 1])
+    plants = [plant_goals(flat[s], held[n], fig.fps) for n, s in enumerate(sides)]
     drop = hip_drop(plants, ankles, hips, legs, rest, fig.up, fig.fps)
     rotations = fig.rotations.copy()
     translations = fig.translations.copy()
-    translations[:, fig.root, fig.up] -= drop.astype(translations.dtype)
+    translations[:, fig.root, fig.up] -= (drop + drift).astype(translations.dtype)
     moved = replace(fig, translations=translations)
     subtrees = {j: np.array(subtree(parents, j)) for leg in legs for j in leg}
+    slack = FLOOR_SLACK_M / fig.meters_per_unit
+    raised, highest = [0] * len(legs), [0.0] * len(legs)
     for a in range(0, nf, 8192):
         b = min(nf, a + 8192)
         w = moved.world(slice(a, b))
         for n, leg in enumerate(legs):
-            goal, weight = plants[n]
-            two_bone_ik(w, list(leg), goal[a:b], weight[a:b], subtrees)
+            goal, weight = plants[n][0][a:b], plants[n][1][a:b]
+            loose = None
+            if level is not None:
+                # and at no frame a sole through the floor (lifted as retarget lifts it)
+                goal, weight, rise, loose = above_ground(w, list(leg), soles[n], goal,
+                                                         weight, up, level, slack=slack)
+                raised[n] += int(np.count_nonzero(rise))
+                highest[n] = max(highest[n], float(rise.max(initial=0.0)))
+            two_bone_ik(w, list(leg), goal, weight, subtrees, loose)
         for j in {j for leg in legs for j in leg}:
             p = parents[j]
             local = w[:, j, :3, :3] if p < 0 else \
@@ -526,6 +585,12 @@ def plant_take(fig: Figure, points: dict) -> tuple:
                            for n, s in enumerate(sides) if flat[s].any()},
               "blend_seconds": PLANT_BLEND_SECONDS, "reach": PLANT_REACH,
               "hip_drop_max": float(drop.max())}
+    if level is not None:
+        record["floor"] = {"request": floor if floor == "auto" else float(floor),
+                           "height": level, "drift_max": float(np.abs(drift).max()),
+                           "raised": {fig.names[legs[n][2]]: {"frames": raised[n],
+                                                              "most": highest[n]}
+                                      for n in range(len(legs))}}
     return replace(moved, rotations=rotations.astype(fig.rotations.dtype)), record
 
 
@@ -607,8 +672,9 @@ def _loop_window(fig: Figure, loop, source) -> tuple:
 def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
          yaw_smooth: float | None = None, mirror: bool = False, mirror_map=None,
          mirror_axis: str = "auto", loop=None, blend: int | None = None, cycles: int = 1,
-         contacts: bool = False, feet=None, plant: bool = False, allow_stale: bool = False,
-         allow_long: bool = False, force: bool = False) -> EditResult:
+         contacts: bool = False, feet=None, plant: bool = False, floor="auto",
+         allow_stale: bool = False, allow_long: bool = False,
+         force: bool = False) -> EditResult:
     """Write ``out``: a layer over ``source`` holding the edited take (see the module
     docstring for the order). ``in_place`` "xz" (travel over the ground plane, whatever
     the up axis) or "xz+yaw" (and the heading, smoothed over ``yaw_smooth`` seconds,
@@ -617,13 +683,23 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     ``mirror_axis`` ("auto": the rest skeleton's left-right axis). ``loop`` (A, B) frames
     or "auto", ``blend`` frames (default 0.2 s, at most half the cycle), ``cycles``
     repeats. ``contacts`` writes per-foot booleans (:data:`CONTACT_ATTRS`); ``feet``
-    (left, right) names the foot joints. A source with a stale layer is refused unless
+    (left, right) names the foot joints. ``plant`` holds each foot where it lies flat, its
+    sole on ``floor`` (a height in stage units; "auto": found from the flat frames; None: at
+    the height it has there, and no floor kept), see :func:`plant_take`. A source with a
+    stale layer is refused unless
     ``allow_stale``; cycles that grow the take past
     :data:`~mocap2usd.options.LONG_FRAMES` frames need ``allow_long``. The source is
     never written."""
     t0 = time.perf_counter()
     _check_options(in_place, root_motion, yaw_smooth, mirror, mirror_map, mirror_axis, loop,
                    blend, cycles, contacts, feet, plant)
+    if floor is not None and floor != "auto":
+        try:
+            floor = float(floor)
+        except (TypeError, ValueError):
+            raise UsageError(f"<<floor>> is a height, auto or none, not {floor!r}") from None
+        if not np.isfinite(floor):
+            raise UsageError(f"<<floor>> is a finite height, not {floor!r}")
     source, out = Path(source), Path(out)
     src = open_stage(source)
     check_layer_target(source, out, src, "edit", force)
@@ -712,7 +788,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
 
     if plant:
         progress.stage("planting the feet")
-        fig, info = plant_take(fig, foot_points(fig, side, feet))
+        fig, info = plant_take(fig, foot_points(fig, side, feet), floor)
         if feet is not None:
             info["feet"], info["feet_given"] = Vt.StringArray(list(feet)), True
         if info["contacts"]:
@@ -936,6 +1012,8 @@ def _recorded_call(record: dict, layer_dir: Path) -> dict:
             kwargs["mirror_map"] = (layer_dir / m["map"]).resolve()
     if "plant" in steps:
         kwargs["plant"] = True
+        # a plant layer made before the floor, or with none, records no floor
+        kwargs["floor"] = record["plant"].get("floor", {}).get("request")
         if record["plant"].get("feet_given"):
             kwargs["feet"] = tuple(record["plant"]["feet"])
     if "contacts" in steps:
