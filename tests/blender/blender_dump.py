@@ -81,23 +81,21 @@ def dump(job):
     return out
 
 
-def _fcurves(action, slot=None):
-    """F-curves of an action: a layered one's (Blender 4.4+ slotted actions), of ``slot``
-    only when given (an action can animate several IDs, each through its slot), or a legacy
-    one's."""
-    layers = list(getattr(action, "layers", None) or [])
-    if not layers:
-        return list(action.fcurves)
-    curves = []
-    for layer in layers:
-        for strip in layer.strips:
-            if slot is not None:
-                bag = strip.channelbag(slot)
-                curves.extend(bag.fcurves if bag is not None else [])
-            else:
-                for bag in strip.channelbags:
-                    curves.extend(bag.fcurves)
-    return curves
+def _addon():
+    """mocap2usd's Blender add-on from this checkout, as a module of another name (so a test
+    that installs the add-on as Blender does still gets the installed copy)."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[2] / "mocap2usd" / "blender" / \
+        "mocap2usd_usd_import.py"
+    spec = importlib.util.spec_from_file_location("_mocap2usd_addon_for_tests", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+#: F-curves of an action (of one slot's), layered or legacy: the add-on's own walker.
+_fcurves = _addon()._fcurves
 
 
 def main():
