@@ -379,9 +379,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "feet's lowest joints where they lie flat. The figure follows the "
                         "contacts' own ground (a captured floor drifts) onto it, each held "
                         "foot's lowest joint stands on it (its median over the contact), "
-                        "and at every "
-                        "frame a foot more than 1 mm below it is lifted by its leg; none "
-                        "holds the ankles at the height they have, with no floor")
+                        "and at every frame a foot more than 1 mm below it is lifted by "
+                        "its leg, the lift eased on and off over 0.03 s (a flat foot never "
+                        "floated, a touching one 5 mm at most); none holds the ankles at the "
+                        "height they have, with no floor")
     p.add_argument("--feet", type=_two_names, default=None, metavar="LEFT,RIGHT",
                    help="the two foot (ankle) joints; their joints below count too (default: "
                         "the joints named *foot* or *ankle* on each side)")
@@ -449,7 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the knee in the leg's plane and never straightens it fully; with "
                         "--flat-feet the foot and toes stand flat there, at the ankle's rest "
                         "height; and at every frame lift a foot whose ankle, toes or mesh "
-                        "would go more than 1 mm through the floor (default: on; "
+                        "would go more than 1 mm through the floor, eased on and off over "
+                        "0.03 s (a flat foot never floated, a touching one 5 mm at most) "
+                        "(default: on; "
                         "--no-plant: the legs follow the source's directions only)")
     p.add_argument("--write-map", default=None, metavar="FILE",
                    help="also write the map used (auto or given) to FILE as JSON, to fix "
@@ -819,7 +822,9 @@ def cmd_edit(args) -> int:
                       for k, v in fl["raised"].items() if v["frames"]]
             lines.append(f"floor: soles held at height {fl['height']:.4g}"
                          f"{' (found from the flat frames)' if fl['request'] == 'auto' else ''}"
-                         f"; lifted off it: {', '.join(lifted) if lifted else 'never'}")
+                         f"; lifted off it: {', '.join(lifted) if lifted else 'never'}"
+                         + (f" (eased on and off over {fl['ease_seconds']:g} s)"
+                            if lifted and fl.get("ease_seconds") else ""))
     if result.mirror:
         lines.append(f"mirror: across the plane normal to {result.mirror['axis']}, "
                      f"{result.mirror['pairs']} joint pairs")

@@ -36,6 +36,7 @@ SHARED_TAKES = {
     "07_05-walk": ("cmu-usc-csci520/07-walk.asf", "cmu-usc-csci520/07_05-walk.amc"),
     "09_06-run": ("cmu-usc-csci520/09-run.asf", "cmu-usc-csci520/09_06-run.amc"),
     "punch_kick": ("nctu-case/Skeleton.asf", "nctu-case/punch_kick.amc"),
+    "131_04-dance": ("cmu-usc-csci520/131-dance.asf", "cmu-usc-csci520/131_04-dance.amc"),
     "hdm05": ("hdm05/HDM_dg.asf", "hdm05/HDM_dg_06-03_03_120.amc"),
     "zeros": ("cmu-usc-csci520/07-walk.asf", "dm-control/zeros.amc"),
 }

@@ -715,6 +715,57 @@ def test_plant_stands_each_held_foot_on_one_floor_and_never_below_it(walk, tmp_p
     assert sorted(raised) == ["lfoot", "rfoot"] and all(v["frames"] > 0 for v in raised.values())
 
 
+def _knee_bends(stage_path, legs):
+    """{knee: (F,) degrees each knee bends from straight} through UsdSkel."""
+    stage = _stage(stage_path)
+    times = list(np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5))
+    world = np.array(joint_world(stage, times))
+    names = joint_names(stage)
+    out = {}
+    for hip, knee, ankle in legs:
+        h, k, a = (world[:, names.index(j), 3, :3] for j in (hip, knee, ankle))
+        thigh, shin = k - h, a - k
+        cos = np.sum(thigh * shin, axis=1) / (np.linalg.norm(thigh, axis=1) *
+                                              np.linalg.norm(shin, axis=1))
+        out[knee] = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    return out
+
+
+@pytest.mark.parametrize("name", ["07_05-walk", "131_04-dance"])
+def test_the_floors_lift_comes_on_and_off_without_snapping_the_knee(name, tmp_path):
+    """Where the floor lifts a foot (a toe sweeping 11 cm through it on the dance, a
+    rolling sole's noise at a straight knee on the walk), the knee's bend changes by no
+    more in a frame than the capture's does, +6° (it snapped by 13° and 8°)."""
+    asf, amc = shared(name)
+    take, out = tmp_path / "take.usdc", tmp_path / "planted.usdc"
+    convert(asf, amc, take)
+    edit(take, out, plant=True)
+    legs = [("lfemur", "ltibia", "lfoot"), ("rfemur", "rtibia", "rfoot")]
+    got, was = _knee_bends(out, legs), _knee_bends(take, legs)
+    for knee in got:
+        extra = np.abs(np.diff(got[knee])) - np.abs(np.diff(was[knee]))
+        assert extra.max() < 6.0, (knee, extra.max(), extra.argmax())
+    floor = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["edit"]["plant"][
+        "floor"]
+    assert floor["ease_seconds"] == 0.03 and floor["touch_float_m"] == 0.005
+
+
+def test_plant_gives_the_same_motion_block_by_block(walk):
+    """The lift's easing looks at frames either side; worked on 100 frames at a time (a
+    contact and a lift across each block's edge) the take is planted as in one piece."""
+    from mocap2usd.commands.edit import plant_take
+    from mocap2usd.motion.contacts import foot_points
+    from mocap2usd.usd.take import read_take
+    fig = read_take(_stage(walk), dtype=np.float64)
+    points = foot_points(fig, mirror_pairs(fig.names, None)[1])
+    whole, record = plant_take(fig, points)
+    blocks, by_block = plant_take(fig, points, block=100)
+    assert sum(v["frames"] for v in record["floor"]["raised"].values()) > 50
+    np.testing.assert_allclose(blocks.rotations, whole.rotations, atol=1e-12)
+    np.testing.assert_array_equal(blocks.translations, whole.translations)
+    assert by_block == record
+
+
 def test_plant_on_a_floor_of_a_given_height_or_on_none(walk, tmp_path):
     at5, none = tmp_path / "at5.usdc", tmp_path / "none.usdc"
     edit(walk, at5, plant=True, floor=5)

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mocap2usd.motion.plant import (PLANT_REACH, above_ground, knee_reach, level_foot, subtree,
+from mocap2usd.motion.plant import (PLANT_REACH, TOUCH_FLOAT_M, above_ground, ease_lift,
+                                    float_cap, knee_reach, knee_way, level_foot, subtree,
                                     two_bone_ik)
 from mocap2usd.motion.rotations import quat_to_matrix
 
@@ -87,3 +88,76 @@ def test_a_legs_reach_keeps_the_sources_least_knee_bend():
     a, b = world[0, 1, :3, 3] - world[0, 0, :3, 3], world[0, 2, :3, 3] - world[0, 1, :3, 3]
     bend = np.degrees(np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b)))
     assert bend == pytest.approx(30.0, abs=1e-6)
+
+
+def test_an_eased_lift_is_never_less_than_the_lift_and_comes_on_over_twice_its_frames():
+    rise = np.zeros(40)
+    rise[20:25] = 0.1                            # a toe through the floor for 5 frames
+    eased = ease_lift(rise, 3)
+    assert (eased >= rise - 1e-15).all()
+    assert np.abs(np.diff(eased)).max() == pytest.approx(0.1 / 7)     # a 7-frame ramp
+    assert np.flatnonzero(eased).tolist() == list(range(14, 31))      # ±2×3 frames
+    np.testing.assert_array_equal(ease_lift(rise, 0), rise)
+    # capped: a frame may float no higher above its own lift than its cap
+    cap = np.full(40, np.inf)
+    cap[14:20] = 0.0                             # lying flat before it: never floated
+    cap[25:31] = 0.01                            # touching after it: 1 cm at most
+    capped = ease_lift(rise, 3, cap)
+    np.testing.assert_array_equal(capped[14:20], 0.0)
+    assert (capped[25:31] <= 0.01 + 1e-15).all() and capped[25] == pytest.approx(0.01)
+    np.testing.assert_array_equal(capped[20:25], eased[20:25])
+
+
+def test_the_float_cap_is_none_lying_flat_5_mm_touching_and_free_in_the_air():
+    flat = np.array([True, False, False, True])
+    touching = np.array([True, True, False, False])
+    np.testing.assert_array_equal(float_cap(flat, touching, 0.01),
+                                  [0.0, TOUCH_FLOAT_M / 0.01, np.inf, 0.0])
+
+
+def test_a_straight_knee_bends_the_way_the_leg_bends_never_backwards():
+    """At full length the knee's offset from the line to a goal is the goal's way, not the
+    knee's: a goal ahead of and above the ankle bent a straight leg backwards. With the leg's
+    own way of bending (the knee forward, +X) it bends forwards, and a bent knee keeps its
+    plane as before."""
+    subtrees = {j: subtree(PARENTS, j) for j in range(4)}
+    pole = knee_way(_leg(bend=0.2), [0, 1, 2])
+    assert pole[0] > 0 and abs(pole[1]) < 1e-12
+    straight = _leg(bend=0.0, ankle_height=0.0)                     # at full length
+    goal = straight[:, 2, :3, 3] + (0.2, 0.0, 0.2)                  # ahead of it, higher
+
+    def forward(w):
+        """How far the knee sits forward (the pole's way) of the line from hip to goal."""
+        line = (goal - w[:, 0, :3, 3]) / np.linalg.norm(goal - w[:, 0, :3, 3], axis=1,
+                                                          keepdims=True)
+        off = w[:, 1, :3, 3] - w[:, 0, :3, 3]
+        off = off - np.sum(off * line, axis=1, keepdims=True) * line
+        way = pole - np.sum(pole * line, axis=1, keepdims=True) * line
+        return np.sum(off * way, axis=1) / np.linalg.norm(way, axis=1)
+    old = straight.copy()
+    two_bone_ik(old, [0, 1, 2], goal, np.ones(3), subtrees)
+    assert (forward(old) < -0.05).all()          # without the pole: bent backwards
+    two_bone_ik(straight, [0, 1, 2], goal, np.ones(3), subtrees, pole=pole)
+    assert (forward(straight) > 0.05).all()      # the knee forward
+    np.testing.assert_allclose(straight[:, 2, :3, 3], goal, atol=1e-9)
+    bent, bent_old = _leg(bend=0.2), _leg(bend=0.2)
+    goal = bent[:, 2, :3, 3] + (0.05, 0.03, 0.1)
+    two_bone_ik(bent, [0, 1, 2], goal, np.ones(3), subtrees, pole=pole)
+    two_bone_ik(bent_old, [0, 1, 2], goal, np.ones(3), subtrees)
+    np.testing.assert_allclose(bent, bent_old, atol=1e-12)
+
+
+def test_easing_a_plant_out_a_leg_stretches_from_its_own_length_by_the_weight():
+    """A goal out of reach while the plant eases out: the leg reaches no farther than its
+    own length plus the weight's share of the way to its limit, so it straightens no faster
+    than the weight goes and meets the source's leg as the weight reaches 0 (held back, a
+    knee snapped from 16° to 4° in a frame, then popped straight)."""
+    weights = np.array([1e-4, 0.5, 1.0])
+    world = _leg(frames=3, bend=0.2)
+    subtrees = {j: subtree(PARENTS, j) for j in range(4)}
+    own = np.linalg.norm(world[0, 2, :3, 3] - world[0, 0, :3, 3])
+    limit = PLANT_REACH * 2 * np.hypot(0.2, 0.45)             # the leg's full length, held
+    goal = world[:, 2, :3, 3] + (0.0, 0.0, -0.5)               # far below the floor
+    two_bone_ik(world, [0, 1, 2], goal, weights, subtrees)
+    reach = np.linalg.norm(world[:, 2, :3, 3] - world[:, 0, :3, 3], axis=1)
+    np.testing.assert_allclose(reach, own + weights * (limit - own), rtol=1e-9)

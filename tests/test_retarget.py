@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from pxr import Usd, UsdGeom, UsdSkel
+from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from conftest import module_scope, ROOT, shared
 from mocap2usd import convert
@@ -540,6 +540,18 @@ def planted(takes, on_rigify, tmp_path_factory):
     return outs
 
 
+def _step_angles(unit):
+    """(F-1,) degrees each (F, 3) unit vector turns from one frame to the next."""
+    return np.degrees(np.arccos(np.clip(np.sum(unit[1:] * unit[:-1], axis=1), -1, 1)))
+
+
+def _bend_angles(thigh, shin):
+    """(F,) degrees a knee bends from straight, from its (F, 3) thigh and shin vectors."""
+    cos = np.sum(thigh * shin, axis=1) / (np.linalg.norm(thigh, axis=1) *
+                                          np.linalg.norm(shin, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
 def _legs_world(out, times):
     world, names = _target_world(out, times)
     return world, names
@@ -591,6 +603,7 @@ def test_a_planted_foot_stays_put_while_the_source_foot_lies_flat(takes, on_rigi
 @pytest.mark.parametrize("name", ["07_05-walk", "punch_kick"])
 def test_planted_legs_never_straighten_fully_stay_in_their_plane_and_do_not_pop(
         takes, on_rigify, planted, name):
+    from mocap2usd.motion.plant import KNEE_PLANE_SHARE
     outs, _ = on_rigify
     stage = Usd.Stage.Open(str(planted[name]))
     times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
@@ -611,15 +624,49 @@ def test_planted_legs_never_straighten_fully_stay_in_their_plane_and_do_not_pop(
         was = np.linalg.norm(loose[:, a, :3, 3] - loose[:, h, :3, 3], axis=1)
         most = np.maximum(0.9995 * length, np.minimum(was, length))
         assert (reach[moved] <= most[moved] * (1 + 1e-5)).all()   # float32 as stored
-        # the knee in the plane of hip, ankle and the unplanted knee
+        # the knee in the plane of hip, ankle and the unplanted knee, where that knee bends
+        # (a straight one gives no plane)
         normal = np.cross(before_knee - got[:, h, :3, 3], got[:, a, :3, 3] - got[:, h, :3, 3])
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
         off = np.abs(np.sum(thigh * normal, axis=1))
-        assert off[moved].max() < 1e-4, off[moved].max()
+        line = loose[:, a, :3, 3] - loose[:, h, :3, 3]
+        line /= np.linalg.norm(line, axis=1, keepdims=True)
+        was_thigh = loose[:, k, :3, 3] - loose[:, h, :3, 3]
+        bend = np.linalg.norm(was_thigh - np.sum(was_thigh * line, axis=1, keepdims=True) * line,
+                              axis=1)
+        bent = bend >= KNEE_PLANE_SHARE * np.linalg.norm(was_thigh, axis=1)
+        assert off[moved & bent].max() < 1e-4, off[moved & bent].max()
+        assert (moved & ~bent).any() or name != "07_05-walk"     # straight ones: below
+        # no swing: the shin turns in a frame, and the knee bends, no more than unplanted
+        # (+3°, +6°): about a straight knee it swung 27° in a frame, by 19° on the walk
+        shin_dir = shin / np.linalg.norm(shin, axis=1, keepdims=True)
+        was_shin = loose[:, a, :3, 3] - loose[:, k, :3, 3]
+        was_shin /= np.linalg.norm(was_shin, axis=1, keepdims=True)
+        assert (_step_angles(shin_dir) <= _step_angles(was_shin) + 3.0).all()
+        knee = _bend_angles(thigh, shin)
+        was_knee = _bend_angles(was_thigh, was_shin)
+        assert (np.abs(np.diff(knee)) <= np.abs(np.diff(was_knee)) + 6.0).all()
         # no pop: the ankle never steps further in a frame than it does unplanted (+5 mm)
         step = np.linalg.norm(np.diff(got[:, a, :3, 3], axis=0), axis=1)
         was = np.linalg.norm(np.diff(loose[:, a, :3, 3], axis=0), axis=1)
         assert step.max() < was.max() + 5e-3
+
+
+def test_the_plant_and_floor_are_the_same_worked_on_in_blocks(takes, planted, tmp_path,
+                                                             monkeypatch):
+    """The floor's lift eases over frames either side of each: worked on 64 frames at a
+    time (lifts and contacts across the blocks' edges) the motion is as in whole blocks."""
+    from mocap2usd.commands import retarget as module
+    monkeypatch.setattr(module, "BLOCK", 64)
+    out = tmp_path / "blocks.usdc"
+    retarget(takes["07_05-walk"], out, to=RIGIFY, map="cmu-rigify")
+    stage = Usd.Stage.Open(str(out))
+    times = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
+    got, _ = _target_world(out, times)
+    whole, _ = _target_world(planted["07_05-walk"], times)
+    np.testing.assert_allclose(got, whole, atol=2e-6)      # float32 as stored
+    record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["retarget"]
+    assert sum(v["frames_raised"] for v in dict(record["floor"]).values()) > 20
 
 
 def test_no_plant_and_refresh_keep_their_choice(takes, tmp_path, capsys):

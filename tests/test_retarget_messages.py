@@ -127,6 +127,8 @@ def test_the_result_and_record_say_exactly_what_was_made(sample_take, tmp_path):
     for v in floor.values():
         assert sorted(v) == ["frames_raised", "most_raised"]
         assert 0 <= v["frames_raised"] <= 240 and 0 <= v["most_raised"] < 0.1
+    # the lift eased on and off over 0.03 s, a touching (not flat) foot floated 5 mm at most
+    assert dict(record.pop("floor_ease")) == {"seconds": 0.03, "touch_float_m": 0.005}
     # the shipped character, given by its path, is known by its bytes
     assert dict(record.pop("character")) == {"shipped": "rigify", "package": "mocap2usd",
                                              "version": __version__}

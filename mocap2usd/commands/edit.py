@@ -478,7 +478,7 @@ def _check_options(in_place_mode, root_motion, yaw_smooth, mirror_flag, mirror_m
 FLOOR_DRIFT_SECONDS = 1.0
 
 
-def plant_take(fig: Figure, points: dict, floor="auto") -> tuple:
+def plant_take(fig: Figure, points: dict, floor="auto", block: int = 8192) -> tuple:
     """(Figure, record): ``fig`` with each foot held where it lies flat (see
     :mod:`mocap2usd.motion.plant`): ``points`` {side: [ankle, joints below]}, the leg the
     ankle's two nearest ancestors that sit apart from it (knee, hip). The root comes down
@@ -488,11 +488,13 @@ def plant_take(fig: Figure, points: dict, floor="auto") -> tuple:
     follows the ground the contacts give (their heights, interpolated and smoothed over
     ``FLOOR_DRIFT_SECONDS``) down or up onto it; each contact's sole (its lowest joint,
     median over the contact) is held on it, and at every frame a foot more than
-    ``FLOOR_SLACK_M`` below it is lifted by its leg. None: the ankles are held where they
-    are, at no floor."""
-    from ..motion.contacts import flat_frames
-    from ..motion.plant import (FLOOR_SLACK_M, PLANT_BLEND_SECONDS, PLANT_REACH,
-                                above_ground, hip_drop, plant_goals, subtree, two_bone_ik)
+    ``FLOOR_SLACK_M`` below it is lifted by its leg, the lift eased on and off over
+    ``LIFT_EASE_SECONDS`` (floating a foot that touches the ground by ``TOUCH_FLOAT_M`` at
+    most, a flat one not at all). None: the ankles are held where they are, at no floor."""
+    from ..motion.contacts import detect_contacts, flat_frames
+    from ..motion.plant import (FLOOR_SLACK_M, LIFT_EASE_SECONDS, PLANT_BLEND_SECONDS,
+                                PLANT_REACH, TOUCH_FLOAT_M, above_ground, float_cap, hip_drop,
+                                knee_way, lift_margin, plant_goals, subtree, two_bone_ik)
     rest = fig.rest_world()
     parents = fig.parents
 
@@ -518,12 +520,14 @@ def plant_take(fig: Figure, points: dict, floor="auto") -> tuple:
     ankles = np.empty((len(legs), nf, 3))
     hips = np.empty((len(legs), nf, 3))
     lowest = np.empty((len(legs), nf))           # each foot's lowest joint's height
-    for a in range(0, nf, 8192):
-        w = fig.world(slice(a, a + 8192))
+    poles = np.zeros((len(legs), 3))             # the way each knee bends (hip's frame)
+    for a in range(0, nf, block):
+        w = fig.world(slice(a, a + block))
         for n, (h, _k, an) in enumerate(legs):
-            ankles[n, a:a + 8192] = w[:, an, :3, 3]
-            hips[n, a:a + 8192] = w[:, h, :3, 3]
-            lowest[n, a:a + 8192] = w[:, soles[n], up, 3].min(axis=1)
+            poles[n] += knee_way(w, legs[n])
+            ankles[n, a:a + block] = w[:, an, :3, 3]
+            hips[n, a:a + block] = w[:, h, :3, 3]
+            lowest[n, a:a + block] = w[:, soles[n], up, 3].min(axis=1)
     flat = flat_frames(fig, points)
     level = None
     held = ankles
@@ -562,19 +566,29 @@ def plant_take(fig: Figure, points: dict, floor="auto") -> tuple:
     subtrees = {j: np.array(subtree(parents, j)) for leg in legs for j in leg}
     slack = FLOOR_SLACK_M / fig.meters_per_unit
     raised, highest = [0] * len(legs), [0.0] * len(legs)
-    for a in range(0, nf, 8192):
-        b = min(nf, a + 8192)
-        w = moved.world(slice(a, b))
+    ease, margin = lift_margin(fig.fps) if level is not None else (0, 0)
+    if level is not None:
+        # the lift eased on and off, floating a foot that touches the ground a little at
+        # most and a planted one not at all
+        touching, _ = detect_contacts(fig, points)
+        caps = [float_cap(flat[s], touching[s], fig.meters_per_unit) for s in sides]
+    for a in range(0, nf, block):
+        b = min(nf, a + block)
+        # with the frames either side the lift's easing looks at (cut off after the IK)
+        lo, hi = max(0, a - margin), min(nf, b + margin)
+        w = moved.world(slice(lo, hi))
         for n, leg in enumerate(legs):
-            goal, weight = plants[n][0][a:b], plants[n][1][a:b]
+            goal, weight = plants[n][0][lo:hi], plants[n][1][lo:hi]
             loose = None
             if level is not None:
                 # and at no frame a sole through the floor (lifted as retarget lifts it)
                 goal, weight, rise, loose = above_ground(w, list(leg), soles[n], goal,
-                                                         weight, up, level, slack=slack)
-                raised[n] += int(np.count_nonzero(rise))
-                highest[n] = max(highest[n], float(rise.max(initial=0.0)))
-            two_bone_ik(w, list(leg), goal, weight, subtrees, loose)
+                                                         weight, up, level, slack=slack,
+                                                         ease=ease, cap=caps[n][lo:hi])
+                raised[n] += int(np.count_nonzero(rise[a - lo:b - lo]))
+                highest[n] = max(highest[n], float(rise[a - lo:b - lo].max(initial=0.0)))
+            two_bone_ik(w, list(leg), goal, weight, subtrees, loose, pole=poles[n])
+        w = w[a - lo:b - lo]
         for j in {j for leg in legs for j in leg}:
             p = parents[j]
             local = w[:, j, :3, :3] if p < 0 else \
@@ -588,6 +602,7 @@ def plant_take(fig: Figure, points: dict, floor="auto") -> tuple:
     if level is not None:
         record["floor"] = {"request": floor if floor == "auto" else float(floor),
                            "height": level, "drift_max": float(np.abs(drift).max()),
+                           "ease_seconds": LIFT_EASE_SECONDS, "touch_float_m": TOUCH_FLOAT_M,
                            "raised": {fig.names[legs[n][2]]: {"frames": raised[n],
                                                               "most": highest[n]}
                                       for n in range(len(legs))}}

@@ -74,8 +74,9 @@ from ..shipped import input_record, recorded_input, shipped_characters, shipped_
 from ..read.jointmaps import MapEntry, check_joints, read_joint_map
 from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
 from ..motion.contacts import _is_below, contact_intervals, detect_contacts, flat_frames
-from ..motion.plant import (FLOOR_SLACK_M, PLANT_BLEND_SECONDS, PLANT_REACH, above_ground,
-                            clearance, hip_drop, knee_reach, level_foot, plant_goals,
+from ..motion.plant import (FLOOR_SLACK_M, LIFT_EASE_SECONDS, PLANT_BLEND_SECONDS,
+                            PLANT_REACH, TOUCH_FLOAT_M, above_ground, clearance, float_cap,
+                            hip_drop, knee_reach, knee_way, level_foot, lift_margin, plant_goals,
                             subtree, two_bone_ik)
 from ..motion.rotations import least_rotation
 from ..motion.joints import with_ancestors
@@ -766,6 +767,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     # passes a block of frames at a time: a long take's transforms are never all held
     gap = np.empty(nf)
     ankles = np.empty((len(legs), nf, 3))          # each leg's ankle, before any plant
+    poles = np.zeros((len(legs), 3))               # the way each knee bends (thigh frame)
     thighs = np.empty((len(legs), nf, 3))          # and its hip joint
     bar = progress.stage("placing the feet", total=nf)
     for a in range(0, nf, BLOCK):
@@ -777,6 +779,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
             ankles[n, a:a + BLOCK] = world[:, leg[-1][1], :3, 3]
             thighs[n, a:a + BLOCK] = world[:, leg[0][1], :3, 3]
             clear[n, a:a + BLOCK] = clearance(world, sole_joints[n], soles[n], up)
+            poles[n] += knee_way(world, [t for _, t in leg])
             bend[n] = min(bend[n], _least_bend(src_world[:, [j for j, _ in leg]][..., :3, 3]))
     down = flat if any(f.any() for f in flat.values()) else contacts
     stood = np.concatenate([clear[n][down[n]] for n in range(len(legs))]) if down else []
@@ -810,6 +813,9 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     grounded = plant is not False
     raised, highest = [0] * len(legs), [0.0] * len(legs)      # frames each foot rose, most
     slack = FLOOR_SLACK_M / char.meters_per_unit
+    ease, margin = lift_margin(fig.fps)
+    caps = [float_cap(flat[n], contacts[n], char.meters_per_unit) for n in range(len(legs))] \
+        if grounded else []
     # the mapped joints from each ankle down (parents first), levelled through contacts
     level = [[f for f in feet if f in set(js)] for js in sole_joints]
     foot_trees = {f: np.array(subtree(char.parents, f)) for js in level for f in js}
@@ -828,25 +834,29 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     for a in range(0, nf, BLOCK):
         b = min(nf, a + BLOCK)
         bar.update(b - a)
-        _src, world, (lo, hi) = solve(a, b, lift - drop[a:b], bounds=to_root)
+        # with the frames either side the lift's easing looks at (cut off after the IK)
+        s0, s1 = (max(0, a - margin), min(nf, b + margin)) if grounded else (a, b)
+        _src, world, (lo, hi) = solve(s0, s1, lift - drop[s0:s1], bounds=to_root)
         for n, leg in enumerate(legs if grounded else ()):
             chain = [t for _, t in leg]
-            goal, weight = (plants[n][0][a:b], plants[n][1][a:b]) if planted else (None,
-                                                                                    None)
+            goal, weight = (plants[n][0][s0:s1], plants[n][1][s0:s1]) if planted else \
+                (None, None)
             if planted and flat_feet:
                 # through each contact the foot and its toes stand flat (their rest, turned
                 # only about the up axis), eased in and out with the plant
                 for f in level[n]:
-                    level_foot(world, f, foot_trees[f], dst_rest[f, :3, :3], plants[n][1][a:b],
-                               up)
-            # the character's sole (its ankle and every joint below) never below the floor
+                    level_foot(world, f, foot_trees[f], dst_rest[f, :3, :3], weight, up)
+            # the character's sole (its ankle and every joint below) never below the floor,
+            # the lift eased on and off (a planted foot never floated, a touching one little)
             goal, weight, rise, loose = above_ground(world, chain, sole_joints[n], goal,
                                                      weight, up, points=soles[n],
-                                                     slack=slack)
-            raised[n] += int(np.count_nonzero(rise))
-            highest[n] = max(highest[n], float(rise.max(initial=0.0)))
+                                                     slack=slack, ease=ease,
+                                                     cap=caps[n][s0:s1])
+            raised[n] += int(np.count_nonzero(rise[a - s0:b - s0]))
+            highest[n] = max(highest[n], float(rise[a - s0:b - s0].max(initial=0.0)))
             two_bone_ik(world, chain, goal, weight, subtrees, loose,
-                        reaches[n] if planted else None)
+                        reaches[n] if planted else None, pole=poles[n])
+        world, lo, hi = world[a - s0:b - s0], lo[a - s0:b - s0], hi[a - s0:b - s0]
         # each joint under its parent (the skeleton's transform cancels), a root under it
         local = affine_inverse(world[:, anim_parents]) @ world[:, anim_joints]
         local[:, anim_roots] = to_skel @ world[:, anim_joints[anim_roots]]
@@ -882,6 +892,8 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
               "floor": {char.names[leg[-1][1]]: {"frames_raised": raised[n],
                                                  "most_raised": highest[n]}
                         for n, leg in enumerate(legs)} if grounded else {},
+              "floor_ease": {"seconds": LIFT_EASE_SECONDS, "touch_float_m": TOUCH_FLOAT_M}
+              if grounded else {},
               "source_leg": float(src_leg), "character_leg": float(dst_leg),
               "lift": float(lift),
               "start": float(fig.times[0]), "end": float(fig.times[-1]),

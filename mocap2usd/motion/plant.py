@@ -13,9 +13,10 @@ import numpy as np
 from .contacts import contact_intervals
 from .rotations import least_rotation, matrix_to_quat, quat_power, quat_to_matrix
 
-__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "knee_reach", "plant_goals",
-           "hip_drop", "two_bone_ik", "above_ground", "clearance", "level_foot",
-           "rotate_about", "subtree"]
+__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "LIFT_EASE_SECONDS",
+           "TOUCH_FLOAT_M", "knee_reach", "plant_goals", "hip_drop", "two_bone_ik",
+           "above_ground", "ease_lift", "knee_way", "lift_margin", "float_cap", "clearance",
+           "level_foot", "rotate_about", "subtree"]
 
 
 #: Seconds a planted foot blends in before its contact and out after it.
@@ -73,8 +74,51 @@ def clearance(world, sole, points, up, floor=0.0) -> np.ndarray:
 FLOOR_SLACK_M = 0.001
 
 
+#: Seconds either side over which the floor's lift of a foot comes on and goes off (see
+#: :func:`ease_lift`): a toe sweeping through the floor, or a rolling sole's millimetres of
+#: capture noise at a nearly straight knee, would otherwise snap the knee (13° a frame
+#: beyond the source's on the CMU dance, 8° on the walk).
+LIFT_EASE_SECONDS = 0.03
+
+#: How far (metres) easing the lift may float a foot that touches the ground without lying
+#: flat (rolling onto heel or toe); a planted (flat) foot is never floated.
+TOUCH_FLOAT_M = 0.005
+
+
+def ease_lift(rise, frames, cap=None) -> np.ndarray:
+    """(B,) the lift ``rise`` (B,) (how far the floor lifts a foot each frame, ≥ 0) eased
+    on and off over ``frames`` either side: the largest lift within ``frames`` either side,
+    averaged over as many, so it is never less than the lift at any frame and a lift that
+    starts or stops within a frame takes ``2 × frames`` to. ``cap`` (B,): how much more
+    than its own lift a frame may get (0: none; ``inf``: no limit). Edge frames are held,
+    so give ``frames`` × 2 frames of margin either side (:func:`lift_margin`)."""
+    m = int(frames)
+    if m <= 0 or not rise.any():
+        return rise
+    window = np.lib.stride_tricks.sliding_window_view(np.pad(rise, m, mode="edge"),
+                                                      2 * m + 1)
+    most = np.pad(window.max(axis=-1), m, mode="edge")
+    eased = np.convolve(most, np.ones(2 * m + 1) / (2 * m + 1), mode="valid")
+    return eased if cap is None else np.minimum(eased, rise + cap)
+
+
+def lift_margin(fps) -> tuple:
+    """(frames, margin): :data:`LIFT_EASE_SECONDS` at ``fps`` in frames, and the frames
+    of margin either side a block of frames needs for :func:`ease_lift` to give it what
+    it gives the whole take."""
+    frames = int(round(LIFT_EASE_SECONDS * fps))
+    return frames, 2 * frames
+
+
+def float_cap(flat, touching, meters_per_unit) -> np.ndarray:
+    """(F,) the ``cap`` for :func:`ease_lift`: 0 where the foot lies ``flat`` (planted),
+    :data:`TOUCH_FLOAT_M` (in stage units) where it is ``touching`` the ground, no limit
+    elsewhere (bool arrays, (F,))."""
+    return np.where(flat, 0.0, np.where(touching, TOUCH_FLOAT_M / meters_per_unit, np.inf))
+
+
 def above_ground(world, leg, sole, goal, weight, up, floor=0.0, points=(),
-                 slack=0.0) -> tuple:
+                 slack=0.0, ease=0, cap=None) -> tuple:
     """((B, 3) goal, (B,) weight, (B,) rise, (B,) loose) for :func:`two_bone_ik` on ``leg``
     (hip, knee, ankle) that also keep the foot out of the ground: where the lowest of the
     ``sole`` joints (the ankle and those below it) would be below ``floor`` on the ``up``
@@ -83,15 +127,17 @@ def above_ground(world, leg, sole, goal, weight, up, floor=0.0, points=(),
     ``points`` [(joint, (P, 3) points in its frame, their floor)]: the foot's mesh, kept
     above its own floor (where it reaches at rest, if lower). The foot keeps its world turn
     through the IK, so its heights above the ankle are known before it runs; the rise is
-    continuous (0 wherever the foot is clear), and frames only the ground moves are
-    ``loose`` (the leg may stay as straight as it is), so there is no pop.
+    continuous (0 wherever the foot is clear), eased on and off over ``ease`` frames with
+    ``cap`` (see :func:`ease_lift`), and frames only the ground moves are ``loose`` (the
+    leg may stay as straight as it is), so there is no pop.
     ``goal``/``weight`` None: no plant, only the ground."""
     ankle = world[:, leg[2], :3, 3]
     if goal is None:
         goal, weight = ankle, np.zeros(len(ankle))
     target = ankle + weight[:, None] * (goal - ankle)
     clear = clearance(world, sole, points, up, floor)
-    rise = np.maximum(0.0, -(clear + target[:, up] - ankle[:, up]) - slack)
+    rise = ease_lift(np.maximum(0.0, -(clear + target[:, up] - ankle[:, up]) - slack), ease,
+                     cap)
     under = rise > 0
     loose = under & (weight <= 0)
     if not under.any():
@@ -180,13 +226,41 @@ def rotate_about(world, joints, rot, centre) -> None:
     world[:, joints] = w
 
 
-def two_bone_ik(world, leg, goal, weight, subtrees, loose=None, reach=None) -> None:
+#: Below this share of the thigh's length, a knee's offset from the hip-to-goal line gives
+#: way to the leg's own way of bending (:func:`knee_way`) as the plane the knee bends in.
+KNEE_PLANE_SHARE = 0.02
+
+
+def _unit(x):
+    """(B, 3) ``x`` (B, 3) made unit length (zero left zero)."""
+    return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-300)
+
+
+def _across(x, u):
+    """(B, 3) the part of ``x`` (B, 3) square to the unit vectors ``u`` (B, 3)."""
+    return x - np.sum(x * u, axis=-1, keepdims=True) * u
+
+
+def knee_way(world, leg) -> np.ndarray:
+    """(3,) the way the knee of ``leg`` (hip, knee, ankle) bends, in the hip joint's frame,
+    summed over the frames of ``world`` (B, J, 4, 4): each frame's knee offset from the
+    hip-to-ankle line, turned into the hip joint's frame (for a hinged knee one direction,
+    longer the more it bends). Sum a take's blocks and give it to :func:`two_bone_ik`."""
+    h, k, a = (world[:, j, :3, 3] for j in leg)
+    return np.einsum("bji,bj->i", world[:, leg[0], :3, :3], _across(k - h, _unit(a - h)))
+
+
+def two_bone_ik(world, leg, goal, weight, subtrees, loose=None, reach=None,
+                pole=None) -> None:
     """Move the ankle of ``leg`` (hip, knee, ankle joint indices) towards ``goal`` (B, 3)
     by ``weight`` (B,), in place in ``world`` (B, J, 4, 4): the thigh swings about the hip
     and the shin about the knee (rigidly, with everything below them), the knee staying in
-    the plane of the hip, the goal and its own place before, and never straighter than
-    just short of full length (``reach``: no farther than that length, see
-    :func:`knee_reach`; in frames ``loose`` (B,) bool, no straighter than it was:
+    the plane of the hip, the goal and its own place before (where the knee is nearly
+    straight, in the plane the leg bends in, ``pole`` (3,), the hip joint's frame, see
+    :func:`knee_way` and :data:`KNEE_PLANE_SHARE`), and never straighter than just short
+    of full length (``reach``: no farther than that length, see :func:`knee_reach`; at a
+    weight under 1, no farther than its own length plus the weight's share of the way
+    there; in frames ``loose`` (B,) bool, no straighter than it was:
     a goal at the ankle's own place then moves nothing, so the IK can start anywhere
     without a pop); the foot keeps its world orientation. Frames of weight 0 are left as
     they are."""
@@ -206,15 +280,29 @@ def two_bone_ik(world, leg, goal, weight, subtrees, loose=None, reach=None) -> N
     d_vec = target - h
     longest = (l1 + l2) * PLANT_REACH if reach is None else np.minimum(
         (l1 + l2) * PLANT_REACH, reach)
+    own = np.minimum(np.linalg.norm(a0 - h, axis=-1), l1 + l2)
+    # easing in or out, a leg stretches towards the limit from its own length by the
+    # weight: held back at a straightening knee, it snapped from 16° to 4° in a frame,
+    # and popped straight as the weight reached 0
+    longest = own + weight[idx] * (longest - own)
     if loose is not None:
-        longest = np.where(loose[idx], np.maximum(longest, np.minimum(
-            np.linalg.norm(a0 - h, axis=-1), l1 + l2)), longest)
+        longest = np.where(loose[idx], np.maximum(longest, own), longest)
     d = np.clip(np.linalg.norm(d_vec, axis=-1), np.abs(l1 - l2) + 1e-9 * (l1 + l2), longest)
     u = d_vec / np.maximum(np.linalg.norm(d_vec, axis=-1), 1e-300)[:, None]
     target = h + u * d[:, None]                      # as near the goal as the leg reaches
-    pole = k0 - h
-    v = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
-    v /= np.maximum(np.linalg.norm(v, axis=-1), 1e-300)[:, None]
+    v = _unit(_across(k0 - h, u))
+    if pole is not None:
+        # a (nearly) straight knee gives no plane to bend in (the knee's place off the line
+        # to the goal is then the goal's way, not the knee's: it bent backwards for a
+        # frame, and swung 27° more than the source's in one): as the knee's own bend (its
+        # offset from the line to the ankle) falls below KNEE_PLANE_SHARE of the thigh,
+        # the leg's own way of bending (``pole``, in the hip joint's frame) takes over,
+        # continuously
+        way = _across(w[:, hip, :3, :3] @ np.asarray(pole, dtype=w.dtype), u)
+        bent = np.linalg.norm(_across(k0 - h, _unit(a0 - h)), axis=-1)
+        share = np.clip(bent / (KNEE_PLANE_SHARE * l1), 0.0, 1.0)[:, None]
+        v = _unit(np.where(np.linalg.norm(way, axis=-1, keepdims=True) > 1e-9,
+                           share * v + (1 - share) * _unit(way), v))
     along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
     across = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
     new_knee = h + along[:, None] * u + across[:, None] * v
