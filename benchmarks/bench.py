@@ -323,6 +323,12 @@ WHY = {
     "edit --mirror":
         "it reads the whole take and writes every joint anew (the reading and writing "
         "floors together), with every joint's positions for the extents",
+    "edit --plant (the floor's lift eased)":
+        "it composes the feet's joints twice (flat frames, then contacts), the whole "
+        "figure two more times a block at a time (the floor's heights, then the IK and "
+        "the lift), and holds the take's rotations and translations twice (as read, and "
+        "the planted copy it writes); the lift's easing itself costs nothing measurable "
+        "(10.1 s before it, 10.1 s with it, at 100,000 frames)",
     "retarget onto Rigify":
         "it composes the source's joints twice (the lift's pass, then the placing) and "
         "its feet once more (contacts and stance), places the character's 159 joints a "
@@ -414,6 +420,8 @@ def _runs(cli: list, d: Path, amc: Path, take: Path, frames: int, target: str) -
              None),
             ("edit --mirror",
              cli + ["edit", take, "-o", Path(d) / "m.usdc", "--mirror"], frames, None),
+            ("edit --plant (the floor's lift eased)",
+             cli + ["edit", take, "-o", Path(d) / "pl.usdc", "--plant"], frames, None),
             ("retarget onto Rigify",
              cli + ["retarget", take, "-o", Path(d) / "r.usdc", "--to", rigify, "--map",
                     "cmu-rigify"], frames, None),

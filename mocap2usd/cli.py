@@ -833,6 +833,9 @@ def cmd_edit(args) -> int:
             lines.append(f"contacts {side}: {_contact_summary(spans)}")
     if result.root_motion:
         lines.append(f"root motion: {result.root_motion}")
+    if getattr(result, "held", None):
+        lines.append(f"held still: {', '.join(result.held)} (moved over time: that motion "
+                     f"is in the root joints now)")
     return _report(args, result, "\n".join(lines))
 
 

@@ -85,6 +85,9 @@ class EditResult:
     plant: dict | None = None
     warnings: list = field(default_factory=list)
     seconds: float = 0.0
+    #: the prims above the skeleton that moved over time (root motion on the take root):
+    #: their motion is in the root joints now, and the layer holds them still
+    held: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -723,6 +726,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     # every step computes in float64 from it
     fig = read_take(src, what="edit", dtype=np.float32)
     root, skel_prim, anim_prim = fig.prims
+    # prims above the skeleton that move (root motion on the take root): read_take folded
+    # their motion into the root joints; an edit that writes the motion holds them still
+    moving, first = fig.moving, float(fig.times[0])
     source_fig = fig
     # every joint's positions, and the source's extent beyond them (the figure mesh's
     # radius, kept on the edit), only for an edit that moves the take (contacts alone
@@ -860,6 +866,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
 
     times = fig.times
     start, end = float(times[0]), float(times[-1])
+    held = sorted(moving) if motion_changed else []
+    if held:
+        record["held"] = {"prims": Vt.StringArray(held), "time": first}
     record.update({**source_record(source, out, src), "mode": "bake", "steps":
                    Vt.StringArray(steps), "start": start, "end": end,
                    "version": __version__})
@@ -913,7 +922,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
         src_times = source_times[src_index]
         for attr in animated_attributes(root) if motion_changed else []:
             key = (attr.GetPrim().GetPath(), attr.GetName())
-            if key in covered:
+            if key in covered or (str(key[0]) in held and
+                                  attr.GetName().startswith("xformOp:")):
                 continue
             name = attr.GetName()
             attr_values = attr
@@ -925,6 +935,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
             series.append((key[0], name, attr.GetTypeName(), attr.GetVariability(),
                            _samples_at(attr_values, src_times,
                                        sample_kind(attr.GetTypeName()))))
+        for path in held:
+            _hold_transform(layer, src.GetPrimAtPath(path), first)
         if rm_path is not None:
             _write_root_motion(layer, rm_path, fig.up, times, root_travel, root_yaw)
         _complete_take(layer, skel_prim, anim_prim, fig.names, anim_joints)
@@ -938,7 +950,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                       mirror=result.get("mirror"), contacts=result.get("contacts"),
                       root_motion=str(rm_path) if rm_path is not None else None,
                       motion_written=motion_changed, plant=result.get("plant"),
-                      warnings=stale, seconds=time.perf_counter() - t0)
+                      warnings=stale, seconds=time.perf_counter() - t0, held=held)
 
 
 def _complete_take(layer, skel_prim, anim_prim, names, anim_joints=None):
@@ -989,6 +1001,28 @@ def _source_pad(root, times, pos) -> float:
     lo = pos.min(axis=1) - ext[:, 0]
     hi = ext[:, 1] - pos.max(axis=1)
     return float(max(0.0, np.max(lo), np.max(hi)))
+
+
+#: The xformOp an edit holds a moving prim above the skeleton with (its motion folded in).
+HELD_OP = "xformOp:transform:mocap2usd_held"
+
+
+def _hold_transform(layer, prim, time: float) -> None:
+    """Author in ``layer`` ``prim``'s local transform at ``time`` as its only xformOp (its
+    own time-sampled ones left out of the order): held still where the edit's take, with
+    that motion folded into its root joints, starts from."""
+    T = Sdf.ValueTypeNames
+    xf = UsdGeom.Xformable(prim)
+    local, resets = xf.GetLocalTransformation(Usd.TimeCode(time)), xf.GetResetXformStack()
+    spec = Sdf.CreatePrimInLayer(layer, prim.GetPath())
+    op = Sdf.AttributeSpec(spec, HELD_OP, T.Matrix4d, Sdf.VariabilityVarying)
+    op.default = Gf.Matrix4d(local)
+    order = Sdf.AttributeSpec(spec, UsdGeom.Tokens.xformOpOrder, T.TokenArray,
+                              Sdf.VariabilityUniform)
+    order.default = Vt.TokenArray(([UsdGeom.XformOpTypes.resetXformStack] if resets else [])
+                                  + [HELD_OP])
+    spec.SetInfo("documentation", f"Held by mocap2usd edit at its transform at time {time:g}: "
+                 f"its motion over time is folded into the skeleton's root joints")
 
 
 def _write_root_motion(layer, path, up: int, times, travel, yaw):

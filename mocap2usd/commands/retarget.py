@@ -559,7 +559,7 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     scale = fig.meters_per_unit / char.meters_per_unit
     turn = np.eye(4)
     turn[:3, :3] = _up_turn(fig.up, char.up) * scale
-    src_to_world = turn @ _prim_world(take_skel)
+    src_to_world = turn @ fig.to_world          # (with any root motion above it folded in)
     src_rest = src_to_world @ compose_transforms(fig.rest, fig.parents)
     rot_rest = src_rest[..., :3, :3] / scale
     dst_rest = char.to_world @ compose_transforms(char.rest, char.parents)

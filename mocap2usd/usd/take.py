@@ -30,7 +30,8 @@ from ..motion.sampling import resample
 from .stage import find_take, open_stage, read_samples
 
 __all__ = ["Figure", "read_take", "open_take", "take_frames", "stale_findings",
-           "check_fresh", "animation_columns", "prim_world", "default_prim_name"]
+           "check_fresh", "animation_columns", "prim_world", "default_prim_name",
+           "moving_prims", "fold_moving"]
 
 
 @dataclass
@@ -45,6 +46,10 @@ class Figure:
     bool (the joints the SkelAnimation holds; the others play their rest), ``to_world``
     (4, 4) the Skeleton prim's transform to the world, ``frames_per_second``, ``start`` and
     ``end`` (the stage's range) and ``prims`` (SkelRoot, Skeleton, SkelAnimation).
+    ``moving``: the paths of the prims from the Skeleton up whose own transforms move over
+    time (a take root carrying root motion, a moving group in a shot), whose motion
+    :func:`read_take` folds into the root joints (``to_world`` is then the transform at the
+    first frame).
     """
 
     times: np.ndarray
@@ -63,6 +68,7 @@ class Figure:
     start: float | None = None
     end: float | None = None
     prims: tuple = (None, None, None)
+    moving: tuple = ()
 
     def world(self, frames: slice = slice(None), to=None) -> np.ndarray:
         """(F, J, 4, 4) skeleton-space joint transforms (of ``frames`` only: a block of a
@@ -146,10 +152,56 @@ def samples_at(attr: Usd.Attribute, frames: np.ndarray, kind: str) -> np.ndarray
     return resample(times, values, frames, kind)
 
 
-def prim_world(prim: Usd.Prim) -> np.ndarray:
-    """(4, 4) column-vector local-to-world transform of ``prim`` (at the default time)."""
-    return np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(
-        Usd.TimeCode.Default())).T if prim.IsA(UsdGeom.Xformable) else np.eye(4)
+def moving_prims(prim: Usd.Prim) -> list:
+    """The prims from ``prim`` up whose own transforms move over time (an xformOp with more
+    than one time sample), nearest first."""
+    out = []
+    while prim and not prim.IsPseudoRoot():
+        if prim.IsA(UsdGeom.Xformable) and \
+                UsdGeom.Xformable(prim).TransformMightBeTimeVarying():
+            out.append(prim)
+        prim = prim.GetParent()
+    return out
+
+
+def fold_moving(skel_prim: Usd.Prim, frames, rotations, translations, parents,
+                what="read") -> np.ndarray:
+    """Fold the motion of the transforms above ``skel_prim`` (theirs and its own) into
+    the root joints, in place: each root joint's local transform at frame t is turned by
+    W(t₀)⁻¹·W(t), W the Skeleton's local-to-world transform and t₀ ``frames[0]``, so
+    under W(t₀) held still the joints land where UsdSkel plays them. ``rotations`` (F, J, 4)
+    (x, y, z, w), ``translations`` (F, J, 3); returns W(t₀) (4, 4), column-vector.
+    ConversionError where that motion scales or shears (a joint's scale stays 1)."""
+    from ..motion.rotations import quat_to_matrix, sign_continuous
+    xf = UsdGeom.Xformable(skel_prim)
+    # one evaluation a frame: USD composes each xformOp's own samples, so only it knows
+    # the matrix between them
+    world = np.stack([np.array(xf.ComputeLocalToWorldTransform(Usd.TimeCode(float(t))))
+                      for t in frames]).transpose(0, 2, 1)
+    steps = np.linalg.inv(world[0]) @ world                       # (F, 4, 4)
+    turn = steps[:, :3, :3]
+    off = np.abs(np.swapaxes(turn, -1, -2) @ turn - np.eye(3)).max()
+    if off > 1e-5 or (np.linalg.det(turn) <= 0).any():
+        moving = ", ".join(str(p.GetPath()) for p in moving_prims(skel_prim))
+        raise ConversionError(f"{moving}: its transform scales or shears over time; {what} "
+                              f"reads takes whose transforms above the Skeleton only turn "
+                              f"and move (joint scales stay 1)")
+    roots = np.flatnonzero(np.asarray(parents) < 0)
+    local = quat_to_matrix(rotations[:, roots].astype(np.float64))  # (F, R, 3, 3)
+    q = sign_continuous(matrix_to_quat(turn[:, None] @ local), axis=0)
+    rotations[:, roots] = q.astype(rotations.dtype)
+    moved = np.einsum("fij,frj->fri", turn, translations[:, roots].astype(np.float64)) + \
+        steps[:, None, :3, 3]
+    translations[:, roots] = moved.astype(translations.dtype)
+    return world[0]
+
+
+def prim_world(prim: Usd.Prim, time=None) -> np.ndarray:
+    """(4, 4) column-vector local-to-world transform of ``prim`` at ``time`` (a time code;
+    None: the default time)."""
+    at = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
+    return np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(at)).T \
+        if prim.IsA(UsdGeom.Xformable) else np.eye(4)
 
 
 def default_prim_name(stage: Usd.Stage, root: Usd.Prim) -> str:
@@ -245,15 +297,26 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
     if not (np.isfinite(rot).all() and np.isfinite(trans).all()):
         raise ConversionError(f"{(anim_prim or skel_prim).GetPath()}: holds values that are "
                               f"not finite numbers; 'mocap2usd validate' says which")
+    parents = np.array(topo.GetParentIndices())
+    # at the first frame: an xformOp with a single time sample plays that sample, not its
+    # default
+    to_world = prim_world(skel_prim, frames[0])
+    moving = tuple(str(p.GetPath()) for p in moving_prims(skel_prim))
+    if moving:
+        # root motion carried by the take root (or a group above it): every command sees
+        # the motion UsdSkel plays, in the root joints, under the first frame's transform
+        rot, trans = np.array(rot), np.array(trans)      # writable, not a rest broadcast
+        to_world = fold_moving(skel_prim, frames, rot, trans, parents, what)
+        animated[parents < 0] = True
     return Figure(times=frames, rotations=rot, translations=trans,
-                  parents=np.array(topo.GetParentIndices()), names=names, paths=paths,
+                  parents=parents, names=names, paths=paths,
                   rest=rest, up="XYZ".index(UsdGeom.GetStageUpAxis(stage)),
                   fps=stage.GetTimeCodesPerSecond(),
                   meters_per_unit=UsdGeom.GetStageMetersPerUnit(stage), animated=animated,
-                  to_world=prim_world(skel_prim),
+                  to_world=to_world,
                   frames_per_second=stage.GetFramesPerSecond(),
                   start=stage.GetStartTimeCode(), end=stage.GetEndTimeCode(),
-                  prims=(root, skel_prim, anim_prim))
+                  prims=(root, skel_prim, anim_prim), moving=moving)
 
 
 def _rest_motion(rest: np.ndarray, frames: int, dtype=np.float64) -> tuple:
