@@ -325,10 +325,11 @@ WHY = {
         "floors together), with every joint's positions for the extents",
     "edit --plant (the floor's lift eased)":
         "it composes the feet's joints twice (flat frames, then contacts), the whole "
-        "figure two more times a block at a time (the floor's heights, then the IK and "
-        "the lift), and holds the take's rotations and translations twice (as read, and "
-        "the planted copy it writes); the lift's easing itself costs nothing measurable "
-        "(10.1 s before it, 10.1 s with it, at 100,000 frames)",
+        "figure three more times a block at a time (the floor's heights, the IK and the "
+        "lift, the extents' positions), and holds the take's rotations and translations "
+        "twice (as read, and the planted copy it writes); the lift's easing itself costs "
+        "nothing measurable (10.1 s before it and with it at 100,000 frames); the peak "
+        "was 779 MiB before the positions and the sign pass stopped being held in float64",
     "retarget onto Rigify":
         "it composes the source's joints twice (the lift's pass, then the placing) and "
         "its feet once more (contacts and stance), places the character's 159 joints a "

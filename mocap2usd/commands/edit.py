@@ -597,7 +597,10 @@ def plant_take(fig: Figure, points: dict, floor="auto", block: int = 8192) -> tu
             local = w[:, j, :3, :3] if p < 0 else \
                 np.swapaxes(w[:, p, :3, :3], -1, -2) @ w[:, j, :3, :3]
             rotations[a:b, j] = matrix_to_quat(local)
-    rotations = sign_continuous(rotations, axis=0)
+    # only the legs' joints turned: they alone are made sign-continuous again (a long
+    # take's every joint in float64 would be twice the take)
+    for j in {j for leg in legs for j in leg}:
+        rotations[:, j] = sign_continuous(rotations[:, j], axis=0)
     record = {"contacts": {fig.names[legs[n][2]]: len(contact_intervals(flat[s]))
                            for n, s in enumerate(sides) if flat[s].any()},
               "blend_seconds": PLANT_BLEND_SECONDS, "reach": PLANT_REACH,
@@ -609,7 +612,7 @@ def plant_take(fig: Figure, points: dict, floor="auto", block: int = 8192) -> tu
                            "raised": {fig.names[legs[n][2]]: {"frames": raised[n],
                                                               "most": highest[n]}
                                       for n in range(len(legs))}}
-    return replace(moved, rotations=rotations.astype(fig.rotations.dtype)), record
+    return replace(moved, rotations=rotations.astype(fig.rotations.dtype, copy=False)), record
 
 
 def cycle_travel(fig: Figure, a: int, b: int) -> np.ndarray:
@@ -809,7 +812,10 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
 
     if plant:
         progress.stage("planting the feet")
+        # the positions are made again from the planted take: not held through the plant
+        pos = None
         fig, info = plant_take(fig, foot_points(fig, side, feet), floor)
+        pos = fig.positions()
         if feet is not None:
             info["feet"], info["feet_given"] = Vt.StringArray(list(feet)), True
         if info["contacts"]:
@@ -817,7 +823,6 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
             record["plant"] = info
             result["plant"] = {k: (dict(v) if isinstance(v, dict) else
                                    list(v) if k == "feet" else v) for k, v in info.items()}
-            pos = fig.positions()
         elif not (loop is not None or mirror or contacts or in_place):
             raise UsageError(f"{source}: the feet never lie flat (heel and toe down at once): "
                              f"there is nothing to <<plant>>")
