@@ -313,7 +313,10 @@ def build_parser() -> argparse.ArgumentParser:
                               "xz+yaw --root-motion --contacts\n\n"
                               "the root motion is on /<Take>/<Take>_RootMotion (xformOp:"
                               "translate,\nxformOp:rotateY or rotateZ), in the skeleton's "
-                              "space; contacts are the\nbool attributes "
+                              "space, or with --root-motion root\non the take root's own "
+                              "xformOps (xformOp:translate:mocap2usd_root_motion,\n"
+                              "xformOp:rotateY:mocap2usd_root_motion, after its own); "
+                              "contacts are the\nbool attributes "
                               "mocap2usd:contact:left and :right on the Skeleton.\n\n"
                               "remake a layer over a source that changed since:\n"
                               "  mocap2usd edit --refresh walk.cycle.usda")
@@ -326,10 +329,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "axis), or with xz+yaw also its heading about the up axis, smoothed "
                         "(the figure then faces its rest direction); joints relative to the "
                         "root are untouched")
-    p.add_argument("--root-motion", action="store_true",
+    p.add_argument("--root-motion", nargs="?", const="prim", default=None,
+                   choices=["prim", "root"],
                    help="with --in-place, write the removed motion as a time-sampled "
-                        "transform on /<Take>/<Take>_RootMotion: that transform composed with "
-                        "the in-place take gives the original world motion")
+                        "transform: prim (the default when the flag is given alone) on "
+                        "/<Take>/<Take>_RootMotion, which composed with the in-place take "
+                        "gives the original world motion; root on the take root's own "
+                        "xformOps, after its own, so every consumer plays the original "
+                        "motion with the skeleton's animation in place (as game engines "
+                        "take root motion)")
     p.add_argument("--yaw-smooth", type=float, default=None, metavar="S",
                    help="with --in-place xz+yaw: sigma of the Gaussian that smooths the "
                         "heading, in seconds, so the hips keep their sway (default 0.5; 0: "
@@ -790,7 +798,7 @@ def cmd_edit(args) -> int:
         floor = {"auto": "auto", "none": None}.get((args.floor or "auto").lower(),
                                                     args.floor)
         result = edit(args.take, args.output, in_place=args.in_place,
-                      root_motion=args.root_motion, yaw_smooth=args.yaw_smooth,
+                      root_motion=args.root_motion or False, yaw_smooth=args.yaw_smooth,
                       mirror=args.mirror, mirror_map=args.mirror_map,
                       mirror_axis=args.mirror_axis, loop=args.loop, blend=args.blend,
                       cycles=args.cycles, contacts=args.contacts, feet=args.feet,
@@ -832,7 +840,9 @@ def cmd_edit(args) -> int:
         for side, spans in result.contacts.items():
             lines.append(f"contacts {side}: {_contact_summary(spans)}")
     if result.root_motion:
-        lines.append(f"root motion: {result.root_motion}")
+        lines.append(f"root motion: {result.root_motion}"
+                     + (" (the take root's own xformOps, after its own)"
+                        if result.root_motion_on == "root" else ""))
     if getattr(result, "held", None):
         lines.append(f"held still: {', '.join(result.held)} (moved over time: that motion "
                      f"is in the root joints now)")

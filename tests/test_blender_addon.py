@@ -55,20 +55,23 @@ def read(path):
            "range": [scene.frame_start, scene.frame_end], "objects": {}}
     arm = next(ob for ob in new if ob.type == "ARMATURE")
     motion = [ob for ob in new if ob.name.split(".")[0].endswith("_RootMotion")]
-    for ob in motion + [arm]:
+    root = arm.parent                       # the take root's Empty
+    for ob in motion + [arm] + ([root] if root else []):
         got["objects"][ob.name] = {
             "type": ob.type, "constraints": [c.type for c in ob.constraints],
             "fcurves": fcurves(ob), "data_fcurves": fcurves(ob.data) if ob.data else []}
     got["armature"], got["root_motion"] = arm.name, [ob.name for ob in motion]
+    got["take_root"] = root.name if root else None
     names = sorted(k for k in arm.data.keys() if k.startswith("mocap2usd:contact:"))
     got["contacts"] = {n: [] for n in names}
-    got["basis"], got["world"] = [], []
+    got["basis"], got["world"], got["root_world"] = [], [], []
     for f in range(scene.frame_start, scene.frame_end + 1):
         scene.frame_set(f)
         for n in names:
             got["contacts"][n].append(float(arm.data[n]))
         got["basis"].append([matrix(ob.matrix_basis) for ob in motion])
         got["world"].append([matrix(ob.matrix_world) for ob in motion])
+        got["root_world"].append(matrix(root.matrix_world) if root else None)
     return got
 
 
@@ -109,6 +112,10 @@ def imported(tmp_path_factory):
                  "cmu-rigify"]) == 0
     assert main(["edit", str(hero), "-o", str(hero_loop), "--loop", "auto", "--cycles", "2",
                  "--in-place", "xz+yaw", "--root-motion", "--contacts"]) == 0
+    # and the root motion on the take root itself (as game engines take it), Y up, cm
+    on_root = tmp / "walk.onroot.usda"
+    assert main(["edit", str(take), "-o", str(on_root), "--in-place", "xz+yaw",
+                 "--root-motion", "root", "--contacts"]) == 0
     addon = tmp / BLENDER_ADDON
     assert main(["blender-addon", "-o", str(tmp)]) == 0
     assert addon.read_bytes() == blender_addon().read_bytes()
@@ -118,10 +125,14 @@ def imported(tmp_path_factory):
     mp.setenv("BLENDER_USER_SCRIPTS", str(tmp / "blender-user-scripts"))
     mp.setenv("BLENDER_USER_CONFIG", str(tmp / "blender-user-config"))
     try:
-        run_blender_script(ADDON_SCRIPT, [addon, DUMP, dump, loop, shot_ip, hero_loop], tmp)
+        run_blender_script(ADDON_SCRIPT, [addon, DUMP, dump, loop, shot_ip, hero_loop,
+                                          on_root], tmp)
     finally:
         mp.undo()
-    return [loop, shot_ip, hero_loop], json.loads(dump.read_text())
+    got = json.loads(dump.read_text())
+    # the root-motion-prim layers first (their tests below), the take-root one apart
+    return [loop, shot_ip, hero_loop], {k: v[:3] for k, v in got.items()}, \
+        (on_root, got["without"][3], got["with"][3])
 
 
 def _usd(path):
@@ -139,7 +150,7 @@ def _usd(path):
 
 
 def test_the_addon_keys_the_contacts_as_the_usd_samples_at_every_frame(imported):
-    paths, got = imported
+    paths, got, _ = imported
     for path, without, with_ in zip(paths, got["without"], got["with"]):
         _, frames, contacts, _ = _usd(path)
         assert sorted(contacts) == ["mocap2usd:contact:left", "mocap2usd:contact:right"]
@@ -154,7 +165,7 @@ def test_the_addon_keys_the_contacts_as_the_usd_samples_at_every_frame(imported)
 
 
 def test_the_addon_keys_the_root_motion_where_the_transform_cache_played_it(imported):
-    paths, got = imported
+    paths, got, _ = imported
     for path, without, with_ in zip(paths, got["without"], got["with"]):
         _, frames, _, local = _usd(path)
         (name,) = with_["root_motion"]
@@ -175,7 +186,7 @@ def test_the_addon_keys_the_root_motion_where_the_transform_cache_played_it(impo
 
 
 def test_the_addon_plays_the_scene_at_the_takes_rate_from_its_first_frame(imported):
-    paths, got = imported
+    paths, got, _ = imported
     for path, without, with_ in zip(paths, got["without"], got["with"]):
         stage = Usd.Stage.Open(str(path))
         tcps = stage.GetTimeCodesPerSecond()
@@ -189,7 +200,7 @@ def test_the_addon_plays_the_scene_at_the_takes_rate_from_its_first_frame(import
 def test_a_travelling_loops_keyed_root_is_continuous_across_its_three_cycles(imported):
     """The loop's root-motion Empty, keyed by the add-on, advances each cycle from where the
     last ended: its step over each seam is within the steps inside the cycles."""
-    paths, got = imported
+    paths, got, _ = imported
     with_ = got["with"][0]
     stage = Usd.Stage.Open(str(paths[0]))
     rec = stage.GetRootLayer().customLayerData["mocap2usd"]["edit"]["loop"]
@@ -202,3 +213,34 @@ def test_a_travelling_loops_keyed_root_is_continuous_across_its_three_cycles(imp
     assert np.linalg.norm(world[-1] - world[0]) > 0.5 * 3 * length * np.median(inside)
     for s in seams:
         assert step[s] <= np.percentile(inside, 99) * 1.05, (s, step[s])
+
+
+def test_root_motion_on_the_take_root_plays_in_blender_and_the_addon_keys_it(imported):
+    """``--root-motion root``: Blender's importer plays the take root's own xformOps through
+    a Transform Cache constraint on its Empty (the figure travels as the source's does); the
+    add-on keys that Empty (linear, one key a frame) to the same world transform at every
+    frame, the importer's Y-up-to-Z-up and centimetre conversion kept in front of it, and
+    keys its contacts. The layers with a root-motion prim leave their take roots alone."""
+    path, without, with_ = imported[2]
+    stage = Usd.Stage.Open(str(path))
+    frames = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 1)
+    before, after = without["objects"][without["take_root"]], with_["objects"][with_["take_root"]]
+    assert before["constraints"] == ["TRANSFORM_CACHE"] and after["constraints"] == []
+    curves = {(p, i): (n, modes) for p, i, n, modes in after["fcurves"]}
+    for p in ("location", "rotation_euler", "scale"):
+        for i in range(3):
+            assert curves[(p, i)] == (len(frames), ["LINEAR"]), (p, i)
+    want, got = np.array(without["root_world"]), np.array(with_["root_world"])
+    assert np.ptp(want[:, :3, 3], axis=0).max() > 1.0             # metres: it travels
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
+    # what the constraint played is the USD root's motion, behind Blender's conversion
+    xf = UsdGeom.Xformable(stage.GetDefaultPrim())
+    usd = np.array([np.array(xf.ComputeLocalToWorldTransform(f)).T for f in frames])
+    convert = np.array([[0.01, 0, 0, 0], [0, 0, -0.01, 0], [0, 0.01, 0, 0], [0, 0, 0, 1]])
+    np.testing.assert_allclose(want, convert @ usd, rtol=0, atol=1e-5)
+    assert with_["root_motion"] == [] and sorted(with_["contacts"]) == [
+        "mocap2usd:contact:left", "mocap2usd:contact:right"]
+    paths, got_all, _ = imported
+    for with_prim in got_all["with"]:
+        taken = with_prim["objects"].get(with_prim["take_root"])
+        assert taken is None or (taken["constraints"] == [] and taken["fcurves"] == [])

@@ -35,7 +35,7 @@ SAMPLE_ASF, SAMPLE_AMC = ROOT / "samples" / "walk.asf", ROOT / "samples" / "walk
 RIGIFY = ROOT / "mocap2usd" / "characters" / "rigify.usdc"
 TOL = 1e-5          # of the figure's height
 
-SOURCES = ["plain", "zup24", "bvh", "bake", "clips", "edit", "retarget", "mixamo"]
+SOURCES = ["plain", "zup24", "bvh", "bake", "clips", "edit", "onroot", "retarget", "mixamo"]
 OPERATIONS = ["retime_key", "retime_speed", "mirror", "loop", "retarget", "export_bvh",
               "export_amc", "inspect", "preview", "validate"]
 
@@ -73,10 +73,14 @@ def sources(tmp_path_factory):
     assert _run("retime", plain, "-o", clips, "--key", "100:90", "--mode", "clips") == 0
     edited = d / "edit.usdc"
     assert _run("edit", plain, "-o", edited, "--loop", "20:140", "--in-place", "xz") == 0
+    # the root motion on the take root's own xformOps: a take whose SkelRoot moves
+    onroot = d / "onroot.usdc"
+    assert _run("edit", zup, "-o", onroot, "--in-place", "xz+yaw", "--root-motion",
+                "root") == 0
     retarget = d / "retarget.usdc"
     assert _run("retarget", plain, "-o", retarget, "--to", RIGIFY, "--map", "cmu-rigify") == 0
     found = {"plain": plain, "zup24": zup, "bvh": bvh, "bake": bake, "clips": clips,
-             "edit": edited, "retarget": retarget}
+             "edit": edited, "onroot": onroot, "retarget": retarget}
     if DATA.is_dir():        # a BVH from another tool: Mixamo names, Z-Y-X channels
         mixamo = d / "mixamo.usdc"
         assert _run("convert", DATA / "bvh" / "mixamo-freebvh.bvh", "-o", mixamo) == 0

@@ -439,7 +439,8 @@ def test_an_edit_returns_records_and_writes_exactly_what_it_did(sample_take, tmp
         "start": 20.0, "end": 279.0, "frames": 260,
         "mirror": {"axis": "x", "pairs": _lr_pairs(names), "given_axis": "auto"},
         "root_motion": "/walk/walk_RootMotion", "motion_written": True, "plant": None,
-        "warnings": [], "held": []}           # nothing above the skeleton moved
+        "warnings": [], "held": [],           # nothing above the skeleton moved
+        "root_motion_on": "prim"}
 
     layer = Sdf.Layer.FindOrOpen(str(out))
     provenance = dict(layer.customLayerData["mocap2usd"])

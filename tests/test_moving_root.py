@@ -114,7 +114,8 @@ def test_exporting_a_moving_take_writes_the_motion_it_plays(moving, tmp_path):
 def test_an_edit_folds_the_motion_into_the_skeleton_and_holds_the_moving_prims(moving,
                                                                               tmp_path):
     """Mirroring twice gives the motion the moving take plays; the layer holds each moving
-    prim still at its first frame's transform (its own samples left out), and validates."""
+    prim still at its transform at the default time (its own samples left out), and
+    validates."""
     once, twice = tmp_path / "m1.usdc", tmp_path / "m2.usdc"
     edit(moving["group"], once, mirror=True)
     edit(once, twice, mirror=True)
@@ -127,13 +128,13 @@ def test_an_edit_folds_the_motion_into_the_skeleton_and_holds_the_moving_prims(m
         ops = UsdGeom.Xformable(stage.GetPrimAtPath(path)).GetOrderedXformOps()
         assert [op.GetName() for op in ops] == ["xformOp:transform:mocap2usd_held"]
         assert not UsdGeom.Xformable(stage.GetPrimAtPath(path)).TransformMightBeTimeVarying()
+    # held at the default time: an op with time samples only counts as none there (the
+    # skeleton's frame is the take's without its root motion)
     held = Sdf.Layer.FindOrOpen(str(once)).GetPrimAtPath("/Shot")
-    assert held.attributes["xformOp:transform:mocap2usd_held"].default == \
-        Gf.Matrix4d().SetTranslate(Gf.Vec3d(0.0, 0.5, 0.0))
+    assert held.attributes["xformOp:transform:mocap2usd_held"].default == Gf.Matrix4d(1.0)
     assert not [f for f in validate_file(once) if f.severity == "error"]
     record = Sdf.Layer.FindOrOpen(str(once)).customLayerData["mocap2usd"]["edit"]["held"]
     assert list(record["prims"]) == ["/Shot", "/Shot/Take/walk_Skeleton"]
-    assert record["time"] == 1.0
 
 
 def test_the_edit_summary_names_the_prims_it_held(moving, tmp_path, capsys):
@@ -181,3 +182,134 @@ def test_a_moving_take_retargets_as_the_motion_it_plays(moving, tmp_path):
     wa, wb = _world(a), _world(b)
     assert np.abs(wa[..., 3, :3] - wb[..., 3, :3]).max() < 1e-4          # metres
     assert np.ptp(wa[:, 0, 3, 0]) > 2.0          # the character travels the root's 2.4 m
+
+
+# --- edit --in-place --root-motion root ------------------------------------------------------
+
+def _root_joint_ground(path, up):
+    """(F, 2) the root joint's local translation over the ground plane, as authored."""
+    from pxr import UsdSkel
+    stage = Usd.Stage.Open(str(path))
+    anim = next(UsdSkel.Animation(p) for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
+    ground = [i for i in range(3) if i != up]
+    return np.array([np.array(anim.GetTranslationsAttr().Get(t))[0, ground] for t in FRAMES])
+
+
+@pytest.mark.parametrize("mode", ["xz", "xz+yaw"])
+def test_root_motion_on_the_take_root_plays_the_source_with_the_skeleton_in_place(
+        sample_take, tmp_path, mode, capsys):
+    from mocap2usd.cli import main
+    out = tmp_path / "root.usdc"
+    argv = ["edit", str(sample_take), "-o", str(out), "--in-place", mode, "--root-motion",
+            "root"]
+    assert main(argv) == 0
+    assert "root motion: /walk (the take root's own xformOps, after its own)" in \
+        capsys.readouterr().out.splitlines()
+    np.testing.assert_allclose(_world(out)[..., 3, :3], _world(sample_take)[..., 3, :3],
+                               atol=1e-4)                     # cm: float32 as stored
+    assert np.abs(_root_joint_ground(out, 1)).max() < 1e-4    # the skeleton in place
+    assert np.ptp(_root_joint_ground(sample_take, 1), axis=0).max() > 100
+    stage = Usd.Stage.Open(str(out))
+    assert list(UsdGeom.Xformable(stage.GetDefaultPrim()).GetXformOpOrderAttr().Get()) == [
+        "xformOp:translate:mocap2usd_root_motion", "xformOp:rotateY:mocap2usd_root_motion"]
+    assert not [p for p in stage.Traverse() if p.GetName().endswith("_RootMotion")]
+    record = Sdf.Layer.FindOrOpen(str(out)).customLayerData["mocap2usd"]["edit"]
+    assert record["in_place"]["root_motion_on"] == "root"
+    assert not [f for f in validate_file(out) if f.severity == "error"]
+
+
+def test_root_motion_on_a_placed_take_root_comes_after_its_placement(sample_take, tmp_path):
+    """A take root placed in a shot (Z up, turned and moved) keeps its own ops; the root
+    motion follows them, and the layer plays the placed source."""
+    placed = tmp_path / "placed.usdc"
+    shutil.copy(sample_take, placed)
+    stage = Usd.Stage.Open(str(placed))
+    xf = UsdGeom.Xformable(stage.GetDefaultPrim())
+    xf.AddTranslateOp().Set(Gf.Vec3d(500.0, 0.0, -20.0))
+    xf.AddRotateYOp().Set(30.0)
+    stage.GetRootLayer().Save()
+    out = tmp_path / "root.usdc"
+    edit(placed, out, in_place="xz+yaw", root_motion="root")
+    np.testing.assert_allclose(_world(out)[..., 3, :3], _world(placed)[..., 3, :3], atol=1e-4)
+    stage = Usd.Stage.Open(str(out))
+    order = UsdGeom.Xformable(stage.GetDefaultPrim()).GetXformOpOrderAttr()
+    assert list(order.Get()) == ["xformOp:translate", "xformOp:rotateY",
+                                 "xformOp:translate:mocap2usd_root_motion",
+                                 "xformOp:rotateY:mocap2usd_root_motion"]
+
+
+def test_a_root_motion_layer_goes_through_every_command(sample_take, tmp_path):
+    """retime, mirror (twice), in place again, export and retarget of a layer whose take root
+    carries the root motion give what they give of the source; it refreshes to itself."""
+    from mocap2usd.commands.edit import refresh
+    layer = tmp_path / "root.usdc"
+    edit(sample_take, layer, in_place="xz+yaw", root_motion="root")
+    want = _world(sample_take)[..., 3, :3]
+    slow = tmp_path / "slow.usdc"
+    retime(layer, slow, speed=0.5)
+    np.testing.assert_allclose(_world(slow, 2 * FRAMES - 1)[..., 3, :3], want, atol=1e-3)
+    m1, m2, src_m = tmp_path / "m1.usdc", tmp_path / "m2.usdc", tmp_path / "src_m.usdc"
+    edit(layer, m1, mirror=True)
+    edit(m1, m2, mirror=True)
+    edit(sample_take, src_m, mirror=True)
+    np.testing.assert_allclose(_world(m1)[..., 3, :3], _world(src_m)[..., 3, :3], atol=1e-3)
+    np.testing.assert_allclose(_world(m2)[..., 3, :3], want, atol=1e-3)
+    again = tmp_path / "again.usdc"
+    edit(layer, again, in_place="xz", root_motion="root")
+    np.testing.assert_allclose(_world(again)[..., 3, :3], want, atol=1e-3)
+    stage = Usd.Stage.Open(str(again))
+    order = UsdGeom.Xformable(stage.GetDefaultPrim()).GetXformOpOrderAttr()
+    assert list(order.Get()) == ["xformOp:transform:mocap2usd_held",
+                                 "xformOp:translate:mocap2usd_root_motion",
+                                 "xformOp:rotateY:mocap2usd_root_motion"]
+    bvh, back = tmp_path / "r.bvh", tmp_path / "back.usdc"
+    export_bvh(layer, bvh)
+    convert(bvh, None, back)
+    names = joint_names(Usd.Stage.Open(str(sample_take)))
+    back_names = joint_names(Usd.Stage.Open(str(back)))
+    cols = [back_names.index(n) for n in names]
+    assert np.abs(_world(back)[:, cols, 3, :3] - want).max() < 1e-3
+    a, b = tmp_path / "a.usdc", tmp_path / "b.usdc"
+    retarget(layer, a, to="rigify", map="cmu-rigify")
+    retarget(sample_take, b, to="rigify", map="cmu-rigify")
+    assert np.abs(_world(a)[..., 3, :3] - _world(b)[..., 3, :3]).max() < 1e-4
+    before = layer.read_bytes()
+    refresh(layer)
+    assert layer.read_bytes() == before
+
+
+def test_root_motion_forms_are_named_and_checked(sample_take, tmp_path, capsys):
+    from mocap2usd.cli import main
+    from mocap2usd.errors import UsageError
+    with pytest.raises(UsageError) as e:
+        edit(sample_take, tmp_path / "x.usdc", in_place="xz", root_motion="sideways")
+    assert str(e.value) == ("root_motion is prim, root (or True: prim), not 'sideways'")
+    with pytest.raises(SystemExit) as e:
+        main(["edit", str(sample_take), "-o", str(tmp_path / "x.usdc"), "--in-place",
+              "--root-motion", "sideways"])
+    assert e.value.code == 2
+    assert "argument --root-motion: invalid choice: 'sideways' (choose from 'prim', " \
+        "'root')" in capsys.readouterr().err
+    # the flag alone is the prim, as before
+    assert main(["edit", str(sample_take), "-o", str(tmp_path / "p.usdc"), "--in-place",
+                 "--root-motion"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == "root motion: /walk/walk_RootMotion"
+
+
+def test_root_motion_on_the_root_is_refused_where_the_skeleton_has_its_own_transform(
+        sample_take, tmp_path):
+    from mocap2usd.errors import UsageError
+    shifted = tmp_path / "shifted.usdc"
+    shutil.copy(sample_take, shifted)
+    stage = Usd.Stage.Open(str(shifted))
+    skel = next(p for p in stage.Traverse() if p.GetTypeName() == "Skeleton")
+    UsdGeom.Xformable(skel).AddTranslateOp().Set(Gf.Vec3d(0.0, 10.0, 0.0))
+    stage.GetRootLayer().Save()
+    out = tmp_path / "x.usdc"
+    with pytest.raises(UsageError) as e:
+        edit(shifted, out, in_place="xz", root_motion="root")
+    assert str(e.value) == (f"{shifted}: root_motion root: the Skeleton {skel.GetPath()} "
+                            f"sits at a transform of its own under the take root, and the "
+                            f"root motion is the skeleton's; write it on its own prim "
+                            f"(root_motion prim)")
+    assert not out.exists()

@@ -11,9 +11,10 @@ hooks every USD import (``bpy.types.USDHook``) and, on what mocap2usd wrote:
   becomes a float, 0 or 1, keyed (constant interpolation) wherever the USD value changes, so
   at every frame it is the USD sample there;
 - **root motion** (``mocap2usd edit --in-place --root-motion``: the Xform
-  ``<Take>_RootMotion``): its Empty's Transform Cache constraint is replaced by keys of its
-  location, rotation (XYZ Euler, radians, continuous) and scale at every time sample, the
-  transform the constraint played;
+  ``<Take>_RootMotion``, or with ``--root-motion root`` the take root itself): its Empty's
+  Transform Cache constraint is replaced by keys of its location, rotation (XYZ Euler,
+  radians, continuous) and scale at every time sample, the transform the constraint
+  played;
 - **frame rate**: where the stage's root layer was written by mocap2usd, the scene's frame
   rate is set to the stage's ``timeCodesPerSecond`` (Blender keys on time codes and would
   otherwise play a 120 fps take at its own rate).
@@ -43,6 +44,7 @@ __all__ = ["MOCAP2USD_USDHook", "apply", "last_import", "register", "unregister"
 
 CONTACT_NAMESPACE = "mocap2usd:contact:"
 ROOT_MOTION_SUFFIX = "_RootMotion"
+ROOT_MOTION_OP = "mocap2usd_root_motion"
 
 
 def _ensure_pxr():
@@ -130,22 +132,34 @@ def _key_contacts(prim, armature) -> list:
     return keyed
 
 
+def _matrix(m):
+    """A Gf matrix (row vectors) as Blender's (column vectors)."""
+    from mathutils import Matrix
+    return Matrix([[m[c][r] for c in range(4)] for r in range(4)])
+
+
 def _key_transform(prim, ob) -> int:
     """Replace ``ob``'s Transform Cache constraints by keys of the local transform of the
-    Xform ``prim`` at each of its time samples; the number of frames keyed."""
-    from mathutils import Matrix
-    from pxr import UsdGeom
+    Xform ``prim`` at each of its time samples; the number of frames keyed. An object at
+    the top of the scene gets the prim's world transform behind the axis and unit
+    conversion the importer put in front of it (what it holds at the stage's start, over
+    the prim's transform there)."""
+    from pxr import Usd, UsdGeom
     xf = UsdGeom.Xformable(prim)
     times = xf.GetTimeSamples()
     if not times:
         return 0
+    top = ob.parent is None
+    if top:
+        start = Usd.TimeCode(prim.GetStage().GetStartTimeCode())
+        convert = ob.matrix_basis @ _matrix(xf.ComputeLocalToWorldTransform(start)).inverted()
     for con in [c for c in ob.constraints if c.type == "TRANSFORM_CACHE"]:
         ob.constraints.remove(con)
     loc, rot, scale = [], [], []
     prev = None
     for t in times:
-        m = xf.GetLocalTransformation(t)          # row vectors: transpose for Blender
-        mat = Matrix([[m[c][r] for c in range(4)] for r in range(4)])
+        mat = convert @ _matrix(xf.ComputeLocalToWorldTransform(t)) if top else \
+            _matrix(xf.GetLocalTransformation(t))
         lo, q, sc = mat.decompose()
         e = q.to_euler("XYZ", prev) if prev is not None else q.to_euler("XYZ")
         prev = e
@@ -157,6 +171,14 @@ def _key_transform(prim, ob) -> int:
         for i in range(3):
             _key_curve(ob, path, i, times, [v[i] for v in series], constant=False)
     return len(times)
+
+
+def _carries_root_motion(prim) -> bool:
+    """Whether ``prim`` is a take root carrying mocap2usd's root motion as its own xformOps
+    (``edit --in-place --root-motion root``)."""
+    attr = prim.GetAttribute("xformOpOrder")
+    return bool(attr) and any(str(op).endswith(":" + ROOT_MOTION_OP)
+                              for op in (attr.Get() or []))
 
 
 def _objects(prim_map, path, kind):
@@ -176,8 +198,9 @@ def apply(stage, prim_map, scene) -> dict:
         if prim.IsA(UsdSkel.Skeleton):
             for arm in _objects(prim_map, path, "ARMATURE"):
                 done["contacts"] += [(arm.name, p) for p in _key_contacts(prim, arm)]
-        elif prim.GetName().endswith(ROOT_MOTION_SUFFIX) and \
-                "mocap2usd" in (prim.GetMetadata("documentation") or ""):
+        elif (prim.GetName().endswith(ROOT_MOTION_SUFFIX) and
+              "mocap2usd" in (prim.GetMetadata("documentation") or "")) or \
+                _carries_root_motion(prim):
             for ob in _objects(prim_map, path, "EMPTY"):
                 n = _key_transform(prim, ob)
                 if n:

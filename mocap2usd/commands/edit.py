@@ -88,6 +88,9 @@ class EditResult:
     #: the prims above the skeleton that moved over time (root motion on the take root):
     #: their motion is in the root joints now, and the layer holds them still
     held: list = field(default_factory=list)
+    #: where the root motion went: "prim" (``root_motion`` names it) or "root" (the take
+    #: root's own xformOps)
+    root_motion_on: str | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -450,6 +453,9 @@ def _check_options(in_place_mode, root_motion, yaw_smooth, mirror_flag, mirror_m
     if in_place_mode is not None and in_place_mode not in IN_PLACE_MODES:
         raise UsageError(f"<<in_place>> must be one of {', '.join(IN_PLACE_MODES)}, not "
                          f"{in_place_mode!r}")
+    if root_motion not in (False, True, None) + ROOT_MOTION_FORMS:
+        raise UsageError(f"<<root_motion>> is {', '.join(ROOT_MOTION_FORMS)} (or True: "
+                         f"prim), not {root_motion!r}")
     if root_motion and not in_place_mode:
         raise UsageError("<<root_motion>> writes the motion <<in_place>> removes; ask for "
                          "both")
@@ -690,7 +696,12 @@ def _loop_window(fig: Figure, loop, source) -> tuple:
     return a, b, float(loop_distance(fig, [a], [min(b, len(fig.times) - 1)])[0])
 
 
-def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
+#: Where ``root_motion`` writes the motion ``in_place`` removes: on a prim of its own under
+#: the take root, or on the take root's own xformOps.
+ROOT_MOTION_FORMS = ("prim", "root")
+
+
+def edit(source, out, *, in_place: str | None = None, root_motion: bool | str = False,
          yaw_smooth: float | None = None, mirror: bool = False, mirror_map=None,
          mirror_axis: str = "auto", loop=None, blend: int | None = None, cycles: int = 1,
          contacts: bool = False, feet=None, plant: bool = False, floor="auto",
@@ -699,8 +710,10 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     """Write ``out``: a layer over ``source`` holding the edited take (see the module
     docstring for the order). ``in_place`` "xz" (travel over the ground plane, whatever
     the up axis) or "xz+yaw" (and the heading, smoothed over ``yaw_smooth`` seconds,
-    default 0.5); ``root_motion`` also writes the removed motion on
-    ``/<Take>/<Take>_RootMotion``. ``mirror`` with ``mirror_map`` (JSON pairs) and
+    default 0.5); ``root_motion`` also writes the removed motion: "prim" (or True) on
+    ``/<Take>/<Take>_RootMotion``, "root" as the take root's own time-sampled xformOps
+    (appended to its own), so every consumer plays the source's motion again with the
+    skeleton's animation in place. ``mirror`` with ``mirror_map`` (JSON pairs) and
     ``mirror_axis`` ("auto": the rest skeleton's left-right axis). ``loop`` (A, B) frames
     or "auto", ``blend`` frames (default 0.2 s, at most half the cycle), ``cycles``
     repeats. ``contacts`` writes per-foot booleans (:data:`CONTACT_ATTRS`); ``feet``
@@ -731,7 +744,7 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     root, skel_prim, anim_prim = fig.prims
     # prims above the skeleton that move (root motion on the take root): read_take folded
     # their motion into the root joints; an edit that writes the motion holds them still
-    moving, first = fig.moving, float(fig.times[0])
+    moving = fig.moving
     source_fig = fig
     # every joint's positions, and the source's extent beyond them (the figure mesh's
     # radius, kept on the edit), only for an edit that moves the take (contacts alone
@@ -853,6 +866,8 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
             fig, in_place == "xz+yaw", forward, 0.5 if yaw_smooth is None else yaw_smooth)
         pos = fig.positions()
         record["in_place"] = {"mode": in_place, "root_motion": bool(root_motion),
+                              **({"root_motion_on": "root"} if root_motion == "root"
+                                 else {}),
                               "yaw_smooth": 0.5 if yaw_smooth is None else float(yaw_smooth),
                               "forward_axis": "xyz"[forward]}
         steps.append("in_place")
@@ -873,14 +888,21 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
     start, end = float(times[0]), float(times[-1])
     held = sorted(moving) if motion_changed else []
     if held:
-        record["held"] = {"prims": Vt.StringArray(held), "time": first}
+        record["held"] = {"prims": Vt.StringArray(held)}
     record.update({**source_record(source, out, src), "mode": "bake", "steps":
                    Vt.StringArray(steps), "start": start, "end": end,
                    "version": __version__})
     provenance = derived_provenance(src, "edit", record)
     rel = record["source"]
     take = root.GetName()
-    rm_path = root.GetPath().AppendChild(take + ROOT_MOTION_SUFFIX) if root_motion else None
+    on_root = root_motion == "root"
+    rm_path = root.GetPath() if on_root else \
+        root.GetPath().AppendChild(take + ROOT_MOTION_SUFFIX) if root_motion else None
+    if on_root and not _same_frame(root, skel_prim):
+        raise UsageError(f"{source}: <<root_motion>> root: the Skeleton {skel_prim.GetPath()} "
+                         f"sits at a transform of its own under the take root, and the root "
+                         f"motion is the skeleton's; write it on its own prim "
+                         f"(<<root_motion>> prim)")
     # a sparse animation (a retarget's) stays sparse unless the edit moved a joint it leaves
     # out; then the layer holds every joint
     anim_joints, cols = animation_columns(fig, fig.rotations, fig.translations, anim_prim)
@@ -940,9 +962,17 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
             series.append((key[0], name, attr.GetTypeName(), attr.GetVariability(),
                            _samples_at(attr_values, src_times,
                                        sample_kind(attr.GetTypeName()))))
+        rm_ops = _root_motion_ops(fig.up) if on_root else []
         for path in held:
-            _hold_transform(layer, src.GetPrimAtPath(path), first)
-        if rm_path is not None:
+            _hold_transform(layer, src.GetPrimAtPath(path),
+                            rm_ops if path == str(root.GetPath()) else [])
+        if on_root:
+            if str(root.GetPath()) not in held:
+                # after the take root's own transform (a shot's placement stays)
+                order = list(UsdGeom.Xformable(root).GetXformOpOrderAttr().Get() or [])
+                _set_op_order(layer, root.GetPath(), order + rm_ops)
+            _write_root_motion_samples(layer, rm_path, rm_ops, times, root_travel, root_yaw)
+        elif rm_path is not None:
             _write_root_motion(layer, rm_path, fig.up, times, root_travel, root_yaw)
         _complete_take(layer, skel_prim, anim_prim, fig.names, anim_joints)
         write_samples(layer, series, times)
@@ -955,7 +985,9 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool = False,
                       mirror=result.get("mirror"), contacts=result.get("contacts"),
                       root_motion=str(rm_path) if rm_path is not None else None,
                       motion_written=motion_changed, plant=result.get("plant"),
-                      warnings=stale, seconds=time.perf_counter() - t0, held=held)
+                      warnings=stale, seconds=time.perf_counter() - t0, held=held,
+                      root_motion_on=("root" if on_root else "prim") if root_motion
+                      else None)
 
 
 def _complete_take(layer, skel_prim, anim_prim, names, anim_joints=None):
@@ -1012,22 +1044,57 @@ def _source_pad(root, times, pos) -> float:
 HELD_OP = "xformOp:transform:mocap2usd_held"
 
 
-def _hold_transform(layer, prim, time: float) -> None:
-    """Author in ``layer`` ``prim``'s local transform at ``time`` as its only xformOp (its
-    own time-sampled ones left out of the order): held still where the edit's take, with
-    that motion folded into its root joints, starts from."""
+def _hold_transform(layer, prim, then=()) -> None:
+    """Author in ``layer`` ``prim``'s local transform at the default time as its only
+    xformOp (its own time-sampled ones left out of the order), ``then`` (op names) after it:
+    held still where the edit's take, with that motion folded into its root joints (see
+    :func:`~mocap2usd.usd.take.fold_moving`), plays from."""
     T = Sdf.ValueTypeNames
     xf = UsdGeom.Xformable(prim)
-    local, resets = xf.GetLocalTransformation(Usd.TimeCode(time)), xf.GetResetXformStack()
+    local, resets = xf.GetLocalTransformation(Usd.TimeCode.Default()), xf.GetResetXformStack()
     spec = Sdf.CreatePrimInLayer(layer, prim.GetPath())
     op = Sdf.AttributeSpec(spec, HELD_OP, T.Matrix4d, Sdf.VariabilityVarying)
     op.default = Gf.Matrix4d(local)
-    order = Sdf.AttributeSpec(spec, UsdGeom.Tokens.xformOpOrder, T.TokenArray,
-                              Sdf.VariabilityUniform)
-    order.default = Vt.TokenArray(([UsdGeom.XformOpTypes.resetXformStack] if resets else [])
-                                  + [HELD_OP])
-    spec.SetInfo("documentation", f"Held by mocap2usd edit at its transform at time {time:g}: "
-                 f"its motion over time is folded into the skeleton's root joints")
+    _set_op_order(layer, prim.GetPath(), ([UsdGeom.XformOpTypes.resetXformStack]
+                                          if resets else []) + [HELD_OP] + list(then))
+    spec.SetInfo("documentation", "Held by mocap2usd edit at its transform at the default "
+                 "time: its motion over time is folded into the skeleton's root joints")
+
+
+def _set_op_order(layer, path, ops) -> None:
+    spec = Sdf.CreatePrimInLayer(layer, path)
+    order = spec.attributes.get(UsdGeom.Tokens.xformOpOrder) or Sdf.AttributeSpec(
+        spec, UsdGeom.Tokens.xformOpOrder, Sdf.ValueTypeNames.TokenArray,
+        Sdf.VariabilityUniform)
+    order.default = Vt.TokenArray(ops)
+
+
+def _same_frame(root, skel_prim) -> bool:
+    """Whether ``skel_prim`` sits at the identity under ``root`` (no transform of its own,
+    nor of any prim between, at the default time)."""
+    at = Usd.TimeCode.Default()
+    rel = np.array(UsdGeom.Xformable(skel_prim).ComputeLocalToWorldTransform(at)) @ \
+        np.linalg.inv(np.array(UsdGeom.Xformable(root).ComputeLocalToWorldTransform(at)))
+    return bool(np.abs(rel - np.eye(4)).max() < 1e-9 * max(1.0, np.abs(rel).max()))
+
+
+#: The take root's own xformOps ``root_motion="root"`` appends (translate, then a turn about
+#: the up axis, as the root motion prim's).
+ROOT_MOTION_OP = "mocap2usd_root_motion"
+
+
+def _root_motion_ops(up: int) -> list:
+    return [f"xformOp:translate:{ROOT_MOTION_OP}", f"xformOp:rotate{'XYZ'[up]}:{ROOT_MOTION_OP}"]
+
+
+def _write_root_motion_samples(layer, path, ops, times, travel, yaw) -> None:
+    """The root motion's samples on ``path``: ``ops`` (a translate, then a turn about the
+    up axis) at ``times``, ``travel`` (F, 3) stage units, ``yaw`` (F,) radians."""
+    T = Sdf.ValueTypeNames
+    write_samples(layer, [(path, ops[0], T.Double3, Sdf.VariabilityVarying,
+                           np.asarray(travel, dtype=np.float64)),
+                          (path, ops[1], T.Float, Sdf.VariabilityVarying,
+                           np.degrees(np.asarray(yaw, dtype=np.float64)))], times)
 
 
 def _write_root_motion(layer, path, up: int, times, travel, yaw):
@@ -1042,10 +1109,7 @@ def _write_root_motion(layer, path, up: int, times, travel, yaw):
     prim.SetInfo("documentation", "Root motion removed by mocap2usd edit --in-place: this "
                  "transform composed with the in-place skeleton gives the source's world "
                  "motion")
-    write_samples(layer, [(path, "xformOp:translate", T.Double3, Sdf.VariabilityVarying,
-                           np.asarray(travel, dtype=np.float64)),
-                          (path, rotate, T.Float, Sdf.VariabilityVarying,
-                           np.degrees(np.asarray(yaw, dtype=np.float64)))], times)
+    _write_root_motion_samples(layer, path, ["xformOp:translate", rotate], times, travel, yaw)
 
 
 def _recorded_call(record: dict, layer_dir: Path) -> dict:
@@ -1077,7 +1141,8 @@ def _recorded_call(record: dict, layer_dir: Path) -> dict:
     if "in_place" in steps:
         ip = record["in_place"]
         kwargs["in_place"] = ip["mode"]
-        kwargs["root_motion"] = bool(ip.get("root_motion"))
+        kwargs["root_motion"] = "root" if ip.get("root_motion_on") == "root" else \
+            bool(ip.get("root_motion"))
         if ip["mode"] == "xz+yaw":
             kwargs["yaw_smooth"] = float(ip.get("yaw_smooth", 0.5))
     return kwargs

@@ -49,7 +49,7 @@ class Figure:
     ``moving``: the paths of the prims from the Skeleton up whose own transforms move over
     time (a take root carrying root motion, a moving group in a shot), whose motion
     :func:`read_take` folds into the root joints (``to_world`` is then the transform at the
-    first frame).
+    default time, see :func:`fold_moving`).
     """
 
     times: np.ndarray
@@ -168,17 +168,20 @@ def fold_moving(skel_prim: Usd.Prim, frames, rotations, translations, parents,
                 what="read") -> np.ndarray:
     """Fold the motion of the transforms above ``skel_prim`` (theirs and its own) into
     the root joints, in place: each root joint's local transform at frame t is turned by
-    W(t₀)⁻¹·W(t), W the Skeleton's local-to-world transform and t₀ ``frames[0]``, so
-    under W(t₀) held still the joints land where UsdSkel plays them. ``rotations`` (F, J, 4)
-    (x, y, z, w), ``translations`` (F, J, 3); returns W(t₀) (4, 4), column-vector.
-    ConversionError where that motion scales or shears (a joint's scale stays 1)."""
+    W₀⁻¹·W(t), W(t) the Skeleton's local-to-world transform at t and W₀ at the default time
+    (an op with time samples only counts as none: the skeleton's frame is the take's
+    without its root motion), so under W₀ held still the joints land where UsdSkel plays
+    them. ``rotations`` (F, J, 4) (x, y, z, w), ``translations`` (F, J, 3); returns W₀
+    (4, 4), column-vector. ConversionError where that motion scales or shears (a joint's
+    scale stays 1)."""
     from ..motion.rotations import quat_to_matrix, sign_continuous
     xf = UsdGeom.Xformable(skel_prim)
     # one evaluation a frame: USD composes each xformOp's own samples, so only it knows
     # the matrix between them
     world = np.stack([np.array(xf.ComputeLocalToWorldTransform(Usd.TimeCode(float(t))))
                       for t in frames]).transpose(0, 2, 1)
-    steps = np.linalg.inv(world[0]) @ world                       # (F, 4, 4)
+    still = prim_world(skel_prim)
+    steps = np.linalg.inv(still) @ world                          # (F, 4, 4)
     turn = steps[:, :3, :3]
     off = np.abs(np.swapaxes(turn, -1, -2) @ turn - np.eye(3)).max()
     if off > 1e-5 or (np.linalg.det(turn) <= 0).any():
@@ -193,7 +196,7 @@ def fold_moving(skel_prim: Usd.Prim, frames, rotations, translations, parents,
     moved = np.einsum("fij,frj->fri", turn, translations[:, roots].astype(np.float64)) + \
         steps[:, None, :3, 3]
     translations[:, roots] = moved.astype(translations.dtype)
-    return world[0]
+    return still
 
 
 def prim_world(prim: Usd.Prim, time=None) -> np.ndarray:
