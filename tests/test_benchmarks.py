@@ -22,7 +22,7 @@ def test_every_command_the_benchmark_measures_has_its_reason_if_it_misses(tmp_pa
     runs = bench._runs(["mocap2usd"], tmp_path, tmp_path / "t.amc", tmp_path / "t.usdc",
                        1000, "memory")
     labels = [label for label, *_ in runs]
-    assert labels[0] == "convert" and len(labels) == 16
+    assert labels[0] == "convert" and len(labels) == 17
     assert [label for label in labels[1:] if not bench.WHY.get(label)] == []
     assert bench.READS_NO_TAKE <= set(labels) and bench.WRITES_NO_TAKE <= set(labels)
     assert not bench.READS_NO_TAKE & bench.WRITES_NO_TAKE

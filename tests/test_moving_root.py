@@ -170,6 +170,15 @@ def test_retiming_a_moving_take_retimes_the_motion_above_the_skeleton(moving, tm
                                atol=1e-3)
 
 
+@pytest.mark.parametrize("mode", ["bake", "offset"])
+def test_retiming_a_take_under_a_moving_group_retimes_the_group_too(moving, tmp_path, mode):
+    out = tmp_path / "slow.usdc"
+    retime(moving["group"], out, speed=0.5, mode=mode)
+    got = _world(out, 2 * FRAMES - 1)
+    np.testing.assert_allclose(got[..., 3, :3], _world(moving["group"])[..., 3, :3],
+                               atol=1e-3)
+
+
 def test_a_moving_take_retargets_as_the_motion_it_plays(moving, tmp_path):
     """Onto Rigify, the take whose root carries the travel and the same motion baked into
     its root joint (exported and read back) give the same character motion."""

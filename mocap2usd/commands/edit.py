@@ -745,6 +745,11 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool | str = 
     # prims above the skeleton that move (root motion on the take root): read_take folded
     # their motion into the root joints; an edit that writes the motion holds them still
     moving = fig.moving
+    if root_motion == "root" and not _same_frame(root, skel_prim):
+        raise UsageError(f"{source}: <<root_motion>> root: the Skeleton {skel_prim.GetPath()} "
+                         f"sits at a transform of its own under the take root, and the root "
+                         f"motion is the skeleton's; write it on its own prim "
+                         f"(<<root_motion>> prim)")
     source_fig = fig
     # every joint's positions, and the source's extent beyond them (the figure mesh's
     # radius, kept on the edit), only for an edit that moves the take (contacts alone
@@ -898,11 +903,6 @@ def edit(source, out, *, in_place: str | None = None, root_motion: bool | str = 
     on_root = root_motion == "root"
     rm_path = root.GetPath() if on_root else \
         root.GetPath().AppendChild(take + ROOT_MOTION_SUFFIX) if root_motion else None
-    if on_root and not _same_frame(root, skel_prim):
-        raise UsageError(f"{source}: <<root_motion>> root: the Skeleton {skel_prim.GetPath()} "
-                         f"sits at a transform of its own under the take root, and the root "
-                         f"motion is the skeleton's; write it on its own prim "
-                         f"(<<root_motion>> prim)")
     # a sparse animation (a retarget's) stays sparse unless the edit moved a joint it leaves
     # out; then the layer holds every joint
     anim_joints, cols = animation_columns(fig, fig.rotations, fig.translations, anim_prim)

@@ -179,8 +179,14 @@ def stage_kind(stage: Usd.Stage) -> str:
 
 
 def animated_attributes(root: Usd.Prim) -> list:
-    """Every attribute under ``root`` that has time samples (the ones a bake must cover)."""
+    """Every attribute under ``root`` that has time samples, and the time-sampled xformOps
+    of the prims above it (a shot's moving group): the ones a bake must cover."""
     out = []
+    above = root.GetParent()
+    while above and not above.IsPseudoRoot():
+        out.extend(a for a in above.GetAttributes()
+                   if a.GetName().startswith("xformOp:") and a.GetNumTimeSamples() > 0)
+        above = above.GetParent()
     for prim in Usd.PrimRange(root):
         for attr in prim.GetAttributes():
             if attr.GetNumTimeSamples() > 0:
