@@ -161,21 +161,18 @@ def test_in_place_of_a_moving_take_puts_all_its_travel_in_the_root_motion(moving
     assert np.abs(composed[..., 3, :3] - want[..., 3, :3]).max() < 1e-3
 
 
-@pytest.mark.parametrize("mode", ["bake", "clips", "offset"])
-def test_retiming_a_moving_take_retimes_the_motion_above_the_skeleton(moving, tmp_path, mode):
+@pytest.mark.parametrize("which, mode", [("root", "bake"), ("root", "clips"),
+                                         ("root", "offset"), ("group", "bake"),
+                                         ("group", "offset")])
+def test_retiming_a_moving_take_retimes_the_motion_above_the_skeleton(moving, tmp_path,
+                                                                     which, mode):
+    """A moving take root, or a moving group above a referenced take (whose samples value
+    clips cannot read: clips refuse it, as any referenced take), is retimed with the
+    skeleton."""
     out = tmp_path / "slow.usdc"
-    retime(moving["root"], out, speed=0.5, mode=mode)
+    retime(moving[which], out, speed=0.5, mode=mode)
     got = _world(out, 2 * FRAMES - 1)
-    np.testing.assert_allclose(got[..., 3, :3], _world(moving["root"])[..., 3, :3],
-                               atol=1e-3)
-
-
-@pytest.mark.parametrize("mode", ["bake", "offset"])
-def test_retiming_a_take_under_a_moving_group_retimes_the_group_too(moving, tmp_path, mode):
-    out = tmp_path / "slow.usdc"
-    retime(moving["group"], out, speed=0.5, mode=mode)
-    got = _world(out, 2 * FRAMES - 1)
-    np.testing.assert_allclose(got[..., 3, :3], _world(moving["group"])[..., 3, :3],
+    np.testing.assert_allclose(got[..., 3, :3], _world(moving[which])[..., 3, :3],
                                atol=1e-3)
 
 
