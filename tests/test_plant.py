@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from mocap2usd.motion.plant import (PLANT_REACH, TOUCH_FLOAT_M, above_ground, ease_lift,
-                                    float_cap, knee_reach, knee_way, level_foot, subtree,
-                                    two_bone_ik)
+                                    float_cap, knee_reach, knee_way, level_foot, plant_goals,
+                                    plant_spans, subtree, two_bone_ik)
 from mocap2usd.motion.rotations import quat_to_matrix
 
 #: hip 0 at height 1, knee 1, ankle 2, toe 3 (ahead of the ankle, at its height)
@@ -161,3 +161,27 @@ def test_easing_a_plant_out_a_leg_stretches_from_its_own_length_by_the_weight():
     two_bone_ik(world, [0, 1, 2], goal, weights, subtrees)
     reach = np.linalg.norm(world[:, 2, :3, 3] - world[:, 0, :3, 3], axis=1)
     np.testing.assert_allclose(reach, own + weights * (limit - own), rtol=1e-9)
+
+
+def test_contacts_a_few_frames_apart_are_held_as_one_where_the_foot_did_not_step():
+    """At 30 fps (a blend of 3 frames): contacts 4 frames apart, the ankle 2 cm from where it
+    was, are one hold (the foot eased out and back in within 4 frames bounced 11 cm on a
+    BVH take); 4 cm apart they stay two (a step), unless one is a flicker shorter than the
+    blend; 6 frames apart they stay two."""
+    on = np.zeros(40, bool)
+    on[5:15] = on[19:30] = True
+    ankle = np.zeros((40, 3))
+    ankle[19:] = (0.02, 0.0, 0.0)
+    assert plant_spans(on, ankle, 30, near=0.03) == [(5, 29)]
+    assert plant_spans(on, ankle * 2, 30, near=0.03) == [(5, 14), (19, 29)]
+    flicker = on.copy()
+    flicker[5:15] = False
+    flicker[14] = True                            # one frame flat, then the contact
+    assert plant_spans(flicker, ankle * 2, 30, near=0.03) == [(14, 29)]
+    apart = np.zeros(40, bool)
+    apart[5:15] = apart[21:30] = True             # 6 frames apart: the blend out and in
+    assert plant_spans(apart, ankle, 30, near=0.03) == [(5, 14), (21, 29)]
+    goal, weight = plant_goals(on, ankle, 30, near=0.03)
+    np.testing.assert_array_equal(weight[5:30], 1.0)                # held across the gap
+    np.testing.assert_allclose(goal[5:30], np.broadcast_to(np.median(ankle[5:30], axis=0),
+                                                          (25, 3)))

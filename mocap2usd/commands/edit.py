@@ -502,7 +502,7 @@ def plant_take(fig: Figure, points: dict, floor="auto", block: int = 8192) -> tu
     most, a flat one not at all). None: the ankles are held where they are, at no floor."""
     from ..motion.contacts import detect_contacts, flat_frames
     from ..motion.plant import (FLOOR_SLACK_M, LIFT_EASE_SECONDS, PLANT_BLEND_SECONDS,
-                                PLANT_REACH, TOUCH_FLOAT_M, above_ground, float_cap, hip_drop,
+                                PLANT_MERGE_M, PLANT_REACH, TOUCH_FLOAT_M, above_ground, float_cap, hip_drop,
                                 knee_way, lift_margin, plant_goals, subtree, two_bone_ik)
     rest = fig.rest_world()
     parents = fig.parents
@@ -566,7 +566,8 @@ def plant_take(fig: Figure, points: dict, floor="auto", block: int = 8192) -> tu
         for n, s in enumerate(sides):
             for lo, hi in contact_intervals(flat[s]):
                 held[n, lo:hi + 1, up] += level - np.median(lowest[n, lo:hi + 1])
-    plants = [plant_goals(flat[s], held[n], fig.fps) for n, s in enumerate(sides)]
+    near = PLANT_MERGE_M / fig.meters_per_unit
+    plants = [plant_goals(flat[s], held[n], fig.fps, near) for n, s in enumerate(sides)]
     drop = hip_drop(plants, ankles, hips, legs, rest, fig.up, fig.fps)
     rotations = fig.rotations.copy()
     translations = fig.translations.copy()

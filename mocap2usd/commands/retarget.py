@@ -75,7 +75,7 @@ from ..read.jointmaps import MapEntry, check_joints, read_joint_map
 from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
 from ..motion.contacts import _is_below, contact_intervals, detect_contacts, flat_frames
 from ..motion.plant import (FLOOR_SLACK_M, LIFT_EASE_SECONDS, PLANT_BLEND_SECONDS,
-                            PLANT_REACH, TOUCH_FLOAT_M, above_ground, clearance, float_cap,
+                            PLANT_MERGE_M, PLANT_REACH, TOUCH_FLOAT_M, above_ground, clearance, float_cap,
                             hip_drop, knee_reach, knee_way, level_foot, lift_margin, plant_goals,
                             subtree, two_bone_ik)
 from ..motion.rotations import least_rotation
@@ -795,7 +795,8 @@ def _retarget(take, out, character_path, shipped, map_path, skeleton, allow_stal
     reaches = [knee_reach(*(np.linalg.norm(dst_rest[b, :3, 3] - dst_rest[a, :3, 3])
                             for a, b in ((leg[0][1], leg[1][1]), (leg[1][1], leg[2][1]))),
                           bend[n]) for n, leg in enumerate(legs)] if planted else None
-    plants = [plant_goals(flat[n], ankles[n], fig.fps) for n in range(len(legs))] \
+    plants = [plant_goals(flat[n], ankles[n], fig.fps, PLANT_MERGE_M / char.meters_per_unit)
+              for n in range(len(legs))] \
         if planted else []
     if flat_feet:
         # a levelled foot (below) stands as at rest: its ankle at its rest height over the

@@ -13,7 +13,7 @@ import numpy as np
 from .contacts import contact_intervals
 from .rotations import least_rotation, matrix_to_quat, quat_power, quat_to_matrix
 
-__all__ = ["PLANT_BLEND_SECONDS", "PLANT_REACH", "FLOOR_SLACK_M", "LIFT_EASE_SECONDS",
+__all__ = ["PLANT_BLEND_SECONDS", "PLANT_MERGE_M", "plant_spans", "PLANT_REACH", "FLOOR_SLACK_M", "LIFT_EASE_SECONDS",
            "TOUCH_FLOAT_M", "knee_reach", "plant_goals", "hip_drop", "two_bone_ik",
            "above_ground", "ease_lift", "knee_way", "lift_margin", "float_cap", "clearance",
            "level_foot", "rotate_about", "subtree"]
@@ -37,16 +37,43 @@ def subtree(parents, j) -> list:
     return out
 
 
-def plant_goals(on: np.ndarray, ankle: np.ndarray, fps: float) -> tuple:
+#: Two contacts of a foot closer in time than its blend out and in, and nearer each other
+#: than this (metres), are held as one: the foot stays put across the gap instead of
+#: easing out and back in within a few frames.
+PLANT_MERGE_M = 0.05
+
+
+def plant_spans(on: np.ndarray, ankle: np.ndarray, fps: float, near: float = 0.0) -> list:
+    """[(first, last)] frames the foot is held through: the contacts of ``on``, those apart
+    by fewer frames than twice ``PLANT_BLEND_SECONDS`` joined into one where their ankle
+    places (``ankle`` (F, 3), median over each) lie within ``near`` (stage units) or either
+    is shorter than the blend (a flicker of the contact rule, not a step)."""
+    nb = max(1, int(round(PLANT_BLEND_SECONDS * fps)))
+    spans = []
+    for s, e in contact_intervals(on):
+        if spans and s - spans[-1][1] - 1 < 2 * nb:
+            a, b = spans[-1]
+            if min(e - s, b - a) + 1 < nb or np.linalg.norm(
+                    np.median(ankle[s:e + 1], axis=0) -
+                    np.median(ankle[a:b + 1], axis=0)) <= near:
+                spans[-1] = (a, e)
+                continue
+        spans.append((s, e))
+    return spans
+
+
+def plant_goals(on: np.ndarray, ankle: np.ndarray, fps: float, near: float = 0.0) -> tuple:
     """((F, 3) goal, (F,) weight) for one leg's ankle: through each contact of ``on`` the
     goal is the ankle's median place over the contact (the foot stays put, at the height it
     has there), weight 1; over ``PLANT_BLEND_SECONDS`` before and after, the weight eases
-    from 0 to 1 and back (smoothstep), towards the nearer contact's goal; elsewhere 0."""
+    from 0 to 1 and back (smoothstep), towards the nearer contact's goal; elsewhere 0.
+    Contacts close in time and within ``near`` (stage units) of each other are held as one
+    (:func:`plant_spans`)."""
     nf = len(on)
     goal = ankle.copy()
     weight = np.zeros(nf)
     nb = max(1, int(round(PLANT_BLEND_SECONDS * fps)))
-    for s, e in contact_intervals(on):
+    for s, e in plant_spans(on, ankle, fps, near):
         place = np.median(ankle[s:e + 1], axis=0)
         lo, hi = max(0, s - nb), min(nf, e + nb + 1)
         t = np.arange(lo, hi)
