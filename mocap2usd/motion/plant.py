@@ -13,10 +13,11 @@ import numpy as np
 from .contacts import contact_intervals
 from .rotations import least_rotation, matrix_to_quat, quat_power, quat_to_matrix
 
-__all__ = ["PLANT_BLEND_SECONDS", "PLANT_MERGE_M", "plant_spans", "PLANT_REACH", "FLOOR_SLACK_M", "LIFT_EASE_SECONDS",
-           "TOUCH_FLOAT_M", "knee_reach", "plant_goals", "hip_drop", "two_bone_ik",
-           "above_ground", "ease_lift", "knee_way", "lift_margin", "float_cap", "clearance",
-           "level_foot", "rotate_about", "subtree"]
+__all__ = ["PLANT_BLEND_SECONDS", "PLANT_MERGE_M", "PLANT_REACH", "FLOOR_SLACK_M",
+           "LIFT_EASE_SECONDS", "TOUCH_FLOAT_M", "KNEE_PLANE_SHARE", "knee_reach",
+           "plant_spans", "plant_goals", "hip_drop", "two_bone_ik", "above_ground",
+           "ease_lift", "knee_way", "lift_margin", "float_cap", "clearance", "level_foot",
+           "rotate_about", "subtree"]
 
 
 #: Seconds a planted foot blends in before its contact and out after it.
