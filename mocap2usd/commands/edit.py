@@ -502,8 +502,9 @@ def plant_take(fig: Figure, points: dict, floor="auto", block: int = 8192) -> tu
     most, a flat one not at all). None: the ankles are held where they are, at no floor."""
     from ..motion.contacts import detect_contacts, flat_frames
     from ..motion.plant import (FLOOR_SLACK_M, LIFT_EASE_SECONDS, PLANT_BLEND_SECONDS,
-                                PLANT_MERGE_M, PLANT_REACH, TOUCH_FLOAT_M, above_ground, float_cap, hip_drop,
-                                knee_way, lift_margin, plant_goals, subtree, two_bone_ik)
+                                PLANT_MERGE_M, PLANT_REACH, TOUCH_FLOAT_M, above_ground,
+                                float_cap, hip_drop, knee_way, lift_margin, plant_goals,
+                                subtree, two_bone_ik)
     rest = fig.rest_world()
     parents = fig.parents
 

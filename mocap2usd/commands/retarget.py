@@ -75,9 +75,9 @@ from ..read.jointmaps import MapEntry, check_joints, read_joint_map
 from ..motion.naming import CONVENTIONS, LIMBS, auto_map, convention_of, parts_of
 from ..motion.contacts import _is_below, contact_intervals, detect_contacts, flat_frames
 from ..motion.plant import (FLOOR_SLACK_M, LIFT_EASE_SECONDS, PLANT_BLEND_SECONDS,
-                            PLANT_MERGE_M, PLANT_REACH, TOUCH_FLOAT_M, above_ground, clearance, float_cap,
-                            hip_drop, knee_reach, knee_way, level_foot, lift_margin, plant_goals,
-                            subtree, two_bone_ik)
+                            PLANT_MERGE_M, PLANT_REACH, TOUCH_FLOAT_M, above_ground,
+                            clearance, float_cap, hip_drop, knee_reach, knee_way, level_foot,
+                            lift_margin, plant_goals, subtree, two_bone_ik)
 from ..motion.rotations import least_rotation
 from ..motion.joints import with_ancestors
 from ..motion.kinematics import affine_inverse, compose_transforms

@@ -307,7 +307,7 @@ def read_take(stage: Usd.Stage, *, what: str = "read", need_animation: bool = Tr
     moving = tuple(str(p.GetPath()) for p in moving_prims(skel_prim))
     if moving:
         # root motion carried by the take root (or a group above it): every command sees
-        # the motion UsdSkel plays, in the root joints, under the first frame's transform
+        # the motion UsdSkel plays, in the root joints, under the default time's transform
         rot, trans = np.array(rot), np.array(trans)      # writable, not a rest broadcast
         to_world = fold_moving(skel_prim, frames, rot, trans, parents, what)
         animated[parents < 0] = True
