@@ -44,8 +44,8 @@ from ..motion.rotations import (axis_quat, matrix_to_quat, quat_conjugate, quat_
                         quat_to_matrix, sign_continuous, sign_continuous_block)
 from ..motion.sampling import resample, slerp
 from ..usd.stage import animated_attributes, open_stage
-from ..usd.take import (Figure, animation_columns, check_fresh, default_prim_name, read_take,
-                       samples_at as _samples_at)
+from ..usd.take import (Figure, animation_columns, check_fresh, default_prim_name, prim_world,
+                       read_take, samples_at as _samples_at)
 from ..files import sha256
 from ..usd.validate import validated_output
 
@@ -1074,9 +1074,7 @@ def _set_op_order(layer, path, ops) -> None:
 def _same_frame(root, skel_prim) -> bool:
     """Whether ``skel_prim`` sits at the identity under ``root`` (no transform of its own,
     nor of any prim between, at the default time)."""
-    at = Usd.TimeCode.Default()
-    rel = np.array(UsdGeom.Xformable(skel_prim).ComputeLocalToWorldTransform(at)) @ \
-        np.linalg.inv(np.array(UsdGeom.Xformable(root).ComputeLocalToWorldTransform(at)))
+    rel = np.linalg.inv(prim_world(root)) @ prim_world(skel_prim)
     return bool(np.abs(rel - np.eye(4)).max() < 1e-9 * max(1.0, np.abs(rel).max()))
 
 
